@@ -1,0 +1,36 @@
+"""Where the user-facing folders are: ``scenarios/`` and ``detectors/``.
+
+In a source checkout they sit at the top level of the repository; a wheel maps them into
+the package as ``fdi_bench/scenarios`` and ``fdi_bench/detectors`` (see pyproject.toml).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["package_folder", "scenario_dirs", "suite_dirs"]
+
+_PKG = Path(__file__).resolve().parent
+
+
+def package_folder(name: str) -> Path:
+    """The built-in ``scenarios`` or ``detectors`` folder, installed or in a checkout."""
+    inside = _PKG / name
+    if inside.is_dir():
+        return inside
+    return _PKG.parent / name
+
+
+def _extra_dirs(var: str) -> list[Path]:
+    raw = os.environ.get(var, "")
+    return [Path(p) for p in raw.split(os.pathsep) if p]
+
+
+def scenario_dirs() -> list[Path]:
+    """Folders searched for ``<id>.toml``: ``$FDI_BENCH_SCENARIO_PATH`` first, then built-ins."""
+    return [*_extra_dirs("FDI_BENCH_SCENARIO_PATH"), package_folder("scenarios")]
+
+
+def suite_dirs() -> list[Path]:
+    return [d / "suites" for d in scenario_dirs()]

@@ -1,0 +1,56 @@
+"""Closed-loop simulation speed: warm kernels, and a cold process with and without cache.
+
+Run with ``pytest tests/benchmarks --benchmark-enable``; the real-time factor is stored in
+each benchmark's ``extra_info``. In the normal test run (benchmarks disabled) every function
+runs once, as a smoke test.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import fdi_bench
+
+_CHILD = """
+import time, fdi_bench
+t = time.perf_counter()
+fdi_bench.simulate("paper", seed=0)
+print(time.perf_counter() - t)
+"""
+
+
+def test_paper_100s_warm(benchmark):
+    sc = fdi_bench.load_scenario("paper")
+    fdi_bench.simulate(sc, seed=0)  # JIT warm-up, not timed
+    trace = benchmark.pedantic(fdi_bench.simulate, args=(sc, 0), rounds=5, iterations=1)
+    assert len(trace) == 1_000_000 and not trace.diverged
+    if benchmark.stats:
+        benchmark.extra_info["real_time_factor_median"] = sc.duration / benchmark.stats["median"]
+        benchmark.extra_info["real_time_factor_best"] = sc.duration / benchmark.stats["min"]
+
+
+def _child_seconds(env) -> float:
+    out = subprocess.run(
+        [sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, check=True
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def test_paper_100s_cold_process(benchmark, tmp_path):
+    """A fresh process: first with an empty JIT cache (compiles), then reusing it."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    timings = {}
+
+    def cold_then_cached():
+        t = time.perf_counter()
+        timings["compile"] = _child_seconds(env)
+        timings["cached"] = _child_seconds(env)
+        return time.perf_counter() - t
+
+    benchmark.pedantic(cold_then_cached, rounds=1, iterations=1)
+    benchmark.extra_info["first_call_with_compile_s"] = timings["compile"]
+    benchmark.extra_info["first_call_from_disk_cache_s"] = timings["cached"]
+    assert timings["cached"] < timings["compile"]
