@@ -263,3 +263,243 @@ def closed_loop(
         if abs(x[0]) > eps_max or abs(x[1]) > rho_max:
             return j + 1, LEFT_WORKSPACE, k + 1
     return j + 1, OK, -1
+
+
+# ---------------------------------------------------------------------------------------
+# Detectors. Each has a ``*_step`` (one sample, state updated in place) used by the
+# streaming ``update`` and a ``*_run`` that loops the same step: bit-identical by
+# construction.
+
+
+@njit(cache=True, inline="always")
+def _diff_update(z, y, coef, order, h, work):
+    if order == 3:
+        levant3_update(z, y, coef, h)
+    else:
+        levant_update(z, y, coef, order, h, work)
+
+
+@njit(cache=True, inline="always")
+def diff_residual_step(z, state, y_eps, y_rho, V_f, V_b, coef, order, h, model, mu_F, work, out):
+    """Residuals (17a)-(17b), isolation (18a)-(18b) and filter (31) for one sample.
+
+    ``z`` (2 x order+1): differentiators on eps and rho; ``state`` = [started, R_f, R_b].
+    ``out`` = [R_f, R_b, dV_f, dV_b] with dV = R / 2 (applied minus commanded voltage).
+    """
+    J_eps, J_rho, K_f, L_a, L_h, tau_g = model[0], model[1], model[3], model[4], model[5], model[6]
+    if state[0] == 0.0:
+        z[0, 0] = y_eps
+        z[1, 0] = y_rho
+        state[0] = 1.0
+    _diff_update(z[0], y_eps, coef[0], order, h, work)
+    _diff_update(z[1], y_rho, coef[1], order, h, work)
+    R_eps = (J_eps * z[0, 2] - tau_g * math.cos(y_eps)) / (K_f * L_a * math.cos(y_rho)) - (
+        V_f + V_b
+    )  # (17a)
+    R_rho = J_rho * z[1, 2] / (K_f * L_h) - (V_f - V_b)  # (17b)
+    R_f = R_eps + R_rho  # (18a)
+    R_b = R_eps - R_rho  # (18b)
+    if mu_F > 0.0:  # (31)
+        state[1] += h / mu_F * (R_f - state[1])
+        state[2] += h / mu_F * (R_b - state[2])
+    else:
+        state[1] = R_f
+        state[2] = R_b
+    out[0] = state[1]
+    out[1] = state[2]
+    out[2] = 0.5 * state[1]
+    out[3] = 0.5 * state[2]
+
+
+@njit(cache=True)
+def diff_residual_run(angles, inputs, z, state, coef, order, h, model, mu_F):
+    n = angles.shape[0]
+    out = np.empty((n, 4))
+    work = np.empty(order + 1)
+    row = np.empty(4)
+    for k in range(n):
+        diff_residual_step(
+            z,
+            state,
+            angles[k, 0],
+            angles[k, 1],
+            inputs[k, 0],
+            inputs[k, 1],
+            coef,
+            order,
+            h,
+            model,
+            mu_F,
+            work,
+            row,
+        )
+        for i in range(4):
+            out[k, i] = row[i]
+    return out
+
+
+@njit(cache=True, inline="always")
+def smo_update(xh, u, M, K, S, r):
+    """Sliding-mode observer (22)/(26), one explicit-Euler step; returns the fault estimate.
+
+    The step is packed as ``M = [I + h(A - G_l C) | h B | h G_l | h G_n]`` (n rows) and
+    ``K = [C | P | rho | B2_pinv^T]`` (p rows), so that
+    x_hat <- M [x_hat; u; y; nu] with nu = -rho sign(P e_y) (23)/(27), e_y = C x_hat - y.
+    Scratch rows of ``S`` from ``r``: e_y, nu, the new x_hat, and y (the input).
+    """
+    n = M.shape[0]
+    p = K.shape[0]
+    for i in range(p):
+        acc = -S[r + 3, i]
+        for j in range(n):
+            acc += K[i, j] * xh[j]
+        S[r, i] = acc
+    f = 0.0
+    for i in range(p):
+        acc = 0.0
+        for j in range(p):
+            acc += K[i, n + j] * S[r, j]
+        S[r + 1, i] = -K[i, n + p] * _sign(acc)
+        f += K[i, n + p + 1] * S[r + 1, i]  # (24)/(28): B2_pinv nu, applied minus commanded
+    for i in range(n):
+        acc = M[i, n] * u
+        for j in range(n):
+            acc += M[i, j] * xh[j]
+        for j in range(p):
+            acc += M[i, n + 1 + j] * S[r + 3, j] + M[i, n + 1 + p + j] * S[r + 1, j]
+        S[r + 2, i] = acc
+    for i in range(n):
+        xh[i] = S[r + 2, i]
+    return f
+
+
+@njit(cache=True, inline="always")
+def sm_uio_step(
+    z,
+    xh1,
+    xh2,
+    state,
+    eps,
+    rho,
+    theta,
+    eps_dot_m,
+    rho_dot_m,
+    has_rates,
+    V_f,
+    V_b,
+    coef,
+    order,
+    h,
+    u_seq,
+    M1,
+    K1,
+    M2,
+    K2,
+    mu_f,
+    mu_F,
+    work,
+    S,
+    out,
+):
+    """Both observers, fault estimates (24)/(28) through filter (30), isolation (29).
+
+    ``state`` = [started, f_s, f_d, R_f, R_b]; ``out`` = [R_f, R_b, dV_f, dV_b];
+    ``S`` = scratch, shape (8, 4).
+    """
+    if state[0] == 0.0:
+        z[0, 0] = eps
+        z[1, 0] = rho
+        xh1[0] = eps
+        xh2[0] = rho
+        xh2[1] = theta
+        state[0] = 1.0
+    if has_rates:
+        eps_dot, rho_dot = eps_dot_m, rho_dot_m
+    else:
+        _diff_update(z[0], eps, coef[0], order, h, work)
+        _diff_update(z[1], rho, coef[1], order, h, work)
+        eps_dot, rho_dot = z[0, 1], z[1, 1]
+    S[3, 0] = eps + eps_dot  # C1 = [1 1]  (21)
+    S[7, 0] = rho + rho_dot  # C2 = [[1 0 1 0], [0 1 0 0]]  (25)
+    S[7, 1] = theta
+    f_s = smo_update(xh1, V_f + V_b - u_seq, M1, K1, S, 0)
+    f_d = smo_update(xh2, V_f - V_b, M2, K2, S, 4)
+    if mu_f > 0.0:  # (30)
+        state[1] += h / mu_f * (f_s - state[1])
+        state[2] += h / mu_f * (f_d - state[2])
+    else:
+        state[1] = f_s
+        state[2] = f_d
+    R_f = state[1] + state[2]  # (29a)
+    R_b = state[1] - state[2]  # (29b)
+    if mu_F > 0.0:  # optional extra smoothing, as (31)
+        state[3] += h / mu_F * (R_f - state[3])
+        state[4] += h / mu_F * (R_b - state[4])
+    else:
+        state[3] = R_f
+        state[4] = R_b
+    out[0] = state[3]
+    out[1] = state[4]
+    out[2] = 0.5 * state[3]
+    out[3] = 0.5 * state[4]
+
+
+@njit(cache=True)
+def sm_uio_run(
+    angles,
+    rates,
+    inputs,
+    has_rates,
+    z,
+    xh1,
+    xh2,
+    state,
+    coef,
+    order,
+    h,
+    u_seq,
+    M1,
+    K1,
+    M2,
+    K2,
+    mu_f,
+    mu_F,
+):
+    n = angles.shape[0]
+    out = np.empty((n, 4))
+    work = np.empty(order + 1)
+    row = np.empty(4)
+    S = np.zeros((8, 4))
+    for k in range(n):
+        r_e = rates[k, 0] if has_rates else 0.0
+        r_r = rates[k, 1] if has_rates else 0.0
+        sm_uio_step(
+            z,
+            xh1,
+            xh2,
+            state,
+            angles[k, 0],
+            angles[k, 1],
+            angles[k, 2],
+            r_e,
+            r_r,
+            has_rates,
+            inputs[k, 0],
+            inputs[k, 1],
+            coef,
+            order,
+            h,
+            u_seq,
+            M1,
+            K1,
+            M2,
+            K2,
+            mu_f,
+            mu_F,
+            work,
+            S,
+            row,
+        )
+        for i in range(4):
+            out[k, i] = row[i]
+    return out

@@ -38,6 +38,7 @@ def _check_out(path: str | None, flag: str) -> None:
 
 
 def _cmd_list(args) -> int:
+    from fdi_bench.registry import list_detectors
     from fdi_bench.scenario import ScenarioError, list_scenarios, load_scenario
 
     print("scenarios:")
@@ -47,7 +48,75 @@ def _cmd_list(args) -> int:
         except ScenarioError as exc:
             desc = f"INVALID: {exc}"
         print(f"  {sid:22s} {desc}")
+    print("detectors:")
+    for e in list_detectors():
+        if e.status == "ok":
+            doc = (e.cls.__doc__ or "").strip().splitlines()
+            print(f"  {e.name:22s} {e.origin:28s} {doc[0] if doc else ''}")
+        elif e.status == "duplicate":
+            print(
+                f"  {e.name:22s} {e.origin:28s} DUPLICATE: ignored, {e.duplicate_of} has this name"
+            )
+        else:
+            print(f"  {e.name:22s} {e.origin:28s} FAILED: {e.error}")
     return 0
+
+
+def _cmd_detect(args) -> int:
+    import pandas as pd
+
+    from fdi_bench.detector import as_measurements
+    from fdi_bench.registry import get_detector
+
+    _check_out(args.out, "--out")
+    _check_out(args.plot, "--plot")
+    det = get_detector(args.detector)
+    try:
+        frame = pd.read_csv(args.log)
+    except FileNotFoundError:
+        raise UsageError(f"{args.log}: no such file") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{args.log}: cannot read it as CSV ({exc})") from None
+    frame.attrs["source"] = args.log
+    meas = as_measurements(frame)
+    start = time.perf_counter()
+    res = det.run(meas)
+    wall = time.perf_counter() - start
+    out = res.to_frame()
+    print(
+        f"{res.detector} on {args.log}: {len(meas)} samples, dt = {meas.dt:g} s, "
+        f"{wall:.3f} s ({wall / max(len(meas), 1) * 1e6:.3f} us/sample)"
+    )
+    for col in out.columns[1:]:
+        v = out[col].to_numpy()
+        print(f"  {col:10s} mean {v.mean():+9.4f}  min {v.min():+9.4f}  max {v.max():+9.4f}")
+    if args.out:
+        from fdi_bench.storage import write_frame_csv
+
+        write_frame_csv(args.out, out)
+        print(f"wrote {args.out}")
+    if args.plot:
+        from fdi_bench.figures import plot_residuals
+
+        plot_residuals(out, args.plot, title=f"{res.detector}: {args.log}")
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _cmd_check(args) -> int:
+    from fdi_bench.checks import run_checks
+    from fdi_bench.registry import get_detector
+
+    det = get_detector(args.detector)
+    results = run_checks(det, gyros=args.gyros)
+    for r in results:
+        print(
+            f"  {'PASS' if r.passed else 'FAIL'}  {r.name}"
+            + (f": {r.message}" if r.message else "")
+        )
+    failed = sum(not r.passed for r in results)
+    print(f"{det.display_name}: {len(results) - failed} passed, {failed} failed")
+    return 1 if failed else 0
 
 
 def _phase_label(flags) -> str:
@@ -126,18 +195,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="plot angles and voltages")
     p.add_argument("--strict", action="store_true", help="exit 1 if the run diverged")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("detect", help="run a detector on a recorded measurement table")
+    p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
+    p.add_argument("log", help="CSV with columns t, eps_meas, rho_meas, theta_meas, V_f, V_b")
+    p.add_argument("--out", metavar="FILE.csv", help="write t, r_front, r_back, estimates")
+    p.add_argument("--plot", metavar="FILE.png", help="plot the residuals")
+    p.set_defaults(func=_cmd_detect)
+
+    p = sub.add_parser("check", help="run the conformance checks on a detector")
+    p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
+    p.add_argument("--gyros", action="store_true", help="check on data with rate gyros")
+    p.set_defaults(func=_cmd_check)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fdi-bench``; returns the exit status."""
+    from fdi_bench.detector import MeasurementError
+    from fdi_bench.registry import DetectorSpecError
     from fdi_bench.scenario import ScenarioError
 
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ScenarioError) as exc:
+    except (UsageError, ScenarioError, DetectorSpecError, MeasurementError) as exc:
         print(f"fdi-bench: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,177 @@
+"""Conformance checks for detectors, in the spirit of scikit-learn's ``check_estimator``.
+
+``check_detector(det)`` runs every check on a short closed-loop record with a fault and
+raises ``AssertionError`` naming the first one that fails; ``iter_checks`` yields the
+individual checks so that a test suite or ``fdi-bench check`` can report each one.
+"""
+
+from __future__ import annotations
+
+import functools
+import pickle
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from fdi_bench.detector import Detector, Measurements, NotResetError, as_measurements
+
+__all__ = ["CheckResult", "iter_checks", "check_detector", "run_checks"]
+
+_CHECK_SCENARIO = {
+    "id": "conformance",
+    "description": "short record with a back-motor fault, for the conformance checks",
+    "duration": 3.0,
+    "dt": 1e-4,
+    "sample_period": 1e-3,
+    "faults": [{"motor": "back", "kind": "persistent", "gamma": 0.7, "start": 1.5}],
+}
+
+
+@functools.cache
+def _check_data(gyros: bool) -> Measurements:
+    from fdi_bench.scenario import scenario_from_dict
+    from fdi_bench.simulation import simulate
+
+    data = dict(_CHECK_SCENARIO, sensors={"gyros": gyros})
+    return as_measurements(simulate(scenario_from_dict(data, source="<checks>"), seed=0))
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    name: str
+    passed: bool
+    message: str = ""
+
+
+def _values(det: Detector, meas: Measurements) -> np.ndarray:
+    return det.run(meas).values
+
+
+def _stepped(det: Detector, meas: Measurements) -> np.ndarray:
+    det.reset(meas.info)
+    y = meas.outputs
+    return np.array([det.update(meas.t[k], y[k], meas.inputs[k]) for k in range(len(meas))])
+
+
+def check_params_round_trip(det: Detector, meas: Measurements) -> None:
+    params = det.get_params()
+    twin = type(det)(**params)
+    assert twin.get_params() == params, "get_params() does not round-trip through __init__"
+    assert twin.display_name == det.display_name, "the name depends on more than the params"
+    assert det.clone().get_params() == params
+
+
+def check_update_before_reset_raises(det: Detector, meas: Measurements) -> None:
+    fresh = det.clone()
+    try:
+        fresh.update(0.0, meas.outputs[0], meas.inputs[0])
+    except NotResetError:
+        return
+    raise AssertionError("update() before reset() must raise NotResetError")
+
+
+def check_output_shape_and_finite(det: Detector, meas: Measurements) -> None:
+    res = det.run(meas)
+    v = res.values
+    k = len(det.output_names)
+    assert isinstance(v, np.ndarray), f"values must be a numpy array, got {type(v).__name__}"
+    assert v.shape == (len(meas), k), f"values shape {v.shape}, expected {(len(meas), k)}"
+    assert v.dtype == np.float64, f"values dtype {v.dtype}, expected float64"
+    assert np.all(np.isfinite(v)), "values contain NaN or inf"
+    cols = list(res.to_frame().columns)
+    assert cols[:3] == ["t", "r_front", "r_back"], f"to_frame() columns start {cols[:3]}"
+
+
+def check_same_input_same_output(det: Detector, meas: Measurements) -> None:
+    a, b = _values(det.clone(), meas), _values(det.clone(), meas)
+    assert np.array_equal(a, b), "two runs on the same input differ"
+
+
+def check_reset_clears_state(det: Detector, meas: Measurements) -> None:
+    d = det.clone()
+    d.run(meas.slice(len(meas) // 2))  # leave state behind
+    again = _values(d, meas)
+    assert np.array_equal(again, _values(det.clone(), meas)), "reset() does not clear state"
+
+
+def check_run_equals_update(det: Detector, meas: Measurements) -> None:
+    ran = _values(det.clone(), meas)
+    stepped = _stepped(det.clone(), meas)
+    assert stepped.shape == ran.shape, f"update() rows {stepped.shape} vs run() {ran.shape}"
+    if not np.allclose(ran, stepped, rtol=1e-9, atol=1e-9):
+        k = int(np.argmax(np.any(~np.isclose(ran, stepped, rtol=1e-9, atol=1e-9), axis=1)))
+        raise AssertionError(f"run() and stepping update() differ first at sample {k}")
+
+
+def check_causal(det: Detector, meas: Measurements) -> None:
+    cut = len(meas) // 2
+    rng = np.random.default_rng(12345)
+    future = Measurements(
+        meas.t,
+        meas.angles + rng.uniform(-0.05, 0.05, meas.angles.shape),
+        meas.inputs + rng.uniform(-2.0, 2.0, meas.inputs.shape),
+        meas.dt,
+        meas.model,
+        None if meas.rates is None else meas.rates + rng.uniform(-0.1, 0.1, meas.rates.shape),
+        meas.source,
+    )
+    a = _values(det.clone(), meas)
+    b = _values(det.clone(), meas.replace_from(cut, future))
+    assert np.array_equal(a[:cut], b[:cut]), "changing future samples changed past outputs"
+    assert not np.array_equal(a[cut:], b[cut:]), "the outputs ignore the measurements"
+
+
+def check_pickle(det: Detector, meas: Measurements) -> None:
+    fresh = pickle.loads(pickle.dumps(det.clone()))
+    assert fresh.get_params() == det.get_params(), "params change through pickle"
+    d = det.clone()
+    d.reset(meas.info)
+    y = meas.outputs
+    half = len(meas) // 2
+    for k in range(half):
+        d.update(meas.t[k], y[k], meas.inputs[k])
+    twin = pickle.loads(pickle.dumps(d))
+    for k in range(half, min(len(meas), half + 200)):
+        a = d.update(meas.t[k], y[k], meas.inputs[k])
+        b = twin.update(meas.t[k], y[k], meas.inputs[k])
+        assert np.array_equal(a, b), "a pickled detector does not continue identically"
+
+
+CHECKS: tuple[Callable[[Detector, Measurements], None], ...] = (
+    check_params_round_trip,
+    check_update_before_reset_raises,
+    check_output_shape_and_finite,
+    check_same_input_same_output,
+    check_reset_clears_state,
+    check_run_equals_update,
+    check_causal,
+    check_pickle,
+)
+
+
+def iter_checks(det: Detector, *, gyros: bool = False) -> Iterator[tuple[str, Callable[[], None]]]:
+    """Yield ``(name, check)``; calling ``check()`` raises ``AssertionError`` on failure."""
+    for fn in CHECKS:
+        yield fn.__name__, functools.partial(lambda f: f(det, _check_data(gyros)), fn)
+
+
+def run_checks(det: Detector, *, gyros: bool = False) -> list[CheckResult]:
+    """Run every check and collect the outcomes (exceptions become failures)."""
+    out = []
+    for name, check in iter_checks(det, gyros=gyros):
+        try:
+            check()
+        except Exception as exc:
+            msg = str(exc) if isinstance(exc, AssertionError) else f"{type(exc).__name__}: {exc}"
+            out.append(CheckResult(name, False, msg))
+        else:
+            out.append(CheckResult(name, True))
+    return out
+
+
+def check_detector(det: Detector, *, gyros: bool = False) -> None:
+    """Raise ``AssertionError`` naming the first failed check; return None if all pass."""
+    for r in run_checks(det, gyros=gyros):
+        if not r.passed:
+            raise AssertionError(f"{det.display_name}: {r.name}: {r.message}")

@@ -1,0 +1,351 @@
+"""The common detector interface: what every FDI scheme in fdi-bench implements.
+
+A detector is a *residual generator*: per sample it gives one score per motor (``front``,
+``back``) and optionally fault estimates. Turning scores into alarms is the harness's job.
+It sees only what a rig gives it (:class:`Measurements`): time, measured angles, rates
+where gyros exist, commanded voltages, the sample period and the *model* parameters.
+
+Subclasses declare keyword-only parameters in ``__init__`` and store them unchanged
+(scikit-learn style), and implement ``_reset`` and ``_update``; a compiled ``_run`` fast
+path is optional and must equal stepping ``update``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import pandas as pd
+
+from fdi_bench.plant import PlantParams
+
+__all__ = [
+    "Detector",
+    "DetectorResult",
+    "Measurements",
+    "StreamInfo",
+    "NotResetError",
+    "MeasurementError",
+    "as_measurements",
+    "RIG_COLUMNS",
+]
+
+RIG_COLUMNS = ("t", "eps_meas", "rho_meas", "theta_meas", "V_f", "V_b")
+RATE_COLUMNS = ("eps_dot_meas", "rho_dot_meas", "theta_dot_meas")
+
+
+class NotResetError(RuntimeError):
+    """``update`` was called before ``reset``."""
+
+
+class MeasurementError(ValueError):
+    """The measurement table is unusable; the message names the column and the problem."""
+
+
+@dataclass(frozen=True)
+class StreamInfo:
+    """What a detector is told before the first sample."""
+
+    dt: float
+    model: PlantParams
+    has_rates: bool = False
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """A record of rig signals: the only thing a detector reads.
+
+    ``angles`` (n, 3) are eps, rho, theta in rad; ``inputs`` (n, 2) the commanded V_f, V_b;
+    ``rates`` (n, 3) measured angular rates or None.
+    """
+
+    t: np.ndarray
+    angles: np.ndarray
+    inputs: np.ndarray
+    dt: float
+    model: PlantParams
+    rates: np.ndarray | None = None
+    source: str = "<table>"
+
+    def __len__(self) -> int:
+        return self.t.shape[0]
+
+    @property
+    def info(self) -> StreamInfo:
+        return StreamInfo(dt=self.dt, model=self.model, has_rates=self.rates is not None)
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """Per-sample ``y`` as passed to ``update``: angles, then rates where present."""
+        if self.rates is None:
+            return self.angles
+        return np.hstack([self.angles, self.rates])
+
+    def slice(self, stop: int) -> Measurements:
+        return Measurements(
+            self.t[:stop],
+            self.angles[:stop],
+            self.inputs[:stop],
+            self.dt,
+            self.model,
+            None if self.rates is None else self.rates[:stop],
+            self.source,
+        )
+
+    def replace_from(self, start: int, other: Measurements) -> Measurements:
+        """These samples up to ``start``, then ``other``'s (for causality checks)."""
+
+        def cat(a, b):
+            return np.concatenate([a[:start], b[start:]])
+
+        rates = None if self.rates is None else cat(self.rates, other.rates)
+        return Measurements(
+            self.t,
+            cat(self.angles, other.angles),
+            cat(self.inputs, other.inputs),
+            self.dt,
+            self.model,
+            rates,
+            self.source,
+        )
+
+
+def _uniform_dt(t: np.ndarray, source: str) -> float:
+    if t.size < 2:
+        raise MeasurementError(f"{source}: column t: needs at least 2 samples")
+    d = np.diff(t)
+    dt = float(np.median(d))
+    if not dt > 0:
+        raise MeasurementError(f"{source}: column t: must increase, got step {dt}")
+    if np.max(np.abs(d - dt)) > 1e-6 * dt + 1e-12:
+        bad = int(np.argmax(np.abs(d - dt)))
+        raise MeasurementError(
+            f"{source}: column t: samples must be evenly spaced (step {dt:g} s), but "
+            f"t[{bad + 1}] - t[{bad}] = {d[bad]:g} s"
+        )
+    return dt
+
+
+def as_measurements(data: Any, model: PlantParams | None = None) -> Measurements:
+    """Turn a simulator ``Trace`` or a rig table into :class:`Measurements`.
+
+    Parameters
+    ----------
+    data : Trace, pandas.DataFrame or Measurements
+        A DataFrame needs the columns ``t, eps_meas, rho_meas, theta_meas, V_f, V_b``
+        (seconds, radians, volts), and may have ``eps_dot_meas, rho_dot_meas,
+        theta_dot_meas``.
+    model : PlantParams, optional
+        The design model; default: the scenario's ``[model]`` for a Trace, Table 2 for a
+        table.
+    """
+    from fdi_bench.simulation import Trace
+
+    if isinstance(data, Measurements):
+        return data if model is None else Measurements(**{**data.__dict__, "model": model})
+    if isinstance(data, Trace):
+        return Measurements(
+            t=data.time,
+            angles=data.measurements,
+            inputs=data.inputs,
+            dt=data.dt,
+            model=model or data.scenario.model,
+            rates=data.gyros,
+            source=f"trace {data.scenario.id} seed {data.seed}",
+        )
+    if isinstance(data, pd.DataFrame):
+        source = data.attrs.get("source", "<table>")
+        missing = [c for c in RIG_COLUMNS if c not in data.columns]
+        if missing:
+            raise MeasurementError(
+                f"{source}: missing column(s) {', '.join(missing)}; a measurement table "
+                f"needs {', '.join(RIG_COLUMNS)}"
+            )
+        arrays = {}
+        for col in (*RIG_COLUMNS, *[c for c in RATE_COLUMNS if c in data.columns]):
+            try:
+                arr = np.ascontiguousarray(data[col].to_numpy(dtype=np.float64))
+            except (TypeError, ValueError):
+                raise MeasurementError(f"{source}: column {col}: must be numeric") from None
+            if not np.all(np.isfinite(arr)):
+                i = int(np.flatnonzero(~np.isfinite(arr))[0])
+                raise MeasurementError(f"{source}: column {col}: non-finite value at row {i}")
+            arrays[col] = arr
+        has_rates = all(c in arrays for c in RATE_COLUMNS)
+        t = arrays["t"]
+        return Measurements(
+            t=t,
+            angles=np.column_stack([arrays[c] for c in RIG_COLUMNS[1:4]]),
+            inputs=np.column_stack([arrays["V_f"], arrays["V_b"]]),
+            dt=_uniform_dt(t, source),
+            model=model or PlantParams(),
+            rates=np.column_stack([arrays[c] for c in RATE_COLUMNS]) if has_rates else None,
+            source=source,
+        )
+    raise TypeError(
+        f"a detector runs on a Trace, a pandas DataFrame or Measurements, not "
+        f"{type(data).__name__}"
+    )
+
+
+@dataclass
+class DetectorResult:
+    """What a detector produced on one record.
+
+    ``values`` has one row per sample: ``r_front, r_back`` (the scores), then the
+    estimates named in ``names[2:]``.
+    """
+
+    detector: str
+    t: np.ndarray
+    values: np.ndarray
+    names: tuple[str, ...]
+
+    @property
+    def scores(self) -> np.ndarray:
+        """Residual per motor, shape (n, 2): front, back."""
+        return self.values[:, :2]
+
+    @property
+    def estimates(self) -> dict[str, np.ndarray]:
+        return {n: self.values[:, 2 + i] for i, n in enumerate(self.names[2:])}
+
+    def to_frame(self) -> pd.DataFrame:
+        cols = {"t": self.t}
+        cols.update({n: self.values[:, i] for i, n in enumerate(self.names)})
+        return pd.DataFrame(cols)
+
+
+def _format_value(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    return repr(v) if isinstance(v, str) else str(v)
+
+
+class Detector:
+    """Base class of every detector.
+
+    Class attributes
+    ----------------
+    name : str
+        Registry name, e.g. ``"diff-residual"``.
+    estimate_names : tuple of str
+        Extra per-sample outputs after the two scores.
+    """
+
+    name: ClassVar[str] = ""
+    estimate_names: ClassVar[tuple[str, ...]] = ()
+
+    # -- parameters (scikit-learn conventions) ---------------------------------------
+
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        sig = inspect.signature(cls.__init__)
+        return [
+            p.name
+            for p in sig.parameters.values()
+            if p.name != "self" and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
+        ]
+
+    @classmethod
+    def _defaults(cls) -> dict[str, Any]:
+        sig = inspect.signature(cls.__init__)
+        return {p.name: p.default for p in sig.parameters.values() if p.default is not p.empty}
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor parameters, as given."""
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def clone(self) -> Detector:
+        """A new, un-reset detector with the same parameters."""
+        return type(self)(**self.get_params())
+
+    @property
+    def display_name(self) -> str:
+        """``name`` followed by the non-default parameters, e.g. ``diff-residual[mu_F=0.1]``."""
+        defaults = self._defaults()
+        changed = [
+            f"{k}={_format_value(v)}"
+            for k, v in self.get_params().items()
+            if k not in defaults or defaults[k] != v
+        ]
+        base = self.name or type(self).__name__
+        return f"{base}[{','.join(changed)}]" if changed else base
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({args})"
+
+    # -- streaming ---------------------------------------------------------------------
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return ("r_front", "r_back", *self.estimate_names)
+
+    def reset(self, info: StreamInfo) -> None:
+        """Prepare for a new record: clears all state. Must precede ``update``."""
+        self._info = info
+        self._reset(info)
+
+    def update(self, t: float, y, u) -> np.ndarray:
+        """Consume one sample and return ``[r_front, r_back, *estimates]``.
+
+        Parameters
+        ----------
+        t : float
+            Time in seconds.
+        y : array of 3 (or 6) floats
+            Measured eps, rho, theta in rad (then their rates, where the stream has gyros).
+        u : array of 2 floats
+            Commanded V_f, V_b in volts.
+        """
+        if getattr(self, "_info", None) is None:
+            raise NotResetError(f"{self.display_name}: call reset() before update()")
+        return self._update(
+            float(t), np.asarray(y, dtype=np.float64), np.asarray(u, dtype=np.float64)
+        )
+
+    def run(self, data: Any, model: PlantParams | None = None) -> DetectorResult:
+        """Process a whole record (a Trace, a rig DataFrame or Measurements) from reset."""
+        meas = as_measurements(data, model)
+        self.reset(meas.info)
+        values = self._run(meas)
+        return DetectorResult(self.display_name, meas.t, values, self.output_names)
+
+    # -- to implement ------------------------------------------------------------------
+
+    def _reset(self, info: StreamInfo) -> None:
+        raise NotImplementedError
+
+    def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _run(self, meas: Measurements) -> np.ndarray:
+        """Default batch path: step ``update`` over the record. Override with a fast one."""
+        out = np.empty((len(meas), len(self.output_names)))
+        y = meas.outputs
+        for k in range(len(meas)):
+            out[k] = self._update(float(meas.t[k]), y[k], meas.inputs[k])
+        return out
+
+    # -- helpers for subclasses ----------------------------------------------------------
+
+    def _design_model(self, info: StreamInfo) -> PlantParams:
+        """The model to design with: the stream's, overridden by ``model`` / ``K_f`` params."""
+        m = info.model
+        overrides = dict(getattr(self, "model", None) or {})
+        if getattr(self, "K_f", None) is not None:
+            overrides["K_f"] = self.K_f
+        bad = [k for k in overrides if k not in PlantParams.names()]
+        if bad:
+            raise ValueError(
+                f"{self.display_name}: unknown model parameter(s) {', '.join(bad)}; "
+                f"allowed: {', '.join(PlantParams.names())}"
+            )
+        for k, v in overrides.items():
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{self.display_name}: model {k} must be a number > 0")
+        return m.replace(**{k: float(v) for k, v in overrides.items()}) if overrides else m
