@@ -43,3 +43,38 @@ def test_list_shows_the_scenarios(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "paper" in out and "kf-model-0.4" in out
+
+
+def test_detect_runs_on_a_rig_log_and_writes_residuals(tmp_path, capsys):
+    import fdi_bench
+
+    sc = fdi_bench.load_scenario("back-persistent").with_changes(
+        {"duration": 40.0, "sample_period": 1e-3}
+    )
+    log = tmp_path / "rig.csv"
+    fdi_bench.simulate(sc).measured_frame().to_csv(log, index=False)
+    out, png = tmp_path / "r.csv", tmp_path / "r.png"
+    code = main(["detect", "diff-residual", str(log), "--out", str(out), "--plot", str(png)])
+    assert code == 0
+    assert "r_back" in capsys.readouterr().out
+    r = pd.read_csv(out)
+    assert list(r.columns[:3]) == ["t", "r_front", "r_back"]
+    late = r.t >= 35
+    assert r.r_back[late].mean() > 4.0 and abs(r.r_front[late].mean()) < 1.0
+    assert png.stat().st_size > 10_000
+
+
+def test_detect_with_a_bad_log_or_detector_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,eps_meas\n0,0\n")
+    assert main(["detect", "diff-residual", str(bad)]) == 2
+    assert "missing column" in capsys.readouterr().err
+    assert main(["detect", "nope", str(bad)]) == 2
+    assert "unknown detector" in capsys.readouterr().err
+    assert main(["detect", "diff-residual", str(tmp_path / "none.csv")]) == 2
+
+
+def test_check_reports_each_check(capsys):
+    assert main(["check", "diff-residual"]) == 0
+    out = capsys.readouterr().out
+    assert "PASS  check_causal" in out and "8 passed, 0 failed" in out

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from fdi_bench.detectors.sm_uio import design
 
 import fdi_bench
 from fdi_bench import _kernels
-from fdi_bench.detectors.sm_uio import design
 from fdi_bench.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
 
 from .expected import assert_paper_levels, kf_offset
@@ -12,9 +12,9 @@ from .expected import assert_paper_levels, kf_offset
 def test_observer_estimates_a_known_additive_input_fault_on_a_linear_plant():
     p, h = PlantParams(), 1e-4
     M1, K1, M2, K2, _ = design(p, h)
-    for sys, M, K, f_true, C in (
-        (elevation_subsystem(p, C=[[1.0, 1.0]]), M1, K1, 2.0, None),
-        (pitch_travel_subsystem(p, C=[[1, 0, 1, 0], [0, 1, 0, 0]]), M2, K2, -1.5, None),
+    for sys, M, K, f_true in (
+        (elevation_subsystem(p, C=[[1.0, 1.0]]), M1, K1, 2.0),
+        (pitch_travel_subsystem(p, C=[[1, 0, 1, 0], [0, 1, 0, 0]]), M2, K2, -1.5),
     ):
         A, B, Cm = (np.asarray(m) for m in (sys.A, sys.B, sys.C))
         n, q = A.shape[0], Cm.shape[0]
@@ -24,7 +24,7 @@ def test_observer_estimates_a_known_additive_input_fault_on_a_linear_plant():
         S = np.zeros((8, 4))
         fbar, mu_f = 0.0, 1e-3
         est = []
-        for k in range(60000):
+        for _ in range(60000):
             u = -0.5 * x[0]  # any known input
             S[3, :q] = Cm @ x
             f = _kernels.smo_update(xh, u, M, K, S, 0)

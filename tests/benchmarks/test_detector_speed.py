@@ -1,0 +1,29 @@
+"""Detector throughput on the 10^6-sample ``paper`` trace (JIT warm-up excluded).
+
+Run with ``pytest tests/benchmarks --benchmark-enable``; samples per second and us per
+sample are stored in ``extra_info``.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import fdi_bench
+
+
+@pytest.fixture(scope="module")
+def trace():
+    return fdi_bench.simulate("paper", seed=0)
+
+
+@pytest.mark.parametrize("spec", ["diff-residual", "sm-uio"])
+def test_detector_batch_run(benchmark, trace, spec):
+    det = fdi_bench.get_detector(spec)
+    det.run(trace)  # compile / load the kernels outside the timing
+    res = benchmark.pedantic(det.run, args=(trace,), rounds=5, iterations=1)
+    assert res.values.shape == (len(trace), 4)
+    if benchmark.stats:
+        best = benchmark.stats["min"]
+        benchmark.extra_info["samples_per_s_best"] = len(trace) / best
+        benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]
+        benchmark.extra_info["us_per_sample_median"] = benchmark.stats["median"] / len(trace) * 1e6

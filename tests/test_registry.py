@@ -1,0 +1,150 @@
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+import fdi_bench
+from fdi_bench.checks import check_detector
+from fdi_bench.registry import DetectorSpecError, get_detector, list_detectors, parse_spec
+
+PLUGIN = '''
+import numpy as np
+from fdi_bench.detector import Detector
+
+
+class VoltageJump(Detector):
+    """Third-party example: scores are the commanded voltages' deviation from -7.5 V."""
+
+    name = "voltage-jump"
+
+    def __init__(self, *, offset=7.5):
+        self.offset = offset
+
+    def _reset(self, info):
+        pass
+
+    def _update(self, t, y, u):
+        return np.array([u[0] + self.offset, u[1] + self.offset])
+'''
+
+
+def _install_plugin(root, dist, entries, module_name="fdibench_demo_plugin", body=PLUGIN):
+    """A package plus a ``*.dist-info`` with ``entry_points.txt``: what pip would leave."""
+    (root / f"{module_name}.py").write_text(body)
+    info = root / f"{dist}-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
+    lines = "\n".join(f"{k} = {v}" for k, v in entries.items())
+    (info / "entry_points.txt").write_text(f"[fdi_bench.detectors]\n{lines}\n")
+
+
+@pytest.fixture
+def plugin_path(tmp_path, monkeypatch):
+    _install_plugin(
+        tmp_path,
+        "fdibench-demo",
+        {
+            "voltage-jump": "fdibench_demo_plugin:VoltageJump",
+            "broken-plugin": "fdibench_missing_module:Nothing",
+            "diff-residual": "fdibench_demo_plugin:VoltageJump",
+        },
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield tmp_path
+    for mod in [m for m in sys.modules if m.startswith("fdibench_demo_plugin")]:
+        del sys.modules[mod]
+
+
+def test_builtins_are_found_by_scanning_the_detectors_folder():
+    names = {e.name: e for e in list_detectors()}
+    assert names["diff-residual"].origin == "builtin:diff_residual"
+    assert names["sm-uio"].ok
+
+
+def test_entry_point_plugin_is_listed_checked_and_run(plugin_path, paper_trace):
+    entries = {(e.name, e.origin): e for e in list_detectors()}
+    e = entries[("voltage-jump", "entry-point:fdibench-demo")]
+    assert e.ok
+    det = get_detector("voltage-jump[offset=7.0]")
+    assert det.display_name == "voltage-jump[offset=7]"
+    check_detector(det)
+    res = det.run(paper_trace)
+    assert res.scores[0, 0] == pytest.approx(paper_trace.inputs[0, 0] + 7.0)
+
+
+def test_failed_plugin_is_listed_with_its_reason_and_breaks_nothing(plugin_path):
+    entries = {e.name: e for e in list_detectors() if e.origin.startswith("entry-point")}
+    broken = entries["broken-plugin"]
+    assert broken.status == "failed" and "ModuleNotFoundError" in broken.error
+    assert get_detector("diff-residual").name == "diff-residual"
+    with pytest.raises(DetectorSpecError, match="failed to load.*ModuleNotFoundError"):
+        get_detector("broken-plugin")
+
+
+def test_duplicate_names_are_reported_and_the_builtin_wins(plugin_path):
+    dups = [e for e in list_detectors() if e.status == "duplicate"]
+    assert [(e.name, e.duplicate_of) for e in dups] == [("diff-residual", "builtin:diff_residual")]
+    assert type(get_detector("diff-residual")).__name__ == "DiffResidual"
+
+
+def test_module_colon_class_spec_loads_without_registration(plugin_path):
+    det = get_detector("fdibench_demo_plugin:VoltageJump", offset=1.0)
+    assert det.offset == 1.0
+
+
+def test_cli_list_shows_plugins_and_failures(plugin_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(plugin_path), *sys.path])}
+    out = subprocess.run(
+        [sys.executable, "-m", "fdi_bench.cli", "list"], env=env, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    assert "voltage-jump" in out.stdout
+    assert "broken-plugin" in out.stdout and "FAILED" in out.stdout
+    assert "DUPLICATE" in out.stdout
+
+
+def test_a_plugin_that_raises_on_import_is_contained(tmp_path, monkeypatch):
+    _install_plugin(
+        tmp_path,
+        "fdibench-bad",
+        {"explodes": "fdibench_bad_plugin:X"},
+        module_name="fdibench_bad_plugin",
+        body="raise RuntimeError('boom')\n",
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    e = {x.name: x for x in list_detectors()}["explodes"]
+    assert e.status == "failed" and "RuntimeError: boom" in e.error
+
+
+def test_spec_parsing_and_errors():
+    assert parse_spec("diff-residual[mu_F=0.1,L=200]") == (
+        "diff-residual",
+        {"mu_F": 0.1, "L": 200},
+    )
+    assert parse_spec("sm-uio[rates='gyros']") == ("sm-uio", {"rates": "gyros"})
+    with pytest.raises(DetectorSpecError, match="did you mean 'diff-residual'"):
+        get_detector("diff-residal")
+    with pytest.raises(DetectorSpecError, match="unknown parameter.*mu_X.*allowed: mu_F"):
+        get_detector("diff-residual[mu_X=1]")
+    with pytest.raises(DetectorSpecError, match="literal"):
+        get_detector("diff-residual[mu_F=os.system]")
+
+
+def test_get_detector_is_exported_at_top_level():
+    assert fdi_bench.get_detector is get_detector
+
+
+def test_builtin_detector_unpickles_in_a_fresh_process(tmp_path):
+    import pickle
+
+    path = tmp_path / "det.pkl"
+    path.write_bytes(pickle.dumps(get_detector("sm-uio[mu_F=0.1]")))
+    code = textwrap.dedent(f"""
+        import pickle
+        d = pickle.loads(open({str(path)!r}, "rb").read())
+        print(d.display_name)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip() == "sm-uio[mu_F=0.1]", out.stderr
