@@ -272,6 +272,27 @@ def closed_loop(
 
 
 @njit(cache=True, inline="always")
+def _lowpass_pair(state, i, a, b, mu, h):
+    """First-order filters mu x' + x = input ((30), (31)) on state[i], state[i + 1]; mu = 0
+    passes the input through."""
+    if mu > 0.0:
+        state[i] += h / mu * (a - state[i])
+        state[i + 1] += h / mu * (b - state[i + 1])
+    else:
+        state[i] = a
+        state[i + 1] = b
+
+
+@njit(cache=True, inline="always")
+def _emit(out, r_f, r_b):
+    """Detector output row: scores, then dV = R / 2 (applied minus commanded volts)."""
+    out[0] = r_f
+    out[1] = r_b
+    out[2] = 0.5 * r_f
+    out[3] = 0.5 * r_b
+
+
+@njit(cache=True, inline="always")
 def _diff_update(z, y, coef, order, h, work):
     if order == 3:
         levant3_update(z, y, coef, h)
@@ -299,16 +320,8 @@ def diff_residual_step(z, state, y_eps, y_rho, V_f, V_b, coef, order, h, model, 
     R_rho = J_rho * z[1, 2] / (K_f * L_h) - (V_f - V_b)  # (17b)
     R_f = R_eps + R_rho  # (18a)
     R_b = R_eps - R_rho  # (18b)
-    if mu_F > 0.0:  # (31)
-        state[1] += h / mu_F * (R_f - state[1])
-        state[2] += h / mu_F * (R_b - state[2])
-    else:
-        state[1] = R_f
-        state[2] = R_b
-    out[0] = state[1]
-    out[1] = state[2]
-    out[2] = 0.5 * state[1]
-    out[3] = 0.5 * state[2]
+    _lowpass_pair(state, 1, R_f, R_b, mu_F, h)  # (31)
+    _emit(out, state[1], state[2])
 
 
 @njit(cache=True)
@@ -424,24 +437,11 @@ def sm_uio_step(
     S[7, 1] = theta
     f_s = smo_update(xh1, V_f + V_b - u_seq, M1, K1, S, 0)
     f_d = smo_update(xh2, V_f - V_b, M2, K2, S, 4)
-    if mu_f > 0.0:  # (30)
-        state[1] += h / mu_f * (f_s - state[1])
-        state[2] += h / mu_f * (f_d - state[2])
-    else:
-        state[1] = f_s
-        state[2] = f_d
+    _lowpass_pair(state, 1, f_s, f_d, mu_f, h)  # (30)
     R_f = state[1] + state[2]  # (29a)
     R_b = state[1] - state[2]  # (29b)
-    if mu_F > 0.0:  # optional extra smoothing, as (31)
-        state[3] += h / mu_F * (R_f - state[3])
-        state[4] += h / mu_F * (R_b - state[4])
-    else:
-        state[3] = R_f
-        state[4] = R_b
-    out[0] = state[3]
-    out[1] = state[4]
-    out[2] = 0.5 * state[3]
-    out[3] = 0.5 * state[4]
+    _lowpass_pair(state, 3, R_f, R_b, mu_F, h)  # optional extra smoothing, as (31)
+    _emit(out, state[3], state[4])
 
 
 @njit(cache=True)
