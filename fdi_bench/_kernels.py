@@ -503,3 +503,35 @@ def sm_uio_run(
         for i in range(4):
             out[k, i] = row[i]
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# Residual evaluation
+
+
+@njit(cache=True)
+def alarm_logic(score, threshold, confirm_n, hold_n):
+    """Alarm sequence from |score| > threshold, confirmed and held.
+
+    The alarm rises once |score| has exceeded ``threshold`` for ``confirm_n`` consecutive
+    samples (1 = at once) and falls ``hold_n`` samples after it last did.
+    """
+    n = score.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    run = 0
+    since = hold_n + 1
+    on = False
+    for k in range(n):
+        if abs(score[k]) > threshold:
+            run += 1
+        else:
+            run = 0
+        if run >= confirm_n:
+            on = True
+            since = 0
+        elif on:
+            since += 1
+            if since > hold_n:
+                on = False
+        out[k] = on
+    return out

@@ -7,6 +7,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
+from datetime import UTC
 
 import numpy as np
 
@@ -176,6 +177,86 @@ def _cmd_simulate(args) -> int:
     return 1 if trace.diverged and args.strict else 0
 
 
+def _csv_list(text: str) -> list[str]:
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("must be a comma-separated list, e.g. A,B")
+    return items
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {value}")
+    return value
+
+
+def _check_out_dir(path: str) -> None:
+    from pathlib import Path
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"--out {path}: exists and is not a directory")
+    probe = p
+    while not probe.exists():
+        probe = probe.parent
+    import os
+
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {path}: {probe} is not writable")
+
+
+def _emit(text: str) -> None:
+    sys.stdout.write(text)
+    sys.stdout.flush()
+
+
+def _cmd_run(args) -> int:
+    from datetime import datetime
+
+    from fdi_bench.harness import run_suite
+    from fdi_bench.records import save_results
+    from fdi_bench.report import SORT_KEYS, format_table, render
+    from fdi_bench.suite import load_suite
+
+    if args.sort not in SORT_KEYS:
+        raise UsageError(f"--sort must be one of {', '.join(SORT_KEYS)}, got {args.sort!r}")
+    suite = load_suite(args.suite).select(
+        scenarios=args.scenarios, seeds=args.seeds, detectors=args.detectors
+    )
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    out = args.out or f"results/{suite.id}-{stamp}"
+    _check_out_dir(out)
+    start = time.perf_counter()
+    results = run_suite(suite, progress=None if args.progress is None else args.progress)
+    save_results(results, out)
+    render(results, out, sort=args.sort, figures=not args.no_figures)
+    _emit(format_table(results, args.format, args.sort))
+    wall = time.perf_counter() - start
+    print(
+        f"fdi-bench run {suite.id}: {results.meta['runs']} runs "
+        f"(+{results.meta['calibration_runs']} calibration) x "
+        f"{len(results.meta['detectors'])} detectors in {wall:.1f} s; wrote {out}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from fdi_bench.records import load_results
+    from fdi_bench.report import SORT_KEYS, format_table, render
+
+    if args.sort not in SORT_KEYS:
+        raise UsageError(f"--sort must be one of {', '.join(SORT_KEYS)}, got {args.sort!r}")
+    results = load_results(args.dir)
+    render(results, args.dir, sort=args.sort, figures=not args.no_figures)
+    _emit(format_table(results, args.format, args.sort))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fdi-bench",
@@ -203,6 +284,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="plot the residuals")
     p.set_defaults(func=_cmd_detect)
 
+    formats = ("table", "markdown", "csv", "json")
+    p = sub.add_parser("run", help="run a benchmark suite and print the leaderboard")
+    p.add_argument("suite", nargs="?", default="paper", help="suite id or TOML path (paper)")
+    p.add_argument("--detectors", type=_csv_list, help="comma-separated detector specs")
+    p.add_argument("--scenarios", type=_csv_list, help="comma-separated scenario ids or groups")
+    p.add_argument("--seeds", type=_positive, help="number of evaluation seeds")
+    p.add_argument("--out", help="results folder (default results/SUITE-TIMESTAMP)")
+    p.add_argument("--format", choices=formats, default="table")
+    p.add_argument("--sort", default="detection_rate", help="metric to rank by")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when it is a terminal)",
+    )
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("report", help="re-render a results folder without simulating")
+    p.add_argument("dir", help="a folder written by 'fdi-bench run'")
+    p.add_argument("--format", choices=formats, default="table")
+    p.add_argument("--sort", default="detection_rate", help="metric to rank by")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_cmd_report)
+
     p = sub.add_parser("check", help="run the conformance checks on a detector")
     p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
     p.add_argument("--gyros", action="store_true", help="check on data with rate gyros")
@@ -213,6 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fdi-bench``; returns the exit status."""
     from fdi_bench.detector import MeasurementError
+    from fdi_bench.records import RecordsError
     from fdi_bench.registry import DetectorSpecError
     from fdi_bench.scenario import ScenarioError
 
@@ -220,7 +327,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ScenarioError, DetectorSpecError, MeasurementError) as exc:
+    except (UsageError, ScenarioError, DetectorSpecError, MeasurementError, RecordsError) as exc:
         print(f"fdi-bench: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

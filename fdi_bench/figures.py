@@ -42,35 +42,163 @@ def _save(fig, path: str | Path) -> None:
 
 def plot_trace(trace, path: str | Path) -> None:
     """Angles (deg) and motor voltages (V) over time, fault intervals shaded (Figs. 2-3)."""
+    step = max(1, len(trace) // 20000)  # decimated to ~20k points a line, peaks visible
+    title = f"{trace.scenario.id} (seed {trace.seed})"
+    if trace.diverged:
+        title += f": DIVERGED at {trace.diverged_at:.3f} s"
+    plot_closed_loop(
+        trace.time[::step],
+        trace.states[::step, :3],
+        trace.inputs[::step],
+        trace.scenario.fault_events(),
+        path,
+        title=title,
+    )
+
+
+def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str = "") -> None:
+    """Angles (rad in, deg shown) and voltages over time, faults shaded."""
     plt = _pyplot()
-    events = trace.scenario.fault_events()
-    t = trace.time
-    t_end = float(t[-1]) if len(t) else trace.scenario.duration
-    # Plot at most ~20k points per line: a 10^6-sample trace decimated, peaks kept visible.
-    step = max(1, len(t) // 20000)
+    t_end = float(t[-1]) if len(t) else 0.0
     fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
-    names = [(r"$\varepsilon$", 0), (r"$\rho$", 1), (r"$\theta$", 2)]
-    for ax, (name, i) in zip(axes[:3], names, strict=True):
-        ax.plot(t[::step], np.degrees(trace.states[::step, i]), lw=0.8, color="k")
+    names = [r"$\varepsilon$", r"$\rho$", r"$\theta$"]
+    for i, (ax, name) in enumerate(zip(axes[:3], names, strict=True)):
+        ax.plot(t, np.degrees(angles[:, i]), lw=0.8, color="k")
         ax.set_ylabel(f"{name} [deg]")
         shade_faults(ax, events, t_end)
         ax.grid(alpha=0.3)
     ax = axes[3]
-    ax.plot(
-        t[::step], trace.inputs[::step, 0], lw=0.7, color=_MOTOR_COLORS["front"], label="$V_f$"
-    )
-    ax.plot(t[::step], trace.inputs[::step, 1], lw=0.7, color=_MOTOR_COLORS["back"], label="$V_b$")
+    ax.plot(t, inputs[:, 0], lw=0.7, color=_MOTOR_COLORS["front"], label="$V_f$")
+    ax.plot(t, inputs[:, 1], lw=0.7, color=_MOTOR_COLORS["back"], label="$V_b$")
     shade_faults(ax, events, t_end)
     ax.set_ylabel("voltage [V]")
     ax.set_xlabel("time [s]")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), fontsize=8, ncol=4)
-    title = f"{trace.scenario.id} (seed {trace.seed})"
-    if trace.diverged:
-        title += f": DIVERGED at {trace.diverged_at:.3f} s"
-    axes[0].set_title(title)
+    if title:
+        axes[0].set_title(title)
     fig.tight_layout()
     _save(fig, path)
+
+
+def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = "") -> None:
+    """One column per detector, rows front/back: scores, +-thresholds, faults shaded."""
+    plt = _pyplot()
+    n = len(panels)
+    t_end = float(t[-1]) if len(t) else 0.0
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n + 1, 5.5), sharex=True, squeeze=False)
+    for j, (name, scores, thr) in enumerate(panels):
+        for i, motor in enumerate(("front", "back")):
+            ax = axes[i, j]
+            ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[motor])
+            if np.isfinite(thr[i]):
+                ax.axhline(thr[i], color="k", ls="--", lw=0.8)
+                ax.axhline(-thr[i], color="k", ls="--", lw=0.8)
+            shade_faults(ax, events, t_end)
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(f"$R_{motor[0]}$")
+            if i == 0:
+                ax.set_title(name, fontsize=9)
+            else:
+                ax.set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_roc(rocs: dict, path: str | Path) -> None:
+    """ROC curves, one panel per case and motor, one line per detector."""
+    plt = _pyplot()
+    keys = sorted({(k.split("|")[1], k.split("|")[3]) for k in rocs})
+    keys = keys[:12]
+    cols = min(4, len(keys))
+    rows = -(-len(keys) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.1 * rows), squeeze=False)
+    for ax in axes.flat[len(keys) :]:
+        ax.set_visible(False)
+    for ax, (case, motor) in zip(axes.flat, keys, strict=False):
+        for k, v in rocs.items():
+            _, c, det, m = k.split("|")
+            if c == case and m == motor:
+                ax.plot(v[0], v[1], lw=1.0, label=det)
+        ax.plot([0, 1], [0, 1], color="0.7", lw=0.6, ls=":")
+        ax.set_title(f"{case}: {motor}", fontsize=8)
+        ax.set_xlabel("false-positive rate", fontsize=7)
+        ax.set_ylabel("true-positive rate", fontsize=7)
+        ax.tick_params(labelsize=7)
+    axes.flat[0].legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_kf_sweep(kf, path: str | Path) -> None:
+    """Residual offset and false-alarm rate against K_f_model / K_f_true (Figs. 5 and 17)."""
+    plt = _pyplot()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    kf = kf.assign(ratio=kf["model_K_f"] / kf["true_K_f"])
+    for det, g in kf[kf["calibration"] == "recalibrated"].groupby("detector", sort=False):
+        g = g.sort_values("ratio")
+        a1.plot(g["ratio"], g["offset_V"], "o-", label=det)
+    r = np.linspace(kf["ratio"].min(), kf["ratio"].max(), 50)
+    k_true = float(kf["true_K_f"].iloc[0])
+    tau_over_La = float(kf["tau_g_over_L_a"].iloc[0])
+    a1.plot(
+        r,
+        tau_over_La * (1 / k_true - 1 / (r * k_true)),
+        "k--",
+        lw=0.8,
+        label="(tau_g/L_a)(1/K_f - 1/K_f_model)",
+    )
+    a1.set_xlabel("K_f model / K_f true")
+    a1.set_ylabel("fault-free residual offset [V]")
+    a1.grid(alpha=0.3)
+    a1.legend(fontsize=7)
+    for (det, cal), g in kf.groupby(["detector", "calibration"], sort=False):
+        g = g.sort_values("ratio")
+        a2.plot(g["ratio"], g["false_alarms_per_min"].astype(float), "o-", label=f"{det} ({cal})")
+    a2.set_xlabel("K_f model / K_f true")
+    a2.set_ylabel("false alarms per minute")
+    a2.grid(alpha=0.3)
+    a2.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_delay_vs_size(events, path: str | Path) -> bool:
+    """Median detection delay against the swept fault parameter, one line per detector."""
+    plt = _pyplot()
+    cols = [c for c in events.columns if c.startswith("sweep:")]
+    if not cols:
+        return False
+    col = cols[0]
+    ev = events[~events["reference"].astype(bool) & (events["calibration"] == "recalibrated")]
+    ev = ev[ev[col].notna()]
+    if ev.empty:
+        return False
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for det, g in ev.groupby("detector", sort=False):
+        pts = []
+        for v, gg in g.groupby(col):
+            d = gg.loc[gg["detected"].astype(bool), "delay"]
+            pts.append(
+                (
+                    float(v),
+                    float(d.median()) if len(d) else np.nan,
+                    float(gg["detected"].astype(bool).mean()),
+                )
+            )
+        pts.sort()
+        x, y, _ = zip(*pts, strict=True)
+        ax.plot(x, y, "o-", label=det)
+    ax.set_xlabel(col.removeprefix("sweep:"))
+    ax.set_ylabel("median detection delay [s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+    return True
 
 
 def plot_residuals(

@@ -1,0 +1,88 @@
+"""Residual evaluation: thresholds calibrated on fault-free runs, and the alarm rule.
+
+Detectors give scores; this module turns them into alarms, as the FDI literature separates
+residual generation from residual evaluation. The rule is per motor: alarm while |score|
+exceeds the threshold, after ``confirm`` seconds above it, held ``hold`` seconds after.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fdi_bench import _kernels
+
+__all__ = ["Decision", "calibrate", "alarms"]
+
+RULES = ("max", "quantile")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """How thresholds are calibrated and alarms raised.
+
+    Parameters
+    ----------
+    rule : {"max", "quantile"}
+        ``max``: threshold = ``margin`` x the largest |score| seen on the fault-free
+        calibration runs after settling. ``quantile``: the ``quantile`` of those |score|
+        samples (a target false-alarm probability per sample of 1 - quantile), times
+        ``margin``.
+    margin : float
+        Safety factor, >= 1 typically.
+    quantile : float
+        In (0, 1), for the ``quantile`` rule.
+    confirm, hold : float
+        Seconds above threshold before an alarm rises; seconds an alarm is held.
+    """
+
+    rule: str = "max"
+    margin: float = 1.2
+    quantile: float = 0.999
+    confirm: float = 0.0
+    hold: float = 0.0
+
+    def __post_init__(self):
+        if self.rule not in RULES:
+            raise ValueError(f"decision rule must be one of {', '.join(RULES)}, got {self.rule!r}")
+        if not (self.margin > 0 and np.isfinite(self.margin)):
+            raise ValueError(f"decision margin must be a finite number > 0, got {self.margin!r}")
+        if not (0 < self.quantile < 1):
+            raise ValueError(f"decision quantile must be in (0, 1), got {self.quantile!r}")
+        for name in ("confirm", "hold"):
+            v = getattr(self, name)
+            if not (v >= 0 and np.isfinite(v)):
+                raise ValueError(f"decision {name} must be a finite number >= 0, got {v!r}")
+
+    def describe(self) -> str:
+        base = (
+            f"{self.margin:g} x max |score|"
+            if self.rule == "max"
+            else f"{self.margin:g} x the {self.quantile:g} quantile of |score|"
+        )
+        return (
+            f"threshold = {base} on fault-free calibration runs after settling; "
+            f"confirm {self.confirm:g} s, hold {self.hold:g} s"
+        )
+
+
+def calibrate(abs_scores: list[np.ndarray], decision: Decision) -> float:
+    """Threshold for one motor from the score samples of the calibration runs (|.| taken)."""
+    if not abs_scores or all(a.size == 0 for a in abs_scores):
+        return float("nan")
+    allv = np.abs(np.concatenate([np.asarray(a, dtype=float) for a in abs_scores]))
+    if decision.rule == "max":
+        base = float(np.max(allv))
+    else:
+        base = float(np.quantile(allv, decision.quantile))
+    return decision.margin * base
+
+
+def alarms(score: np.ndarray, threshold: float, dt: float, decision: Decision) -> np.ndarray:
+    """Boolean alarm per sample for one motor."""
+    confirm_n = max(1, int(round(decision.confirm / dt)))
+    hold_n = int(round(decision.hold / dt))
+    return _kernels.alarm_logic(
+        np.ascontiguousarray(score, dtype=np.float64), float(threshold), confirm_n, hold_n
+    )

@@ -1,0 +1,296 @@
+"""Benchmark suites: which scenarios, seeds, sweeps, detectors and decision rule.
+
+A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
+
+    description = "..."
+    seeds = 3                 # evaluation seeds 0 .. seeds-1
+    calibration_seeds = 2     # fault-free calibration seeds, disjoint from those
+    settling = 20.0           # s, nothing is scored before
+    transition = 5.0          # s skipped after each fault change in per-sample metrics
+    detectors = ["diff-residual", "sm-uio"]   # default: every registered detector
+
+    [decision]                # see fdi_bench.decision.Decision
+    rule = "max"
+    margin = 1.2
+
+    [[cases]]
+    scenario = "paper"
+    group = "paper"           # leaderboard row group (default: the scenario id)
+    calibration = ["recalibrated", "nominal"]   # default ["recalibrated"]
+
+    [[sweeps]]                # one case per combination of the listed values
+    name = "fault size"
+    scenario = "back-persistent"
+    set = { "faults[0].gamma" = [0.9, 0.8, 0.7] }
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fdi_bench.decision import Decision
+from fdi_bench.resources import suite_dirs
+from fdi_bench.scenario import Scenario, ScenarioError, _did_you_mean, _Reader, load_scenario
+
+__all__ = ["Suite", "Case", "load_suite", "list_suites", "CALIBRATIONS"]
+
+CALIBRATIONS = ("recalibrated", "nominal")
+CALIBRATION_SEED_BASE = 1_000_000  # calibration seeds never meet evaluation seeds
+
+
+@dataclass(frozen=True)
+class Case:
+    """One scenario to score, possibly a point of a sweep."""
+
+    label: str
+    scenario: Scenario
+    group: str
+    sweep: str = ""
+    sweep_values: tuple[tuple[str, Any], ...] = ()
+    calibrations: tuple[str, ...] = ("recalibrated",)
+
+
+@dataclass(frozen=True)
+class Suite:
+    id: str
+    description: str
+    cases: tuple[Case, ...]
+    seeds: int = 3
+    calibration_seeds: int = 2
+    settling: float = 20.0
+    transition: float = 5.0
+    detectors: tuple[str, ...] | None = None
+    decision: Decision = field(default_factory=Decision)
+    source: str = "<memory>"
+
+    @property
+    def evaluation_seeds(self) -> list[int]:
+        return list(range(self.seeds))
+
+    @property
+    def calibration_seed_list(self) -> list[int]:
+        return [CALIBRATION_SEED_BASE + i for i in range(self.calibration_seeds)]
+
+    def select(
+        self,
+        scenarios: list[str] | None = None,
+        seeds: int | None = None,
+        detectors: list[str] | None = None,
+    ) -> Suite:
+        """A copy restricted to some scenarios (ids, groups or labels) and seeds."""
+        cases = self.cases
+        if scenarios:
+            known = (
+                {c.scenario.id for c in cases}
+                | {c.group for c in cases}
+                | {c.label for c in cases}
+            )
+            bad = [s for s in scenarios if s not in known]
+            if bad:
+                raise ScenarioError(
+                    self.source,
+                    "--scenarios",
+                    f"{bad[0]!r} is not in this suite"
+                    + _did_you_mean(bad[0], known)
+                    + f"; it has: {', '.join(sorted({c.scenario.id for c in cases}))}",
+                )
+            cases = tuple(c for c in cases if {c.scenario.id, c.group, c.label} & set(scenarios))
+        return Suite(
+            self.id,
+            self.description,
+            cases,
+            seeds if seeds is not None else self.seeds,
+            self.calibration_seeds,
+            self.settling,
+            self.transition,
+            tuple(detectors) if detectors else self.detectors,
+            self.decision,
+            self.source,
+        )
+
+
+def _fmt(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _cases(r: _Reader, source: str, duration_check) -> list[Case]:
+    out: list[Case] = []
+    raw = r.raw("cases", [])
+    if not isinstance(raw, list):
+        r.fail("cases", "must be an array of tables ([[cases]])")
+    for i, item in enumerate(raw):
+        ri = _Reader(item, source, f"cases[{i}]")
+        sid = ri.string("scenario", None)
+        if not sid:
+            ri.fail("scenario", "is required: a scenario id or path")
+        sc = _load_in_suite(sid, source, f"cases[{i}].scenario")
+        group = ri.string("group", sc.id)
+        cal = _calibrations(ri)
+        ri.finish(("scenario", "group", "calibration"))
+        out.append(Case(sc.id, sc, group, calibrations=cal))
+    raw = r.raw("sweeps", [])
+    if not isinstance(raw, list):
+        r.fail("sweeps", "must be an array of tables ([[sweeps]])")
+    for i, item in enumerate(raw):
+        ri = _Reader(item, source, f"sweeps[{i}]")
+        sid = ri.string("scenario", None)
+        if not sid:
+            ri.fail("scenario", "is required: a scenario id or path")
+        base = _load_in_suite(sid, source, f"sweeps[{i}].scenario")
+        name = ri.string("name", f"{base.id} sweep")
+        group = ri.string("group", f"sweep: {name}")
+        cal = _calibrations(ri)
+        sets = ri.raw("set")
+        if not isinstance(sets, dict) or not sets:
+            ri.fail(
+                "set",
+                "must be a table of scenario keys to lists of values, e.g. "
+                '{ "faults[0].gamma" = [0.9, 0.8] }',
+            )
+        for k, vals in sets.items():
+            if not isinstance(vals, list) or not vals:
+                ri.fail(f"set.{k}", "must be a non-empty list of values")
+        ri.finish(("scenario", "name", "group", "calibration", "set"))
+        keys = list(sets)
+        for combo in itertools.product(*(sets[k] for k in keys)):
+            changes = dict(zip(keys, combo, strict=True))
+            label = f"{base.id}[" + ",".join(f"{k}={_fmt(v)}" for k, v in changes.items()) + "]"
+            try:
+                sc = base.with_changes(changes, source=f"{source}: sweeps[{i}] {label}")
+            except ScenarioError as exc:
+                raise ScenarioError(
+                    source, f"sweeps[{i}].set", f"{label}: {exc.key}: {exc.detail}"
+                ) from None
+            out.append(Case(label, sc, group, name, tuple(changes.items()), cal))
+    labels = [c.label for c in out]
+    dup = {x for x in labels if labels.count(x) > 1}
+    if dup:
+        raise ScenarioError(source, "cases", f"scenario {sorted(dup)[0]!r} appears twice")
+    if not out:
+        raise ScenarioError(source, "cases", "the suite has no cases and no sweeps")
+    return out
+
+
+def _calibrations(ri: _Reader) -> tuple[str, ...]:
+    cal = ri.raw("calibration", ["recalibrated"])
+    if isinstance(cal, str):
+        cal = [cal]
+    if not isinstance(cal, list) or not cal or any(c not in CALIBRATIONS for c in cal):
+        ri.fail("calibration", f"must be a list drawn from {', '.join(CALIBRATIONS)}, got {cal!r}")
+    return tuple(dict.fromkeys(cal))
+
+
+def _load_in_suite(sid: str, source: str, key: str) -> Scenario:
+    path = Path(sid)
+    if sid.endswith(".toml") and not path.is_absolute():
+        path = Path(source).parent / sid
+        sid = str(path) if path.exists() else sid
+    try:
+        return load_scenario(sid)
+    except ScenarioError as exc:
+        if exc.key:
+            raise
+        raise ScenarioError(source, key, exc.detail if exc.source == sid else str(exc)) from None
+
+
+def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "suite") -> Suite:
+    r = _Reader(data, source, "")
+    sid = r.string("id", default_id)
+    description = r.string("description", "")
+    seeds = r.number("seeds", 3, low=1, integer=True)
+    cal_seeds = r.number("calibration_seeds", 2, low=1, integer=True)
+    settling = r.number("settling", 20.0, low=0.0)
+    transition = r.number("transition", 5.0, low=0.0)
+    dets = r.raw("detectors")
+    if dets is not None and (
+        not isinstance(dets, list) or not all(isinstance(d, str) for d in dets)
+    ):
+        r.fail("detectors", "must be a list of detector names or specs")
+    rd = _Reader(r.raw("decision", {}), source, "decision")
+    try:
+        decision = Decision(
+            rule=rd.string("rule", "max", allowed=("max", "quantile")),
+            margin=rd.number("margin", 1.2, low=0.0, low_open=True),
+            quantile=rd.number("quantile", 0.999, low=0.0, low_open=True, high=1.0),
+            confirm=rd.number("confirm", 0.0, low=0.0),
+            hold=rd.number("hold", 0.0, low=0.0),
+        )
+    except ValueError as exc:
+        rd.fail("", str(exc))
+    rd.finish(("rule", "margin", "quantile", "confirm", "hold"))
+    cases = _cases(r, source, None)
+    for c in cases:
+        if settling >= c.scenario.duration:
+            r.fail(
+                "settling",
+                f"{settling} s is not before the end of {c.label} ({c.scenario.duration} s)",
+            )
+    r.finish(
+        (
+            "id",
+            "description",
+            "seeds",
+            "calibration_seeds",
+            "settling",
+            "transition",
+            "detectors",
+            "decision",
+            "cases",
+            "sweeps",
+        )
+    )
+    return Suite(
+        sid,
+        description,
+        tuple(cases),
+        seeds,
+        cal_seeds,
+        settling,
+        transition,
+        tuple(dets) if dets else None,
+        decision,
+        source,
+    )
+
+
+def _suite_paths() -> dict[str, Path]:
+    found: dict[str, Path] = {}
+    for d in suite_dirs():
+        if d.is_dir():
+            for p in sorted(d.glob("*.toml")):
+                found.setdefault(p.stem, p)
+    return found
+
+
+def list_suites() -> list[str]:
+    return sorted(_suite_paths())
+
+
+def load_suite(id_or_path: str | Path) -> Suite:
+    """Load and validate a suite by id (``"paper"``) or path."""
+    text = str(id_or_path)
+    path = Path(text)
+    if not (text.endswith(".toml") or path.is_file()):
+        known = _suite_paths()
+        if text not in known:
+            raise ScenarioError(
+                text,
+                "",
+                "unknown suite"
+                + _did_you_mean(text, known)
+                + f"; available: {', '.join(sorted(known)) or 'none'}",
+            )
+        path = known[text]
+    try:
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise ScenarioError(str(path), "", f"cannot read the file: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(str(path), "", "is not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "", f"TOML syntax error: {exc}") from None
+    return suite_from_dict(data, source=str(path), default_id=path.stem)

@@ -1,0 +1,41 @@
+import numpy as np
+import pytest
+
+from fdi_bench.decision import Decision, alarms, calibrate
+
+
+def test_max_rule_is_margin_times_the_largest_calibration_score():
+    d = Decision(rule="max", margin=1.5)
+    assert calibrate([np.array([0.1, -0.4]), np.array([0.3])], d) == pytest.approx(0.6)
+
+
+def test_quantile_rule_uses_the_pooled_quantile():
+    d = Decision(rule="quantile", quantile=0.9, margin=1.0)
+    v = np.arange(1, 101, dtype=float)
+    assert calibrate([v[:50], v[50:]], d) == pytest.approx(np.quantile(v, 0.9))
+
+
+def test_alarm_is_abs_score_over_threshold_by_default():
+    s = np.array([0.0, 2.0, -2.0, 0.5, 3.0])
+    assert alarms(s, 1.0, 0.1, Decision()).tolist() == [False, True, True, False, True]
+
+
+def test_confirmation_delays_and_hold_extends_the_alarm():
+    s = np.array([0, 2, 2, 2, 0, 0, 0, 0, 2, 0], dtype=float)
+    d = Decision(confirm=0.2, hold=0.2)  # 2 samples each at dt = 0.1
+    got = alarms(s, 1.0, 0.1, d).tolist()
+    assert got == [False, False, True, True, True, True, False, False, False, False]
+
+
+@pytest.mark.parametrize(
+    "kw, fragment",
+    [
+        ({"rule": "mean"}, "rule"),
+        ({"margin": 0}, "margin"),
+        ({"quantile": 1.0}, "quantile"),
+        ({"confirm": -1}, "confirm"),
+    ],
+)
+def test_bad_decision_settings_are_named(kw, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        Decision(**kw)

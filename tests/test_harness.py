@@ -1,0 +1,160 @@
+import json
+
+import pytest
+
+import fdi_bench.harness as harness
+from fdi_bench.cli import main
+from fdi_bench.records import load_results, save_results
+from fdi_bench.report import format_table, kf_table, leaderboard, markdown_report
+from fdi_bench.suite import load_suite
+
+SCEN = """
+duration = 30.0
+sample_period = 1e-3
+{extra}
+"""
+
+SUITE = """
+description = "small test suite"
+seeds = 2
+calibration_seeds = 1
+settling = 10.0
+transition = 3.0
+detectors = ["diff-residual"]
+
+[[cases]]
+scenario = "back.toml"
+group = "back"
+
+[[cases]]
+scenario = "kf.toml"
+group = "kf"
+calibration = ["recalibrated", "nominal"]
+"""
+
+
+@pytest.fixture(scope="module")
+def suite_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("suite")
+    (d / "back.toml").write_text(
+        SCEN.format(extra='[[faults]]\nmotor = "back"\ngamma = 0.7\nstart = 15.0')
+    )
+    (d / "kf.toml").write_text(SCEN.format(extra="[plant]\nK_f = 0.2\n[model]\nK_f = 0.3"))
+    (d / "small.toml").write_text(SUITE)
+    return d / "small.toml"
+
+
+@pytest.fixture(scope="module")
+def results(suite_file):
+    return harness.run_suite(load_suite(suite_file), progress=False)
+
+
+def test_each_case_and_seed_is_simulated_once_and_shared(suite_file, monkeypatch):
+    calls = []
+    real = harness.simulate
+
+    def counting(sc, seed):
+        calls.append((sc.id, seed))
+        return real(sc, seed)
+
+    monkeypatch.setattr(harness, "simulate", counting)
+    res = harness.run_suite(load_suite(suite_file), progress=False)
+    cal = [c for c in calls if "~" in c[0]]
+    ev = [c for c in calls if "~" not in c[0]]
+    # 2 cases x 2 seeds; calibration: back (shared base), kf recalibrated, kf nominal.
+    assert sorted(ev) == [("back", 0), ("back", 1), ("kf", 0), ("kf", 1)]
+    assert len(cal) == 3
+    assert not {s for _, s in cal} & {s for _, s in ev}
+    assert len(res.runs) == 2 * 3 * 1 + 2 * 3 * 2  # (back: 3 rows/seed, kf: 3 x 2 cals)
+
+
+def test_references_bound_the_table(results):
+    board = leaderboard(results)
+    back = board[board["group"] == "back"].set_index("detector")
+    assert back.loc["oracle", "detection_rate"] == 1.0
+    assert back.loc["oracle", "median_delay_s"] == pytest.approx(0.0, abs=1e-3)
+    assert back.loc["null", "detection_rate"] == 0.0
+    assert back.loc["null", "false_alarms_per_min"] == 0.0
+    assert back.loc["diff-residual", "rank"] == 1
+    assert back.loc["oracle", "rank"] is None and bool(back.loc["oracle", "reference"])
+
+
+def test_diff_residual_detects_and_isolates_the_back_fault(results):
+    ev = [e for e in results.events if e["detector"] == "diff-residual" and e["case"] == "back"]
+    assert len(ev) == 2 and all(e["detected"] and e["isolated"] for e in ev)
+    assert all(0 < e["delay"] < 3.0 for e in ev)
+
+
+def test_kf_mismatch_nominal_alarms_recalibrated_does_not(results):
+    kf = kf_table(results).set_index(["detector", "calibration"])
+    nominal = kf.loc[("diff-residual", "nominal")]
+    recal = kf.loc[("diff-residual", "recalibrated")]
+    assert nominal["false_alarm_fraction"] > 0.5  # the 2.97 V offset sits over the threshold
+    assert recal["false_alarm_fraction"] < 0.05
+    # offset (tau_g/L_a)(1/0.2 - 1/0.3) implies the true K_f back
+    assert recal["implied_K_f"] == pytest.approx(0.2, rel=0.03)
+
+
+def test_records_round_trip_and_report_re_renders_identically(results, tmp_path):
+    save_results(results, tmp_path)
+    again = load_results(tmp_path)
+    for fmt in ("table", "markdown", "csv", "json"):
+        assert format_table(again, fmt) == format_table(results, fmt)
+    assert markdown_report(again) == markdown_report(results)
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, capsys):
+    out = tmp_path / "res"
+    assert (
+        main(
+            [
+                "run",
+                str(suite_file),
+                "--out",
+                str(out),
+                "--format",
+                "json",
+                "--seeds",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    cap = capsys.readouterr()
+    payload = json.loads(cap.out)
+    assert {r["detector"] for r in payload["leaderboard"]} == {"diff-residual", "oracle", "null"}
+    assert "fdi-bench run" in cap.err and "fdi-bench run" not in cap.out
+    md = (out / "leaderboard.md").read_text()
+    for name in (
+        "runs.csv",
+        "runs.json",
+        "events.csv",
+        "events.json",
+        "leaderboard.csv",
+        "leaderboard.json",
+        "residuals_back.png",
+        "closed_loop_back.png",
+        "roc.png",
+    ):
+        assert (out / name).exists(), name
+    (out / "leaderboard.md").unlink()
+    assert main(["report", str(out), "--format", "markdown"]) == 0
+    assert (out / "leaderboard.md").read_text() == md
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["run", "nosuch"], "unknown suite"),
+        (["run", "paper", "--sort", "speed"], "--sort"),
+        (["run", "paper", "--scenarios", "papr"], "did you mean 'paper'"),
+        (["run", "paper", "--detectors", "nope"], "unknown detector"),
+        (["report", "/nonexistent/folder"], "no such results folder"),
+    ],
+)
+def test_cli_run_errors_exit_2_with_one_line(argv, fragment, capsys, tmp_path):
+    assert main([*argv, "--out", str(tmp_path / "x")] if argv[0] == "run" else argv) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err
