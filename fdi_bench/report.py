@@ -23,6 +23,7 @@ __all__ = [
     "leaderboard",
     "kf_table",
     "closed_loop_table",
+    "intermittent_table",
     "format_table",
     "render",
     "make_figures",
@@ -81,6 +82,18 @@ def leaderboard(
                 auc_vals.append(float(np.mean(a)) if a else None)
             auc = metrics.median_ci(auc_vals)
             us = metrics.median_ci([_num(v) for v in r["us_per_sample"]])
+            rmse = []
+            for _, row in r.iterrows():
+                a = [
+                    x
+                    for x in (
+                        _num(row.get("estimate_rmse_front")),
+                        _num(row.get("estimate_rmse_back")),
+                    )
+                    if x is not None
+                ]
+                rmse.append(float(np.mean(a)) if a else None)
+            est = metrics.median_ci(rmse)
             rows.append(
                 {
                     "group": group,
@@ -103,6 +116,7 @@ def leaderboard(
                     "auc_lo": auc[1],
                     "auc_hi": auc[2],
                     "us_per_sample": us[0],
+                    "estimate_rmse_V": est[0],
                     "runs": len(r),
                     "diverged_runs": int(r["diverged"].astype(bool).sum()),
                 }
@@ -169,6 +183,28 @@ def kf_table(results: Results) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def intermittent_table(results: Results, calibration: str = "recalibrated") -> pd.DataFrame:
+    """Events that end during the run: clearing delay after the fault ends, alarm toggles."""
+    ev = pd.DataFrame(results.events)
+    if ev.empty:
+        return ev
+    ev = ev[(ev["calibration"] == calibration) & ev["end"].notna()]
+    rows = []
+    for (group, det), g in ev.groupby(["group", "detector"], sort=False):
+        clear = metrics.median_ci([_num(v) for v in g["clearing_delay"]])
+        rows.append(
+            {
+                "group": group,
+                "detector": det,
+                "events": len(g),
+                "median_clearing_delay_s": clear[0],
+                "cleared": int(g["clearing_delay"].notna().sum()),
+                "mean_toggles": float(g["toggles"].mean()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def closed_loop_table(results: Results) -> pd.DataFrame:
     cl = pd.DataFrame(results.closed_loop)
     if cl.empty:
@@ -227,6 +263,9 @@ def display_frame(board: pd.DataFrame) -> pd.DataFrame:
                     r["false_alarms_per_min"], r["false_alarms_lo"], r["false_alarms_hi"]
                 ),
                 "AUC": _ci(r["auc"], r["auc_lo"], r["auc_hi"], "{:.3f}"),
+                "dV RMSE [V]": "-"
+                if r["estimate_rmse_V"] is None or pd.isna(r["estimate_rmse_V"])
+                else f"{r['estimate_rmse_V']:.2f}",
                 "us/sample": "-"
                 if r["us_per_sample"] is None or pd.isna(r["us_per_sample"])
                 else f"{r['us_per_sample']:.3f}",
@@ -270,6 +309,7 @@ def format_table(results: Results, fmt: str = "table", sort: str = "detection_ra
             "meta": results.meta,
             "leaderboard": json.loads(board.to_json(orient="records")),
             "kf": json.loads(kf_table(results).to_json(orient="records")),
+            "intermittent": json.loads(intermittent_table(results).to_json(orient="records")),
             "closed_loop": json.loads(closed_loop_table(results).to_json(orient="records")),
         }
         return json.dumps(payload, indent=1, default=str) + "\n"
@@ -304,6 +344,12 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         "residual offset implies.",
         "",
         _markdown(kf_table(results)),
+        "## Faults that end: clearing and toggling",
+        "",
+        "Clearing delay: from the end of the fault until that motor's alarm falls. Toggles: "
+        "alarm rises on the faulty motor during the fault (1 is ideal).",
+        "",
+        _markdown(intermittent_table(results)),
         "## Closed-loop quality (after the first fault, medians over seeds)",
         "",
         _markdown(closed_loop_table(results)),
