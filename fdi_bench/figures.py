@@ -134,7 +134,7 @@ def plot_roc(rocs: dict, path: str | Path) -> None:
 
 
 def plot_kf_sweep(kf, path: str | Path) -> None:
-    """Residual offset and false-alarm rate against K_f_model / K_f_true (Figs. 5 and 17)."""
+    """Residual offset and false-alarm time against K_f_model / K_f_true (Figs. 5 and 17)."""
     plt = _pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     kf = kf.assign(ratio=kf["model_K_f"] / kf["true_K_f"])
@@ -157,9 +157,9 @@ def plot_kf_sweep(kf, path: str | Path) -> None:
     a1.legend(fontsize=7)
     for (det, cal), g in kf.groupby(["detector", "calibration"], sort=False):
         g = g.sort_values("ratio")
-        a2.plot(g["ratio"], g["false_alarms_per_min"].astype(float), "o-", label=f"{det} ({cal})")
+        a2.plot(g["ratio"], g["false_alarm_fraction"].astype(float), "o-", label=f"{det} ({cal})")
     a2.set_xlabel("K_f model / K_f true")
-    a2.set_ylabel("false alarms per minute")
+    a2.set_ylabel("fraction of fault-free time in alarm")
     a2.grid(alpha=0.3)
     a2.legend(fontsize=7)
     fig.tight_layout()

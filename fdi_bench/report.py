@@ -122,16 +122,18 @@ def leaderboard(
                 }
             )
     df = pd.DataFrame(rows)
-    better = SORT_KEYS[sort]
     out = []
     for group in group_order:
         g = df[df["group"] == group]
         ranked = g[~g["reference"]].copy()
-        ranked["_key"] = ranked[sort].astype(float)
-        ranked = ranked.sort_values(
-            "_key", ascending=not better, na_position="last", kind="stable"
-        )
-        ranked = ranked.drop(columns="_key")
+        # Ties on the chosen metric are broken by the others, in SORT_KEYS order.
+        keys = [sort, *[k for k in SORT_KEYS if k != sort]]
+        cols = [f"_k{i}" for i in range(len(keys))]
+        for c, k in zip(cols, keys, strict=True):
+            v = ranked[k].astype(float)
+            ranked[c] = -v if SORT_KEYS[k] else v
+        ranked = ranked.sort_values(cols, na_position="last", kind="stable")
+        ranked = ranked.drop(columns=cols)
         ranked.insert(0, "rank", range(1, len(ranked) + 1))
         refs = g[g["reference"]].copy()
         refs.insert(0, "rank", None)

@@ -1,0 +1,29 @@
+"""The README's promises: two set-up commands, and a leaderboard the CLI produced."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _readme() -> str:
+    return (ROOT / "README.md").read_text()
+
+
+def test_readme_gives_the_two_commands_and_ci_runs_the_test_one_verbatim():
+    text = _readme()
+    blocks = re.findall(r"```bash\n(.*?)\n```", text, flags=re.S)
+    assert blocks[0].strip() == "pip install . && fdi-bench run"
+    assert blocks[1].strip() == 'pip install ".[test]" && pytest'
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert blocks[1].strip() in ci.splitlines()
+
+
+def test_readme_leaderboard_is_the_committed_cli_output():
+    text = _readme()
+    m = re.search(r"<!-- leaderboard:start -->\n(.*?)<!-- leaderboard:end -->", text, re.S)
+    assert m, "leaderboard markers missing"
+    md = (ROOT / "results" / "paper" / "leaderboard.md").read_text()
+    table = md.split("## Leaderboard (recalibrated thresholds)\n\n", 1)[1].split("\n## ", 1)[0]
+    assert m.group(1).strip() == table.strip()
+    assert (ROOT / "results" / "paper" / "residuals_paper.png").exists()
