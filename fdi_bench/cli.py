@@ -227,19 +227,42 @@ def _cmd_run(args) -> int:
     suite = load_suite(args.suite).select(
         scenarios=args.scenarios, seeds=args.seeds, detectors=args.detectors
     )
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    out = args.out or f"results/{suite.id}-{stamp}"
+    out = args.out
+    if out is None and args.resume:
+        from pathlib import Path
+
+        previous = sorted(Path("results").glob(f"{suite.id}-*/cache"))
+        if not previous:
+            raise UsageError(f"--resume: no earlier results/{suite.id}-*/ folder to resume")
+        out = str(previous[-1].parent)
+    if out is None:
+        out = f"results/{suite.id}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
     _check_out_dir(out)
+    if args.jobs is not None and args.dask:
+        raise UsageError("--jobs and --dask exclude each other: the cluster has its workers")
+    from fdi_bench.executors import default_jobs
+
+    jobs = args.jobs or default_jobs()
     start = time.perf_counter()
-    results = run_suite(suite, progress=None if args.progress is None else args.progress)
+    results = run_suite(
+        suite,
+        jobs=jobs,
+        dask=args.dask,
+        out=out,
+        cache=not args.no_cache,
+        progress=args.progress,
+    )
     save_results(results, out)
     render(results, out, sort=args.sort, figures=not args.no_figures)
     _emit(format_table(results, args.format, args.sort))
     wall = time.perf_counter() - start
+    m = results.meta
+    where = f"Dask at {args.dask}" if args.dask else f"{jobs} job{'s' * (jobs > 1)}"
     print(
-        f"fdi-bench run {suite.id}: {results.meta['runs']} runs "
-        f"(+{results.meta['calibration_runs']} calibration) x "
-        f"{len(results.meta['detectors'])} detectors in {wall:.1f} s; wrote {out}",
+        f"fdi-bench run {suite.id}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
+        f"x {len(m['detectors'])} detectors; records: {m['records_computed']} computed, "
+        f"{m['records_cached']} cached, {m['records_failed']} failed; {wall:.1f} s on "
+        f"{where}; wrote {out}",
         file=sys.stderr,
     )
     return 0
@@ -294,6 +317,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=formats, default="table")
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--jobs", type=_positive, help="worker processes (default: all cores)")
+    p.add_argument(
+        "--dask", metavar="ADDRESS", help="send the work to a Dask scheduler, e.g. tcp://host:8786"
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the latest results/SUITE-* folder (same as --out on it)",
+    )
+    p.add_argument(
+        "--no-cache", action="store_true", help="recompute every record, even those stored"
+    )
     p.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,

@@ -9,31 +9,31 @@ the model would calibrate on).
 
 from __future__ import annotations
 
-import hashlib
-import json
-import math
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from fdi_bench import metrics
-from fdi_bench.decision import alarms, calibrate
+import fdi_bench
+from fdi_bench.cache import RecordStore, content_key
+from fdi_bench.decision import calibrate
 from fdi_bench.detector import Detector
-from fdi_bench.plant import equilibrium_voltage
-from fdi_bench.registry import get_detector, list_detectors
+from fdi_bench.executors import execute
+from fdi_bench.registry import DetectorSpecError, get_detector, list_detectors
 from fdi_bench.scenario import Scenario, scenario_from_dict
-from fdi_bench.simulation import Trace, simulate
 from fdi_bench.suite import Suite
+from fdi_bench.tasks import (
+    QUANTILE_STRIDE,
+    REFERENCES,
+    CalibrationTask,
+    EvaluationTask,
+    detector_name,
+)
 
-__all__ = ["REFERENCES", "Results", "run_suite", "calibration_scenario"]
-
-REFERENCES = ("oracle", "null")  # bounds of every table, never ranked
-_QUANTILE_STRIDE = 10  # calibration keeps every 10th |score| for the quantile rule
-_AUC_STRIDE = 10
-_SERIES_POINTS = 4000
+__all__ = ["REFERENCES", "Results", "run_suite", "calibration_scenario", "scenario_key"]
 
 
 def calibration_scenario(sc: Scenario, mode: str) -> Scenario:
@@ -47,12 +47,17 @@ def calibration_scenario(sc: Scenario, mode: str) -> Scenario:
     return scenario_from_dict(d, source=f"<calibration of {sc.id}>")
 
 
-def scenario_key(sc: Scenario) -> str:
-    """Content hash of a scenario (its id and description left out)."""
+def scenario_content(sc: Scenario) -> dict:
+    """What determines a scenario's trace: its resolved contents without id/description."""
     d = sc.to_dict()
     d.pop("id")
     d.pop("description")
-    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+    return d
+
+
+def scenario_key(sc: Scenario) -> str:
+    """Content hash of a scenario (its id and description left out)."""
+    return content_key(scenario_content(sc))
 
 
 @dataclass
@@ -69,73 +74,66 @@ class Results:
 
 
 class _Progress:
+    """Progress bar and ETA on stderr, only when asked (default: stderr is a terminal)."""
+
     def __init__(self, total: int, enabled: bool):
         self.total, self.done, self.enabled = total, 0, enabled
         self.start = time.perf_counter()
 
     def step(self, what: str) -> None:
         self.done += 1
-        if not self.enabled:
+        if not self.enabled or self.total == 0:
             return
         el = time.perf_counter() - self.start
         eta = el / self.done * (self.total - self.done)
         width = 28
-        fill = int(width * self.done / max(self.total, 1))
+        fill = int(width * self.done / self.total)
         bar = "#" * fill + "-" * (width - fill)
-        sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} {what[:40]:40s} ETA {eta:5.0f} s")
+        sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} {what[:38]:38s} ETA {eta:5.0f} s")
         sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled:
+        if self.enabled and self.total:
             sys.stderr.write("\n")
             sys.stderr.flush()
 
 
 def _resolve(suite: Suite, detectors: list[str] | None) -> list[Detector]:
     specs = detectors or suite.detectors
-    if specs:
-        dets = [get_detector(s) for s in specs]
-    else:
-        dets = [e.cls() for e in list_detectors() if e.ok]
+    dets = (
+        [get_detector(s) for s in specs] if specs else [e.cls() for e in list_detectors() if e.ok]
+    )
     names = [d.display_name for d in dets]
-    dup = {n for n in names if names.count(n) > 1}
+    dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        from fdi_bench.registry import DetectorSpecError
-
-        raise DetectorSpecError(f"detector {sorted(dup)[0]!r} is listed twice")
+        raise DetectorSpecError(f"detector {dup[0]!r} is listed twice")
     if any(n in REFERENCES for n in names):
-        from fdi_bench.registry import DetectorSpecError
-
         raise DetectorSpecError(
             f"{', '.join(REFERENCES)} are reference rows, added by the harness"
         )
     return dets
 
 
-def _scores(det, trace: Trace) -> tuple[np.ndarray, dict[str, np.ndarray], float]:
-    """Scores (n, 2), estimates and microseconds per sample for a detector or reference."""
-    if det == "oracle":
-        return trace.fault_active.astype(np.float64), {}, math.nan
-    if det == "null":
-        return np.zeros((len(trace), 2)), {}, math.nan
-    t0 = time.perf_counter()
-    res = det.run(trace)
-    us = (time.perf_counter() - t0) / max(len(trace), 1) * 1e6
-    return res.scores, res.estimates, us
-
-
-def _name(det) -> str:
-    return det if isinstance(det, str) else det.display_name
-
-
-def _decimate(n: int, points: int) -> slice:
-    return slice(0, n, max(1, n // points))
+def _identity(det) -> list:
+    """What makes a detector's output what it is: class, parameters and name."""
+    if isinstance(det, str):
+        return ["reference", det]
+    cls = type(det)
+    return [
+        f"{cls.__module__}:{cls.__qualname__}",
+        repr(sorted(det.get_params().items())),
+        det.display_name,
+    ]
 
 
 def run_suite(
     suite: Suite,
     *,
     detectors: list[str] | None = None,
+    jobs: int = 1,
+    dask: str | None = None,
+    out: str | None = None,
+    cache: bool = True,
     progress: bool | None = None,
     log: Callable[[str], None] | None = None,
 ) -> Results:
@@ -145,195 +143,256 @@ def run_suite(
     ----------
     detectors : list of str, optional
         Detector specs; default: the suite's list, else every registered detector.
+    jobs : int
+        Worker processes (1: in this process). Records do not depend on it.
+    dask : str, optional
+        Address of a Dask scheduler to send the tasks to instead.
+    out : str, optional
+        Results folder whose ``cache/`` holds the records: what is there already is not
+        computed again. Default: a temporary folder.
+    cache : bool
+        False recomputes everything (and overwrites the stored records).
     progress : bool, optional
         Progress bar on stderr; default: when stderr is a terminal.
     """
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="fdi-bench-") as tmp:
+            return run_suite(
+                suite,
+                detectors=detectors,
+                jobs=jobs,
+                dask=dask,
+                out=tmp,
+                cache=cache,
+                progress=progress,
+                log=log,
+            )
     dets = _resolve(suite, detectors)
     allv: list = [*dets, *REFERENCES]
     dec = suite.decision
     settle = suite.settling
+    version = fdi_bench.__version__
+    store = RecordStore(out, enabled=cache)
     start = time.perf_counter()
+    counts = {"computed": 0, "cached": 0, "failed": 0}
 
-    # Untimed warm-up, so that compile time stays out of the us/sample figures.
+    # Untimed warm-up: compile (or load) the kernels here, so that compile time stays out
+    # of the us/sample figures and worker processes find them in the on-disk JIT cache.
     from fdi_bench.checks import _check_data
 
     warm = _check_data(False)
     for d in dets:
         d.run(warm)
 
+    # -- plan calibration ------------------------------------------------------------
     cal_scen: dict[str, Scenario] = {}
-    case_keys: dict[tuple[str, str], str] = {}
+    case_cal: dict[tuple[str, str], str] = {}
     for case in suite.cases:
         for mode in case.calibrations:
             cs = calibration_scenario(case.scenario, mode)
             k = scenario_key(cs)
             cal_scen.setdefault(k, cs)
-            case_keys[(case.label, mode)] = k
-    n_cal = len(cal_scen) * len(suite.calibration_seed_list)
-    n_eval = len(suite.cases) * len(suite.evaluation_seeds)
-    bar = _Progress(n_cal + n_eval, sys.stderr.isatty() if progress is None else progress)
+            case_cal[(case.label, mode)] = k
+    cal_keys: dict[tuple[str, int, str], str] = {}
+    cal_tasks: list[CalibrationTask] = []
+    for ck, cs in cal_scen.items():
+        content = scenario_content(cs)
+        for seed in suite.calibration_seed_list:
+            task = CalibrationTask(cs, seed, [], dec.rule, settle)
+            for d in allv:
+                key = content_key(
+                    "cal", version, content, seed, _identity(d), dec.rule, settle, QUANTILE_STRIDE
+                )
+                cal_keys[(ck, seed, detector_name(d))] = key
+                if store.has("cal", key):
+                    counts["cached"] += 1
+                else:
+                    task.detectors.append(d)
+                    task.keys.append(key)
+            if task.detectors:
+                cal_tasks.append(task)
+
+    n_eval_units = len(suite.cases) * len(suite.evaluation_seeds)
+    bar = _Progress(
+        len(cal_tasks) + n_eval_units, sys.stderr.isatty() if progress is None else progress
+    )
+    for i, res in execute(cal_tasks, jobs=jobs, dask=dask):
+        task = cal_tasks[i]
+        for key, stats in zip(task.keys, res["stats"], strict=True):
+            store.put_arrays("cal", key, {**stats, "diverged": np.array(res["diverged"])})
+            counts["computed"] += 1
+        bar.step(f"calibrate {task.scenario.id} seed {task.seed}")
+
+    thresholds: dict[tuple[str, str], tuple[float, float]] = {}
+    thr_rows = []
+    for ck, cs in cal_scen.items():
+        for d in allv:
+            name = detector_name(d)
+            parts = [
+                store.get_arrays("cal", cal_keys[(ck, s, name)])
+                for s in suite.calibration_seed_list
+            ]
+            thr = (
+                calibrate([p["front"] for p in parts], dec),
+                calibrate([p["back"] for p in parts], dec),
+            )
+            thresholds[(name, ck)] = thr
+            thr_rows.append(
+                {
+                    "detector": name,
+                    "calibration_scenario": cs.id,
+                    "calibration_key": ck,
+                    "threshold_front": thr[0],
+                    "threshold_back": thr[1],
+                    "calibration_runs_diverged": int(sum(bool(p["diverged"]) for p in parts)),
+                }
+            )
+
+    # -- plan evaluation -------------------------------------------------------------
+    settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
+    plan: list[tuple[str, str, str | None]] = []  # (eval key, cl key, series name prefix)
+    eval_tasks: list[EvaluationTask] = []
+    first_seed = suite.evaluation_seeds[0]
+    for case in suite.cases:
+        content = scenario_content(case.scenario)
+        info = {
+            "label": case.label,
+            "group": case.group,
+            "sweep": case.sweep,
+            "sweep_values": list(case.sweep_values),
+        }
+        for seed in suite.evaluation_seeds:
+            cl_key = content_key("cl", version, content, seed, settle)
+            want_series = seed == first_seed
+            jobs_for: list = []
+            for d in allv:
+                modes = []
+                for mode in case.calibrations:
+                    thr = thresholds[(detector_name(d), case_cal[(case.label, mode)])]
+                    key = content_key(
+                        "eval",
+                        version,
+                        content,
+                        seed,
+                        _identity(d),
+                        mode,
+                        [repr(x) for x in thr],
+                        settings,
+                        want_series,
+                    )
+                    primary = mode == case.calibrations[0]
+                    plan.append(
+                        (
+                            key,
+                            cl_key,
+                            f"{case.label}|{detector_name(d)}"
+                            if want_series and primary
+                            else None,
+                        )
+                    )
+                    if store.has("eval", key):
+                        counts["cached"] += 1
+                    else:
+                        modes.append((mode, thr, key))
+                if modes:
+                    jobs_for.append((d, modes))
+            want_cl = not store.has("cl", cl_key)
+            if jobs_for or want_cl:
+                eval_tasks.append(
+                    EvaluationTask(
+                        info,
+                        case.scenario,
+                        seed,
+                        jobs_for,
+                        settle,
+                        suite.transition,
+                        dec,
+                        suite.id,
+                        want_closed_loop=want_cl,
+                        want_series=want_series,
+                    )
+                )
+            else:
+                bar.step(f"{case.label} seed {seed} (cached)")
+            if seed == first_seed:
+                plan.append(("", "", f"case|{case.label}"))
+
+    for i, res in execute(eval_tasks, jobs=jobs, dask=dask):
+        task = eval_tasks[i]
+        if res["closed_loop"] is not None:
+            cl_key = content_key("cl", version, scenario_content(task.scenario), task.seed, settle)
+            store.put_json("cl", cl_key, res["closed_loop"])
+        if res["series"]:
+            store.put_arrays(
+                "series",
+                content_key("case", version, task.case["label"], scenario_content(task.scenario)),
+                res["series"],
+            )
+        for item in res["runs"]:
+            if item["series"]:
+                store.put_arrays("series", item["key"], item["series"])
+            store.put_json("eval", item["key"], {"run": item["run"], "events": item["events"]})
+            counts["computed"] += 1
+            if item["run"].get("status", "ok") != "ok":
+                counts["failed"] += 1
+        bar.step(f"{task.case['label']} seed {task.seed}")
+    bar.close()
+
+    # -- consolidate, in plan order (never completion order) ------------------------------
     results = Results(
         suite=suite.id,
         meta={
             "suite": suite.id,
             "description": suite.description,
             "source": suite.source,
+            "version": version,
             "seeds": suite.evaluation_seeds,
             "calibration_seeds": suite.calibration_seed_list,
             "settling": settle,
             "transition": suite.transition,
             "decision": dec.__dict__ | {"description": dec.describe()},
-            "detectors": [_name(d) for d in dets],
+            "detectors": [detector_name(d) for d in dets],
             "references": list(REFERENCES),
         },
+        thresholds=thr_rows,
     )
-
-    # -- calibration ----------------------------------------------------------------
-    thresholds: dict[tuple[str, str], tuple[float, float]] = {}
-    for key, cs in cal_scen.items():
-        samples: dict[str, list[list[np.ndarray]]] = {_name(d): [[], []] for d in allv}
-        diverged = 0
-        for seed in suite.calibration_seed_list:
-            trace = simulate(cs, seed)
-            diverged += trace.diverged
-            w = trace.time >= settle
-            for d in allv:
-                sc, _, _ = _scores(d, trace)
-                for m in range(2):
-                    a = np.abs(sc[w, m])
-                    if a.size == 0:
-                        continue
-                    if dec.rule == "max":
-                        samples[_name(d)][m].append(np.array([a.max()]))
-                    else:
-                        samples[_name(d)][m].append(a[::_QUANTILE_STRIDE].copy())
-            bar.step(f"calibrate {cs.id} seed {seed}")
-            del trace
-        for name, (sf, sb) in samples.items():
-            thr = (calibrate(sf, dec), calibrate(sb, dec))
-            thresholds[(name, key)] = thr
-            results.thresholds.append(
-                {
-                    "detector": name,
-                    "calibration_key": key,
-                    "calibration_scenario": cs.id,
-                    "threshold_front": thr[0],
-                    "threshold_back": thr[1],
-                    "calibration_runs_diverged": int(diverged),
-                }
-            )
-
-    # -- evaluation -----------------------------------------------------------------
-    for case in suite.cases:
-        sc = case.scenario
-        events = sc.fault_events()
-        first = min((e.start for e in events if e.start >= settle), default=settle)
-        v_eq = equilibrium_voltage(sc.plant)
-        for seed in suite.evaluation_seeds:
-            trace = simulate(sc, seed)
-            t = trace.time
-            t_end = float(t[-1] + trace.dt) if len(trace) else 0.0
-            truth = trace.fault_active
-            base = {
-                "suite": suite.id,
-                "case": case.label,
-                "scenario": sc.id,
-                "group": case.group,
-                "sweep": case.sweep,
-                "seed": seed,
-                "diverged": bool(trace.diverged),
-                "diverged_at": trace.diverged_at,
-            }
-            for k, v in case.sweep_values:
-                base[f"sweep:{k}"] = v
-            cl = metrics.closed_loop_quality(trace, first, v_eq)
-            results.closed_loop.append({**base, **cl})
-            mask = metrics.evaluation_mask(t, truth, settle, suite.transition)
-            healthy = mask & ~np.any(truth, axis=1)
-            auc_idx = np.flatnonzero(mask)[::_AUC_STRIDE]
-            dV_true = trace.applied - trace.inputs
-            for d in allv:
-                name = _name(d)
-                scores, est, us = _scores(d, trace)
-                for mode in case.calibrations:
-                    thr = thresholds[(name, case_keys[(case.label, mode)])]
-                    al = np.column_stack(
-                        [alarms(scores[:, m], thr[m], trace.dt, dec) for m in range(2)]
-                    )
-                    rec = {
-                        **base,
-                        "detector": name,
-                        "reference": name in REFERENCES,
-                        "calibration": mode,
-                        "threshold_front": thr[0],
-                        "threshold_back": thr[1],
-                        "us_per_sample": us,
-                        "model_K_f": sc.model.K_f,
-                        "plant_K_f": sc.plant.K_f,
-                        "model_tau_g_over_L_a": sc.model.tau_g / sc.model.L_a,
-                    }
-                    evs = metrics.event_metrics(t, al, truth, events, settle, t_end)
-                    rec["events"] = len(evs)
-                    rec["detected"] = sum(e["detected"] for e in evs)
-                    rec["isolated"] = sum(e["isolated"] for e in evs)
-                    rec.update(
-                        metrics.sample_metrics(t, al, truth, settle, suite.transition, trace.dt)
-                    )
-                    for m, motor in enumerate(("front", "back")):
-                        rec[f"auc_{motor}"] = metrics.roc_auc(
-                            scores[auc_idx, m], truth[auc_idx, m]
-                        )
-                        rec[f"offset_{motor}"] = (
-                            float(np.mean(scores[healthy, m])) if healthy.any() else None
-                        )
-                        key = f"dV_{motor}"
-                        rec[f"estimate_rmse_{motor}"] = (
-                            float(np.sqrt(np.mean((est[key][mask] - dV_true[mask, m]) ** 2)))
-                            if key in est and mask.any()
-                            else None
-                        )
-                    results.runs.append(rec)
-                    for e in evs:
-                        results.events.append(
-                            {
-                                **base,
-                                "detector": name,
-                                "reference": name in REFERENCES,
-                                "calibration": mode,
-                                **e,
-                            }
-                        )
-                    if seed == suite.evaluation_seeds[0] and mode == case.calibrations[0]:
-                        s = _decimate(len(trace), _SERIES_POINTS)
-                        p = f"{case.label}|{name}"
-                        results.series[f"scores|{p}"] = scores[s].astype(np.float32)
-                        results.series[f"thr|{p}"] = np.asarray(thr, dtype=np.float64)
-                        idx = auc_idx
-                        for m, motor in enumerate(("front", "back")):
-                            if truth[idx, m].any() and (~truth[idx, m]).any():
-                                fpr, tpr = metrics.roc_curve(scores[idx, m], truth[idx, m])
-                                results.series[f"roc|{p}|{motor}"] = np.vstack([fpr, tpr])
-            if seed == suite.evaluation_seeds[0]:
-                s = _decimate(len(trace), _SERIES_POINTS)
-                results.series[f"time|{case.label}"] = t[s].astype(np.float64)
-                results.series[f"states|{case.label}"] = trace.states[s, :3].astype(np.float32)
-                results.series[f"inputs|{case.label}"] = trace.inputs[s].astype(np.float32)
-                ev = [
-                    [e.start, e.end if math.isfinite(e.end) else -1.0, e.motor == "back"]
-                    for e in events
-                ]
-                results.series[f"events|{case.label}"] = np.asarray(ev, dtype=np.float64).reshape(
-                    -1, 3
-                )
-            bar.step(f"{case.label} seed {seed}")
-            del trace
-    bar.close()
-    results.meta["wall_time_s"] = time.perf_counter() - start
-    results.meta["runs"] = n_eval
-    results.meta["calibration_runs"] = n_cal
+    seen_cl: set[str] = set()
+    for key, cl_key, series_name in plan:
+        if key == "":
+            label = series_name.split("|", 1)[1]
+            case = next(c for c in suite.cases if c.label == label)
+            skey = content_key("case", version, label, scenario_content(case.scenario))
+            if store.path("series", skey).exists():
+                for k, v in store.get_arrays("series", skey).items():
+                    results.series[f"{k}|{label}"] = v
+            continue
+        rec = store.get_json("eval", key)
+        results.runs.append(rec["run"])
+        results.events.extend(rec["events"])
+        if cl_key not in seen_cl:
+            seen_cl.add(cl_key)
+            results.closed_loop.append(store.get_json("cl", cl_key))
+        if series_name and store.path("series", key).exists():
+            for k, v in store.get_arrays("series", key).items():
+                if k.startswith("roc_"):
+                    results.series[f"roc|{series_name}|{k[4:]}"] = v
+                else:
+                    results.series[f"{k}|{series_name}"] = v
+    wall = time.perf_counter() - start
+    results.meta.update(
+        {
+            "wall_time_s": wall,
+            "runs": n_eval_units,
+            "calibration_runs": len(cal_scen) * len(suite.calibration_seed_list),
+            "records_computed": counts["computed"],
+            "records_cached": counts["cached"],
+            "records_failed": counts["failed"],
+            "jobs": 0 if dask else jobs,
+        }
+    )
     if log:
         log(
-            f"{n_eval} evaluation runs and {n_cal} calibration runs in "
-            f"{results.meta['wall_time_s']:.1f} s"
+            f"{n_eval_units} runs: {counts['computed']} records computed, "
+            f"{counts['cached']} cached, {counts['failed']} failed, in {wall:.1f} s"
         )
     return results

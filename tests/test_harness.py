@@ -3,6 +3,7 @@ import json
 import pytest
 
 import fdi_bench.harness as harness
+import fdi_bench.tasks as tasks
 from fdi_bench.cli import main
 from fdi_bench.records import load_results, save_results
 from fdi_bench.report import format_table, kf_table, leaderboard, markdown_report
@@ -51,13 +52,13 @@ def results(suite_file):
 
 def test_each_case_and_seed_is_simulated_once_and_shared(suite_file, monkeypatch):
     calls = []
-    real = harness.simulate
+    real = tasks.simulate
 
     def counting(sc, seed):
         calls.append((sc.id, seed))
         return real(sc, seed)
 
-    monkeypatch.setattr(harness, "simulate", counting)
+    monkeypatch.setattr(tasks, "simulate", counting)
     res = harness.run_suite(load_suite(suite_file), progress=False)
     cal = [c for c in calls if "~" in c[0]]
     ev = [c for c in calls if "~" not in c[0]]

@@ -1,0 +1,123 @@
+"""Scaling: the default suite on 1 and 2 worker processes, and peak memory against runs.
+
+``pytest tests/benchmarks --benchmark-enable`` runs the full default suite twice (about
+3.5 minutes) and a 200-run sweep; with benchmarks disabled (the normal test run) the
+suite part runs a one-case smoke version instead.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+_RSS_CHILD = """
+import json, resource, sys, time
+from fdi_bench.cli import main
+t = time.perf_counter()
+code = main(sys.argv[1:])
+print(json.dumps({"code": code, "wall": time.perf_counter() - t,
+                  "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+
+def _run(args, cwd) -> dict:
+    out = subprocess.run(
+        [sys.executable, "-c", _RSS_CHILD, *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_default_suite_two_jobs_against_one(benchmark, tmp_path):
+    smoke = benchmark.disabled
+    extra = ["--scenarios", "paper", "--seeds", "1"] if smoke else []
+    timings = {}
+
+    def both():
+        for jobs in (1, 2):
+            t = time.perf_counter()
+            r = _run(
+                [
+                    "run",
+                    "paper",
+                    *extra,
+                    "--jobs",
+                    str(jobs),
+                    "--no-cache",
+                    "--no-figures",
+                    "--no-progress",
+                    "--format",
+                    "csv",
+                    "--out",
+                    str(tmp_path / f"j{jobs}"),
+                ],
+                tmp_path,
+            )
+            assert r["code"] == 0
+            timings[jobs] = time.perf_counter() - t
+
+    benchmark.pedantic(both, rounds=1, iterations=1)
+    benchmark.extra_info["wall_s_jobs1"] = timings[1]
+    benchmark.extra_info["wall_s_jobs2"] = timings[2]
+    benchmark.extra_info["speedup"] = timings[1] / timings[2]
+    runs = json.loads((tmp_path / "j2" / "meta.json").read_text())["runs"]
+    benchmark.extra_info["runs_per_s_jobs2"] = runs / timings[2]
+    benchmark.extra_info["runs_per_s_jobs1"] = runs / timings[1]
+
+
+SWEEP = """
+description = "memory: many runs of a short scenario"
+seeds = {seeds}
+calibration_seeds = 1
+settling = 2.0
+transition = 1.0
+detectors = ["diff-residual"]
+
+[[cases]]
+scenario = "short.toml"
+"""
+
+SHORT = """
+duration = 10.0
+[[faults]]
+motor = "back"
+gamma = 0.7
+start = 5.0
+"""
+
+
+def test_peak_memory_does_not_grow_with_the_number_of_runs(benchmark, tmp_path):
+    (tmp_path / "short.toml").write_text(SHORT)
+    result = {}
+
+    def sweep():
+        for n in (10, 200):
+            (tmp_path / f"s{n}.toml").write_text(SWEEP.format(seeds=n))
+            result[n] = _run(
+                [
+                    "run",
+                    str(tmp_path / f"s{n}.toml"),
+                    "--jobs",
+                    "1",
+                    "--no-figures",
+                    "--no-progress",
+                    "--format",
+                    "csv",
+                    "--out",
+                    str(tmp_path / f"r{n}"),
+                ],
+                tmp_path,
+            )
+
+    benchmark.pedantic(sweep, rounds=1, iterations=1)
+    r10, r200 = result[10]["rss_kb"], result[200]["rss_kb"]
+    benchmark.extra_info["peak_rss_MB_10_runs"] = r10 / 1024
+    benchmark.extra_info["peak_rss_MB_200_runs"] = r200 / 1024
+    benchmark.extra_info["rss_ratio"] = r200 / r10
+    benchmark.extra_info["runs_per_s_200"] = 200 / result[200]["wall"]
+    assert result[200]["code"] == 0

@@ -1,0 +1,156 @@
+"""Parallel and distributed runs give the same records; interrupted runs resume exactly."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from fdi_bench.harness import run_suite
+from fdi_bench.suite import load_suite
+from fdi_bench.tasks import TIMING_FIELDS
+
+SCEN = """
+duration = 25.0
+sample_period = 1e-3
+{extra}
+"""
+
+SUITE = """
+description = "scale test suite"
+seeds = {seeds}
+calibration_seeds = 1
+settling = 10.0
+transition = 1.0
+detectors = ["diff-residual", "sm-uio[mu_F=0.2]"]
+
+[[cases]]
+scenario = "back.toml"
+
+[[cases]]
+scenario = "front.toml"
+"""
+
+
+def _write_suite(d, seeds=2):
+    (d / "back.toml").write_text(
+        SCEN.format(extra='[[faults]]\nmotor = "back"\ngamma = 0.7\nstart = 15.0')
+    )
+    (d / "front.toml").write_text(
+        SCEN.format(extra='[[faults]]\nmotor = "front"\ngamma = 0.75\nstart = 12.0')
+    )
+    (d / "suite.toml").write_text(SUITE.format(seeds=seeds))
+    return d / "suite.toml"
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
+
+
+def _same(a, b):
+    assert json.dumps(_strip(a.runs), sort_keys=True) == json.dumps(_strip(b.runs), sort_keys=True)
+    assert json.dumps(a.events, sort_keys=True) == json.dumps(b.events, sort_keys=True)
+    assert json.dumps(a.closed_loop, sort_keys=True) == json.dumps(b.closed_loop, sort_keys=True)
+    assert a.thresholds == b.thresholds
+
+
+@pytest.fixture(scope="module")
+def suite_path(tmp_path_factory):
+    return _write_suite(tmp_path_factory.mktemp("scale"))
+
+
+@pytest.fixture(scope="module")
+def serial(suite_path):
+    return run_suite(load_suite(suite_path), jobs=1, progress=False)
+
+
+def test_two_jobs_give_the_serial_records(suite_path, serial, tmp_path):
+    parallel = run_suite(load_suite(suite_path), jobs=2, out=str(tmp_path), progress=False)
+    _same(serial, parallel)
+
+
+def test_dask_local_cluster_gives_the_serial_records(suite_path, serial, tmp_path):
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote = run_suite(
+            load_suite(suite_path),
+            dask=cluster.scheduler_address,
+            out=str(tmp_path),
+            progress=False,
+        )
+    _same(serial, remote)
+
+
+def test_second_run_on_the_same_folder_computes_nothing(suite_path, serial, tmp_path):
+    first = run_suite(load_suite(suite_path), out=str(tmp_path), progress=False)
+    again = run_suite(load_suite(suite_path), out=str(tmp_path), progress=False)
+    assert first.meta["records_computed"] > 0
+    assert again.meta["records_computed"] == 0
+    assert again.meta["records_cached"] == first.meta["records_computed"]
+    _same(first, again)
+    forced = run_suite(load_suite(suite_path), out=str(tmp_path), cache=False, progress=False)
+    assert forced.meta["records_computed"] == first.meta["records_computed"]
+
+
+def test_changing_one_scenario_field_reruns_only_its_records(tmp_path):
+    path = _write_suite(tmp_path)
+    run_suite(load_suite(path), out=str(tmp_path / "res"), progress=False)
+    text = (tmp_path / "front.toml").read_text().replace("gamma = 0.75", "gamma = 0.8")
+    (tmp_path / "front.toml").write_text(text)
+    again = run_suite(load_suite(path), out=str(tmp_path / "res"), progress=False)
+    # front: 2 seeds x (2 detectors + 2 references); its fault-free calibration is unchanged.
+    assert again.meta["records_computed"] == 2 * 4
+    front = [r for r in again.runs if r["case"] == "front"]
+    assert front and all(r["scenario"] == "front" for r in front)
+
+
+def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path):
+    path = _write_suite(tmp_path, seeds=6)
+    out = tmp_path / "res"
+    cmd = [
+        sys.executable,
+        "-m",
+        "fdi_bench.cli",
+        "run",
+        str(path),
+        "--out",
+        str(out),
+        "--jobs",
+        "1",
+        "--no-figures",
+        "--no-progress",
+        "--format",
+        "csv",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    evals = out / "cache" / "eval"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if evals.is_dir() and len(list(evals.glob("*.json"))) >= 8:
+            break
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be interrupted"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = list(evals.glob("*.json"))
+    for f in done:  # every record on disk is complete
+        json.loads(f.read_text())
+    total = 2 * 6 * 4  # cases x seeds x (detectors + references)
+    assert 8 <= len(done) < total
+    resumed = run_suite(load_suite(path), out=str(out), progress=False)
+    # Calibration had finished before the kill; only the missing evaluations are computed.
+    assert resumed.meta["records_computed"] == total - len(done)
+    assert len(resumed.runs) == total
+    keys = {(r["case"], r["seed"], r["detector"]) for r in resumed.runs}
+    assert len(keys) == total  # none lost, none twice
+    assert not list((out / "cache").rglob(".*.tmp"))
+    clean = run_suite(load_suite(path), progress=False)
+    _same(clean, resumed)
