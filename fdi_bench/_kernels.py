@@ -104,30 +104,50 @@ def levant_run(y, coef, n, h, z_init):
 
 
 @njit(cache=True)
-def cta_elevation(eps, eps_dot, v1, gains, model, eps_bar):
-    """Elevation CTA: returns u_s (10) and dv1/dt (11b)."""
-    J_eps, K_f, L_a, tau_g = model[0], model[3], model[4], model[6]
+def cta_constants(model, eps_bar):
+    """Model-derived constants of (10) and (14), computed once per run.
+
+    [J_eps/(K_f L_a), tau_g sin(eps_bar)/J_eps, u_seq, a = tau_g cos(eps_bar)/J_theta,
+    J_theta J_rho/(tau_g cos(eps_bar) K_f L_h)]
+    """
+    J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g = (
+        model[0],
+        model[1],
+        model[2],
+        model[3],
+        model[4],
+        model[5],
+        model[6],
+    )
+    k = np.empty(5)
+    k[0] = J_eps / (K_f * L_a)
+    k[1] = tau_g * math.sin(eps_bar) / J_eps
+    k[2] = -tau_g * math.cos(eps_bar) / (K_f * L_a)  # u_seq, the equilibrium feed-forward
+    k[3] = tau_g * math.cos(eps_bar) / J_theta
+    k[4] = J_theta * J_rho / (tau_g * math.cos(eps_bar) * K_f * L_h)
+    return k
+
+
+@njit(cache=True)
+def cta_elevation(eps, eps_dot, v1, gains, k):
+    """Elevation CTA: returns u_s (10) and dv1/dt (11b); ``k`` from ``cta_constants``."""
     u1 = -gains[0] * spow(eps, 1, 3) - gains[1] * spow(eps_dot, 1, 2) + v1  # (11a)
     v1_dot = -gains[2] * _sign(eps) - gains[3] * _sign(eps_dot)  # (11b)
-    u_seq = -tau_g * math.cos(eps_bar) / (K_f * L_a)
-    u_s = J_eps / (K_f * L_a) * (u1 + tau_g * math.sin(eps_bar) / J_eps * eps) + u_seq  # (10)
+    u_s = k[0] * (u1 + k[1] * eps) + k[2]  # (10)
     return u_s, v1_dot
 
 
 @njit(cache=True)
-def cta_pitch_travel(rho, theta, rho_dot, theta_dot, v2, gains, model, eps_bar):
+def cta_pitch_travel(rho, theta, rho_dot, theta_dot, v2, gains, k):
     """Pitch-travel CTA on s = theta_dot + c theta: returns u_d (14) and dv2/dt (15b)."""
-    J_rho, J_theta, K_f, L_h, tau_g = model[1], model[2], model[3], model[5], model[6]
     c = gains[10]
-    a = tau_g * math.cos(eps_bar) / J_theta
+    a = k[3]
     s = theta_dot + c * theta
     s1 = c * theta_dot + a * rho  # (13a)
     s2 = c * a * rho + a * rho_dot  # (13b)
     u2 = -gains[4] * spow(s, 1, 4) - gains[5] * spow(s1, 1, 3) - gains[6] * spow(s2, 1, 2) + v2
     v2_dot = -gains[7] * _sign(s) - gains[8] * _sign(s1) - gains[9] * _sign(s2)  # (15b)
-    u_d = (
-        J_theta * J_rho / (tau_g * math.cos(eps_bar) * K_f * L_h) * (u2 - c * a * rho_dot)
-    )  # (14)
+    u_d = k[4] * (u2 - c * a * rho_dot)  # (14)
     return u_d, v2_dot
 
 
@@ -176,6 +196,7 @@ def closed_loop(
         plant[6],
     )
     h = ratio * dt
+    kc = cta_constants(model, eps_bar)
     x = x0.copy()
     z = np.zeros((3, order + 1))
     work = np.empty(order + 1)
@@ -212,8 +233,8 @@ def closed_loop(
                 e, r, th, ed, rd, thd = x[0], x[1], x[2], x[3], x[4], x[5]
             else:
                 e, r, th, ed, rd, thd = y[0], y[1], y[2], z[0, 1], z[1, 1], z[2, 1]
-            u_s, v1_dot = cta_elevation(e, ed, v1, gains, model, eps_bar)
-            u_d, v2_dot = cta_pitch_travel(r, th, rd, thd, v2, gains, model, eps_bar)
+            u_s, v1_dot = cta_elevation(e, ed, v1, gains, kc)
+            u_d, v2_dot = cta_pitch_travel(r, th, rd, thd, v2, gains, kc)
             v1 += h * v1_dot
             v2 += h * v2_dot
             V_f = min(max(0.5 * (u_s + u_d), -v_max), v_max)

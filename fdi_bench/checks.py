@@ -16,7 +16,7 @@ import numpy as np
 
 from fdi_bench.detector import Detector, Measurements, NotResetError, as_measurements
 
-__all__ = ["CheckResult", "iter_checks", "check_detector", "run_checks"]
+__all__ = ["CheckResult", "iter_checks", "check_detector", "run_checks", "check_trace"]
 
 _CHECK_SCENARIO = {
     "id": "conformance",
@@ -29,12 +29,18 @@ _CHECK_SCENARIO = {
 
 
 @functools.cache
-def _check_data(gyros: bool) -> Measurements:
+def check_trace(gyros: bool = False):
+    """The short simulated record the checks run on (cached per process)."""
     from fdi_bench.scenario import scenario_from_dict
     from fdi_bench.simulation import simulate
 
     data = dict(_CHECK_SCENARIO, sensors={"gyros": gyros})
-    return as_measurements(simulate(scenario_from_dict(data, source="<checks>"), seed=0))
+    return simulate(scenario_from_dict(data, source="<checks>"), seed=0)
+
+
+@functools.cache
+def _check_data(gyros: bool) -> Measurements:
+    return as_measurements(check_trace(gyros))
 
 
 @dataclass(frozen=True)

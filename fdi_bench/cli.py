@@ -251,6 +251,7 @@ def _cmd_run(args) -> int:
         out=out,
         cache=not args.no_cache,
         progress=args.progress,
+        timeout=args.timeout,
     )
     save_results(results, out)
     render(results, out, sort=args.sort, figures=not args.no_figures)
@@ -265,7 +266,9 @@ def _cmd_run(args) -> int:
         f"{where}; wrote {out}",
         file=sys.stderr,
     )
-    return 0
+    for f in m.get("failures", []):
+        print(f"fdi-bench: detector {f['detector']} {f['status']}: {f['reason']}", file=sys.stderr)
+    return 1 if args.strict and m.get("failures") else 0
 
 
 def _cmd_report(args) -> int:
@@ -280,8 +283,27 @@ def _cmd_report(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (and the same exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be a number of seconds > 0, got {text!r}"
+        ) from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fdi-bench",
         description="Fault detection and isolation benchmark on the 3-DoF helicopter "
         "(Perez-Ventura et al., 2020).",
@@ -318,6 +340,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--jobs", type=_positive, help="worker processes (default: all cores)")
+    p.add_argument(
+        "--timeout",
+        type=_seconds,
+        metavar="SECONDS",
+        help="time limit for one detector on one trace (default: none)",
+    )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 if any detector failed (load, checks, errors, timeouts)",
+    )
     p.add_argument(
         "--dask", metavar="ADDRESS", help="send the work to a Dask scheduler, e.g. tcp://host:8786"
     )

@@ -83,10 +83,10 @@ def control_law(
     u_s, u_d, dv1/dt, dv2/dt
     """
     g = gains.as_array()
-    m = model.as_array()
-    u_s, v1_dot = _kernels.cta_elevation(float(angles[0]), float(rates[0]), v1, g, m, eps_bar)
+    m = _kernels.cta_constants(model.as_array(), float(eps_bar))
+    u_s, v1_dot = _kernels.cta_elevation(float(angles[0]), float(rates[0]), v1, g, m)
     u_d, v2_dot = _kernels.cta_pitch_travel(
-        float(angles[1]), float(angles[2]), float(rates[1]), float(rates[2]), v2, g, m, eps_bar
+        float(angles[1]), float(angles[2]), float(rates[1]), float(rates[2]), v2, g, m
     )
     return u_s, u_d, v1_dot, v2_dot
 

@@ -13,7 +13,7 @@ from collections.abc import Iterator, Sequence
 
 from fdi_bench.tasks import run_task
 
-__all__ = ["execute", "default_jobs"]
+__all__ = ["Executor", "execute", "default_jobs"]
 
 # One thread per worker: the kernels are single-threaded and two BLAS pools per core
 # would only fight.
@@ -42,46 +42,76 @@ def _single_threaded_children():
                 os.environ[k] = v
 
 
-def execute(
-    tasks: Sequence, jobs: int = 1, dask: str | None = None
-) -> Iterator[tuple[int, object]]:
-    """Run ``tasks`` and yield ``(index, result)`` in completion order."""
-    if not tasks:
-        return
-    if dask:
-        yield from _dask(tasks, dask)
-    elif jobs <= 1 or len(tasks) == 1:
-        for i, task in enumerate(tasks):
-            yield i, run_task(task)
-    else:
-        yield from _processes(tasks, jobs)
+class Executor:
+    """Runs batches of tasks on one pool (or cluster client) kept for the whole suite.
 
+    Use as a context manager; ``map(tasks)`` yields ``(index, result)`` in completion
+    order. ``jobs <= 1`` and no ``dask`` runs in this process.
+    """
 
-def _processes(tasks, jobs):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    def __init__(self, jobs: int = 1, dask: str | None = None):
+        self.jobs, self.dask = jobs, dask
+        self._pool = None
+        self._client = None
+        self._env = None
 
-    with _single_threaded_children():
-        # spawn: a clean interpreter per worker, as on a cluster; kernels load from the
-        # on-disk JIT cache written by the parent's warm-up.
-        with ProcessPoolExecutor(
-            max_workers=min(jobs, len(tasks)), mp_context=mp.get_context("spawn")
-        ) as pool:
-            futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
-            try:
-                for f in as_completed(futures):
-                    yield futures[f], f.result()
-            except BaseException:
-                for f in futures:
-                    f.cancel()
-                raise
+    def __enter__(self) -> Executor:
+        return self
 
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._client is not None:
+            self._client.close()
+        if self._env is not None:
+            self._env.__exit__(None, None, None)
 
-def _dask(tasks, address):
-    from dask.distributed import Client, as_completed
+    def map(self, tasks: Sequence) -> Iterator[tuple[int, object]]:
+        if not tasks:
+            return
+        if self.dask:
+            yield from self._map_dask(tasks)
+        elif self.jobs <= 1:
+            for i, task in enumerate(tasks):
+                yield i, run_task(task)
+        else:
+            yield from self._map_pool(tasks)
 
-    with Client(address) as client:
-        futures = client.map(run_task, list(tasks), pure=False)
+    def _map_pool(self, tasks):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        if self._pool is None:
+            self._env = _single_threaded_children()
+            self._env.__enter__()
+            # spawn: a clean interpreter per worker, as on a cluster; the kernels load
+            # from the on-disk JIT cache written by the parent's warm-up.
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.jobs, mp_context=mp.get_context("spawn")
+            )
+        futures = {self._pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+        try:
+            for f in as_completed(futures):
+                yield futures[f], f.result()
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+    def _map_dask(self, tasks):
+        from dask.distributed import Client, as_completed
+
+        if self._client is None:
+            self._client = Client(self.dask)
+        futures = self._client.map(run_task, list(tasks), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         for f in as_completed(futures):
             yield index[f.key], f.result()
+
+
+def execute(
+    tasks: Sequence, jobs: int = 1, dask: str | None = None
+) -> Iterator[tuple[int, object]]:
+    """Run one batch of ``tasks`` and yield ``(index, result)`` in completion order."""
+    with Executor(jobs, dask) as ex:
+        yield from ex.map(tasks)

@@ -20,8 +20,7 @@ import numpy as np
 import fdi_bench
 from fdi_bench.cache import RecordStore, content_key
 from fdi_bench.decision import calibrate
-from fdi_bench.detector import Detector
-from fdi_bench.executors import execute
+from fdi_bench.executors import Executor
 from fdi_bench.registry import DetectorSpecError, get_detector, list_detectors
 from fdi_bench.scenario import Scenario, scenario_from_dict
 from fdi_bench.suite import Suite
@@ -30,7 +29,9 @@ from fdi_bench.tasks import (
     REFERENCES,
     CalibrationTask,
     EvaluationTask,
+    Unusable,
     detector_name,
+    time_limit,
 )
 
 __all__ = ["REFERENCES", "Results", "run_suite", "calibration_scenario", "scenario_key"]
@@ -98,12 +99,26 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _resolve(suite: Suite, detectors: list[str] | None) -> list[Detector]:
+def _resolve(suite: Suite, detectors: list[str] | None) -> list:
+    """Detector instances; a spec that fails to load becomes an ``Unusable`` row."""
     specs = detectors or suite.detectors
-    dets = (
-        [get_detector(s) for s in specs] if specs else [e.cls() for e in list_detectors() if e.ok]
-    )
-    names = [d.display_name for d in dets]
+    if specs:
+        dets = []
+        for spec in specs:
+            try:
+                dets.append(get_detector(spec))
+            except DetectorSpecError as exc:
+                if str(exc).startswith("unknown detector"):
+                    raise  # a typo on the command line, not a broken plug-in
+                dets.append(Unusable(spec, "failed-to-load", str(exc)))
+    else:
+        dets = [e.cls() for e in list_detectors() if e.ok]
+        dets += [
+            Unusable(e.name, "failed-to-load", e.error)
+            for e in list_detectors()
+            if e.status == "failed"
+        ]
+    names = [detector_name(d) for d in dets]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise DetectorSpecError(f"detector {dup[0]!r} is listed twice")
@@ -114,16 +129,73 @@ def _resolve(suite: Suite, detectors: list[str] | None) -> list[Detector]:
     return dets
 
 
+def _conformance(dets: list, timeout: float | None) -> list:
+    """Try each detector on a short record, then run the conformance checks.
+
+    A detector that raises, returns the wrong shape or NaN, or runs past the limit there is
+    marked with that status; one that runs but fails a check (e.g. is not causal) is
+    marked ``non-conformant``. Either way it is not scored, and its rows say why.
+    """
+    from fdi_bench.checks import check_trace, run_checks
+    from fdi_bench.tasks import DetectorFailure, scores_of
+
+    out = []
+    for d in dets:
+        if isinstance(d, Unusable):
+            out.append(d)
+            continue
+        try:
+            scores_of(d, check_trace(False), timeout)
+        except DetectorFailure as exc:
+            out.append(Unusable(d.display_name, exc.status, f"{exc.reason} (on the check record)"))
+            continue
+        try:
+            with time_limit(timeout * 20 if timeout else None):
+                failed = [r for r in run_checks(d) if not r.passed]
+        except BaseException as exc:  # the time limit: the checks run the detector ~10 times
+            if isinstance(exc, KeyboardInterrupt | SystemExit):
+                raise
+            out.append(
+                Unusable(
+                    d.display_name,
+                    "timeout",
+                    f"the conformance checks ran past {20 * timeout:g} s",
+                )
+            )
+            continue
+        if failed:
+            out.append(
+                Unusable(
+                    d.display_name, "non-conformant", f"{failed[0].name}: {failed[0].message}"
+                )
+            )
+        else:
+            out.append(d)
+    return out
+
+
 def _identity(det) -> list:
     """What makes a detector's output what it is: class, parameters and name."""
     if isinstance(det, str):
         return ["reference", det]
+    if isinstance(det, Unusable):
+        return ["unusable", det.name, det.status, det.reason]
     cls = type(det)
     return [
         f"{cls.__module__}:{cls.__qualname__}",
         repr(sorted(det.get_params().items())),
         det.display_name,
     ]
+
+
+def _has_ok(store: RecordStore, key: str) -> bool:
+    """A stored evaluation record that succeeded; failures are always tried again."""
+    if not store.has("eval", key):
+        return False
+    try:
+        return store.get_json("eval", key)["run"].get("status", "ok") == "ok"
+    except (OSError, ValueError, KeyError):
+        return False
 
 
 def run_suite(
@@ -135,6 +207,8 @@ def run_suite(
     out: str | None = None,
     cache: bool = True,
     progress: bool | None = None,
+    timeout: float | None = None,
+    checks: bool = True,
     log: Callable[[str], None] | None = None,
 ) -> Results:
     """Run every case x seed x detector of ``suite`` and score it.
@@ -154,6 +228,15 @@ def run_suite(
         False recomputes everything (and overwrites the stored records).
     progress : bool, optional
         Progress bar on stderr; default: when stderr is a terminal.
+    timeout : float, optional
+        Seconds one detector may take on one trace; past it the run is marked ``timeout``.
+    checks : bool
+        Run the conformance checks first; a detector that fails one is not scored and its
+        rows say why.
+
+    A detector that fails to load, fails a check, raises, returns the wrong shape or
+    NaN/inf, or runs past the limit gets rows with that ``status`` and ``reason``; the
+    other detectors' records do not change.
     """
     if out is None:
         with tempfile.TemporaryDirectory(prefix="fdi-bench-") as tmp:
@@ -165,14 +248,34 @@ def run_suite(
                 out=tmp,
                 cache=cache,
                 progress=progress,
+                timeout=timeout,
+                checks=checks,
                 log=log,
             )
     dets = _resolve(suite, detectors)
+    if checks:
+        dets = _conformance(dets, timeout)
+    store = RecordStore(out, enabled=cache)
+    with Executor(jobs, dask) as ex:
+        return _run(
+            ex,
+            suite,
+            dets,
+            store,
+            jobs=jobs,
+            dask=dask,
+            timeout=timeout,
+            progress=progress,
+            log=log,
+        )
+
+
+def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Results:
+    """The body of ``run_suite``, with one executor open for both phases."""
     allv: list = [*dets, *REFERENCES]
     dec = suite.decision
     settle = suite.settling
     version = fdi_bench.__version__
-    store = RecordStore(out, enabled=cache)
     start = time.perf_counter()
     counts = {"computed": 0, "cached": 0, "failed": 0}
 
@@ -182,7 +285,13 @@ def run_suite(
 
     warm = _check_data(False)
     for d in dets:
-        d.run(warm)
+        if not isinstance(d, Unusable):
+            try:
+                with time_limit(timeout):
+                    d.run(warm)
+            except BaseException as exc:  # scored (and reported) as a failure later
+                if isinstance(exc, KeyboardInterrupt):
+                    raise
 
     # -- plan calibration ------------------------------------------------------------
     cal_scen: dict[str, Scenario] = {}
@@ -198,8 +307,10 @@ def run_suite(
     for ck, cs in cal_scen.items():
         content = scenario_content(cs)
         for seed in suite.calibration_seed_list:
-            task = CalibrationTask(cs, seed, [], dec.rule, settle)
+            task = CalibrationTask(cs, seed, [], dec.rule, settle, timeout=timeout)
             for d in allv:
+                if isinstance(d, Unusable):
+                    continue
                 key = content_key(
                     "cal", version, content, seed, _identity(d), dec.rule, settle, QUANTILE_STRIDE
                 )
@@ -216,7 +327,7 @@ def run_suite(
     bar = _Progress(
         len(cal_tasks) + n_eval_units, sys.stderr.isatty() if progress is None else progress
     )
-    for i, res in execute(cal_tasks, jobs=jobs, dask=dask):
+    for i, res in ex.map(cal_tasks):
         task = cal_tasks[i]
         for key, stats in zip(task.keys, res["stats"], strict=True):
             store.put_arrays("cal", key, {**stats, "diverged": np.array(res["diverged"])})
@@ -225,13 +336,21 @@ def run_suite(
 
     thresholds: dict[tuple[str, str], tuple[float, float]] = {}
     thr_rows = []
+    broken: dict[str, Unusable] = {}
     for ck, cs in cal_scen.items():
         for d in allv:
             name = detector_name(d)
+            if isinstance(d, Unusable):
+                thresholds[(name, ck)] = (float("nan"), float("nan"))
+                continue
             parts = [
                 store.get_arrays("cal", cal_keys[(ck, s, name)])
                 for s in suite.calibration_seed_list
             ]
+            fails = [str(p["failure"]) for p in parts if "failure" in p]
+            if fails:
+                status, _, reason = fails[0].partition(": ")
+                broken.setdefault(name, Unusable(name, status, f"{reason} (in calibration)"))
             thr = (
                 calibrate([p["front"] for p in parts], dec),
                 calibrate([p["back"] for p in parts], dec),
@@ -253,6 +372,7 @@ def run_suite(
     plan: list[tuple[str, str, str | None]] = []  # (eval key, cl key, series name prefix)
     eval_tasks: list[EvaluationTask] = []
     first_seed = suite.evaluation_seeds[0]
+    scored = [broken.get(detector_name(d), d) for d in allv]
     for case in suite.cases:
         content = scenario_content(case.scenario)
         info = {
@@ -265,7 +385,7 @@ def run_suite(
             cl_key = content_key("cl", version, content, seed, settle)
             want_series = seed == first_seed
             jobs_for: list = []
-            for d in allv:
+            for d in scored:
                 modes = []
                 for mode in case.calibrations:
                     thr = thresholds[(detector_name(d), case_cal[(case.label, mode)])]
@@ -290,7 +410,7 @@ def run_suite(
                             else None,
                         )
                     )
-                    if store.has("eval", key):
+                    if _has_ok(store, key):
                         counts["cached"] += 1
                     else:
                         modes.append((mode, thr, key))
@@ -310,6 +430,7 @@ def run_suite(
                         suite.id,
                         want_closed_loop=want_cl,
                         want_series=want_series,
+                        timeout=timeout,
                     )
                 )
             else:
@@ -317,7 +438,7 @@ def run_suite(
             if seed == first_seed:
                 plan.append(("", "", f"case|{case.label}"))
 
-    for i, res in execute(eval_tasks, jobs=jobs, dask=dask):
+    for i, res in ex.map(eval_tasks):
         task = eval_tasks[i]
         if res["closed_loop"] is not None:
             cl_key = content_key("cl", version, scenario_content(task.scenario), task.seed, settle)
@@ -378,6 +499,14 @@ def run_suite(
                     results.series[f"roc|{series_name}|{k[4:]}"] = v
                 else:
                     results.series[f"{k}|{series_name}"] = v
+    failures: dict[str, dict] = {}
+    for r in results.runs:
+        if r.get("status", "ok") != "ok":
+            failures.setdefault(
+                r["detector"],
+                {"detector": r["detector"], "status": r["status"], "reason": r["reason"]},
+            )
+    results.meta["failures"] = list(failures.values())
     wall = time.perf_counter() - start
     results.meta.update(
         {

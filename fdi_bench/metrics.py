@@ -38,16 +38,37 @@ def _first(mask: np.ndarray) -> int | None:
     return int(idx[0]) if idx.size else None
 
 
-def event_metrics(t, alarm, truth, events, settling: float, t_end: float) -> list[dict]:
+def event_metrics(
+    t, alarm, truth, events, settling: float, t_end: float, diverged: bool = False
+) -> list[dict]:
     """One dict per fault event that starts after settling.
 
     Keys: motor, kind, start, end, detected, delay, isolated, isolation_delay,
     clearing_delay (events that end before the run does), toggles (alarm rises on that
-    motor between onset and the event's end plus the same clearing window).
+    motor during the event), lost_to_divergence (the run diverged before the event
+    started: scored as missed, since a monitor that lost the plant detected nothing).
     """
     out = []
     for ev in events:
-        if ev.start < settling or ev.start >= t_end:
+        if ev.start < settling:
+            continue
+        if ev.start >= t_end:
+            if diverged:
+                out.append(
+                    {
+                        "motor": ev.motor,
+                        "kind": ev.kind,
+                        "start": float(ev.start),
+                        "end": float(ev.end) if math.isfinite(ev.end) else None,
+                        "detected": False,
+                        "delay": None,
+                        "isolated": False,
+                        "isolation_delay": None,
+                        "clearing_delay": None,
+                        "toggles": 0,
+                        "lost_to_divergence": True,
+                    }
+                )
             continue
         m = 0 if ev.motor == "front" else 1
         end = min(ev.end, t_end)
@@ -76,6 +97,7 @@ def event_metrics(t, alarm, truth, events, settling: float, t_end: float) -> lis
         seg = alarm[i0:i1, m].astype(np.int8)
         rises = int(np.count_nonzero(np.diff(seg) == 1)) + int(seg.size > 0 and seg[0] == 1)
         rec["toggles"] = rises
+        rec["lost_to_divergence"] = False
         out.append(rec)
     return out
 

@@ -44,6 +44,39 @@ def _num(v):
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
 
+def _with_status(runs: pd.DataFrame) -> pd.DataFrame:
+    """Records written before statuses existed count as ok; failed ones lack metrics."""
+    runs = runs.copy()
+    if "status" not in runs:
+        runs["status"] = "ok"
+    runs["status"] = runs["status"].fillna("ok")
+    if "reason" not in runs:
+        runs["reason"] = ""
+    runs["reason"] = runs["reason"].fillna("")
+    for col in (
+        "false_alarms_per_min",
+        "auc_front",
+        "auc_back",
+        "us_per_sample",
+        "estimate_rmse_front",
+        "estimate_rmse_back",
+        "diverged",
+        "reference",
+        "events",
+        "model_K_f",
+        "plant_K_f",
+        "model_tau_g_over_L_a",
+        "offset_front",
+        "offset_back",
+        "false_alarm_fraction",
+    ):
+        if col not in runs:
+            runs[col] = None
+    runs["reference"] = runs["reference"].fillna(False).astype(bool)
+    runs["diverged"] = runs["diverged"].fillna(False).astype(bool)
+    return runs
+
+
 def leaderboard(
     results: Results, calibration: str = "recalibrated", sort: str = "detection_rate"
 ) -> pd.DataFrame:
@@ -53,6 +86,7 @@ def leaderboard(
     runs = pd.DataFrame(results.runs)
     if runs.empty:
         return pd.DataFrame()
+    runs = _with_status(runs)
     runs = runs[runs["calibration"] == calibration]
     events = pd.DataFrame(results.events)
     if not events.empty:
@@ -62,7 +96,14 @@ def leaderboard(
     for group in group_order:
         g_runs = runs[runs["group"] == group]
         for det in dict.fromkeys(g_runs["detector"]):
-            r = g_runs[g_runs["detector"] == det]
+            r_all = g_runs[g_runs["detector"] == det]
+            r = r_all[r_all["status"] == "ok"]
+            bad = r_all[r_all["status"] != "ok"]
+            status = "ok"
+            if len(bad):
+                status = f"{bad['status'].iloc[0]}: {bad['reason'].iloc[0]}"
+                if len(r):
+                    status += f" ({len(bad)} of {len(r_all)} runs)"
             e = (
                 events[(events["group"] == group) & (events["detector"] == det)]
                 if not events.empty
@@ -98,7 +139,7 @@ def leaderboard(
                 {
                     "group": group,
                     "detector": det,
-                    "reference": bool(r["reference"].iloc[0]),
+                    "reference": bool(r_all["reference"].iloc[0]),
                     "detection_rate": dr[0],
                     "detection_rate_lo": dr[1],
                     "detection_rate_hi": dr[2],
@@ -117,8 +158,9 @@ def leaderboard(
                     "auc_hi": auc[2],
                     "us_per_sample": us[0],
                     "estimate_rmse_V": est[0],
-                    "runs": len(r),
-                    "diverged_runs": int(r["diverged"].astype(bool).sum()),
+                    "runs": len(r_all),
+                    "diverged_runs": int(r_all["diverged"].astype(bool).sum()),
+                    "status": status,
                 }
             )
     df = pd.DataFrame(rows)
@@ -150,7 +192,8 @@ def kf_table(results: Results) -> pd.DataFrame:
     runs = pd.DataFrame(results.runs)
     if runs.empty:
         return pd.DataFrame()
-    ff = runs[(runs["events"] == 0) & (~runs["reference"].astype(bool))]
+    runs = _with_status(runs)
+    ff = runs[(runs["status"] == "ok") & (runs["events"] == 0) & (~runs["reference"])]
     rows = []
     for (case, det, cal), r in ff.groupby(["case", "detector", "calibration"], sort=False):
         off = [
@@ -273,9 +316,13 @@ def display_frame(board: pd.DataFrame) -> pd.DataFrame:
                 else f"{r['us_per_sample']:.3f}",
                 "runs": str(int(r["runs"]))
                 + (f" ({int(r['diverged_runs'])} diverged)" if r["diverged_runs"] else ""),
+                "status": r.get("status", "ok"),
             }
         )
-    return pd.DataFrame(rows)
+    disp = pd.DataFrame(rows)
+    if (disp["status"] == "ok").all():
+        disp = disp.drop(columns="status")  # the column appears when something failed
+    return disp
 
 
 def _markdown(df: pd.DataFrame, floatfmt: str = "{:.4g}") -> str:

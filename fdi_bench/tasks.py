@@ -8,7 +8,10 @@ they ran.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -20,7 +23,17 @@ from fdi_bench.plant import equilibrium_voltage
 from fdi_bench.scenario import Scenario
 from fdi_bench.simulation import Trace, simulate
 
-__all__ = ["REFERENCES", "CalibrationTask", "EvaluationTask", "run_task", "detector_name"]
+__all__ = [
+    "REFERENCES",
+    "CalibrationTask",
+    "EvaluationTask",
+    "DetectorFailure",
+    "Unusable",
+    "run_task",
+    "detector_name",
+    "scores_of",
+    "time_limit",
+]
 
 REFERENCES = ("oracle", "null")  # bounds of every table, never ranked
 QUANTILE_STRIDE = 10  # calibration keeps every 10th |score| for the quantile rule
@@ -30,20 +43,108 @@ SERIES_POINTS = 4000
 TIMING_FIELDS = ("us_per_sample",)
 
 
-def detector_name(det) -> str:
-    return det if isinstance(det, str) else det.display_name
+class DetectorFailure(Exception):
+    """A detector misbehaved on a trace: ``status`` says how, ``reason`` what happened."""
+
+    def __init__(self, status: str, reason: str):
+        super().__init__(f"{status}: {reason}")
+        self.status, self.reason = status, reason
 
 
-def scores_of(det, trace: Trace):
-    """Scores (n, 2), estimates and microseconds per sample, for a detector or reference."""
+class _Timeout(BaseException):
+    """Raised by the alarm inside a detector that runs past its limit (not an Exception, so
+    that a detector's own ``except Exception`` cannot swallow it)."""
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float | None):
+    """Interrupt the block after ``seconds`` where signals allow (the main thread)."""
+    usable = (
+        seconds
+        and hasattr(signal, "setitimer")
+        and threading.current_thread() is threading.main_thread()
+    )
+    if not usable:
+        yield
+        return
+
+    def _ring(signum, frame):
+        raise _Timeout()
+
+    old = signal.signal(signal.SIGALRM, _ring)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def scores_of(det, trace: Trace, timeout: float | None = None):
+    """Scores (n, 2), estimates and microseconds per sample, for a detector or reference.
+
+    Raises
+    ------
+    DetectorFailure
+        If the detector raises, runs past ``timeout`` seconds, or returns scores of the
+        wrong shape or with NaN/inf.
+    """
     if det == "oracle":
         return trace.fault_active.astype(np.float64), {}, math.nan
     if det == "null":
         return np.zeros((len(trace), 2)), {}, math.nan
     t0 = time.perf_counter()
-    res = det.run(trace)
-    us = (time.perf_counter() - t0) / max(len(trace), 1) * 1e6
-    return res.scores, res.estimates, us
+    try:
+        with time_limit(timeout):
+            res = det.run(trace)
+    except _Timeout:
+        raise DetectorFailure("timeout", f"ran longer than the {timeout:g} s limit") from None
+    except Exception as exc:
+        raise DetectorFailure("error", f"{type(exc).__name__}: {exc}") from None
+    wall = time.perf_counter() - t0
+    if timeout and wall > timeout:  # where no alarm could interrupt it (worker threads)
+        raise DetectorFailure("timeout", f"took {wall:.1f} s, over the {timeout:g} s limit")
+    values = getattr(res, "values", None)
+    n = len(trace)
+    if (
+        not isinstance(values, np.ndarray)
+        or values.ndim != 2
+        or values.shape[0] != n
+        or (values.shape[1] < 2)
+    ):
+        shape = getattr(values, "shape", type(values).__name__)
+        raise DetectorFailure("wrong-shape", f"returned {shape}, expected ({n}, >=2)")
+    if not np.issubdtype(values.dtype, np.floating) and not np.issubdtype(
+        values.dtype, np.integer
+    ):
+        raise DetectorFailure("wrong-type", f"returned dtype {values.dtype}, expected float")
+    bad = ~np.isfinite(values[:, :2])
+    if bad.any():
+        k = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise DetectorFailure(
+            "non-finite", f"NaN or inf in the scores, first at t = {trace.time[k]:.4f} s"
+        )
+    return np.asarray(values[:, :2], dtype=np.float64), res.estimates, wall / max(n, 1) * 1e6
+
+
+@dataclass(frozen=True)
+class Unusable:
+    """Stands in for a detector that cannot be scored (failed to load or its checks)."""
+
+    name: str
+    status: str
+    reason: str
+
+    @property
+    def display_name(self) -> str:
+        return self.name
+
+    def get_params(self) -> dict:
+        return {}
+
+
+def detector_name(det) -> str:
+    return det if isinstance(det, str) else det.display_name
 
 
 @dataclass
@@ -56,6 +157,7 @@ class CalibrationTask:
     rule: str
     settling: float
     keys: list[str] = field(default_factory=list)  # store key per detector
+    timeout: float | None = None
 
 
 @dataclass
@@ -72,6 +174,7 @@ class EvaluationTask:
     suite: str
     want_closed_loop: bool = True
     want_series: bool = False
+    timeout: float | None = None
 
 
 def run_task(task):
@@ -86,7 +189,13 @@ def _calibrate(task: CalibrationTask) -> dict:
     w = trace.time >= task.settling
     out = {"diverged": bool(trace.diverged), "stats": []}
     for det in task.detectors:
-        sc, _, _ = scores_of(det, trace)
+        try:
+            sc, _, _ = scores_of(det, trace, task.timeout)
+        except DetectorFailure as exc:
+            out["stats"].append(
+                {"front": np.zeros(0), "back": np.zeros(0), "failure": np.array(str(exc))}
+            )
+            continue
         stats = {}
         for m, motor in enumerate(("front", "back")):
             a = np.abs(sc[w, m])
@@ -144,7 +253,24 @@ def _evaluate(task: EvaluationTask) -> dict:
         out["series"]["events"] = np.asarray(ev, dtype=np.float64).reshape(-1, 3)
     for det, modes in task.detectors:
         name = detector_name(det)
-        scores, est, us = scores_of(det, trace)
+        try:
+            if isinstance(det, Unusable):
+                raise DetectorFailure(det.status, det.reason)
+            scores, est, us = scores_of(det, trace, task.timeout)
+        except DetectorFailure as exc:
+            for mode, thr, key in modes:
+                rec = {
+                    **base,
+                    "detector": name,
+                    "reference": False,
+                    "calibration": mode,
+                    "status": exc.status,
+                    "reason": exc.reason,
+                    "threshold_front": thr[0],
+                    "threshold_back": thr[1],
+                }
+                out["runs"].append({"key": key, "run": rec, "events": [], "series": {}})
+            continue
         for mode, thr, key in modes:
             al = np.column_stack(
                 [alarms(scores[:, m], thr[m], trace.dt, task.decision) for m in range(2)]
@@ -154,6 +280,8 @@ def _evaluate(task: EvaluationTask) -> dict:
                 "detector": name,
                 "reference": name in REFERENCES,
                 "calibration": mode,
+                "status": "ok",
+                "reason": "",
                 "threshold_front": thr[0],
                 "threshold_back": thr[1],
                 "us_per_sample": us,
@@ -161,7 +289,9 @@ def _evaluate(task: EvaluationTask) -> dict:
                 "plant_K_f": sc.plant.K_f,
                 "model_tau_g_over_L_a": sc.model.tau_g / sc.model.L_a,
             }
-            evs = metrics.event_metrics(t, al, truth, events, settle, t_end)
+            evs = metrics.event_metrics(
+                t, al, truth, events, settle, t_end, diverged=trace.diverged
+            )
             rec["events"] = len(evs)
             rec["detected"] = sum(e["detected"] for e in evs)
             rec["isolated"] = sum(e["isolated"] for e in evs)
