@@ -81,7 +81,10 @@ def _cmd_detect(args) -> int:
     frame.attrs["source"] = args.log
     meas = as_measurements(frame)
     start = time.perf_counter()
-    res = det.run(meas)
+    try:
+        res = det.run(meas)
+    except ValueError as exc:  # the detector's own parameter checks
+        raise UsageError(f"{args.detector}: {exc}") from None
     wall = time.perf_counter() - start
     out = res.to_frame()
     print(
@@ -195,18 +198,19 @@ def _positive(text: str) -> int:
 
 
 def _check_out_dir(path: str) -> None:
+    """Create the results folder now, so that a bad --out fails before any work."""
+    import tempfile
     from pathlib import Path
 
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UsageError(f"--out {path}: exists and is not a directory")
-    probe = p
-    while not probe.exists():
-        probe = probe.parent
-    import os
-
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise UsageError(f"--out {path}: {probe} is not writable")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=p, prefix=".probe-"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"--out {path}: cannot write there ({exc.strerror})") from None
 
 
 def _emit(text: str) -> None:

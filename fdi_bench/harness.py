@@ -21,7 +21,12 @@ import fdi_bench
 from fdi_bench.cache import RecordStore, content_key
 from fdi_bench.decision import calibrate
 from fdi_bench.executors import Executor
-from fdi_bench.registry import DetectorSpecError, get_detector, list_detectors
+from fdi_bench.registry import (
+    DetectorSpecError,
+    PluginLoadError,
+    get_detector,
+    list_detectors,
+)
 from fdi_bench.scenario import Scenario, scenario_from_dict
 from fdi_bench.suite import Suite
 from fdi_bench.tasks import (
@@ -107,9 +112,7 @@ def _resolve(suite: Suite, detectors: list[str] | None) -> list:
         for spec in specs:
             try:
                 dets.append(get_detector(spec))
-            except DetectorSpecError as exc:
-                if str(exc).startswith("unknown detector"):
-                    raise  # a typo on the command line, not a broken plug-in
+            except PluginLoadError as exc:  # other spec errors are the user's: they raise
                 dets.append(Unusable(spec, "failed-to-load", str(exc)))
     else:
         dets = [e.cls() for e in list_detectors() if e.ok]
@@ -166,7 +169,9 @@ def _conformance(dets: list, timeout: float | None) -> list:
         if failed:
             out.append(
                 Unusable(
-                    d.display_name, "non-conformant", f"{failed[0].name}: {failed[0].message}"
+                    d.display_name,
+                    "non-conformant",
+                    "; ".join(f"{r.name}: {r.message}" for r in failed),
                 )
             )
         else:

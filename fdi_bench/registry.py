@@ -35,6 +35,10 @@ class DetectorSpecError(ValueError):
     """An unknown detector, a failed plug-in, or bad parameters in a spec."""
 
 
+class PluginLoadError(DetectorSpecError):
+    """The detector exists but its code failed to import or is not a Detector."""
+
+
 @dataclass(frozen=True)
 class Entry:
     """One line of ``fdi-bench list``: a detector, or a plug-in that failed to load."""
@@ -175,7 +179,12 @@ def parse_spec(spec: str) -> tuple[str, dict]:
             if call.args:
                 raise ValueError("positional values")
             for kw in call.keywords:
-                params[kw.arg] = ast.literal_eval(kw.value)
+                try:
+                    params[kw.arg] = ast.literal_eval(kw.value)
+                except ValueError:
+                    raise ValueError(
+                        f"the value of {kw.arg} is not a literal: {ast.unparse(kw.value)}"
+                    ) from None
         except (SyntaxError, ValueError) as exc:
             raise DetectorSpecError(
                 f"cannot read the parameters of {spec!r} ({exc}); use NAME[k=v,...] with "
@@ -201,7 +210,7 @@ def get_detector(name_or_spec: str | type, **params) -> Detector:
             except DetectorSpecError:
                 raise
             except Exception as exc:
-                raise DetectorSpecError(f"cannot load {name}: {_short_error(exc)}") from None
+                raise PluginLoadError(f"cannot load {name}: {_short_error(exc)}") from None
         else:
             entries = list_detectors()
             for e in entries:
@@ -211,7 +220,7 @@ def get_detector(name_or_spec: str | type, **params) -> Detector:
             if cls is None:
                 failed = [e for e in entries if e.name == name and e.cls is None]
                 if failed:
-                    raise DetectorSpecError(f"detector {name!r} failed to load: {failed[0].error}")
+                    raise PluginLoadError(f"detector {name!r} failed to load: {failed[0].error}")
                 known = sorted({e.name for e in entries if e.cls is not None})
                 import difflib
 
