@@ -154,3 +154,33 @@ def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path)
     assert not list((out / "cache").rglob(".*.tmp"))
     clean = run_suite(load_suite(path), progress=False)
     _same(clean, resumed)
+
+
+def test_without_dask_nothing_imports_it(suite_path):
+    code = (
+        "import sys\nfrom fdi_bench.cli import main\n"
+        f"main(['run', {str(suite_path)!r}, '--jobs', '1', '--no-figures', '--no-progress',"
+        " '--format', 'csv', '--out', sys.argv[1]])\n"
+        "print('dask' in sys.modules, 'distributed' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(suite_path.parent / "nodask")],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert out.stdout.strip().splitlines()[-1] == "False False"
+
+
+def test_a_fresh_process_loads_the_kernels_from_the_disk_cache():
+    code = (
+        "import fdi_bench\nfrom fdi_bench import _kernels\n"
+        "sc = fdi_bench.load_scenario('fault-free').with_changes({'duration': 0.5})\n"
+        "fdi_bench.simulate(sc)\n"
+        "s = _kernels.closed_loop.stats\n"
+        "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # warm
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    hits, misses = map(int, out.stdout.split())
+    assert hits >= 1 and misses == 0

@@ -1,0 +1,91 @@
+import pytest
+
+from fdi_bench.scenario import ScenarioError
+from fdi_bench.suite import CALIBRATION_SEED_BASE, list_suites, load_suite
+
+
+def test_the_paper_suite_covers_the_papers_cases():
+    s = load_suite("paper")
+    ids = {c.scenario.id for c in s.cases}
+    for sid in (
+        "paper",
+        "front-persistent",
+        "back-persistent",
+        "simultaneous-equal",
+        "simultaneous-unequal",
+        "intermittent-pulses",
+        "incipient",
+        "oscillatory",
+        "additive-bias",
+        "kf-model-0.4",
+        "kf-model-0.3",
+        "kf-model-0.2",
+    ):
+        assert sid in ids
+    kf = [c for c in s.cases if c.scenario.id.startswith("kf-model")]
+    assert all(c.calibrations == ("recalibrated", "nominal") for c in kf)
+    sweep = [c for c in s.cases if c.sweep]
+    assert [c.scenario.faults[0].gamma for c in sweep] == [0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65]
+    assert "paper" in list_suites()
+
+
+def test_calibration_seeds_never_meet_evaluation_seeds():
+    s = load_suite("paper").select(seeds=50)
+    assert not set(s.evaluation_seeds) & set(s.calibration_seed_list)
+    assert min(s.calibration_seed_list) == CALIBRATION_SEED_BASE
+
+
+def test_select_filters_by_id_or_group_and_names_unknown_ones():
+    s = load_suite("paper")
+    assert {c.scenario.id for c in s.select(scenarios=["simultaneous"]).cases} == {
+        "simultaneous-equal",
+        "simultaneous-unequal",
+    }
+    with pytest.raises(ScenarioError, match="did you mean 'incipient'"):
+        s.select(scenarios=["incipent"])
+
+
+@pytest.mark.parametrize(
+    "text, key, fragment",
+    [
+        ("seeds = 0\n[[cases]]\nscenario = 'paper'", "seeds", ">= 1"),
+        ("seeds = 'many'\n[[cases]]\nscenario = 'paper'", "seeds", "integer"),
+        ("sedes = 3\n[[cases]]\nscenario = 'paper'", "sedes", "did you mean 'seeds'"),
+        ("[[cases]]\nscenario = 'nosuch'", "cases[0].scenario", "unknown scenario id"),
+        ("[[cases]]\ngroup = 'x'", "cases[0].scenario", "is required"),
+        (
+            "[[cases]]\nscenario = 'paper'\ncalibration = ['best']",
+            "cases[0].calibration",
+            "recalibrated, nominal",
+        ),
+        (
+            "[decision]\nrule = 'mean'\n[[cases]]\nscenario = 'paper'",
+            "decision.rule",
+            "max, quantile",
+        ),
+        ("[decision]\nmargin = 0\n[[cases]]\nscenario = 'paper'", "decision.margin", "> 0"),
+        ("settling = 200\n[[cases]]\nscenario = 'paper'", "settling", "before the end"),
+        ("description = 'no cases'", "cases", "no cases"),
+        (
+            "[[sweeps]]\nscenario = 'paper'\nset = { 'faults[1].gamma' = [1.5] }",
+            "sweeps[0].set",
+            "faults[1].gamma",
+        ),
+        (
+            "[[sweeps]]\nscenario = 'paper'\nset = { 'plant.K_f' = [] }",
+            "sweeps[0].set.plant.K_f",
+            "non-empty",
+        ),
+        ("[[cases]]\nscenario = 'paper'\n[[cases]]\nscenario = 'paper'", "cases", "twice"),
+        ("seeds = = 3", "", "TOML syntax error"),
+    ],
+)
+def test_bad_suite_files_name_the_file_and_key(tmp_path, text, key, fragment):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ScenarioError) as info:
+        load_suite(p)
+    msg = str(info.value)
+    assert msg.startswith(str(p)) and fragment in msg
+    if key:
+        assert f": {key}" in msg
