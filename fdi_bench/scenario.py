@@ -516,18 +516,51 @@ def _set_dotted(data: dict, dotted: str, value, source: str):
     node[parts[-1]] = value
 
 
-def _scenario_paths() -> dict[str, Path]:
+def toml_index(dirs) -> dict[str, Path]:
+    """``{stem: path}`` of the ``*.toml`` files in ``dirs``; the first folder wins."""
     found: dict[str, Path] = {}
-    for d in scenario_dirs():
+    for d in dirs:
         if d.is_dir():
             for p in sorted(d.glob("*.toml")):
                 found.setdefault(p.stem, p)
     return found
 
 
+def read_toml(id_or_path: str | Path, index: dict[str, Path], what: str) -> tuple[Path, dict]:
+    """Find a TOML file by id in ``index`` (or take the path) and parse it.
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown id, an unreadable file, or a TOML syntax error.
+    """
+    text = str(id_or_path)
+    path = Path(text)
+    if not (text.endswith(".toml") or path.is_file()):
+        if text not in index:
+            raise ScenarioError(
+                text,
+                "",
+                f"unknown {what}"
+                + _did_you_mean(text, index)
+                + f"; available: {', '.join(sorted(index)) or 'none'}",
+            )
+        path = index[text]
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(str(path), "", f"cannot read the file: {exc.strerror}") from None
+    try:
+        return path, tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ScenarioError(str(path), "", "is not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "", f"TOML syntax error: {exc}") from None
+
+
 def list_scenarios() -> list[str]:
     """Ids of the scenarios found in the scenario folders."""
-    return sorted(_scenario_paths())
+    return sorted(toml_index(scenario_dirs()))
 
 
 def load_scenario(id_or_path: str | Path) -> Scenario:
@@ -540,27 +573,5 @@ def load_scenario(id_or_path: str | Path) -> Scenario:
     """
     if isinstance(id_or_path, Scenario):
         return id_or_path
-    text = str(id_or_path)
-    path = Path(text)
-    if not (text.endswith(".toml") or path.is_file()):
-        known = _scenario_paths()
-        if text not in known:
-            raise ScenarioError(
-                text,
-                "",
-                "unknown scenario id"
-                + _did_you_mean(text, known)
-                + f"; available: {', '.join(sorted(known))}",
-            )
-        path = known[text]
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(str(path), "", f"cannot read the file: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ScenarioError(str(path), "", "is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "", f"TOML syntax error: {exc}") from None
+    path, data = read_toml(id_or_path, toml_index(scenario_dirs()), "scenario id")
     return scenario_from_dict(data, source=str(path), default_id=path.stem)

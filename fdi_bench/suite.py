@@ -27,14 +27,21 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
 from __future__ import annotations
 
 import itertools
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from fdi_bench.decision import Decision
 from fdi_bench.resources import suite_dirs
-from fdi_bench.scenario import Scenario, ScenarioError, _did_you_mean, _Reader, load_scenario
+from fdi_bench.scenario import (
+    Scenario,
+    ScenarioError,
+    _did_you_mean,
+    _Reader,
+    load_scenario,
+    read_toml,
+    toml_index,
+)
 
 __all__ = ["Suite", "Case", "load_suite", "list_suites", "CALIBRATIONS"]
 
@@ -257,40 +264,12 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     )
 
 
-def _suite_paths() -> dict[str, Path]:
-    found: dict[str, Path] = {}
-    for d in suite_dirs():
-        if d.is_dir():
-            for p in sorted(d.glob("*.toml")):
-                found.setdefault(p.stem, p)
-    return found
-
-
 def list_suites() -> list[str]:
-    return sorted(_suite_paths())
+    """Ids of the suites found in the ``suites/`` folders."""
+    return sorted(toml_index(suite_dirs()))
 
 
 def load_suite(id_or_path: str | Path) -> Suite:
     """Load and validate a suite by id (``"paper"``) or path."""
-    text = str(id_or_path)
-    path = Path(text)
-    if not (text.endswith(".toml") or path.is_file()):
-        known = _suite_paths()
-        if text not in known:
-            raise ScenarioError(
-                text,
-                "",
-                "unknown suite"
-                + _did_you_mean(text, known)
-                + f"; available: {', '.join(sorted(known)) or 'none'}",
-            )
-        path = known[text]
-    try:
-        data = tomllib.loads(path.read_bytes().decode("utf-8"))
-    except OSError as exc:
-        raise ScenarioError(str(path), "", f"cannot read the file: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(str(path), "", "is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "", f"TOML syntax error: {exc}") from None
+    path, data = read_toml(id_or_path, toml_index(suite_dirs()), "suite")
     return suite_from_dict(data, source=str(path), default_id=path.stem)
