@@ -374,7 +374,8 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
 
     # -- plan evaluation -------------------------------------------------------------
     settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
-    plan: list[tuple[str, str, str | None]] = []  # (eval key, cl key, series name prefix)
+    # (eval key, closed-loop key, series name prefix, the case fields of the row)
+    plan: list[tuple[str, str, str | None, dict]] = []
     eval_tasks: list[EvaluationTask] = []
     first_seed = suite.evaluation_seeds[0]
     scored = [broken.get(detector_name(d), d) for d in allv]
@@ -389,6 +390,16 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
         for seed in suite.evaluation_seeds:
             cl_key = content_key("cl", version, content, seed, settle)
             want_series = seed == first_seed
+            # Records are keyed by content, so two cases with the same content share them;
+            # which case a row belongs to is stamped on when the results are assembled.
+            stamp = {
+                "case": case.label,
+                "scenario": case.scenario.id,
+                "group": case.group,
+                "sweep": case.sweep,
+                "seed": seed,
+            }
+            stamp.update({f"sweep:{k}": v for k, v in case.sweep_values})
             jobs_for: list = []
             for d in scored:
                 modes = []
@@ -406,15 +417,10 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
                         want_series,
                     )
                     primary = mode == case.calibrations[0]
-                    plan.append(
-                        (
-                            key,
-                            cl_key,
-                            f"{case.label}|{detector_name(d)}"
-                            if want_series and primary
-                            else None,
-                        )
+                    series_name = (
+                        f"{case.label}|{detector_name(d)}" if want_series and primary else None
                     )
+                    plan.append((key, cl_key, series_name, stamp))
                     if _has_ok(store, key):
                         counts["cached"] += 1
                     else:
@@ -441,7 +447,7 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
             else:
                 bar.step(f"{case.label} seed {seed} (cached)")
             if seed == first_seed:
-                plan.append(("", "", f"case|{case.label}"))
+                plan.append(("", "", f"case|{case.label}", {}))
 
     for i, res in ex.map(eval_tasks):
         task = eval_tasks[i]
@@ -482,8 +488,12 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
         },
         thresholds=thr_rows,
     )
-    seen_cl: set[str] = set()
-    for key, cl_key, series_name in plan:
+
+    def stamped(row: dict, stamp: dict) -> dict:
+        return {**{k: v for k, v in row.items() if not k.startswith("sweep:")}, **stamp}
+
+    seen_cl: set[tuple[str, str]] = set()
+    for key, cl_key, series_name, stamp in plan:
         if key == "":
             label = series_name.split("|", 1)[1]
             case = next(c for c in suite.cases if c.label == label)
@@ -493,11 +503,11 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
                     results.series[f"{k}|{label}"] = v
             continue
         rec = store.get_json("eval", key)
-        results.runs.append(rec["run"])
-        results.events.extend(rec["events"])
-        if cl_key not in seen_cl:
-            seen_cl.add(cl_key)
-            results.closed_loop.append(store.get_json("cl", cl_key))
+        results.runs.append(stamped(rec["run"], stamp))
+        results.events.extend(stamped(e, stamp) for e in rec["events"])
+        if (cl_key, stamp["case"]) not in seen_cl:
+            seen_cl.add((cl_key, stamp["case"]))
+            results.closed_loop.append(stamped(store.get_json("cl", cl_key), stamp))
         if series_name and store.path("series", key).exists():
             for k, v in store.get_arrays("series", key).items():
                 if k.startswith("roc_"):

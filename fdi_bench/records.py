@@ -87,7 +87,8 @@ def load_results(folder: str | Path) -> Results:
         if not path.exists():
             raise RecordsError(f"{path}: missing")
         try:
-            df = pd.read_csv(path)
+            # Only empty cells are missing: the reference detector is called "null".
+            df = pd.read_csv(path, keep_default_na=False, na_values=[""])
         except pd.errors.EmptyDataError:
             return []
         return [

@@ -159,3 +159,34 @@ def test_cli_run_errors_exit_2_with_one_line(argv, fragment, capsys, tmp_path):
     assert main([*argv, "--out", str(tmp_path / "x")] if argv[0] == "run" else argv) == 2
     err = capsys.readouterr().err
     assert fragment in err and "Traceback" not in err
+
+
+def test_cases_with_the_same_content_keep_their_own_group(tmp_path):
+    (tmp_path / "back.toml").write_text(
+        SCEN.format(extra='[[faults]]\nmotor = "back"\ngamma = 0.7\nstart = 15.0')
+    )
+    (tmp_path / "s.toml").write_text(
+        'seeds = 2\ncalibration_seeds = 1\nsettling = 10.0\ndetectors = ["diff-residual"]\n'
+        '[[cases]]\nscenario = "back.toml"\ngroup = "plain"\n'
+        '[[sweeps]]\nname = "size"\nscenario = "back.toml"\n'
+        'set = { "faults[0].gamma" = [0.7, 0.8] }\n'
+    )
+    res = harness.run_suite(load_suite(tmp_path / "s.toml"), progress=False)
+    by_group = {}
+    for r in res.runs:
+        by_group.setdefault(r["group"], []).append(r)
+    assert len(by_group["plain"]) == 2 * 3 and len(by_group["sweep: size"]) == 2 * 2 * 3
+    assert all("sweep:faults[0].gamma" not in r for r in by_group["plain"])
+    assert {r["sweep:faults[0].gamma"] for r in by_group["sweep: size"]} == {0.7, 0.8}
+    assert len(res.closed_loop) == 3 * 2
+    board = leaderboard(res)
+    assert board.groupby("group")["runs"].max().to_dict() == {"plain": 2, "sweep: size": 4}
+
+
+def test_the_null_reference_survives_the_csv_files(results, tmp_path):
+    save_results(results, tmp_path)
+    (tmp_path / "runs.json").unlink()
+    (tmp_path / "events.json").unlink()
+    again = load_results(tmp_path)
+    assert "null" in {r["detector"] for r in again.runs}
+    assert "null" in {r["detector"] for r in again.thresholds}
