@@ -68,7 +68,7 @@ def scenario_key(sc: Scenario) -> str:
 
 @dataclass
 class Results:
-    """Everything a suite run produced; ``report`` renders it, ``storage`` saves it."""
+    """Everything a suite run produced; ``report`` renders it, ``records`` saves it."""
 
     suite: str
     meta: dict
