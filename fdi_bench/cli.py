@@ -199,18 +199,11 @@ def _positive(text: str) -> int:
 
 def _check_out_dir(path: str) -> None:
     """Create the results folder now, so that a bad --out fails before any work."""
-    import tempfile
-    from pathlib import Path
+    from fdi_bench.storage import check_writable
 
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise UsageError(f"--out {path}: exists and is not a directory")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=p, prefix=".probe-"):
-            pass
-    except OSError as exc:
-        raise UsageError(f"--out {path}: cannot write there ({exc.strerror})") from None
+    why = check_writable(path, directory=True)
+    if why:
+        raise UsageError(f"--out {path}: cannot write there ({why})")
 
 
 def _emit(text: str) -> None:

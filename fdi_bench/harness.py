@@ -286,9 +286,9 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
 
     # Untimed warm-up: compile (or load) the kernels here, so that compile time stays out
     # of the us/sample figures and worker processes find them in the on-disk JIT cache.
-    from fdi_bench.checks import _check_data
+    from fdi_bench.checks import check_trace
 
-    warm = _check_data(False)
+    warm = check_trace(False)
     for d in dets:
         if not isinstance(d, Unusable):
             try:

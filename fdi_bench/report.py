@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from fdi_bench import metrics
-from fdi_bench.harness import REFERENCES, Results
+from fdi_bench.harness import Results
 from fdi_bench.storage import write_text
 
 __all__ = [
@@ -24,6 +24,8 @@ __all__ = [
     "kf_table",
     "closed_loop_table",
     "intermittent_table",
+    "markdown_report",
+    "display_frame",
     "format_table",
     "render",
     "make_figures",
@@ -487,6 +489,3 @@ def make_figures(results: Results, out: str | Path) -> list[Path]:
         if figures.plot_delay_vs_size(ev[ev["sweep"].astype(str) != ""], p):
             written.append(p)
     return written
-
-
-__all__ += ["markdown_report", "display_frame", "REFERENCES"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -11,7 +10,7 @@ import pandas as pd
 
 from fdi_bench import _kernels
 from fdi_bench.differentiator import levant_coefficients
-from fdi_bench.faults import MOTORS, fault_profiles
+from fdi_bench.faults import fault_profiles
 from fdi_bench.plant import WORKSPACE
 from fdi_bench.scenario import Scenario, load_scenario
 
@@ -257,14 +256,3 @@ def simulate(scenario: Scenario | str, seed: int = 0) -> Trace:
         divergence=reason,
         wall_time=wall,
     )
-
-
-def motor_index(motor: str) -> int:
-    """Column of ``motor`` ('front' or 'back') in the per-motor arrays."""
-    return MOTORS.index(motor)
-
-
-def real_time_factor(trace: Trace) -> float:
-    """Simulated seconds per wall-clock second of the kernel."""
-    span = len(trace) * trace.dt
-    return span / trace.wall_time if trace.wall_time > 0 else math.inf

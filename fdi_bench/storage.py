@@ -48,17 +48,19 @@ def write_frame_csv(target: str | Path, frame) -> None:
         frame.to_csv(tmp, index=False)
 
 
-def check_writable(target: str | Path) -> str | None:
-    """Why ``target`` (a file to be written) cannot be written, or None if it can."""
+def check_writable(target: str | Path, *, directory: bool = False) -> str | None:
+    """Why ``target`` (a file, or a folder with ``directory=True``) cannot be written, or
+    None if it can. Creates the folder it would be written in, and probes it with a file."""
     target = Path(target)
-    if target.is_dir():
+    folder = target if directory else (target.parent if str(target.parent) else Path("."))
+    if directory and target.exists() and not target.is_dir():
+        return f"{target} exists and is not a directory"
+    if not directory and target.is_dir():
         return f"{target} is a directory"
-    parent = target.parent if str(target.parent) else Path(".")
-    probe = parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir():
-        return f"{probe} is not a directory"
-    if not os.access(probe, os.W_OK | os.X_OK):
-        return f"{probe} is not writable"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            pass
+    except OSError as exc:
+        return exc.strerror or str(exc)
     return None

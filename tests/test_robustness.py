@@ -149,6 +149,8 @@ def test_a_diverging_run_is_reported_with_its_time_and_scored_as_missed(tmp_path
         (["run", "paper", "--scenarios", "nothere"], "not in this suite"),
         (["run", "paper", "--out", "/proc/forbidden/x"], "--out"),
         (["simulate", "paper", "--seed", "-3"], "--seed: must be a non-negative integer"),
+        (["simulate", "fault-free", "--out", "/proc/forbidden/t.csv"], "--out"),
+        (["detect", "diff-residual", "log.csv", "--plot", "/proc/forbidden/r.png"], "--plot"),
         (["detect", "nope", "log.csv"], "unknown detector"),
         (["detect", "diff-residual[order=9]", "log.csv"], "order must be"),
         (["frobnicate"], "invalid choice"),
