@@ -84,11 +84,15 @@ class Executor:
         if self._pool is None:
             self._env = _single_threaded_children()
             self._env.__enter__()
-            # spawn: a clean interpreter per worker, as on a cluster; the kernels load
-            # from the on-disk JIT cache written by the parent's warm-up.
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.jobs, mp_context=mp.get_context("spawn")
-            )
+            # Fresh interpreters, never a fork of this (possibly threaded) process: a fork
+            # server that has imported fdi-bench once where available, else spawn. The
+            # kernels load from the on-disk JIT cache written by the parent's warm-up.
+            if "forkserver" in mp.get_all_start_methods():
+                ctx = mp.get_context("forkserver")
+                ctx.set_forkserver_preload(["fdi_bench.tasks"])
+            else:  # pragma: no cover - Windows, macOS without forkserver
+                ctx = mp.get_context("spawn")
+            self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx)
         futures = {self._pool.submit(run_task, t): i for i, t in enumerate(tasks)}
         try:
             for f in as_completed(futures):

@@ -139,9 +139,6 @@ class Unusable:
     def display_name(self) -> str:
         return self.name
 
-    def get_params(self) -> dict:
-        return {}
-
 
 def detector_name(det) -> str:
     return det if isinstance(det, str) else det.display_name
