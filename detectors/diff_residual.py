@@ -43,11 +43,15 @@ class DiffResidual(Detector):
         self.model = model
 
     def _reset(self, info: StreamInfo) -> None:
-        if not (isinstance(self.order, int) and 2 <= self.order <= 5):
+        if not (
+            isinstance(self.order, int)
+            and not isinstance(self.order, bool)
+            and 2 <= self.order <= 5
+        ):
             raise ValueError(f"{self.display_name}: order must be an integer from 2 to 5")
-        if not (self.mu_F >= 0):
-            raise ValueError(f"{self.display_name}: mu_F must be >= 0, got {self.mu_F!r}")
-        self._diff = LevantDifferentiator(order=self.order, L=[self.L, self.L], h=info.dt)
+        self._check_number("mu_F")
+        L = self._check_number("L", strict=True)
+        self._diff = LevantDifferentiator(order=self.order, L=[L, L], h=info.dt)
         self._model = self._design_model(info).as_array()
         self._state = np.zeros(3)
         self._work = np.empty(self.order + 1)

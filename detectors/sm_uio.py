@@ -114,9 +114,16 @@ class SlidingModeUIO(Detector):
             )
         if self.rates == "gyros" and not info.has_rates:
             raise ValueError(f"{self.display_name}: rates='gyros' but the data has no gyros")
-        for name in ("mu_f", "mu_F"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{self.display_name}: {name} must be >= 0")
+        self._check_number("mu_f")
+        self._check_number("mu_F")
+        self._check_number("L", strict=True)
+        for name in ("A22s_1", "A22s_2", "rho_1", "rho_2"):
+            try:
+                np.asarray(getattr(self, name), dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"{self.display_name}: {name} must be a list of numbers"
+                ) from None
         model = self._design_model(info)
         self._M1, self._K1, self._M2, self._K2, self.forms_ = design(
             model,

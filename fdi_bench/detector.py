@@ -333,6 +333,18 @@ class Detector:
 
     # -- helpers for subclasses ----------------------------------------------------------
 
+    def _check_number(self, name: str, *, low: float = 0.0, strict: bool = False) -> float:
+        """The parameter ``name`` as a finite float >= ``low`` (> with ``strict``), or a
+        ValueError naming the detector and the parameter."""
+        v = getattr(self, name)
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        if not ok or (v <= low if strict else v < low):
+            raise ValueError(
+                f"{self.display_name}: {name} must be a number {'>' if strict else '>='} "
+                f"{low:g}, got {v!r}"
+            )
+        return float(v)
+
     def _design_model(self, info: StreamInfo) -> PlantParams:
         """The model to design with: the stream's, overridden by ``model`` / ``K_f`` params."""
         m = info.model

@@ -153,6 +153,9 @@ def test_a_diverging_run_is_reported_with_its_time_and_scored_as_missed(tmp_path
         (["detect", "diff-residual", "log.csv", "--plot", "/proc/forbidden/r.png"], "--plot"),
         (["detect", "nope", "log.csv"], "unknown detector"),
         (["detect", "diff-residual[order=9]", "log.csv"], "order must be"),
+        (["detect", "diff-residual[mu_F='a']", "log.csv"], "mu_F must be a number >= 0"),
+        (["detect", "sm-uio[rho_1=(0,)]", "log.csv"], "injection gains must be"),
+        (["detect", "sm-uio[A22s_1=(1.0,)]", "log.csv"], "Hurwitz"),
         (["frobnicate"], "invalid choice"),
     ],
 )
