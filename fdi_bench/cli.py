@@ -49,6 +49,16 @@ def _cmd_list(args) -> int:
         except ScenarioError as exc:
             desc = f"INVALID: {exc}"
         print(f"  {sid:22s} {desc}")
+    from fdi_bench.suite import list_suites, load_suite
+
+    print("suites:")
+    for sid in list_suites():
+        try:
+            s = load_suite(sid)
+            desc = f"{len(s.cases)} cases x {s.seeds} seeds: {s.description}"
+        except ScenarioError as exc:
+            desc = f"INVALID: {exc}"
+        print(f"  {sid:22s} {desc}")
     print("detectors:")
     for e in list_detectors():
         if e.status == "ok":
