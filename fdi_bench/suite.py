@@ -124,30 +124,27 @@ def _fmt(v) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def _cases(r: _Reader, source: str, duration_check) -> list[Case]:
-    out: list[Case] = []
-    raw = r.raw("cases", [])
+def _entries(r: _Reader, key: str, source: str):
+    """``(i, reader, scenario)`` for each table of the array ``key`` (cases, sweeps)."""
+    raw = r.raw(key, [])
     if not isinstance(raw, list):
-        r.fail("cases", "must be an array of tables ([[cases]])")
+        r.fail(key, f"must be an array of tables ([[{key}]])")
     for i, item in enumerate(raw):
-        ri = _Reader(item, source, f"cases[{i}]")
+        ri = _Reader(item, source, f"{key}[{i}]")
         sid = ri.string("scenario", None)
         if not sid:
             ri.fail("scenario", "is required: a scenario id or path")
-        sc = _load_in_suite(sid, source, f"cases[{i}].scenario")
+        yield i, ri, _load_in_suite(sid, source, f"{key}[{i}].scenario")
+
+
+def _cases(r: _Reader, source: str) -> list[Case]:
+    out: list[Case] = []
+    for _, ri, sc in _entries(r, "cases", source):
         group = ri.string("group", sc.id)
         cal = _calibrations(ri)
         ri.finish(("scenario", "group", "calibration"))
         out.append(Case(sc.id, sc, group, calibrations=cal))
-    raw = r.raw("sweeps", [])
-    if not isinstance(raw, list):
-        r.fail("sweeps", "must be an array of tables ([[sweeps]])")
-    for i, item in enumerate(raw):
-        ri = _Reader(item, source, f"sweeps[{i}]")
-        sid = ri.string("scenario", None)
-        if not sid:
-            ri.fail("scenario", "is required: a scenario id or path")
-        base = _load_in_suite(sid, source, f"sweeps[{i}].scenario")
+    for i, ri, base in _entries(r, "sweeps", source):
         name = ri.string("name", f"{base.id} sweep")
         group = ri.string("group", f"sweep: {name}")
         cal = _calibrations(ri)
@@ -229,7 +226,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     except ValueError as exc:
         rd.fail("", str(exc))
     rd.finish(("rule", "margin", "quantile", "confirm", "hold"))
-    cases = _cases(r, source, None)
+    cases = _cases(r, source)
     for c in cases:
         if settling >= c.scenario.duration:
             r.fail(
