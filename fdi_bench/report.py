@@ -46,6 +46,15 @@ def _num(v):
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
 
+def _motor_means(runs: pd.DataFrame, prefix: str) -> list:
+    """Per run, the mean of ``<prefix>_front`` and ``<prefix>_back`` where defined."""
+    out = []
+    for a, b in zip(runs[f"{prefix}_front"], runs[f"{prefix}_back"], strict=True):
+        vals = [x for x in (_num(a), _num(b)) if x is not None]
+        out.append(float(np.mean(vals)) if vals else None)
+    return out
+
+
 def _with_status(runs: pd.DataFrame) -> pd.DataFrame:
     """Records written before statuses existed count as ok; failed ones lack metrics."""
     runs = runs.copy()
@@ -119,24 +128,9 @@ def leaderboard(
             delays = e.loc[e["detected"].astype(bool), "delay"].tolist() if n_ev else []
             dl = metrics.median_ci(delays)
             fa = metrics.median_ci([_num(v) for v in r["false_alarms_per_min"]])
-            auc_vals = []
-            for _, row in r.iterrows():
-                a = [x for x in (_num(row["auc_front"]), _num(row["auc_back"])) if x is not None]
-                auc_vals.append(float(np.mean(a)) if a else None)
-            auc = metrics.median_ci(auc_vals)
+            auc = metrics.median_ci(_motor_means(r, "auc"))
             us = metrics.median_ci([_num(v) for v in r["us_per_sample"]])
-            rmse = []
-            for _, row in r.iterrows():
-                a = [
-                    x
-                    for x in (
-                        _num(row.get("estimate_rmse_front")),
-                        _num(row.get("estimate_rmse_back")),
-                    )
-                    if x is not None
-                ]
-                rmse.append(float(np.mean(a)) if a else None)
-            est = metrics.median_ci(rmse)
+            est = metrics.median_ci(_motor_means(r, "estimate_rmse"))
             rows.append(
                 {
                     "group": group,
