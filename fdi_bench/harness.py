@@ -193,14 +193,15 @@ def _identity(det) -> list:
     ]
 
 
-def _has_ok(store: RecordStore, key: str) -> bool:
-    """A stored evaluation record that succeeded; failures are always tried again."""
+def _stored_ok(store: RecordStore, key: str) -> dict | None:
+    """A stored evaluation record that succeeded, or None; failures are always tried again."""
     if not store.has("eval", key):
-        return False
+        return None
     try:
-        return store.get_json("eval", key)["run"].get("status", "ok") == "ok"
-    except (OSError, ValueError, KeyError):
-        return False
+        rec = store.get_json("eval", key)
+    except (OSError, ValueError):
+        return None
+    return rec if rec.get("run", {}).get("status", "ok") == "ok" else None
 
 
 def run_suite(
@@ -374,13 +375,17 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
 
     # -- plan evaluation -------------------------------------------------------------
     settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
-    # (eval key, closed-loop key, series name prefix, the case fields of the row)
-    plan: list[tuple[str, str, str | None, dict]] = []
+    # ("eval", record key, closed-loop key, series name prefix, the case fields of the row)
+    # or ("case", series key, "", case label, {})
+    plan: list[tuple[str, str, str, str | None, dict]] = []
     eval_tasks: list[EvaluationTask] = []
     first_seed = suite.evaluation_seeds[0]
     scored = [broken.get(detector_name(d), d) for d in allv]
+    loaded: dict[str, dict] = {}  # records read while planning, not read again
+    task_keys: list[tuple[str, str]] = []  # (closed-loop key, case series key) per task
     for case in suite.cases:
         content = scenario_content(case.scenario)
+        case_series_key = content_key("case", version, case.label, content)
         info = {
             "label": case.label,
             "group": case.group,
@@ -420,8 +425,10 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
                     series_name = (
                         f"{case.label}|{detector_name(d)}" if want_series and primary else None
                     )
-                    plan.append((key, cl_key, series_name, stamp))
-                    if _has_ok(store, key):
+                    plan.append(("eval", key, cl_key, series_name, stamp))
+                    rec = _stored_ok(store, key)
+                    if rec is not None:
+                        loaded[key] = rec
                         counts["cached"] += 1
                     else:
                         modes.append((mode, thr, key))
@@ -444,22 +451,19 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
                         timeout=timeout,
                     )
                 )
+                task_keys.append((cl_key, case_series_key))
             else:
                 bar.step(f"{case.label} seed {seed} (cached)")
             if seed == first_seed:
-                plan.append(("", "", f"case|{case.label}", {}))
+                plan.append(("case", case_series_key, "", case.label, {}))
 
     for i, res in ex.map(eval_tasks):
         task = eval_tasks[i]
+        cl_key, case_series_key = task_keys[i]
         if res["closed_loop"] is not None:
-            cl_key = content_key("cl", version, scenario_content(task.scenario), task.seed, settle)
             store.put_json("cl", cl_key, res["closed_loop"])
         if res["series"]:
-            store.put_arrays(
-                "series",
-                content_key("case", version, task.case["label"], scenario_content(task.scenario)),
-                res["series"],
-            )
+            store.put_arrays("series", case_series_key, res["series"])
         for item in res["runs"]:
             if item["series"]:
                 store.put_arrays("series", item["key"], item["series"])
@@ -493,16 +497,13 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
         return {**{k: v for k, v in row.items() if not k.startswith("sweep:")}, **stamp}
 
     seen_cl: set[tuple[str, str]] = set()
-    for key, cl_key, series_name, stamp in plan:
-        if key == "":
-            label = series_name.split("|", 1)[1]
-            case = next(c for c in suite.cases if c.label == label)
-            skey = content_key("case", version, label, scenario_content(case.scenario))
-            if store.path("series", skey).exists():
-                for k, v in store.get_arrays("series", skey).items():
-                    results.series[f"{k}|{label}"] = v
+    for kind, key, cl_key, series_name, stamp in plan:
+        if kind == "case":  # the case's own signals (angles, voltages, events), seed 0
+            if store.path("series", key).exists():
+                for k, v in store.get_arrays("series", key).items():
+                    results.series[f"{k}|{series_name}"] = v
             continue
-        rec = store.get_json("eval", key)
+        rec = loaded.get(key) or store.get_json("eval", key)
         results.runs.append(stamped(rec["run"], stamp))
         results.events.extend(stamped(e, stamp) for e in rec["events"])
         if (cl_key, stamp["case"]) not in seen_cl:
