@@ -86,7 +86,9 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
     plt = _pyplot()
     n = len(panels)
     t_end = float(t[-1]) if len(t) else 0.0
-    fig, axes = plt.subplots(2, n, figsize=(4.2 * n + 1, 5.5), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(
+        2, n, figsize=(max(9.0, 4.2 * n + 1), 5.5), sharex=True, squeeze=False
+    )
     for j, (name, scores, thr) in enumerate(panels):
         for i, motor in enumerate(("front", "back")):
             ax = axes[i, j]
@@ -98,9 +100,9 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
             ax.grid(alpha=0.3)
             if j == 0:
                 ax.set_ylabel(f"$R_{motor[0]}$")
-            if i == 0:
+            if i == 0 and name:
                 ax.set_title(name, fontsize=9)
-            else:
+            if i == 1:
                 ax.set_xlabel("time [s]")
     if title:
         fig.suptitle(title)
@@ -209,24 +211,9 @@ def plot_residuals(
     events=(),
     thresholds: dict[str, float] | None = None,
 ) -> None:
-    """Residuals r_front and r_back over time (Figs. 4, 8, 16), with thresholds if given."""
-    plt = _pyplot()
+    """Residuals r_front and r_back of one detector (Figs. 4, 8, 16), thresholds if given."""
     t = frame["t"].to_numpy()
-    t_end = float(t[-1]) if len(t) else 0.0
-    step = max(1, len(t) // 20000)
-    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
-    for ax, motor in zip(axes, ("front", "back"), strict=True):
-        col = f"r_{motor}"
-        ax.plot(t[::step], frame[col].to_numpy()[::step], lw=0.7, color=_MOTOR_COLORS[motor])
-        if thresholds and motor in thresholds:
-            thr = thresholds[motor]
-            ax.axhline(thr, color="k", ls="--", lw=0.8)
-            ax.axhline(-thr, color="k", ls="--", lw=0.8)
-        shade_faults(ax, events, t_end)
-        ax.set_ylabel(f"$R_{motor[0]}$")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time [s]")
-    if title:
-        axes[0].set_title(title)
-    fig.tight_layout()
-    _save(fig, path)
+    step = max(1, len(t) // 20000)  # decimated to ~20k points a line
+    scores = frame[["r_front", "r_back"]].to_numpy()[::step]
+    thr = np.array([(thresholds or {}).get(m, np.nan) for m in ("front", "back")])
+    plot_residual_panels(t[::step], [("", scores, thr)], events, path, title=title)
