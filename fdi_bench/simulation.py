@@ -90,23 +90,21 @@ class Trace:
             arrays.append(self.gyros)
         return int(sum(a.nbytes for a in arrays))
 
-    def to_frame(self) -> pd.DataFrame:
-        """All channels as a DataFrame (radians, volts); see ``MEASURED_COLUMNS``."""
+    def _measured_columns(self) -> dict[str, np.ndarray]:
         cols = {
-            "t": self.time,
-            "eps": self.states[:, 0],
-            "rho": self.states[:, 1],
-            "theta": self.states[:, 2],
-            "eps_dot": self.states[:, 3],
-            "rho_dot": self.states[:, 4],
-            "theta_dot": self.states[:, 5],
             "eps_meas": self.measurements[:, 0],
             "rho_meas": self.measurements[:, 1],
             "theta_meas": self.measurements[:, 2],
         }
         if self.gyros is not None:
-            for i, name in enumerate(GYRO_COLUMNS):
-                cols[name] = self.gyros[:, i]
+            cols.update({name: self.gyros[:, i] for i, name in enumerate(GYRO_COLUMNS)})
+        return cols
+
+    def to_frame(self) -> pd.DataFrame:
+        """All channels as a DataFrame (radians, volts); see ``MEASURED_COLUMNS``."""
+        states = ("eps", "rho", "theta", "eps_dot", "rho_dot", "theta_dot")
+        cols = {"t": self.time, **{n: self.states[:, i] for i, n in enumerate(states)}}
+        cols.update(self._measured_columns())
         cols.update(
             {
                 "V_f": self.inputs[:, 0],
@@ -125,17 +123,8 @@ class Trace:
 
     def measured_frame(self) -> pd.DataFrame:
         """Only what a rig would log: time, measured angles (and rates), commanded voltages."""
-        cols = {
-            "t": self.time,
-            "eps_meas": self.measurements[:, 0],
-            "rho_meas": self.measurements[:, 1],
-            "theta_meas": self.measurements[:, 2],
-            "V_f": self.inputs[:, 0],
-            "V_b": self.inputs[:, 1],
-        }
-        if self.gyros is not None:
-            for i, name in enumerate(GYRO_COLUMNS):
-                cols[name] = self.gyros[:, i]
+        cols = {"t": self.time, **self._measured_columns()}
+        cols.update({"V_f": self.inputs[:, 0], "V_b": self.inputs[:, 1]})
         return pd.DataFrame(cols)
 
     def window(self, t0: float, t1: float) -> slice:
