@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from fdi_bench import _kernels
-from fdi_bench.detector import Detector, Measurements, StreamInfo
-from fdi_bench.differentiator import LevantDifferentiator
+import numpy as np
+from numba import njit
+
+from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
+from fdi_bench.numerics import lowpass_pair
+from fdi_bench.sim.differentiator import LevantDifferentiator, levant_step
 
 
 class DiffResidual(Detector):
@@ -51,41 +54,74 @@ class DiffResidual(Detector):
             raise ValueError(f"{self.display_name}: order must be an integer from 2 to 5")
         self._check_number("mu_F")
         L = self._check_number("L", strict=True)
-        self._diff = LevantDifferentiator(order=self.order, L=[L, L], h=info.dt)
-        self._model = self._design_model(info).as_array()
-        self._state = np.zeros(3)
-        self._work = np.empty(self.order + 1)
+        diff = LevantDifferentiator(order=self.order, L=[L, L], h=info.dt)
+        # Kernel arguments: the state (z, [started, R_f, R_b], work) and the design.
+        self._st = (diff.z, np.zeros(3), np.empty(self.order + 1))
+        self._design = (diff.coef, self._design_model(info).as_array())
+        self._scalars = np.array([diff.h, float(self.mu_F)])
+        self._order = diff.order
         self._row = np.empty(4)
 
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        d = self._diff
-        _kernels.diff_residual_step(
-            d.z,
-            self._state,
-            y[0],
-            y[1],
-            u[0],
-            u[1],
-            d.coef,
-            d.order,
-            d.h,
-            self._model,
-            float(self.mu_F),
-            self._work,
-            self._row,
+        diff_residual_step(
+            self._st, y[0], y[1], u[0], u[1], self._design, self._order, self._scalars, self._row
         )
         return self._row.copy()
 
     def _run(self, meas: Measurements) -> np.ndarray:
-        d = self._diff
-        return _kernels.diff_residual_run(
+        return diff_residual_run(
             np.ascontiguousarray(meas.angles),
             np.ascontiguousarray(meas.inputs),
-            d.z,
-            self._state,
-            d.coef,
-            d.order,
-            d.h,
-            self._model,
-            float(self.mu_F),
+            self._st,
+            self._design,
+            self._order,
+            self._scalars,
         )
+
+
+# ---------------------------------------------------------------------------------------
+# Kernels: ``diff_residual_step`` is one sample (state updated in place), used by
+# ``update``; ``diff_residual_run`` loops the same step, so the two agree bit for bit.
+
+
+@njit(cache=True, inline="always")
+def diff_residual_step(st, y_eps, y_rho, V_f, V_b, design, order, scalars, out):
+    """Residuals (17a)-(17b), isolation (18a)-(18b) and filter (31) for one sample.
+
+    ``st`` = (z: differentiators on eps and rho, 2 x order+1; [started, R_f, R_b]; work);
+    ``design`` = (Levant gains per channel, model as ``PlantParams.as_array``);
+    ``scalars`` = [h, mu_F]. ``out`` = [R_f, R_b, dV_f, dV_b] with dV = R / 2.
+    """
+    z, state, work = st
+    coef, model = design
+    h, mu_F = scalars[0], scalars[1]
+    J_eps, J_rho, K_f, L_a, L_h, tau_g = model[0], model[1], model[3], model[4], model[5], model[6]
+    if state[0] == 0.0:
+        z[0, 0] = y_eps
+        z[1, 0] = y_rho
+        state[0] = 1.0
+    levant_step(z[0], y_eps, coef[0], order, h, work)
+    levant_step(z[1], y_rho, coef[1], order, h, work)
+    R_eps = (J_eps * z[0, 2] - tau_g * math.cos(y_eps)) / (K_f * L_a * math.cos(y_rho)) - (
+        V_f + V_b
+    )  # (17a)
+    R_rho = J_rho * z[1, 2] / (K_f * L_h) - (V_f - V_b)  # (17b)
+    lowpass_pair(state, 1, R_eps + R_rho, R_eps - R_rho, mu_F, h)  # (18a), (18b), (31)
+    out[0] = state[1]
+    out[1] = state[2]
+    out[2] = 0.5 * state[1]  # dV: applied minus commanded volts (Table 3)
+    out[3] = 0.5 * state[2]
+
+
+@njit(cache=True)
+def diff_residual_run(angles, inputs, st, design, order, scalars):
+    n = angles.shape[0]
+    out = np.empty((n, 4))
+    row = np.empty(4)
+    for k in range(n):
+        diff_residual_step(
+            st, angles[k, 0], angles[k, 1], inputs[k, 0], inputs[k, 1], design, order, scalars, row
+        )
+        for i in range(4):
+            out[k, i] = row[i]
+    return out

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from fdi_bench import _kernels
-from fdi_bench.canonical import canonical_form, observer_gains
-from fdi_bench.detector import Detector, Measurements, StreamInfo
-from fdi_bench.differentiator import LevantDifferentiator
-from fdi_bench.plant import elevation_subsystem, pitch_travel_subsystem
+from fdi_bench.detect.canonical import canonical_form, observer_gains
+from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
+from fdi_bench.numerics import lowpass_pair, sign
+from fdi_bench.sim.differentiator import LevantDifferentiator, levant_step
+from fdi_bench.sim.plant import (
+    elevation_subsystem,
+    equilibrium_input,
+    pitch_travel_subsystem,
+)
 
 C1 = np.array([[1.0, 1.0]])  # (21): eps + eps_dot
 C2 = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # (25): rho + rho_dot, theta
@@ -27,7 +32,7 @@ def design(
     """Observer matrices for the elevation (8) and pitch-travel (12) subsystems.
 
     Returns the packed Euler steps ``(M1, K1, M2, K2)`` for the kernels (see
-    ``fdi_bench._kernels.smo_update``) and the two canonical forms.
+    ``smo_update``) and the two canonical forms.
     """
     packed = []
     forms = []
@@ -125,7 +130,7 @@ class SlidingModeUIO(Detector):
                     f"{self.display_name}: {name} must be a list of numbers"
                 ) from None
         model = self._design_model(info)
-        self._M1, self._K1, self._M2, self._K2, self.forms_ = design(
+        M1, K1, M2, K2, self.forms_ = design(
             model,
             info.dt,
             A22s_1=self.A22s_1,
@@ -134,72 +139,153 @@ class SlidingModeUIO(Detector):
             rho_2=self.rho_2,
             poles_2=self.poles_2,
         )
+        diff = LevantDifferentiator(order=3, L=[self.L, self.L], h=info.dt)
+        # Kernel arguments: the state (z, x_hat1, x_hat2, [started, f_s, f_d, R_f, R_b],
+        # work, scratch), the design, and [h, u_seq, mu_f, mu_F, use gyros].
+        self._st = (diff.z, np.zeros(2), np.zeros(4), np.zeros(5), np.empty(4), np.zeros((8, 4)))
+        self._design = (diff.coef, M1, K1, M2, K2)
         self._use_gyros = info.has_rates and self.rates != "differentiator"
-        self._u_seq = -model.tau_g / (model.K_f * model.L_a)  # operating point, eps_bar = 0
-        self._diff = LevantDifferentiator(order=3, L=[self.L, self.L], h=info.dt)
-        self._xh1 = np.zeros(2)
-        self._xh2 = np.zeros(4)
-        self._state = np.zeros(5)
-        self._work = np.empty(4)
-        self._S = np.zeros((8, 4))
+        u_seq = equilibrium_input(model)  # operating point, eps_bar = 0
+        self._scalars = np.array(
+            [info.dt, u_seq, float(self.mu_f), float(self.mu_F), float(self._use_gyros)]
+        )
         self._row = np.empty(4)
 
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        d = self._diff
-        _kernels.sm_uio_step(
-            d.z,
-            self._xh1,
-            self._xh2,
-            self._state,
+        g = self._use_gyros
+        sm_uio_step(
+            self._st,
             y[0],
             y[1],
             y[2],
-            y[3] if self._use_gyros else 0.0,
-            y[4] if self._use_gyros else 0.0,
-            self._use_gyros,
+            y[3] if g else 0.0,
+            y[4] if g else 0.0,
             u[0],
             u[1],
-            d.coef,
-            3,
-            d.h,
-            self._u_seq,
-            self._M1,
-            self._K1,
-            self._M2,
-            self._K2,
-            float(self.mu_f),
-            float(self.mu_F),
-            self._work,
-            self._S,
+            self._design,
+            self._scalars,
             self._row,
         )
         return self._row.copy()
 
     def _run(self, meas: Measurements) -> np.ndarray:
-        d = self._diff
         rates = meas.rates if self._use_gyros else np.zeros((0, 3))
-        return _kernels.sm_uio_run(
+        return sm_uio_run(
             np.ascontiguousarray(meas.angles),
             np.ascontiguousarray(rates),
             np.ascontiguousarray(meas.inputs),
-            self._use_gyros,
-            d.z,
-            self._xh1,
-            self._xh2,
-            self._state,
-            d.coef,
-            3,
-            d.h,
-            self._u_seq,
-            self._M1,
-            self._K1,
-            self._M2,
-            self._K2,
-            float(self.mu_f),
-            float(self.mu_F),
+            self._st,
+            self._design,
+            self._scalars,
         )
 
     def __getstate__(self):
         state = self.__dict__.copy()
         state.pop("forms_", None)  # python-control objects: rebuilt on reset
         return state
+
+
+# ---------------------------------------------------------------------------------------
+# Kernels: ``sm_uio_step`` is one sample (state updated in place), used by ``update``;
+# ``sm_uio_run`` loops the same step, so the two agree bit for bit.
+
+
+@njit(cache=True, inline="always")
+def smo_update(xh, u, M, K, S, r):
+    """Sliding-mode observer (22)/(26), one explicit-Euler step; returns the fault estimate.
+
+    The step is packed as ``M = [I + h(A - G_l C) | h B | h G_l | h G_n]`` (n rows) and
+    ``K = [C | P | rho | B2_pinv^T]`` (p rows), so that
+    x_hat <- M [x_hat; u; y; nu] with nu = -rho sign(P e_y) (23)/(27), e_y = C x_hat - y.
+    Scratch rows of ``S`` from ``r``: e_y, nu, the new x_hat, and y (the input).
+    """
+    n = M.shape[0]
+    p = K.shape[0]
+    for i in range(p):
+        acc = -S[r + 3, i]
+        for j in range(n):
+            acc += K[i, j] * xh[j]
+        S[r, i] = acc
+    f = 0.0
+    for i in range(p):
+        acc = 0.0
+        for j in range(p):
+            acc += K[i, n + j] * S[r, j]
+        S[r + 1, i] = -K[i, n + p] * sign(acc)
+        f += K[i, n + p + 1] * S[r + 1, i]  # (24)/(28): B2_pinv nu, applied minus commanded
+    for i in range(n):
+        acc = M[i, n] * u
+        for j in range(n):
+            acc += M[i, j] * xh[j]
+        for j in range(p):
+            acc += M[i, n + 1 + j] * S[r + 3, j] + M[i, n + 1 + p + j] * S[r + 1, j]
+        S[r + 2, i] = acc
+    for i in range(n):
+        xh[i] = S[r + 2, i]
+    return f
+
+
+@njit(cache=True, inline="always")
+def sm_uio_step(st, eps, rho, theta, eps_dot_m, rho_dot_m, V_f, V_b, design, scalars, out):
+    """Both observers, fault estimates (24)/(28) through filter (30), isolation (29).
+
+    ``st`` = (z, x_hat1, x_hat2, [started, f_s, f_d, R_f, R_b], work, scratch 8 x 4);
+    ``design`` = (Levant gains, M1, K1, M2, K2); ``scalars`` = [h, u_seq, mu_f, mu_F,
+    use gyros]. ``out`` = [R_f, R_b, dV_f, dV_b] with dV = R / 2.
+    """
+    z, xh1, xh2, state, work, S = st
+    coef, M1, K1, M2, K2 = design
+    h, u_seq, mu_f, mu_F = scalars[0], scalars[1], scalars[2], scalars[3]
+    if state[0] == 0.0:
+        z[0, 0] = eps
+        z[1, 0] = rho
+        xh1[0] = eps
+        xh2[0] = rho
+        xh2[1] = theta
+        state[0] = 1.0
+    if scalars[4] != 0.0:
+        eps_dot, rho_dot = eps_dot_m, rho_dot_m
+    else:
+        levant_step(z[0], eps, coef[0], 3, h, work)
+        levant_step(z[1], rho, coef[1], 3, h, work)
+        eps_dot, rho_dot = z[0, 1], z[1, 1]
+    S[3, 0] = eps + eps_dot  # C1 = [1 1]  (21)
+    S[7, 0] = rho + rho_dot  # C2 = [[1 0 1 0], [0 1 0 0]]  (25)
+    S[7, 1] = theta
+    f_s = smo_update(xh1, V_f + V_b - u_seq, M1, K1, S, 0)
+    f_d = smo_update(xh2, V_f - V_b, M2, K2, S, 4)
+    lowpass_pair(state, 1, f_s, f_d, mu_f, h)  # (30)
+    R_f = state[1] + state[2]  # (29a)
+    R_b = state[1] - state[2]  # (29b)
+    lowpass_pair(state, 3, R_f, R_b, mu_F, h)  # optional extra smoothing, as (31)
+    out[0] = state[3]
+    out[1] = state[4]
+    out[2] = 0.5 * state[3]  # dV: applied minus commanded volts (Table 3)
+    out[3] = 0.5 * state[4]
+
+
+@njit(cache=True)
+def sm_uio_run(angles, rates, inputs, st, design, scalars):
+    n = angles.shape[0]
+    out = np.empty((n, 4))
+    row = np.empty(4)
+    gyros = scalars[4] != 0.0
+    for k in range(n):
+        r_e = rates[k, 0] if gyros else 0.0
+        r_r = rates[k, 1] if gyros else 0.0
+        sm_uio_step(
+            st,
+            angles[k, 0],
+            angles[k, 1],
+            angles[k, 2],
+            r_e,
+            r_r,
+            inputs[k, 0],
+            inputs[k, 1],
+            design,
+            scalars,
+            row,
+        )
+        for i in range(4):
+            out[k, i] = row[i]
+    return out

@@ -1,27 +1,91 @@
-"""fdi-bench: a benchmark for fault detection and isolation on a 3-DoF helicopter."""
+"""fdi-bench: a benchmark for fault detection and isolation on a 3-DoF helicopter.
 
-from fdi_bench.detector import Detector, DetectorResult, Measurements, as_measurements
-from fdi_bench.registry import _builtin_package, get_detector, list_detectors
-from fdi_bench.scenario import Scenario, ScenarioError, list_scenarios, load_scenario
-from fdi_bench.simulation import Trace, simulate
+The public API is importable from here; each name is loaded on first use, so that
+``import fdi_bench.report`` (say) does not pull in numba and the simulator.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+from fdi_bench.resources import builtin_detectors as _builtin_detectors
 
 __version__ = "0.1.0"
+
+_API = {
+    "Detector": "fdi_bench.detect.detector",
+    "DetectorResult": "fdi_bench.detect.detector",
+    "StreamInfo": "fdi_bench.detect.detector",
+    "Measurements": "fdi_bench.detect.measurements",
+    "as_measurements": "fdi_bench.detect.measurements",
+    "get_detector": "fdi_bench.detect.registry",
+    "list_detectors": "fdi_bench.detect.registry",
+    "check_detector": "fdi_bench.detect.checks",
+    "Scenario": "fdi_bench.sim.scenario",
+    "load_scenario": "fdi_bench.sim.scenario",
+    "list_scenarios": "fdi_bench.sim.scenario",
+    "ScenarioError": "fdi_bench.tomlfile",
+    "Trace": "fdi_bench.sim.trace",
+    "simulate": "fdi_bench.sim.simulation",
+    "HELICOPTER": "fdi_bench.sim.signals",
+    "Suite": "fdi_bench.bench.suite",
+    "load_suite": "fdi_bench.bench.suite",
+    "suite_from_dict": "fdi_bench.bench.suite",
+    "run_suite": "fdi_bench.bench.harness",
+    "Results": "fdi_bench.bench.results",
+}
 
 __all__ = [
     "Detector",
     "DetectorResult",
+    "HELICOPTER",
     "Measurements",
+    "Results",
     "Scenario",
     "ScenarioError",
+    "StreamInfo",
+    "Suite",
     "Trace",
     "as_measurements",
+    "check_detector",
     "get_detector",
     "list_detectors",
     "list_scenarios",
     "load_scenario",
+    "load_suite",
+    "run_suite",
     "simulate",
+    "suite_from_dict",
 ]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from fdi_bench.bench.harness import run_suite
+    from fdi_bench.bench.results import Results
+    from fdi_bench.bench.suite import Suite, load_suite, suite_from_dict
+    from fdi_bench.detect.checks import check_detector
+    from fdi_bench.detect.detector import Detector, DetectorResult, StreamInfo
+    from fdi_bench.detect.measurements import Measurements, as_measurements
+    from fdi_bench.detect.registry import get_detector, list_detectors
+    from fdi_bench.sim.scenario import Scenario, list_scenarios, load_scenario
+    from fdi_bench.sim.signals import HELICOPTER
+    from fdi_bench.sim.simulation import simulate
+    from fdi_bench.sim.trace import Trace
+    from fdi_bench.tomlfile import ScenarioError
+
+
+def __getattr__(name: str):
+    if name in _API:
+        value = getattr(importlib.import_module(_API[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'fdi_bench' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted({*globals(), *_API})
+
 
 # Make ``fdi_bench.detectors`` importable in a source checkout too, so that pickled
 # built-in detectors load in a fresh process.
-_builtin_package()
+_builtin_detectors()

@@ -39,8 +39,8 @@ def _check_out(path: str | None, flag: str) -> None:
 
 
 def _cmd_list(args) -> int:
-    from fdi_bench.registry import list_detectors
-    from fdi_bench.scenario import ScenarioError, list_scenarios, load_scenario
+    from fdi_bench.detect.registry import list_detectors
+    from fdi_bench.sim.scenario import ScenarioError, list_scenarios, load_scenario
 
     print("scenarios:")
     for sid in list_scenarios():
@@ -49,7 +49,7 @@ def _cmd_list(args) -> int:
         except ScenarioError as exc:
             desc = f"INVALID: {exc}"
         print(f"  {sid:22s} {desc}")
-    from fdi_bench.suite import list_suites, load_suite
+    from fdi_bench.bench.suite import list_suites, load_suite
 
     print("suites:")
     for sid in list_suites():
@@ -76,8 +76,8 @@ def _cmd_list(args) -> int:
 def _cmd_detect(args) -> int:
     import pandas as pd
 
-    from fdi_bench.detector import as_measurements
-    from fdi_bench.registry import get_detector
+    from fdi_bench.detect.detector import as_measurements
+    from fdi_bench.detect.registry import get_detector
 
     _check_out(args.out, "--out")
     _check_out(args.plot, "--plot")
@@ -110,7 +110,7 @@ def _cmd_detect(args) -> int:
         write_frame_csv(args.out, out)
         print(f"wrote {args.out}")
     if args.plot:
-        from fdi_bench.figures import plot_residuals
+        from fdi_bench.report.figures import plot_residuals
 
         plot_residuals(out, args.plot, title=f"{res.detector}: {args.log}")
         print(f"wrote {args.plot}")
@@ -118,8 +118,8 @@ def _cmd_detect(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from fdi_bench.checks import run_checks
-    from fdi_bench.registry import get_detector
+    from fdi_bench.detect.checks import run_checks
+    from fdi_bench.detect.registry import get_detector
 
     det = get_detector(args.detector)
     results = run_checks(det, gyros=args.gyros)
@@ -139,8 +139,8 @@ def _phase_label(flags) -> str:
 
 
 def _cmd_simulate(args) -> int:
-    from fdi_bench.scenario import load_scenario
-    from fdi_bench.simulation import simulate
+    from fdi_bench.sim.scenario import load_scenario
+    from fdi_bench.sim.simulation import simulate
 
     _check_out(args.out, "--out")
     _check_out(args.plot, "--plot")
@@ -183,7 +183,7 @@ def _cmd_simulate(args) -> int:
         write_frame_csv(args.out, trace.to_frame())
         print(f"wrote {args.out}")
     if args.plot:
-        from fdi_bench.figures import plot_trace
+        from fdi_bench.report.figures import plot_trace
 
         plot_trace(trace, args.plot)
         print(f"wrote {args.plot}")
@@ -224,10 +224,10 @@ def _emit(text: str) -> None:
 def _cmd_run(args) -> int:
     from datetime import datetime
 
-    from fdi_bench.harness import run_suite
-    from fdi_bench.records import save_results
-    from fdi_bench.report import SORT_KEYS, format_table, render
-    from fdi_bench.suite import load_suite
+    from fdi_bench.bench.harness import run_suite
+    from fdi_bench.bench.suite import load_suite
+    from fdi_bench.report.records import save_results
+    from fdi_bench.report.tables import SORT_KEYS, format_table, render
 
     if args.sort not in SORT_KEYS:
         raise UsageError(f"--sort must be one of {', '.join(SORT_KEYS)}, got {args.sort!r}")
@@ -247,7 +247,7 @@ def _cmd_run(args) -> int:
     _check_out_dir(out)
     if args.jobs is not None and args.dask:
         raise UsageError("--jobs and --dask exclude each other: the cluster has its workers")
-    from fdi_bench.executors import default_jobs
+    from fdi_bench.scale.executors import default_jobs
 
     jobs = args.jobs or default_jobs()
     start = time.perf_counter()
@@ -279,8 +279,8 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from fdi_bench.records import load_results
-    from fdi_bench.report import SORT_KEYS, format_table, render
+    from fdi_bench.report.records import load_results
+    from fdi_bench.report.tables import SORT_KEYS, format_table, render
 
     if args.sort not in SORT_KEYS:
         raise UsageError(f"--sort must be one of {', '.join(SORT_KEYS)}, got {args.sort!r}")
@@ -393,10 +393,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fdi-bench``; returns the exit status."""
-    from fdi_bench.detector import MeasurementError
-    from fdi_bench.records import RecordsError
-    from fdi_bench.registry import DetectorSpecError
-    from fdi_bench.scenario import ScenarioError
+    from fdi_bench.detect.detector import MeasurementError
+    from fdi_bench.detect.registry import DetectorSpecError
+    from fdi_bench.report.records import RecordsError
+    from fdi_bench.sim.scenario import ScenarioError
 
     parser = build_parser()
     args = parser.parse_args(argv)

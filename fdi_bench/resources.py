@@ -6,10 +6,13 @@ the package as ``fdi_bench/scenarios`` and ``fdi_bench/detectors`` (see pyprojec
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
+import sys
 from pathlib import Path
 
-__all__ = ["package_folder", "scenario_dirs", "suite_dirs"]
+__all__ = ["package_folder", "scenario_dirs", "suite_dirs", "builtin_detectors"]
 
 _PKG = Path(__file__).resolve().parent
 
@@ -34,3 +37,24 @@ def scenario_dirs() -> list[Path]:
 
 def suite_dirs() -> list[Path]:
     return [d / "suites" for d in scenario_dirs()]
+
+
+def builtin_detectors():
+    """``fdi_bench.detectors``: a real subpackage when installed, mapped in a checkout.
+
+    Called when ``fdi_bench`` is imported, so that pickled built-in detectors load in a
+    fresh process from a source checkout too.
+    """
+    name = "fdi_bench.detectors"
+    if name in sys.modules:
+        return sys.modules[name]
+    folder = package_folder("detectors")
+    if (folder / "__init__.py").is_file():
+        spec = importlib.util.spec_from_file_location(
+            name, folder / "__init__.py", submodule_search_locations=[str(folder)]
+        )
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+        return mod
+    return importlib.import_module(name)

@@ -4,8 +4,8 @@ import control
 import numpy as np
 import pytest
 
-from fdi_bench.canonical import CanonicalFormError, canonical_form, observer_gains
-from fdi_bench.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
+from fdi_bench.detect.canonical import CanonicalFormError, canonical_form, observer_gains
+from fdi_bench.sim.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
 
 P = PlantParams()
 C1 = [[1.0, 1.0]]

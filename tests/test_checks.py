@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from fdi_bench.checks import check_detector, run_checks
-from fdi_bench.detector import Detector
-from fdi_bench.registry import list_detectors
+from fdi_bench.detect.checks import check_detector, run_checks
+from fdi_bench.detect.detector import Detector
+from fdi_bench.detect.registry import list_detectors
 
 REGISTERED = [e for e in list_detectors() if e.ok]
 

@@ -1,7 +1,7 @@
 import pytest
 
-from fdi_bench.controllers import GAIN_SETS, control_law, get_gains, mix
-from fdi_bench.plant import PlantParams, equilibrium_voltage
+from fdi_bench.sim.controllers import GAIN_SETS, control_law, get_gains, mix
+from fdi_bench.sim.plant import PlantParams, equilibrium_voltage
 
 
 def test_gain_sets_are_the_papers():

@@ -3,8 +3,8 @@ import pandas as pd
 import pytest
 
 import fdi_bench
-from fdi_bench.detector import MeasurementError, NotResetError, as_measurements
-from fdi_bench.plant import PlantParams
+from fdi_bench.detect.detector import MeasurementError, NotResetError, as_measurements
+from fdi_bench.sim.plant import PlantParams
 
 
 def _table(n=2000, dt=1e-3):

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fdi_bench.differentiator import LAMBDAS, LevantDifferentiator, levant_coefficients
+from fdi_bench.sim.differentiator import LAMBDAS, LevantDifferentiator, levant_coefficients
 
 
 def test_coefficients_of_order_3_are_the_papers_lambdas_scaled_by_L():

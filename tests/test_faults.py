@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fdi_bench.faults import Fault, fault_profiles
+from fdi_bench.sim.faults import fault_profiles, make_fault
 
 T = np.arange(0, 100, 0.01)
 
@@ -11,14 +11,14 @@ def at(t):
 
 
 def test_persistent_fault_is_a_step_at_its_start():
-    g, b, a = fault_profiles([Fault("back", "persistent", gamma=0.7, start=30)], T)
+    g, b, a = fault_profiles([make_fault("back", "persistent", gamma=0.7, start=30)], T)
     assert g[1, at(29.99)] == 1.0 and g[1, at(30)] == 0.7 and g[1, -1] == 0.7
     assert np.all(g[0] == 1.0) and np.all(b == 0)
     assert not a[1, at(29.99)] and a[1, at(30)]
 
 
 def test_intermittent_fault_is_on_only_inside_its_intervals():
-    f = Fault("front", "intermittent", gamma=0.6, intervals=((10, 20), (50, 55)))
+    f = make_fault("front", "intermittent", gamma=0.6, intervals=((10, 20), (50, 55)))
     g, _, a = fault_profiles([f], T)
     assert g[0, at(15)] == 0.6 and g[0, at(25)] == 1.0 and g[0, at(52)] == 0.6
     assert g[0, at(55)] == 1.0
@@ -26,13 +26,13 @@ def test_intermittent_fault_is_on_only_inside_its_intervals():
 
 
 def test_incipient_fault_ramps_linearly_to_its_gamma():
-    g, _, _ = fault_profiles([Fault("back", "incipient", gamma=0.7, start=30, ramp=30)], T)
+    g, _, _ = fault_profiles([make_fault("back", "incipient", gamma=0.7, start=30, ramp=30)], T)
     assert g[1, at(45)] == pytest.approx(0.85)
     assert g[1, at(60)] == pytest.approx(0.7) and g[1, at(90)] == pytest.approx(0.7)
 
 
 def test_oscillatory_fault_swings_between_one_and_gamma():
-    f = Fault("front", "oscillatory", gamma=0.7, start=30, end=70, frequency=0.1)
+    f = make_fault("front", "oscillatory", gamma=0.7, start=30, end=70, frequency=0.1)
     g, _, _ = fault_profiles([f], T)
     assert g[0, at(30)] == pytest.approx(1.0)
     assert g[0, at(35)] == pytest.approx(0.7)  # half a period later
@@ -41,13 +41,13 @@ def test_oscillatory_fault_swings_between_one_and_gamma():
 
 
 def test_bias_fault_adds_volts_and_leaves_gamma():
-    g, b, _ = fault_profiles([Fault("front", "bias", bias=1.5, start=30, end=60)], T)
+    g, b, _ = fault_profiles([make_fault("front", "bias", bias=1.5, start=30, end=60)], T)
     assert np.all(g == 1.0)
     assert b[0, at(40)] == 1.5 and b[0, at(60)] == 0.0
 
 
 def test_unknown_motor_or_kind_is_rejected():
     with pytest.raises(ValueError, match="front, back"):
-        Fault("middle")
+        make_fault("middle")
     with pytest.raises(ValueError, match="persistent"):
-        Fault("front", kind="sudden")
+        make_fault("front", kind="sudden")

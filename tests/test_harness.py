@@ -2,12 +2,12 @@ import json
 
 import pytest
 
-import fdi_bench.harness as harness
-import fdi_bench.tasks as tasks
+import fdi_bench.bench.harness as harness
+import fdi_bench.bench.tasks as tasks
+from fdi_bench.bench.suite import load_suite
 from fdi_bench.cli import main
-from fdi_bench.records import load_results, save_results
-from fdi_bench.report import format_table, kf_table, leaderboard, markdown_report
-from fdi_bench.suite import load_suite
+from fdi_bench.report.records import load_results, save_results
+from fdi_bench.report.tables import format_table, kf_table, leaderboard, markdown_report
 
 SCEN = """
 duration = 30.0

@@ -3,14 +3,14 @@ import math
 import numpy as np
 import pytest
 
-from fdi_bench.faults import FaultEvent
-from fdi_bench.metrics import (
+from fdi_bench.bench.metrics import (
     event_metrics,
     median_ci,
     roc_auc,
     sample_metrics,
     wilson_ci,
 )
+from fdi_bench.sim.faults import FaultEvent
 
 DT = 0.1
 T = np.arange(0, 100, DT)

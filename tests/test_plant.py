@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from fdi_bench.plant import (
+from fdi_bench.sim.plant import (
     PlantParams,
     dynamics,
     elevation_subsystem,

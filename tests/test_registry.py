@@ -6,12 +6,12 @@ import textwrap
 import pytest
 
 import fdi_bench
-from fdi_bench.checks import check_detector
-from fdi_bench.registry import DetectorSpecError, get_detector, list_detectors, parse_spec
+from fdi_bench.detect.checks import check_detector
+from fdi_bench.detect.registry import DetectorSpecError, get_detector, list_detectors, parse_spec
 
 PLUGIN = '''
 import numpy as np
-from fdi_bench.detector import Detector
+from fdi_bench.detect.detector import Detector
 
 
 class VoltageJump(Detector):

@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from fdi_bench.harness import run_suite
-from fdi_bench.suite import load_suite
-from fdi_bench.tasks import TIMING_FIELDS
+from fdi_bench.bench.harness import run_suite
+from fdi_bench.bench.suite import load_suite
+from fdi_bench.bench.tasks import TIMING_FIELDS
 
 SCEN = """
 duration = 25.0
@@ -174,10 +174,10 @@ def test_without_dask_nothing_imports_it(suite_path):
 
 def test_a_fresh_process_loads_the_kernels_from_the_disk_cache():
     code = (
-        "import fdi_bench\nfrom fdi_bench import _kernels\n"
+        "import fdi_bench\nfrom fdi_bench.sim import simulation\n"
         "sc = fdi_bench.load_scenario('fault-free').with_changes({'duration': 0.5})\n"
         "fdi_bench.simulate(sc)\n"
-        "s = _kernels.closed_loop.stats\n"
+        "s = simulation.closed_loop.stats\n"
         "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # warm

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from fdi_bench.scenario import ScenarioError, list_scenarios, load_scenario, scenario_from_dict
+from fdi_bench.sim.scenario import ScenarioError, list_scenarios, load_scenario, scenario_from_dict
 
 SHIPPED = [
     "paper",

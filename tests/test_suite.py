@@ -1,7 +1,7 @@
 import pytest
 
-from fdi_bench.scenario import ScenarioError
-from fdi_bench.suite import CALIBRATION_SEED_BASE, list_suites, load_suite
+from fdi_bench.bench.suite import CALIBRATION_SEED_BASE, list_suites, load_suite
+from fdi_bench.sim.scenario import ScenarioError
 
 
 def test_the_paper_suite_covers_the_papers_cases():

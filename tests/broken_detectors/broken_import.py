@@ -1,6 +1,6 @@
 import fdi_bench_this_module_does_not_exist  # noqa: F401
 
-from fdi_bench.detector import Detector
+from fdi_bench.detect.detector import Detector
 
 
 class NeverLoads(Detector):

@@ -1,6 +1,6 @@
 import numpy as np
 
-from fdi_bench.detector import Detector
+from fdi_bench.detect.detector import Detector
 
 
 class WrongShape(Detector):

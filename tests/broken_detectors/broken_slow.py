@@ -2,7 +2,7 @@ import time
 
 import numpy as np
 
-from fdi_bench.detector import Detector
+from fdi_bench.detect.detector import Detector
 
 
 class Slow(Detector):

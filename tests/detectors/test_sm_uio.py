@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-from fdi_bench.detectors.sm_uio import design
+from fdi_bench.detectors.sm_uio import design, smo_update
 
 import fdi_bench
-from fdi_bench import _kernels
-from fdi_bench.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
+from fdi_bench.sim.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
 
 from .expected import assert_paper_levels, kf_offset
 
@@ -27,7 +26,7 @@ def test_observer_estimates_a_known_additive_input_fault_on_a_linear_plant():
         for _ in range(60000):
             u = -0.5 * x[0]  # any known input
             S[3, :q] = Cm @ x
-            f = _kernels.smo_update(xh, u, M, K, S, 0)
+            f = smo_update(xh, u, M, K, S, 0)
             fbar += h / mu_f * (f - fbar)
             est.append(fbar)
             x = x + h * (A @ x + B[:, 0] * (u + f_true))  # the fault enters with the input

@@ -50,8 +50,8 @@ RUN_FIELDS = (
 
 
 def golden_records() -> dict:
-    from fdi_bench.harness import run_suite
-    from fdi_bench.suite import suite_from_dict
+    from fdi_bench.bench.harness import run_suite
+    from fdi_bench.bench.suite import suite_from_dict
 
     res = run_suite(suite_from_dict(SUITE, source="<golden>"), jobs=1, progress=False)
     return {

@@ -17,6 +17,7 @@ __all__ = [
     "WORKSPACE",
     "dynamics",
     "equilibrium_voltage",
+    "equilibrium_input",
     "linearize",
     "elevation_subsystem",
     "pitch_travel_subsystem",
@@ -83,11 +84,16 @@ def equilibrium_voltage(params: PlantParams | None = None, eps_bar: float = 0.0)
     return -p.tau_g * math.cos(eps_bar) / (2.0 * p.K_f * p.L_a)
 
 
+def equilibrium_input(params: PlantParams | None = None, eps_bar: float = 0.0) -> float:
+    """Sum input at the operating point, u_seq = V_f + V_b = 2 V_eq (5), (32)."""
+    return 2.0 * equilibrium_voltage(params, eps_bar)
+
+
 def dynamics(x: np.ndarray, F_f: float, F_b: float, params: PlantParams) -> np.ndarray:
     """State derivative of (1a)-(1c) given the propeller thrusts F_f, F_b in newtons.
 
     With ideal actuators ``F = K_f V``; (20) adds the lag. This is the reference Python
-    version; the simulator integrates the same equations in ``fdi_bench._kernels``.
+    version; the simulator integrates the same equations in ``fdi_bench.sim.simulation``.
     """
     p = params
     eps, rho = x[0], x[1]

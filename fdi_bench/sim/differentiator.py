@@ -13,8 +13,9 @@ i-th derivative of y in finite time.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from fdi_bench import _kernels
+from fdi_bench.numerics import sign, spow
 
 __all__ = ["LAMBDAS", "LevantDifferentiator", "levant_coefficients"]
 
@@ -87,7 +88,7 @@ class LevantDifferentiator:
         if not self._started:
             self.reset(y)
         for c in range(self.channels):
-            _kernels.levant_update(self.z[c], y[c], self.coef[c], self.order, self.h, self._work)
+            levant_update(self.z[c], y[c], self.coef[c], self.order, self.h, self._work)
         return self.z.copy()
 
     def run(self, y) -> np.ndarray:
@@ -107,9 +108,68 @@ class LevantDifferentiator:
         if not self._started:
             self.reset(y[0])
         for c in range(self.channels):
-            zc, last = _kernels.levant_run(
+            zc, last = levant_run(
                 np.ascontiguousarray(y[:, c]), self.coef[c], self.order, self.h, self.z[c]
             )
             out[:, c, :] = zc
             self.z[c] = last
         return out
+
+
+# ---------------------------------------------------------------------------------------
+# Kernels. ``coef`` is one row of ``levant_coefficients``; ``z`` holds z_0 .. z_n.
+
+
+@njit(cache=True)
+def levant_rates(z, y, coef, n, out):
+    """Right-hand sides of (19) for the current ``z`` and input ``y``, written to ``out``."""
+    target = y
+    for i in range(n):
+        v = -coef[i] * spow(z[i] - target, n - i, n + 1 - i) + z[i + 1]
+        out[i] = v
+        target = v
+    out[n] = -coef[n] * sign(z[n] - target)
+
+
+@njit(cache=True)
+def levant_update(z, y, coef, n, h, work):
+    """Advance ``z`` in place by one Euler step of length ``h`` with input ``y``."""
+    levant_rates(z, y, coef, n, work)
+    for i in range(n + 1):
+        z[i] += h * work[i]
+
+
+@njit(cache=True, inline="always")
+def levant3_update(z, y, coef, h):
+    """``levant_update`` for order 3, unrolled: the closed loop's hot path (same result)."""
+    v0 = -coef[0] * spow(z[0] - y, 3, 4) + z[1]
+    v1 = -coef[1] * spow(z[1] - v0, 2, 3) + z[2]
+    v2 = -coef[2] * spow(z[2] - v1, 1, 2) + z[3]
+    v3 = -coef[3] * sign(z[3] - v2)
+    z[0] += h * v0
+    z[1] += h * v1
+    z[2] += h * v2
+    z[3] += h * v3
+
+
+@njit(cache=True, inline="always")
+def levant_step(z, y, coef, n, h, work):
+    """One step of order ``n``, through the unrolled path for order 3."""
+    if n == 3:
+        levant3_update(z, y, coef, h)
+    else:
+        levant_update(z, y, coef, n, h, work)
+
+
+@njit(cache=True)
+def levant_run(y, coef, n, h, z_init):
+    """Run the differentiator over a sampled signal; row k of the result is z after y[k]."""
+    m = y.shape[0]
+    out = np.empty((m, n + 1))
+    z = z_init.copy()
+    work = np.empty(n + 1)
+    for k in range(m):
+        levant_step(z, y[k], coef, n, h, work)
+        for i in range(n + 1):
+            out[k, i] = z[i]
+    return out, z

@@ -1,6 +1,6 @@
 """Where tasks run: in this process, in a pool of worker processes, or on a Dask cluster.
 
-All three take the same picklable tasks (``fdi_bench.tasks``) and yield ``(index,
+All three take the same picklable tasks (``fdi_bench.bench.tasks``) and yield ``(index,
 result)`` as tasks complete; results come back to the caller, which writes them. Dask is
 imported only when an address is given.
 """
@@ -11,7 +11,7 @@ import contextlib
 import os
 from collections.abc import Iterator, Sequence
 
-from fdi_bench.tasks import run_task
+from fdi_bench.bench.tasks import run_task
 
 __all__ = ["Executor", "execute", "default_jobs"]
 
@@ -89,7 +89,7 @@ class Executor:
             # kernels load from the on-disk JIT cache written by the parent's warm-up.
             if "forkserver" in mp.get_all_start_methods():
                 ctx = mp.get_context("forkserver")
-                ctx.set_forkserver_preload(["fdi_bench.tasks"])
+                ctx.set_forkserver_preload(["fdi_bench.bench.tasks"])
             else:  # pragma: no cover - Windows, macOS without forkserver
                 ctx = mp.get_context("spawn")
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx)

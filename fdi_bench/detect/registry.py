@@ -18,11 +18,11 @@ import importlib
 import importlib.metadata
 import importlib.util
 import re
-import sys
 import traceback
 from dataclasses import dataclass
 
-from fdi_bench.detector import Detector
+from fdi_bench.detect.detector import Detector
+from fdi_bench.resources import builtin_detectors as _builtin_package
 from fdi_bench.resources import package_folder
 
 __all__ = ["Entry", "DetectorSpecError", "list_detectors", "get_detector", "parse_spec"]
@@ -59,22 +59,6 @@ class Entry:
         if self.cls is None:
             return "failed"
         return "duplicate" if self.duplicate_of else "ok"
-
-
-def _builtin_package():
-    """``fdi_bench.detectors``: a real subpackage when installed, mapped in a checkout."""
-    if _PACKAGE in sys.modules:
-        return sys.modules[_PACKAGE]
-    folder = package_folder("detectors")
-    if (folder / "__init__.py").is_file():
-        spec = importlib.util.spec_from_file_location(
-            _PACKAGE, folder / "__init__.py", submodule_search_locations=[str(folder)]
-        )
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[_PACKAGE] = mod
-        spec.loader.exec_module(mod)
-        return mod
-    return importlib.import_module(_PACKAGE)
 
 
 def _short_error(exc: BaseException) -> str:
@@ -130,7 +114,7 @@ def _load_target(target: str) -> type:
     for part in attr.split("."):
         obj = getattr(obj, part)
     if not (isinstance(obj, type) and issubclass(obj, Detector)):
-        raise TypeError(f"{target} is not a subclass of fdi_bench.detector.Detector")
+        raise TypeError(f"{target} is not a subclass of fdi_bench.detect.detector.Detector")
     return obj
 
 
@@ -142,7 +126,9 @@ def _entry_point_entries() -> list[Entry]:
         try:
             cls = ep.load()
             if not (isinstance(cls, type) and issubclass(cls, Detector)):
-                raise TypeError(f"{ep.value} is not a subclass of fdi_bench.detector.Detector")
+                raise TypeError(
+                    f"{ep.value} is not a subclass of fdi_bench.detect.detector.Detector"
+                )
         except Exception as exc:
             entries.append(Entry(ep.name, origin, ep.value, error=_short_error(exc)))
             continue

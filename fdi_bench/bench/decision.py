@@ -10,8 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from fdi_bench import _kernels
+from numba import njit
 
 __all__ = ["Decision", "calibrate", "alarms"]
 
@@ -83,6 +82,34 @@ def alarms(score: np.ndarray, threshold: float, dt: float, decision: Decision) -
     """Boolean alarm per sample for one motor."""
     confirm_n = max(1, int(round(decision.confirm / dt)))
     hold_n = int(round(decision.hold / dt))
-    return _kernels.alarm_logic(
+    return alarm_logic(
         np.ascontiguousarray(score, dtype=np.float64), float(threshold), confirm_n, hold_n
     )
+
+
+@njit(cache=True)
+def alarm_logic(score, threshold, confirm_n, hold_n):
+    """Alarm sequence from |score| > threshold, confirmed and held.
+
+    The alarm rises once |score| has exceeded ``threshold`` for ``confirm_n`` consecutive
+    samples (1 = at once) and falls ``hold_n`` samples after it last did.
+    """
+    n = score.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    run = 0
+    since = hold_n + 1
+    on = False
+    for k in range(n):
+        if abs(score[k]) > threshold:
+            run += 1
+        else:
+            run = 0
+        if run >= confirm_n:
+            on = True
+            since = 0
+        elif on:
+            since += 1
+            if since > hold_n:
+                on = False
+        out[k] = on
+    return out

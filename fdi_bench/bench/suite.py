@@ -9,7 +9,7 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
     transition = 5.0          # s skipped after each fault change in per-sample metrics
     detectors = ["diff-residual", "sm-uio"]   # default: every registered detector
 
-    [decision]                # see fdi_bench.decision.Decision
+    [decision]                # see fdi_bench.bench.decision.Decision
     rule = "max"
     margin = 1.2
 
@@ -31,17 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fdi_bench.decision import Decision
+from fdi_bench.bench.decision import Decision
 from fdi_bench.resources import suite_dirs
-from fdi_bench.scenario import (
-    Scenario,
-    ScenarioError,
-    _did_you_mean,
-    _Reader,
-    load_scenario,
-    read_toml,
-    toml_index,
-)
+from fdi_bench.sim.scenario import Scenario, load_scenario
+from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
+from fdi_bench.validation import did_you_mean
 
 __all__ = ["Suite", "Case", "load_suite", "list_suites", "CALIBRATIONS"]
 
@@ -102,7 +96,7 @@ class Suite:
                     self.source,
                     "--scenarios",
                     f"{bad[0]!r} is not in this suite"
-                    + _did_you_mean(bad[0], known)
+                    + did_you_mean(bad[0], known)
                     + f"; it has: {', '.join(sorted({c.scenario.id for c in cases}))}",
                 )
             cases = tuple(c for c in cases if {c.scenario.id, c.group, c.label} & set(scenarios))
@@ -124,20 +118,20 @@ def _fmt(v) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def _entries(r: _Reader, key: str, source: str):
+def _entries(r: TableReader, key: str, source: str):
     """``(i, reader, scenario)`` for each table of the array ``key`` (cases, sweeps)."""
     raw = r.raw(key, [])
     if not isinstance(raw, list):
         r.fail(key, f"must be an array of tables ([[{key}]])")
     for i, item in enumerate(raw):
-        ri = _Reader(item, source, f"{key}[{i}]")
+        ri = TableReader(item, source, f"{key}[{i}]")
         sid = ri.string("scenario", None)
         if not sid:
             ri.fail("scenario", "is required: a scenario id or path")
         yield i, ri, _load_in_suite(sid, source, f"{key}[{i}].scenario")
 
 
-def _cases(r: _Reader, source: str) -> list[Case]:
+def _cases(r: TableReader, source: str) -> list[Case]:
     out: list[Case] = []
     for _, ri, sc in _entries(r, "cases", source):
         group = ri.string("group", sc.id)
@@ -179,7 +173,7 @@ def _cases(r: _Reader, source: str) -> list[Case]:
     return out
 
 
-def _calibrations(ri: _Reader) -> tuple[str, ...]:
+def _calibrations(ri: TableReader) -> tuple[str, ...]:
     cal = ri.raw("calibration", ["recalibrated"])
     if isinstance(cal, str):
         cal = [cal]
@@ -202,7 +196,7 @@ def _load_in_suite(sid: str, source: str, key: str) -> Scenario:
 
 
 def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "suite") -> Suite:
-    r = _Reader(data, source, "")
+    r = TableReader(data, source, "")
     sid = r.string("id", default_id)
     description = r.string("description", "")
     seeds = r.number("seeds", 3, low=1, integer=True)
@@ -214,7 +208,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         not isinstance(dets, list) or not all(isinstance(d, str) for d in dets)
     ):
         r.fail("detectors", "must be a list of detector names or specs")
-    rd = _Reader(r.raw("decision", {}), source, "decision")
+    rd = TableReader(r.raw("decision", {}), source, "decision")
     try:
         decision = Decision(
             rule=rd.string("rule", "max", allowed=("max", "quantile")),

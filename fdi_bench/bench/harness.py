@@ -18,18 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import fdi_bench
-from fdi_bench.cache import RecordStore, content_key
-from fdi_bench.decision import calibrate
-from fdi_bench.executors import Executor
-from fdi_bench.registry import (
-    DetectorSpecError,
-    PluginLoadError,
-    get_detector,
-    list_detectors,
-)
-from fdi_bench.scenario import Scenario, scenario_from_dict
-from fdi_bench.suite import Suite
-from fdi_bench.tasks import (
+from fdi_bench.bench.decision import calibrate
+from fdi_bench.bench.suite import Suite
+from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
     REFERENCES,
     CalibrationTask,
@@ -38,6 +29,15 @@ from fdi_bench.tasks import (
     detector_name,
     time_limit,
 )
+from fdi_bench.detect.registry import (
+    DetectorSpecError,
+    PluginLoadError,
+    get_detector,
+    list_detectors,
+)
+from fdi_bench.scale.executors import Executor
+from fdi_bench.scale.store import RecordStore, content_key
+from fdi_bench.sim.scenario import Scenario, scenario_from_dict
 
 __all__ = ["REFERENCES", "Results", "run_suite", "calibration_scenario", "scenario_key"]
 
@@ -139,8 +139,8 @@ def _conformance(dets: list, timeout: float | None) -> list:
     marked with that status; one that runs but fails a check (e.g. is not causal) is
     marked ``non-conformant``. Either way it is not scored, and its rows say why.
     """
-    from fdi_bench.checks import check_trace, run_checks
-    from fdi_bench.tasks import DetectorFailure, scores_of
+    from fdi_bench.bench.tasks import DetectorFailure, scores_of
+    from fdi_bench.detect.checks import check_trace, run_checks
 
     out = []
     for d in dets:
@@ -287,7 +287,7 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
 
     # Untimed warm-up: compile (or load) the kernels here, so that compile time stays out
     # of the us/sample figures and worker processes find them in the on-disk JIT cache.
-    from fdi_bench.checks import check_trace
+    from fdi_bench.detect.checks import check_trace
 
     warm = check_trace(False)
     for d in dets:

@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fdi_bench import metrics
-from fdi_bench.decision import Decision, alarms
-from fdi_bench.plant import equilibrium_voltage
-from fdi_bench.scenario import Scenario
-from fdi_bench.simulation import Trace, simulate
+from fdi_bench.bench import metrics
+from fdi_bench.bench.decision import Decision, alarms
+from fdi_bench.sim.plant import equilibrium_voltage
+from fdi_bench.sim.scenario import Scenario
+from fdi_bench.sim.simulation import Trace, simulate
 
 __all__ = [
     "REFERENCES",

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdi_bench import metrics
-from fdi_bench.harness import Results
+from fdi_bench.bench import metrics
+from fdi_bench.bench.harness import Results
 from fdi_bench.storage import write_text
 
 __all__ = [
@@ -432,8 +432,8 @@ def _safe(label: str) -> str:
 
 
 def make_figures(results: Results, out: str | Path) -> list[Path]:
-    from fdi_bench import figures
-    from fdi_bench.faults import FaultEvent
+    from fdi_bench.report import figures
+    from fdi_bench.sim.faults import FaultEvent
 
     out = Path(out)
     s = results.series

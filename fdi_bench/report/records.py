@@ -8,7 +8,7 @@ Layout of ``DIR``::
     closed_loop.csv           closed-loop quality per case x seed
     thresholds.csv            calibrated thresholds per detector and calibration scenario
     series.npz                decimated signals for the figures (seed 0)
-    leaderboard.{md,csv,json} and *.png, rendered from the above by fdi_bench.report
+    leaderboard.{md,csv,json} and *.png, rendered from the above by fdi_bench.report.tables
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdi_bench.harness import Results
+from fdi_bench.bench.harness import Results
 from fdi_bench.storage import atomic_path, write_text
 
 __all__ = ["save_results", "load_results", "RecordsError"]

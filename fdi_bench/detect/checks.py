@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fdi_bench.detector import Detector, Measurements, NotResetError, as_measurements
+from fdi_bench.detect.detector import Detector, Measurements, NotResetError, as_measurements
 
 __all__ = ["CheckResult", "iter_checks", "check_detector", "run_checks", "check_trace"]
 
@@ -31,8 +31,8 @@ _CHECK_SCENARIO = {
 @functools.cache
 def check_trace(gyros: bool = False):
     """The short simulated record the checks run on (cached per process)."""
-    from fdi_bench.scenario import scenario_from_dict
-    from fdi_bench.simulation import simulate
+    from fdi_bench.sim.scenario import scenario_from_dict
+    from fdi_bench.sim.simulation import simulate
 
     data = dict(_CHECK_SCENARIO, sensors={"gyros": gyros})
     return simulate(scenario_from_dict(data, source="<checks>"), seed=0)

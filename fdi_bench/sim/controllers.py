@@ -1,0 +1,150 @@
+"""Continuous Twisting controllers (4): elevation (10)-(11) and pitch-travel (13)-(15).
+
+The control laws are numba kernels (the closed loop calls them every sample); the gain
+sets and ``control_law``, a Python entry point to them, sit in front.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+import numpy as np
+from numba import njit
+
+from fdi_bench.numerics import sign, spow
+from fdi_bench.sim.plant import PlantParams
+
+__all__ = ["CTAGains", "GAIN_SETS", "get_gains", "control_law", "mix"]
+
+
+@dataclass(frozen=True)
+class CTAGains:
+    """Gains of the elevation CTA (k11..k14) and pitch-travel CTA (k21..k26), and c."""
+
+    k11: float
+    k12: float
+    k13: float
+    k14: float
+    k21: float
+    k22: float
+    k23: float
+    k24: float
+    k25: float
+    k26: float
+    c: float = 0.5
+
+    def as_array(self) -> np.ndarray:
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
+
+    def replace(self, **changes: float) -> CTAGains:
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+GAIN_SETS: dict[str, CTAGains] = {
+    # Section 5 (simulation)
+    "simulation": CTAGains(1.2, 2.2, 0.1, 0.0, 3.0, 5.0, 8.0, 0.3, 0.0, 0.0),
+    # Section 7 (experimental rig)
+    "experimental": CTAGains(4.0, 14.0, 0.2, 0.0, 10.0, 14.0, 28.0, 0.2, 0.0, 0.0),
+}
+
+
+def get_gains(name: str) -> CTAGains:
+    """Look a gain set up by name (``simulation`` or ``experimental``)."""
+    try:
+        return GAIN_SETS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown gain set {name!r}; allowed: {', '.join(sorted(GAIN_SETS))}"
+        ) from None
+
+
+def control_law(
+    angles,
+    rates,
+    v1: float,
+    v2: float,
+    gains: CTAGains,
+    model: PlantParams,
+    eps_bar: float = 0.0,
+) -> tuple[float, float, float, float]:
+    """Evaluate both CTA laws once.
+
+    Parameters
+    ----------
+    angles, rates : sequence of 3 floats
+        (eps, rho, theta) and their rates, as fed back to the controller.
+    v1, v2 : float
+        Integral states of (11b) and (15b).
+
+    Returns
+    -------
+    u_s, u_d, dv1/dt, dv2/dt
+    """
+    g = gains.as_array()
+    m = cta_constants(model.as_array(), float(eps_bar))
+    u_s, v1_dot = cta_elevation(float(angles[0]), float(rates[0]), v1, g, m)
+    u_d, v2_dot = cta_pitch_travel(
+        float(angles[1]), float(angles[2]), float(rates[1]), float(rates[2]), v2, g, m
+    )
+    return u_s, u_d, v1_dot, v2_dot
+
+
+def mix(u_s: float, u_d: float) -> tuple[float, float]:
+    """Motor voltages from the sum and difference inputs (5): V_f, V_b = (u_s +- u_d) / 2."""
+    return 0.5 * (u_s + u_d), 0.5 * (u_s - u_d)
+
+
+# ---------------------------------------------------------------------------------------
+# Kernels. ``gains`` is ``CTAGains.as_array()``; ``model`` is ``PlantParams.as_array()``.
+
+
+@njit(cache=True)
+def cta_constants(model, eps_bar):
+    """Model-derived constants of (10) and (14), computed once per run.
+
+    [J_eps/(K_f L_a), tau_g sin(eps_bar)/J_eps, u_seq, a = tau_g cos(eps_bar)/J_theta,
+    J_theta J_rho/(tau_g cos(eps_bar) K_f L_h)]
+    """
+    J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g = (
+        model[0],
+        model[1],
+        model[2],
+        model[3],
+        model[4],
+        model[5],
+        model[6],
+    )
+    k = np.empty(5)
+    k[0] = J_eps / (K_f * L_a)
+    k[1] = tau_g * math.sin(eps_bar) / J_eps
+    k[2] = -tau_g * math.cos(eps_bar) / (K_f * L_a)  # u_seq, the equilibrium feed-forward
+    k[3] = tau_g * math.cos(eps_bar) / J_theta
+    k[4] = J_theta * J_rho / (tau_g * math.cos(eps_bar) * K_f * L_h)
+    return k
+
+
+@njit(cache=True)
+def cta_elevation(eps, eps_dot, v1, gains, k):
+    """Elevation CTA: returns u_s (10) and dv1/dt (11b); ``k`` from ``cta_constants``."""
+    u1 = -gains[0] * spow(eps, 1, 3) - gains[1] * spow(eps_dot, 1, 2) + v1  # (11a)
+    v1_dot = -gains[2] * sign(eps) - gains[3] * sign(eps_dot)  # (11b)
+    u_s = k[0] * (u1 + k[1] * eps) + k[2]  # (10)
+    return u_s, v1_dot
+
+
+@njit(cache=True)
+def cta_pitch_travel(rho, theta, rho_dot, theta_dot, v2, gains, k):
+    """Pitch-travel CTA on s = theta_dot + c theta: returns u_d (14) and dv2/dt (15b)."""
+    c = gains[10]
+    a = k[3]
+    s = theta_dot + c * theta
+    s1 = c * theta_dot + a * rho  # (13a)
+    s2 = c * a * rho + a * rho_dot  # (13b)
+    u2 = -gains[4] * spow(s, 1, 4) - gains[5] * spow(s1, 1, 3) - gains[6] * spow(s2, 1, 2) + v2
+    v2_dot = -gains[7] * sign(s) - gains[8] * sign(s1) - gains[9] * sign(s2)  # (15b)
+    u_d = k[4] * (u2 - c * a * rho_dot)  # (14)
+    return u_d, v2_dot

@@ -1,0 +1,132 @@
+"""The plant's signals, named once: outputs, rates, inputs and fault channels.
+
+Everything that spells a helicopter signal (measurement columns, labels, confusion
+classes, estimate names, axis labels with units) derives it from :data:`HELICOPTER`, so
+that a second plant is a second :class:`SignalSpec`, not edits across the package.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+__all__ = ["Signal", "Channel", "SignalSpec", "HELICOPTER"]
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One named signal: SI unit, and how figures show it (``scale`` x value in ``shown``)."""
+
+    name: str
+    unit: str
+    label: str = ""
+    shown: str = ""
+    scale: float = 1.0
+
+    def axis_label(self) -> str:
+        """``label [unit]`` in the unit figures use."""
+        return f"{self.label or self.name} [{self.shown or self.unit}]"
+
+
+@dataclass(frozen=True)
+class Channel:
+    """A fault channel: one actuator that can fail, and the input that drives it."""
+
+    name: str  # "front"
+    short: str  # "f", as in V_f, gamma_f
+    input: str  # "V_f"
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """Names, units and roles of a plant's signals; every column name derives from it.
+
+    ``outputs`` are what sensors measure (the angles), ``rates`` their derivatives (rate
+    gyros where fitted), ``channels`` the fault channels, one per input. A detector gives
+    one score per channel, ``r_<channel>``, in ``score_unit``, and estimates
+    ``dV_<channel>`` in the inputs' unit.
+    """
+
+    plant: str
+    outputs: tuple[Signal, ...]
+    rates: tuple[Signal, ...]
+    channels: tuple[Channel, ...]
+    input_unit: str = "V"
+    score_unit: str = "V"
+    classes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        if not self.classes:  # every subset of faulty channels, by bit pattern
+            names = [c.name for c in self.channels]
+            out = []
+            for bits in range(2 ** len(names)):
+                on = [n for i, n in enumerate(names) if bits >> i & 1]
+                out.append("none" if not on else ("both" if len(on) == 2 else "+".join(on)))
+            object.__setattr__(self, "classes", tuple(out))
+
+    # -- names derived from the spec ------------------------------------------------------
+
+    @property
+    def motors(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.channels)
+
+    @property
+    def states(self) -> tuple[str, ...]:
+        return tuple(s.name for s in (*self.outputs, *self.rates))
+
+    @property
+    def measured_columns(self) -> tuple[str, ...]:
+        return tuple(f"{s.name}_meas" for s in self.outputs)
+
+    @property
+    def rate_columns(self) -> tuple[str, ...]:
+        return tuple(f"{s.name}_meas" for s in self.rates)
+
+    @property
+    def input_columns(self) -> tuple[str, ...]:
+        return tuple(c.input for c in self.channels)
+
+    @property
+    def rig_columns(self) -> tuple[str, ...]:
+        """What a rig logs and a detector may read: time, measured outputs, inputs."""
+        return ("t", *self.measured_columns, *self.input_columns)
+
+    @property
+    def score_names(self) -> tuple[str, ...]:
+        return tuple(f"r_{c.name}" for c in self.channels)
+
+    @property
+    def estimate_names(self) -> tuple[str, ...]:
+        return tuple(f"dV_{c.name}" for c in self.channels)
+
+    def index(self, channel: str) -> int:
+        """Position of a channel (``"front"`` -> 0); ValueError naming the allowed ones."""
+        for i, c in enumerate(self.channels):
+            if c.name == channel:
+                return i
+        raise ValueError(f"motor must be one of {', '.join(self.motors)}, got {channel!r}")
+
+    def truth_columns(self, what: str) -> tuple[str, ...]:
+        """Per-channel truth columns of a trace table: ``applied`` (the input reaching the
+        actuator), ``gamma``, ``bias`` or ``fault``."""
+        if what == "applied":
+            return tuple(f"{c.input}_applied" for c in self.channels)
+        return tuple(f"{what}_{c.short}" for c in self.channels)
+
+
+_DEG = 180.0 / math.pi
+
+HELICOPTER = SignalSpec(
+    plant="Quanser 3-DoF helicopter (Perez-Ventura et al., 2020)",
+    outputs=(
+        Signal("eps", "rad", r"$\varepsilon$", "deg", _DEG),
+        Signal("rho", "rad", r"$\rho$", "deg", _DEG),
+        Signal("theta", "rad", r"$\theta$", "deg", _DEG),
+    ),
+    rates=(
+        Signal("eps_dot", "rad/s", r"$\dot\varepsilon$", "deg/s", _DEG),
+        Signal("rho_dot", "rad/s", r"$\dot\rho$", "deg/s", _DEG),
+        Signal("theta_dot", "rad/s", r"$\dot\theta$", "deg/s", _DEG),
+    ),
+    channels=(Channel("front", "f", "V_f"), Channel("back", "b", "V_b")),
+)
