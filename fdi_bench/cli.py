@@ -225,12 +225,12 @@ def _cmd_run(args) -> int:
     from datetime import datetime
 
     from fdi_bench.bench.harness import run_suite
+    from fdi_bench.bench.metrics import METRICS
     from fdi_bench.bench.suite import load_suite
-    from fdi_bench.report.records import save_results
-    from fdi_bench.report.tables import SORT_KEYS, format_table, render
+    from fdi_bench.report import format_table, render, save_results
 
-    if args.sort not in SORT_KEYS:
-        raise UsageError(f"--sort must be one of {', '.join(SORT_KEYS)}, got {args.sort!r}")
+    if args.sort not in METRICS:
+        raise UsageError(f"--sort must be one of {', '.join(METRICS)}, got {args.sort!r}")
     suite = load_suite(args.suite).select(
         scenarios=args.scenarios, seeds=args.seeds, detectors=args.detectors
     )
@@ -279,11 +279,11 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from fdi_bench.report.records import load_results
-    from fdi_bench.report.tables import SORT_KEYS, format_table, render
+    from fdi_bench.bench.metrics import METRICS
+    from fdi_bench.report import format_table, load_results, render
 
-    if args.sort not in SORT_KEYS:
-        raise UsageError(f"--sort must be one of {', '.join(SORT_KEYS)}, got {args.sort!r}")
+    if args.sort not in METRICS:
+        raise UsageError(f"--sort must be one of {', '.join(METRICS)}, got {args.sort!r}")
     results = load_results(args.dir)
     render(results, args.dir, sort=args.sort, figures=not args.no_figures)
     _emit(format_table(results, args.format, args.sort))
@@ -395,7 +395,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fdi-bench``; returns the exit status."""
     from fdi_bench.detect.detector import MeasurementError
     from fdi_bench.detect.registry import DetectorSpecError
-    from fdi_bench.report.records import RecordsError
+    from fdi_bench.report import RecordsError
     from fdi_bench.sim.scenario import ScenarioError
 
     parser = build_parser()

@@ -6,8 +6,14 @@ import fdi_bench.bench.harness as harness
 import fdi_bench.bench.tasks as tasks
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.cli import main
-from fdi_bench.report.records import load_results, save_results
-from fdi_bench.report.tables import format_table, kf_table, leaderboard, markdown_report
+from fdi_bench.report import (
+    format_table,
+    kf_table,
+    leaderboard,
+    load_results,
+    markdown_report,
+    save_results,
+)
 
 SCEN = """
 duration = 30.0

@@ -3,13 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from fdi_bench.bench.metrics import (
-    event_metrics,
-    median_ci,
-    roc_auc,
-    sample_metrics,
-    wilson_ci,
-)
+from fdi_bench.bench.metrics import median_ci, wilson_ci
+from fdi_bench.bench.scoring import event_metrics, roc_auc, sample_metrics
 from fdi_bench.sim.faults import FaultEvent
 
 DT = 0.1

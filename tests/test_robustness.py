@@ -9,7 +9,7 @@ from fdi_bench.bench.harness import run_suite
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.bench.tasks import TIMING_FIELDS
 from fdi_bench.cli import main
-from fdi_bench.report.tables import display_frame, format_table, leaderboard
+from fdi_bench.report import display_frame, format_table, leaderboard
 
 BROKEN = Path(__file__).parent / "broken_detectors"
 

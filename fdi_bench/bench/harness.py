@@ -1,10 +1,15 @@
 """Running a suite: simulate each case and seed once, score every detector on that trace.
 
-The harness is the only place that joins detector output with the truth. Thresholds are
-calibrated per detector on fault-free versions of each scenario, with seeds disjoint from
-the evaluation seeds: *recalibrated* on the scenario's own fault-free run, or *nominal*,
-on a fault-free run where the plant equals the design model (what a designer who trusts
-the model would calibrate on).
+The harness is the only place that joins detector output with the truth. A run has three
+steps: *plan* (:mod:`fdi_bench.bench.plan`: typed tasks for what the record store does
+not hold yet), *execute* (:mod:`fdi_bench.scale.executors`: in-process, a process pool or
+Dask, the same tasks) and *assemble* (:mod:`fdi_bench.bench.assemble`: records in plan
+order become :class:`~fdi_bench.bench.results.Results`).
+
+Thresholds are calibrated per detector on fault-free versions of each scenario, with
+seeds disjoint from the evaluation seeds: *recalibrated* on the scenario's own fault-free
+run, or *nominal*, on a fault-free run where the plant equals the design model (what a
+designer who trusts the model would calibrate on).
 """
 
 from __future__ import annotations
@@ -13,22 +18,22 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
-import fdi_bench
-from fdi_bench.bench.decision import calibrate
-from fdi_bench.bench.suite import Suite
-from fdi_bench.bench.tasks import (
-    QUANTILE_STRIDE,
-    REFERENCES,
-    CalibrationTask,
-    EvaluationTask,
-    Unusable,
-    detector_name,
-    time_limit,
+from fdi_bench.bench.assemble import assemble, store_result
+from fdi_bench.bench.entrants import REFERENCE_NAMES, REFERENCES, Unusable, usable
+from fdi_bench.bench.plan import (
+    VERSION,
+    calibration_scenario,
+    plan_calibration,
+    plan_evaluation,
+    scenario_key,
+    thresholds_from,
 )
+from fdi_bench.bench.results import Results
+from fdi_bench.bench.suite import Suite
+from fdi_bench.bench.tasks import DetectorFailure, scores_of, time_limit
 from fdi_bench.detect.registry import (
     DetectorSpecError,
     PluginLoadError,
@@ -36,47 +41,9 @@ from fdi_bench.detect.registry import (
     list_detectors,
 )
 from fdi_bench.scale.executors import Executor
-from fdi_bench.scale.store import RecordStore, content_key
-from fdi_bench.sim.scenario import Scenario, scenario_from_dict
+from fdi_bench.scale.store import RecordStore
 
-__all__ = ["REFERENCES", "Results", "run_suite", "calibration_scenario", "scenario_key"]
-
-
-def calibration_scenario(sc: Scenario, mode: str) -> Scenario:
-    """The fault-free scenario thresholds for ``sc`` are calibrated on."""
-    d = sc.to_dict()
-    d["faults"] = []
-    if mode == "nominal":
-        d["plant"] = dict(d["model"])
-    d["id"] = f"{sc.id}~{mode}"
-    d["description"] = f"fault-free calibration run for {sc.id} ({mode})"
-    return scenario_from_dict(d, source=f"<calibration of {sc.id}>")
-
-
-def scenario_content(sc: Scenario) -> dict:
-    """What determines a scenario's trace: its resolved contents without id/description."""
-    d = sc.to_dict()
-    d.pop("id")
-    d.pop("description")
-    return d
-
-
-def scenario_key(sc: Scenario) -> str:
-    """Content hash of a scenario (its id and description left out)."""
-    return content_key(scenario_content(sc))
-
-
-@dataclass
-class Results:
-    """Everything a suite run produced; ``report`` renders it, ``records`` saves it."""
-
-    suite: str
-    meta: dict
-    runs: list[dict] = field(default_factory=list)
-    events: list[dict] = field(default_factory=list)
-    closed_loop: list[dict] = field(default_factory=list)
-    thresholds: list[dict] = field(default_factory=list)
-    series: dict[str, np.ndarray] = field(default_factory=dict)
+__all__ = ["Results", "run_suite", "calibration_scenario", "scenario_key"]
 
 
 class _Progress:
@@ -121,13 +88,13 @@ def _resolve(suite: Suite, detectors: list[str] | None) -> list:
             for e in list_detectors()
             if e.status == "failed"
         ]
-    names = [detector_name(d) for d in dets]
+    names = [d.display_name for d in dets]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise DetectorSpecError(f"detector {dup[0]!r} is listed twice")
-    if any(n in REFERENCES for n in names):
+    if any(n in REFERENCE_NAMES for n in names):
         raise DetectorSpecError(
-            f"{', '.join(REFERENCES)} are reference rows, added by the harness"
+            f"{', '.join(REFERENCE_NAMES)} are reference rows, added by the harness"
         )
     return dets
 
@@ -139,12 +106,11 @@ def _conformance(dets: list, timeout: float | None) -> list:
     marked with that status; one that runs but fails a check (e.g. is not causal) is
     marked ``non-conformant``. Either way it is not scored, and its rows say why.
     """
-    from fdi_bench.bench.tasks import DetectorFailure, scores_of
     from fdi_bench.detect.checks import check_trace, run_checks
 
     out = []
     for d in dets:
-        if isinstance(d, Unusable):
+        if not usable(d):
             out.append(d)
             continue
         try:
@@ -177,31 +143,6 @@ def _conformance(dets: list, timeout: float | None) -> list:
         else:
             out.append(d)
     return out
-
-
-def _identity(det) -> list:
-    """What makes a detector's output what it is: class, parameters and name."""
-    if isinstance(det, str):
-        return ["reference", det]
-    if isinstance(det, Unusable):
-        return ["unusable", det.name, det.status, det.reason]
-    cls = type(det)
-    return [
-        f"{cls.__module__}:{cls.__qualname__}",
-        repr(sorted(det.get_params().items())),
-        det.display_name,
-    ]
-
-
-def _stored_ok(store: RecordStore, key: str) -> dict | None:
-    """A stored evaluation record that succeeded, or None; failures are always tried again."""
-    if not store.has("eval", key):
-        return None
-    try:
-        rec = store.get_json("eval", key)
-    except (OSError, ValueError):
-        return None
-    return rec if rec.get("run", {}).get("status", "ok") == "ok" else None
 
 
 def run_suite(
@@ -276,259 +217,78 @@ def run_suite(
         )
 
 
-def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Results:
-    """The body of ``run_suite``, with one executor open for both phases."""
-    allv: list = [*dets, *REFERENCES]
-    dec = suite.decision
-    settle = suite.settling
-    version = fdi_bench.__version__
-    start = time.perf_counter()
-    counts = {"computed": 0, "cached": 0, "failed": 0}
-
-    # Untimed warm-up: compile (or load) the kernels here, so that compile time stays out
-    # of the us/sample figures and worker processes find them in the on-disk JIT cache.
+def _warm_up(dets: list, timeout: float | None) -> None:
+    """Untimed: compile (or load) the kernels here, so that compile time stays out of the
+    us/sample figures and worker processes find them in the on-disk JIT cache."""
     from fdi_bench.detect.checks import check_trace
 
     warm = check_trace(False)
-    for d in dets:
-        if not isinstance(d, Unusable):
-            try:
-                with time_limit(timeout):
-                    d.run(warm)
-            except BaseException as exc:  # scored (and reported) as a failure later
-                if isinstance(exc, KeyboardInterrupt):
-                    raise
+    for d in filter(usable, dets):
+        try:
+            with time_limit(timeout):
+                d.run(warm)
+        except BaseException as exc:  # scored (and reported) as a failure later
+            if isinstance(exc, KeyboardInterrupt):
+                raise
 
-    # -- plan calibration ------------------------------------------------------------
-    cal_scen: dict[str, Scenario] = {}
-    case_cal: dict[tuple[str, str], str] = {}
-    for case in suite.cases:
-        for mode in case.calibrations:
-            cs = calibration_scenario(case.scenario, mode)
-            k = scenario_key(cs)
-            cal_scen.setdefault(k, cs)
-            case_cal[(case.label, mode)] = k
-    cal_keys: dict[tuple[str, int, str], str] = {}
-    cal_tasks: list[CalibrationTask] = []
-    for ck, cs in cal_scen.items():
-        content = scenario_content(cs)
-        for seed in suite.calibration_seed_list:
-            task = CalibrationTask(cs, seed, [], dec.rule, settle, timeout=timeout)
-            for d in allv:
-                if isinstance(d, Unusable):
-                    continue
-                key = content_key(
-                    "cal", version, content, seed, _identity(d), dec.rule, settle, QUANTILE_STRIDE
-                )
-                cal_keys[(ck, seed, detector_name(d))] = key
-                if store.has("cal", key):
-                    counts["cached"] += 1
-                else:
-                    task.detectors.append(d)
-                    task.keys.append(key)
-            if task.detectors:
-                cal_tasks.append(task)
 
+def _meta(suite: Suite, dets: list) -> dict:
+    dec = suite.decision
+    return {
+        "suite": suite.id,
+        "description": suite.description,
+        "source": suite.source,
+        "version": VERSION,
+        "seeds": suite.evaluation_seeds,
+        "calibration_seeds": suite.calibration_seed_list,
+        "settling": suite.settling,
+        "transition": suite.transition,
+        "decision": dec.__dict__ | {"description": dec.describe()},
+        "detectors": [d.display_name for d in dets],
+        "references": [r.name for r in REFERENCES],
+    }
+
+
+def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Results:
+    """Plan, execute and assemble, with one executor open for both phases."""
+    entrants: list = [*dets, *REFERENCES]
+    start = time.perf_counter()
+    counts = {"computed": 0, "cached": 0, "failed": 0}
+    _warm_up(dets, timeout)
+
+    cal = plan_calibration(suite, entrants, store, timeout)
+    counts["cached"] += cal.cached
     n_eval_units = len(suite.cases) * len(suite.evaluation_seeds)
     bar = _Progress(
-        len(cal_tasks) + n_eval_units, sys.stderr.isatty() if progress is None else progress
+        len(cal.tasks) + n_eval_units, sys.stderr.isatty() if progress is None else progress
     )
-    for i, res in ex.map(cal_tasks):
-        task = cal_tasks[i]
+    for i, res in ex.map(cal.tasks):
+        task = cal.tasks[i]
         for key, stats in zip(task.keys, res["stats"], strict=True):
             store.put_arrays("cal", key, {**stats, "diverged": np.array(res["diverged"])})
             counts["computed"] += 1
         bar.step(f"calibrate {task.scenario.id} seed {task.seed}")
+    thresholds, thr_rows, broken = thresholds_from(suite, entrants, cal, store)
 
-    thresholds: dict[tuple[str, str], tuple[float, float]] = {}
-    thr_rows = []
-    broken: dict[str, Unusable] = {}
-    for ck, cs in cal_scen.items():
-        for d in allv:
-            name = detector_name(d)
-            if isinstance(d, Unusable):
-                thresholds[(name, ck)] = (float("nan"), float("nan"))
-                continue
-            parts = [
-                store.get_arrays("cal", cal_keys[(ck, s, name)])
-                for s in suite.calibration_seed_list
-            ]
-            fails = [str(p["failure"]) for p in parts if "failure" in p]
-            if fails:
-                status, _, reason = fails[0].partition(": ")
-                broken.setdefault(name, Unusable(name, status, f"{reason} (in calibration)"))
-            thr = (
-                calibrate([p["front"] for p in parts], dec),
-                calibrate([p["back"] for p in parts], dec),
-            )
-            thresholds[(name, ck)] = thr
-            thr_rows.append(
-                {
-                    "detector": name,
-                    "calibration_scenario": cs.id,
-                    "calibration_key": ck,
-                    "threshold_front": thr[0],
-                    "threshold_back": thr[1],
-                    "calibration_runs_diverged": int(sum(bool(p["diverged"]) for p in parts)),
-                }
-            )
-
-    # -- plan evaluation -------------------------------------------------------------
-    settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
-    # ("eval", record key, closed-loop key, series name prefix, the case fields of the row)
-    # or ("case", series key, "", case label, {})
-    plan: list[tuple[str, str, str, str | None, dict]] = []
-    eval_tasks: list[EvaluationTask] = []
-    first_seed = suite.evaluation_seeds[0]
-    scored = [broken.get(detector_name(d), d) for d in allv]
-    loaded: dict[str, dict] = {}  # records read while planning, not read again
-    task_keys: list[tuple[str, str]] = []  # (closed-loop key, case series key) per task
-    for case in suite.cases:
-        content = scenario_content(case.scenario)
-        case_series_key = content_key("case", version, case.label, content)
-        info = {
-            "label": case.label,
-            "group": case.group,
-            "sweep": case.sweep,
-            "sweep_values": list(case.sweep_values),
-        }
-        for seed in suite.evaluation_seeds:
-            cl_key = content_key("cl", version, content, seed, settle)
-            want_series = seed == first_seed
-            # Records are keyed by content, so two cases with the same content share them;
-            # which case a row belongs to is stamped on when the results are assembled.
-            stamp = {
-                "case": case.label,
-                "scenario": case.scenario.id,
-                "group": case.group,
-                "sweep": case.sweep,
-                "seed": seed,
-            }
-            stamp.update({f"sweep:{k}": v for k, v in case.sweep_values})
-            jobs_for: list = []
-            for d in scored:
-                modes = []
-                for mode in case.calibrations:
-                    thr = thresholds[(detector_name(d), case_cal[(case.label, mode)])]
-                    key = content_key(
-                        "eval",
-                        version,
-                        content,
-                        seed,
-                        _identity(d),
-                        mode,
-                        [repr(x) for x in thr],
-                        settings,
-                        want_series,
-                    )
-                    primary = mode == case.calibrations[0]
-                    series_name = (
-                        f"{case.label}|{detector_name(d)}" if want_series and primary else None
-                    )
-                    plan.append(("eval", key, cl_key, series_name, stamp))
-                    rec = _stored_ok(store, key)
-                    if rec is not None:
-                        loaded[key] = rec
-                        counts["cached"] += 1
-                    else:
-                        modes.append((mode, thr, key))
-                if modes:
-                    jobs_for.append((d, modes))
-            want_cl = not store.has("cl", cl_key)
-            if jobs_for or want_cl:
-                eval_tasks.append(
-                    EvaluationTask(
-                        info,
-                        case.scenario,
-                        seed,
-                        jobs_for,
-                        settle,
-                        suite.transition,
-                        dec,
-                        suite.id,
-                        want_closed_loop=want_cl,
-                        want_series=want_series,
-                        timeout=timeout,
-                    )
-                )
-                task_keys.append((cl_key, case_series_key))
-            else:
-                bar.step(f"{case.label} seed {seed} (cached)")
-            if seed == first_seed:
-                plan.append(("case", case_series_key, "", case.label, {}))
-
-    for i, res in ex.map(eval_tasks):
-        task = eval_tasks[i]
-        cl_key, case_series_key = task_keys[i]
-        if res["closed_loop"] is not None:
-            store.put_json("cl", cl_key, res["closed_loop"])
-        if res["series"]:
-            store.put_arrays("series", case_series_key, res["series"])
-        for item in res["runs"]:
-            if item["series"]:
-                store.put_arrays("series", item["key"], item["series"])
-            store.put_json("eval", item["key"], {"run": item["run"], "events": item["events"]})
-            counts["computed"] += 1
-            if item["run"].get("status", "ok") != "ok":
-                counts["failed"] += 1
-        bar.step(f"{task.case['label']} seed {task.seed}")
+    scored = [broken.get(d.display_name, d) for d in entrants]
+    ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout)
+    counts["cached"] += ev.cached
+    for what in ev.cached_units:
+        bar.step(what)
+    for i, res in ex.map(ev.tasks):
+        computed, failed = store_result(store, res, ev.task_keys[i])
+        counts["computed"] += computed
+        counts["failed"] += failed
+        bar.step(f"{ev.tasks[i].case.label} seed {ev.tasks[i].seed}")
     bar.close()
 
-    # -- consolidate, in plan order (never completion order) ------------------------------
-    results = Results(
-        suite=suite.id,
-        meta={
-            "suite": suite.id,
-            "description": suite.description,
-            "source": suite.source,
-            "version": version,
-            "seeds": suite.evaluation_seeds,
-            "calibration_seeds": suite.calibration_seed_list,
-            "settling": settle,
-            "transition": suite.transition,
-            "decision": dec.__dict__ | {"description": dec.describe()},
-            "detectors": [detector_name(d) for d in dets],
-            "references": list(REFERENCES),
-        },
-        thresholds=thr_rows,
-    )
-
-    def stamped(row: dict, stamp: dict) -> dict:
-        return {**{k: v for k, v in row.items() if not k.startswith("sweep:")}, **stamp}
-
-    seen_cl: set[tuple[str, str]] = set()
-    for kind, key, cl_key, series_name, stamp in plan:
-        if kind == "case":  # the case's own signals (angles, voltages, events), seed 0
-            if store.path("series", key).exists():
-                for k, v in store.get_arrays("series", key).items():
-                    results.series[f"{k}|{series_name}"] = v
-            continue
-        rec = loaded.get(key) or store.get_json("eval", key)
-        results.runs.append(stamped(rec["run"], stamp))
-        results.events.extend(stamped(e, stamp) for e in rec["events"])
-        if (cl_key, stamp["case"]) not in seen_cl:
-            seen_cl.add((cl_key, stamp["case"]))
-            results.closed_loop.append(stamped(store.get_json("cl", cl_key), stamp))
-        if series_name and store.path("series", key).exists():
-            for k, v in store.get_arrays("series", key).items():
-                if k.startswith("roc_"):
-                    results.series[f"roc|{series_name}|{k[4:]}"] = v
-                else:
-                    results.series[f"{k}|{series_name}"] = v
-    failures: dict[str, dict] = {}
-    for r in results.runs:
-        if r.get("status", "ok") != "ok":
-            failures.setdefault(
-                r["detector"],
-                {"detector": r["detector"], "status": r["status"], "reason": r["reason"]},
-            )
-    results.meta["failures"] = list(failures.values())
+    results = assemble(Results(suite.id, _meta(suite, dets), thresholds=thr_rows), ev, store)
     wall = time.perf_counter() - start
     results.meta.update(
         {
             "wall_time_s": wall,
             "runs": n_eval_units,
-            "calibration_runs": len(cal_scen) * len(suite.calibration_seed_list),
+            "calibration_runs": len(cal.scenarios) * len(suite.calibration_seed_list),
             "records_computed": counts["computed"],
             "records_cached": counts["cached"],
             "records_failed": counts["failed"],

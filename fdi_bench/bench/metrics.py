@@ -1,192 +1,184 @@
-"""Scoring alarms against the truth, and aggregating over seeds.
+"""Leaderboard metrics: small functions in one registry, with their intervals.
 
-Vocabulary as in river's drift evaluation: a fault *event* is one interval during which a
-motor is faulty; it is *detected* when that motor's alarm is on at some sample inside it,
-with *detection delay* from onset to the first such sample. Everything is evaluated after
-the settling time. Per-sample statistics skip ``transition`` seconds after every change
-of the fault state, where no detector can be right yet.
+Each :class:`Metric` declares its name (the leaderboard column), label and unit, its
+direction (higher or lower is better), where its values come from (the per-run records or
+the per-event records), how they are aggregated over a group (a rate with a Wilson
+interval, or a median with a bootstrap interval) and how it is shown. The leaderboard's
+columns, intervals, sort keys and CSV/JSON fields all come from :data:`METRICS`.
+
+Adding a metric is one function and one registration::
+
+    @register_metric("peak_score", label="peak |r| [V]", unit="V", higher_is_better=False)
+    def peak_score(run):               # run: fdi_bench.bench.scoring.RunData
+        return float(abs(run.scores).max())
+
+The function runs once per scored run in the worker (its value is stored in the run
+record under the metric's name) and the median over runs is the leaderboard cell. Register
+metrics in a module that the workers import too (a plug-in module), or run with one job.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from scipy import stats
 
 __all__ = [
-    "LABELS",
-    "event_metrics",
-    "sample_metrics",
-    "roc_auc",
-    "roc_curve",
-    "closed_loop_quality",
+    "Metric",
+    "METRICS",
+    "register_metric",
+    "unregister_metric",
+    "sort_keys",
     "median_ci",
     "wilson_ci",
 ]
 
-LABELS = ("none", "front", "back", "both")
+AGGREGATES = ("rate", "median")
 
 
-def _label(flags: np.ndarray) -> np.ndarray:
-    """0 none, 1 front, 2 back, 3 both, per row of a (n, 2) bool array."""
-    return flags[:, 0].astype(np.int8) + 2 * flags[:, 1].astype(np.int8)
+@dataclass(frozen=True)
+class Metric:
+    """One leaderboard column.
 
-
-def _first(mask: np.ndarray) -> int | None:
-    idx = np.flatnonzero(mask)
-    return int(idx[0]) if idx.size else None
-
-
-def event_metrics(
-    t, alarm, truth, events, settling: float, t_end: float, diverged: bool = False
-) -> list[dict]:
-    """One dict per fault event that starts after settling.
-
-    Keys: motor, kind, start, end, detected, delay, isolated, isolation_delay,
-    clearing_delay (events that end before the run does), toggles (alarm rises on that
-    motor during the event), lost_to_divergence (the run diverged before the event
-    started: scored as missed, since a monitor that lost the plant detected nothing).
+    Parameters
+    ----------
+    name : str
+        Column name in the leaderboard (and in run records, for computed metrics).
+    label : str
+        Header of the printed table, unit included, e.g. ``"median delay [s]"``.
+    unit : str
+        SI unit of the value (``""`` for rates and ratios).
+    higher_is_better : bool
+        Direction, for ranking.
+    source : {"runs", "events"}
+        Which records the values come from (a group's ok runs, or their fault events).
+    values : callable
+        ``values(rows)`` -> the values to aggregate, from a DataFrame of those records.
+    aggregate : {"rate", "median"}
+        ``rate``: fraction of true values, Wilson interval; ``median``: bootstrap interval.
+    interval : bool
+        Whether the printed cell shows the interval.
+    fmt : str
+        Format of the printed value.
+    tiebreak : bool
+        Whether it breaks ties when ranking by another metric.
+    compute : callable, optional
+        ``compute(run)`` -> a float or None, evaluated per scored run in the worker and
+        stored in the run record under ``name``.
+    fields : tuple of str
+        Run-record fields the metric reads (they may be missing in old records).
     """
-    out = []
-    for ev in events:
-        if ev.start < settling:
-            continue
-        if ev.start >= t_end:
-            if diverged:
-                out.append(
-                    {
-                        "motor": ev.motor,
-                        "kind": ev.kind,
-                        "start": float(ev.start),
-                        "end": float(ev.end) if math.isfinite(ev.end) else None,
-                        "detected": False,
-                        "delay": None,
-                        "isolated": False,
-                        "isolation_delay": None,
-                        "clearing_delay": None,
-                        "toggles": 0,
-                        "lost_to_divergence": True,
-                    }
-                )
-            continue
-        m = 0 if ev.motor == "front" else 1
-        end = min(ev.end, t_end)
-        i0, i1 = np.searchsorted(t, [ev.start, end], side="left")
-        a = alarm[i0:i1, m]
-        k = _first(a)
-        rec = {
-            "motor": ev.motor,
-            "kind": ev.kind,
-            "start": float(ev.start),
-            "end": float(ev.end) if math.isfinite(ev.end) else None,
-            "detected": k is not None,
-            "delay": float(t[i0 + k] - ev.start) if k is not None else None,
-        }
-        # Isolated: the alarm pattern equals the true fault pattern at some sample.
-        match = np.all(alarm[i0:i1] == truth[i0:i1], axis=1)
-        j = _first(match & a)
-        rec["isolated"] = j is not None
-        rec["isolation_delay"] = float(t[i0 + j] - ev.start) if j is not None else None
-        # Clearing: after the fault ends, when does this motor's alarm go quiet?
-        rec["clearing_delay"] = None
-        if math.isfinite(ev.end) and ev.end < t_end and k is not None:
-            after = alarm[i1:, m]
-            c = _first(~after)
-            rec["clearing_delay"] = float(t[i1 + c] - ev.end) if c is not None else None
-        seg = alarm[i0:i1, m].astype(np.int8)
-        rises = int(np.count_nonzero(np.diff(seg) == 1)) + int(seg.size > 0 and seg[0] == 1)
-        rec["toggles"] = rises
-        rec["lost_to_divergence"] = False
-        out.append(rec)
-    return out
+
+    name: str
+    label: str
+    unit: str = ""
+    higher_is_better: bool = True
+    source: str = "runs"
+    values: Callable[[pd.DataFrame], Sequence] | None = None
+    aggregate: str = "median"
+    interval: bool = True
+    fmt: str = "{:.3g}"
+    tiebreak: bool = True
+    compute: Callable | None = None
+    fields: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        if self.aggregate not in AGGREGATES:
+            raise ValueError(f"aggregate must be one of {', '.join(AGGREGATES)}")
+        if self.source not in ("runs", "events"):
+            raise ValueError("source must be 'runs' or 'events'")
+        if self.values is None and self.compute is None:
+            raise ValueError(f"metric {self.name!r} needs values or compute")
+
+    def summarize(self, runs: pd.DataFrame, events: pd.DataFrame):
+        """(value, lo, hi, n) over one group's records."""
+        rows = runs if self.source == "runs" else events
+        if self.values is not None:
+            vals = list(self.values(rows)) if len(rows) else []
+        else:
+            vals = [_num(v) for v in rows[self.name]] if self.name in rows else []
+        if self.aggregate == "rate":
+            return wilson_ci(int(sum(bool(v) for v in vals)), len(vals))
+        return median_ci(vals)
 
 
-def evaluation_mask(t, truth, settling: float, transition: float) -> np.ndarray:
-    """Samples after settling and at least ``transition`` s after any fault-state change."""
-    mask = t >= settling
-    change = np.flatnonzero(np.any(truth[1:] != truth[:-1], axis=1)) + 1
-    for c in change:
-        i1 = np.searchsorted(t, t[c] + transition, side="left")
-        mask[c:i1] = False
-    return mask
+METRICS: dict[str, Metric] = {}
 
 
-def sample_metrics(t, alarm, truth, settling: float, transition: float, dt: float) -> dict:
-    """Confusion matrix over {none, front, back, both} and false alarms in fault-free time."""
-    mask = evaluation_mask(t, truth, settling, transition)
-    tl, al = _label(truth[mask]), _label(alarm[mask])
-    conf = np.zeros((4, 4), dtype=np.int64)
-    np.add.at(conf, (tl, al), 1)
-    rec = {f"conf_{LABELS[i]}_{LABELS[j]}": int(conf[i, j]) for i in range(4) for j in range(4)}
-    correct = np.trace(conf)
-    rec["sample_accuracy"] = float(correct / conf.sum()) if conf.sum() else None
-    # False alarms: rising edges while no motor is faulty (after settling, off transitions).
-    healthy = mask & ~np.any(truth, axis=1)
-    minutes = healthy.sum() * dt / 60.0
-    any_alarm = np.any(alarm, axis=1)
-    # One false alarm per stretch of alarm inside healthy time (an alarm already on when
-    # a healthy stretch begins counts too).
-    a = (any_alarm & healthy).astype(np.int8)
-    n_fa = int(np.count_nonzero(np.diff(a) == 1)) + int(a.size > 0 and a[0] == 1)
-    rec["healthy_minutes"] = float(minutes)
-    rec["false_alarms"] = n_fa
-    rec["false_alarms_per_min"] = float(n_fa / minutes) if minutes > 0 else None
-    rec["false_alarm_fraction"] = (
-        float(np.count_nonzero(any_alarm & healthy) / healthy.sum()) if healthy.sum() else None
-    )
-    return rec
+def register_metric(name: str | Metric, **kw):
+    """Register a :class:`Metric`; as a decorator, the function is its ``compute``."""
+    if isinstance(name, Metric):
+        METRICS[name.name] = name
+        return name
+
+    def deco(fn):
+        METRICS[name] = Metric(name, compute=fn, **kw)
+        return fn
+
+    return deco
 
 
-def roc_auc(score: np.ndarray, label: np.ndarray) -> float | None:
-    """Area under the ROC curve of |score| for a boolean label (Mann-Whitney, ties halved)."""
-    label = np.asarray(label, dtype=bool)
-    n_pos, n_neg = int(label.sum()), int((~label).sum())
-    if n_pos == 0 or n_neg == 0:
-        return None
-    ranks = stats.rankdata(np.abs(score))
-    return float((ranks[label].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+def unregister_metric(name: str) -> None:
+    METRICS.pop(name, None)
 
 
-def roc_curve(score: np.ndarray, label: np.ndarray, points: int = 200):
-    """False-positive and true-positive rates of |score| > threshold, over thresholds."""
-    s = np.abs(np.asarray(score, dtype=float))
-    label = np.asarray(label, dtype=bool)
-    thr = np.unique(np.quantile(s, np.linspace(0, 1, points)))[::-1]
-    pos, neg = max(label.sum(), 1), max((~label).sum(), 1)
-    tpr = np.array([np.count_nonzero(label & (s > th)) / pos for th in thr])
-    fpr = np.array([np.count_nonzero(~label & (s > th)) / neg for th in thr])
-    return np.concatenate([[0.0], fpr, [1.0]]), np.concatenate([[0.0], tpr, [1.0]])
+def sort_keys() -> dict[str, bool]:
+    """Metric name -> True if larger is better, in registration order."""
+    return {m.name: m.higher_is_better for m in METRICS.values()}
 
 
-def closed_loop_quality(trace, after: float, v_eq: float) -> dict:
-    """Fault-tolerant-control side: angle deviations, control effort and chattering.
+def _num(v):
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
-    ``after`` is the first fault onset (or the settling time if there is none). Chattering
-    is the RMS of the voltage minus its 0.5 s moving average.
-    """
-    w = trace.time >= after
-    rec = {"cl_after": float(after)}
-    if not np.any(w):
-        return rec
-    ang = np.degrees(trace.states[w, :3])
-    for i, n in enumerate(("eps", "rho", "theta")):
-        rec[f"rms_{n}_deg"] = float(np.sqrt(np.mean(ang[:, i] ** 2)))
-        rec[f"peak_{n}_deg"] = float(np.max(np.abs(ang[:, i])))
-    V = trace.inputs[w]
-    rec["effort_rms_V"] = float(np.sqrt(np.mean(V**2)))
-    rec["effort_dev_rms_V"] = float(np.sqrt(np.mean((V - v_eq) ** 2)))
-    k = max(1, int(round(0.5 / trace.dt)))
-    if V.shape[0] > k:
-        c = np.cumsum(np.vstack([np.zeros((1, 2)), V]), axis=0)
-        avg = (c[k:] - c[:-k]) / k
-        rec["chattering_V"] = float(np.sqrt(np.mean((V[k - 1 :] - avg) ** 2)))
-    rec["saturated_fraction"] = float(np.mean(np.abs(V) >= trace.scenario.actuator.V_max - 1e-9))
-    return rec
+
+def motor_means(prefix: str) -> Callable[[pd.DataFrame], list]:
+    """Per run, the mean of ``<prefix>_front`` and ``<prefix>_back`` where defined."""
+
+    def values(runs: pd.DataFrame) -> list:
+        out = []
+        for a, b in zip(runs[f"{prefix}_front"], runs[f"{prefix}_back"], strict=True):
+            vals = [x for x in (_num(a), _num(b)) if x is not None]
+            out.append(float(np.mean(vals)) if vals else None)
+        return out
+
+    return values
+
+
+def _column(name: str) -> Callable[[pd.DataFrame], list]:
+    return lambda rows: [_num(v) for v in rows[name]]
+
+
+def _detected_delays(events: pd.DataFrame) -> list:
+    return events.loc[events["detected"].astype(bool), "delay"].tolist()
+
+
+for _m in (
+    Metric("detection_rate", "detection rate", source="events", aggregate="rate",
+           values=_column("detected"), fmt="{:.2f}"),
+    Metric("median_delay_s", "median delay [s]", "s", False, source="events",
+           values=_detected_delays, fmt="{:.3f}"),
+    Metric("isolation_accuracy", "isolation", source="events", aggregate="rate",
+           values=_column("isolated"), fmt="{:.2f}"),
+    Metric("false_alarms_per_min", "false alarms/min", "1/min", False,
+           values=_column("false_alarms_per_min"), fmt="{:.2f}",
+           fields=("false_alarms_per_min",)),
+    Metric("auc", "AUC", values=motor_means("auc"), fmt="{:.3f}",
+           fields=("auc_front", "auc_back")),
+    Metric("estimate_rmse_V", "dV RMSE [V]", "V", False, values=motor_means("estimate_rmse"),
+           interval=False, fmt="{:.2f}", tiebreak=False,
+           fields=("estimate_rmse_front", "estimate_rmse_back")),
+    Metric("us_per_sample", "us/sample", "us", False, values=_column("us_per_sample"),
+           interval=False, fmt="{:.3f}", fields=("us_per_sample",)),
+):  # fmt: skip
+    register_metric(_m)
 
 
 # ---------------------------------------------------------------------------------------
-# Aggregation over seeds
+# Intervals
 
 
 def median_ci(values, level: float = 0.95, n_boot: int = 2000, seed: int = 0):

@@ -17,25 +17,28 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fdi_bench.bench import metrics
+from fdi_bench.bench import scoring
 from fdi_bench.bench.decision import Decision, alarms
+from fdi_bench.bench.entrants import Reference, Unusable
+from fdi_bench.bench.metrics import METRICS
+from fdi_bench.bench.scoring import RunData
 from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
+from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.sim.simulation import Trace, simulate
 
 __all__ = [
-    "REFERENCES",
     "CalibrationTask",
     "EvaluationTask",
+    "ModeJob",
+    "ScoreJob",
     "DetectorFailure",
-    "Unusable",
     "run_task",
-    "detector_name",
     "scores_of",
     "time_limit",
 ]
 
-REFERENCES = ("oracle", "null")  # bounds of every table, never ranked
+MOTORS = HELICOPTER.motors
 QUANTILE_STRIDE = 10  # calibration keeps every 10th |score| for the quantile rule
 AUC_STRIDE = 10
 SERIES_POINTS = 4000
@@ -86,13 +89,13 @@ def scores_of(det, trace: Trace, timeout: float | None = None):
     Raises
     ------
     DetectorFailure
-        If the detector raises, runs past ``timeout`` seconds, or returns scores of the
-        wrong shape or with NaN/inf.
+        If the entrant is unusable, or the detector raises, runs past ``timeout`` seconds,
+        or returns scores of the wrong shape or with NaN/inf.
     """
-    if det == "oracle":
-        return trace.fault_active.astype(np.float64), {}, math.nan
-    if det == "null":
-        return np.zeros((len(trace), 2)), {}, math.nan
+    if isinstance(det, Reference):
+        return det.scores(trace), {}, math.nan
+    if isinstance(det, Unusable):
+        raise DetectorFailure(det.status, det.reason)
     t0 = time.perf_counter()
     try:
         with time_limit(timeout):
@@ -104,7 +107,12 @@ def scores_of(det, trace: Trace, timeout: float | None = None):
     wall = time.perf_counter() - t0
     if timeout and wall > timeout:  # where no alarm could interrupt it (worker threads)
         raise DetectorFailure("timeout", f"took {wall:.1f} s, over the {timeout:g} s limit")
-    values = getattr(res, "values", None)
+    values = _validated(getattr(res, "values", None), trace)
+    return values, res.estimates, wall / max(len(trace), 1) * 1e6
+
+
+def _validated(values, trace: Trace) -> np.ndarray:
+    """The two score columns as float64, or DetectorFailure saying what is wrong."""
     n = len(trace)
     if (
         not isinstance(values, np.ndarray)
@@ -124,47 +132,57 @@ def scores_of(det, trace: Trace, timeout: float | None = None):
         raise DetectorFailure(
             "non-finite", f"NaN or inf in the scores, first at t = {trace.time[k]:.4f} s"
         )
-    return np.asarray(values[:, :2], dtype=np.float64), res.estimates, wall / max(n, 1) * 1e6
+    return np.asarray(values[:, :2], dtype=np.float64)
 
 
 @dataclass(frozen=True)
-class Unusable:
-    """Stands in for a detector that cannot be scored (failed to load or its checks)."""
+class CaseInfo:
+    """Which case a task belongs to (for the rows and the progress bar)."""
 
-    name: str
-    status: str
-    reason: str
-
-    @property
-    def display_name(self) -> str:
-        return self.name
+    label: str
+    group: str
+    sweep: str = ""
+    sweep_values: tuple[tuple[str, object], ...] = ()
 
 
-def detector_name(det) -> str:
-    return det if isinstance(det, str) else det.display_name
+@dataclass(frozen=True)
+class ModeJob:
+    """One calibration mode to score an entrant in: its thresholds and record key."""
+
+    mode: str
+    thresholds: tuple[float, float]
+    key: str
+
+
+@dataclass(frozen=True)
+class ScoreJob:
+    """An entrant (detector, reference or unusable) and the modes to score it in."""
+
+    entrant: object
+    modes: tuple[ModeJob, ...]
 
 
 @dataclass
 class CalibrationTask:
-    """Fault-free run ``scenario`` x ``seed``: |score| statistics for each detector."""
+    """Fault-free run ``scenario`` x ``seed``: |score| statistics for each entrant."""
 
     scenario: Scenario
     seed: int
-    detectors: list  # Detector instances or reference names
+    entrants: list
     rule: str
     settling: float
-    keys: list[str] = field(default_factory=list)  # store key per detector
+    keys: list[str] = field(default_factory=list)  # store key per entrant
     timeout: float | None = None
 
 
 @dataclass
 class EvaluationTask:
-    """One case x seed: every listed detector scored on the same trace."""
+    """One case x seed: every listed entrant scored on the same trace."""
 
-    case: dict  # label, group, sweep, sweep_values
+    case: CaseInfo
     scenario: Scenario
     seed: int
-    detectors: list  # (detector, [(mode, (thr_front, thr_back), key), ...])
+    jobs: list[ScoreJob]
     settling: float
     transition: float
     decision: Decision
@@ -185,7 +203,7 @@ def _calibrate(task: CalibrationTask) -> dict:
     trace = simulate(task.scenario, task.seed)
     w = trace.time >= task.settling
     out = {"diverged": bool(trace.diverged), "stats": []}
-    for det in task.detectors:
+    for det in task.entrants:
         try:
             sc, _, _ = scores_of(det, trace, task.timeout)
         except DetectorFailure as exc:
@@ -194,7 +212,7 @@ def _calibrate(task: CalibrationTask) -> dict:
             )
             continue
         stats = {}
-        for m, motor in enumerate(("front", "back")):
+        for m, motor in enumerate(MOTORS):
             a = np.abs(sc[w, m])
             if task.rule == "max":
                 stats[motor] = np.array([a.max()]) if a.size else np.zeros(0)
@@ -208,122 +226,162 @@ def _decimate(n: int, points: int) -> slice:
     return slice(0, n, max(1, n // points))
 
 
+class _Case:
+    """What every entrant's scoring of one trace shares: the truth, masks, base fields."""
+
+    def __init__(self, task: EvaluationTask, trace: Trace):
+        sc = task.scenario
+        self.task, self.trace = task, trace
+        t = trace.time
+        self.t_end = float(t[-1] + trace.dt) if len(trace) else 0.0
+        self.events = sc.fault_events()
+        self.mask = scoring.evaluation_mask(t, trace.fault_active, task.settling, task.transition)
+        self.healthy = self.mask & ~np.any(trace.fault_active, axis=1)
+        self.auc_idx = np.flatnonzero(self.mask)[::AUC_STRIDE]
+        self.dV_true = trace.applied - trace.inputs
+        self.base = {
+            "suite": task.suite,
+            "case": task.case.label,
+            "scenario": sc.id,
+            "group": task.case.group,
+            "sweep": task.case.sweep,
+            "seed": task.seed,
+            "diverged": bool(trace.diverged),
+            "diverged_at": trace.diverged_at,
+        }
+        for k, v in task.case.sweep_values:
+            self.base[f"sweep:{k}"] = v
+
+    def closed_loop(self) -> dict:
+        sc = self.task.scenario
+        first = min(
+            (e.start for e in self.events if e.start >= self.task.settling),
+            default=self.task.settling,
+        )
+        quality = scoring.closed_loop_quality(self.trace, first, equilibrium_voltage(sc.plant))
+        return {**self.base, **quality}
+
+    def series(self) -> dict:
+        """The case's own decimated signals (time, angles, voltages, fault intervals)."""
+        tr = self.trace
+        s = _decimate(len(tr), SERIES_POINTS)
+        ev = [
+            [e.start, e.end if math.isfinite(e.end) else -1.0, HELICOPTER.index(e.motor)]
+            for e in self.events
+        ]
+        return {
+            "time": tr.time[s].astype(np.float64),
+            "states": tr.states[s, :3].astype(np.float32),
+            "inputs": tr.inputs[s].astype(np.float32),
+            "events": np.asarray(ev, dtype=np.float64).reshape(-1, 3),
+        }
+
+    def failed(self, name: str, job: ModeJob, exc: DetectorFailure) -> dict:
+        rec = {
+            **self.base,
+            "detector": name,
+            "reference": False,
+            "calibration": job.mode,
+            "status": exc.status,
+            "reason": exc.reason,
+            "threshold_front": job.thresholds[0],
+            "threshold_back": job.thresholds[1],
+        }
+        return {"key": job.key, "run": rec, "events": [], "series": {}}
+
+    def scored(self, det, job: ModeJob, scores, est, us) -> dict:
+        """The run record, event records and series of one entrant in one mode."""
+        task, tr, sc = self.task, self.trace, self.task.scenario
+        name, thr = det.display_name, job.thresholds
+        al = np.column_stack(
+            [alarms(scores[:, m], thr[m], tr.dt, task.decision) for m in range(len(MOTORS))]
+        )
+        rec = {
+            **self.base,
+            "detector": name,
+            "reference": isinstance(det, Reference),
+            "calibration": job.mode,
+            "status": "ok",
+            "reason": "",
+            "threshold_front": thr[0],
+            "threshold_back": thr[1],
+            "us_per_sample": us,
+            "model_K_f": sc.model.K_f,
+            "plant_K_f": sc.plant.K_f,
+            "model_tau_g_over_L_a": sc.model.tau_g / sc.model.L_a,
+        }
+        evs = scoring.event_metrics(
+            tr.time, al, tr.fault_active, self.events, task.settling, self.t_end, tr.diverged
+        )
+        rec["events"] = len(evs)
+        rec["detected"] = sum(e["detected"] for e in evs)
+        rec["isolated"] = sum(e["isolated"] for e in evs)
+        rec.update(
+            scoring.sample_metrics(
+                tr.time, al, tr.fault_active, task.settling, task.transition, tr.dt
+            )
+        )
+        rec.update(self._per_motor(scores, est))
+        run = RunData(tr.time, tr.dt, scores, est, al, tr.fault_active, self.mask, evs, thr)
+        for m in METRICS.values():
+            if m.compute is not None:
+                rec[m.name] = m.compute(run)
+        events_out = [
+            {
+                **self.base,
+                "detector": name,
+                "reference": rec["reference"],
+                "calibration": job.mode,
+                **e,
+            }
+            for e in evs
+        ]
+        series = self._scored_series(scores, thr) if task.want_series else {}
+        return {"key": job.key, "run": rec, "events": events_out, "series": series}
+
+    def _per_motor(self, scores, est) -> dict:
+        """ROC AUC, fault-free offset and estimate RMSE per motor."""
+        rec, truth, mask, idx = {}, self.trace.fault_active, self.mask, self.auc_idx
+        for m, motor in enumerate(MOTORS):
+            rec[f"auc_{motor}"] = scoring.roc_auc(scores[idx, m], truth[idx, m])
+            rec[f"offset_{motor}"] = (
+                float(np.mean(scores[self.healthy, m])) if self.healthy.any() else None
+            )
+            ek = f"dV_{motor}"
+            rec[f"estimate_rmse_{motor}"] = (
+                float(np.sqrt(np.mean((est[ek][mask] - self.dV_true[mask, m]) ** 2)))
+                if ek in est and mask.any()
+                else None
+            )
+        return rec
+
+    def _scored_series(self, scores, thr) -> dict:
+        s = _decimate(len(self.trace), SERIES_POINTS)
+        series = {
+            "scores": scores[s].astype(np.float32),
+            "thr": np.asarray(thr, dtype=np.float64),
+        }
+        for m, motor in enumerate(MOTORS):
+            lab = self.trace.fault_active[self.auc_idx, m]
+            if lab.any() and (~lab).any():
+                fpr, tpr = scoring.roc_curve(scores[self.auc_idx, m], lab)
+                series[f"roc_{motor}"] = np.vstack([fpr, tpr])
+        return series
+
+
 def _evaluate(task: EvaluationTask) -> dict:
-    sc = task.scenario
-    settle = task.settling
-    trace = simulate(sc, task.seed)
-    t = trace.time
-    t_end = float(t[-1] + trace.dt) if len(trace) else 0.0
-    truth = trace.fault_active
-    events = sc.fault_events()
-    base = {
-        "suite": task.suite,
-        "case": task.case["label"],
-        "scenario": sc.id,
-        "group": task.case["group"],
-        "sweep": task.case["sweep"],
-        "seed": task.seed,
-        "diverged": bool(trace.diverged),
-        "diverged_at": trace.diverged_at,
-    }
-    for k, v in task.case["sweep_values"]:
-        base[f"sweep:{k}"] = v
+    case = _Case(task, simulate(task.scenario, task.seed))
     out: dict = {"runs": [], "closed_loop": None, "series": {}}
     if task.want_closed_loop:
-        first = min((e.start for e in events if e.start >= settle), default=settle)
-        out["closed_loop"] = {
-            **base,
-            **metrics.closed_loop_quality(trace, first, equilibrium_voltage(sc.plant)),
-        }
-    mask = metrics.evaluation_mask(t, truth, settle, task.transition)
-    healthy = mask & ~np.any(truth, axis=1)
-    auc_idx = np.flatnonzero(mask)[::AUC_STRIDE]
-    dV_true = trace.applied - trace.inputs
+        out["closed_loop"] = case.closed_loop()
     if task.want_series:
-        s = _decimate(len(trace), SERIES_POINTS)
-        out["series"]["time"] = t[s].astype(np.float64)
-        out["series"]["states"] = trace.states[s, :3].astype(np.float32)
-        out["series"]["inputs"] = trace.inputs[s].astype(np.float32)
-        ev = [
-            [e.start, e.end if math.isfinite(e.end) else -1.0, e.motor == "back"] for e in events
-        ]
-        out["series"]["events"] = np.asarray(ev, dtype=np.float64).reshape(-1, 3)
-    for det, modes in task.detectors:
-        name = detector_name(det)
+        out["series"] = case.series()
+    for job in task.jobs:
+        det = job.entrant
         try:
-            if isinstance(det, Unusable):
-                raise DetectorFailure(det.status, det.reason)
-            scores, est, us = scores_of(det, trace, task.timeout)
+            scores, est, us = scores_of(det, case.trace, task.timeout)
         except DetectorFailure as exc:
-            for mode, thr, key in modes:
-                rec = {
-                    **base,
-                    "detector": name,
-                    "reference": False,
-                    "calibration": mode,
-                    "status": exc.status,
-                    "reason": exc.reason,
-                    "threshold_front": thr[0],
-                    "threshold_back": thr[1],
-                }
-                out["runs"].append({"key": key, "run": rec, "events": [], "series": {}})
+            out["runs"] += [case.failed(det.display_name, m, exc) for m in job.modes]
             continue
-        for mode, thr, key in modes:
-            al = np.column_stack(
-                [alarms(scores[:, m], thr[m], trace.dt, task.decision) for m in range(2)]
-            )
-            rec = {
-                **base,
-                "detector": name,
-                "reference": name in REFERENCES,
-                "calibration": mode,
-                "status": "ok",
-                "reason": "",
-                "threshold_front": thr[0],
-                "threshold_back": thr[1],
-                "us_per_sample": us,
-                "model_K_f": sc.model.K_f,
-                "plant_K_f": sc.plant.K_f,
-                "model_tau_g_over_L_a": sc.model.tau_g / sc.model.L_a,
-            }
-            evs = metrics.event_metrics(
-                t, al, truth, events, settle, t_end, diverged=trace.diverged
-            )
-            rec["events"] = len(evs)
-            rec["detected"] = sum(e["detected"] for e in evs)
-            rec["isolated"] = sum(e["isolated"] for e in evs)
-            rec.update(metrics.sample_metrics(t, al, truth, settle, task.transition, trace.dt))
-            for m, motor in enumerate(("front", "back")):
-                rec[f"auc_{motor}"] = metrics.roc_auc(scores[auc_idx, m], truth[auc_idx, m])
-                rec[f"offset_{motor}"] = (
-                    float(np.mean(scores[healthy, m])) if healthy.any() else None
-                )
-                ek = f"dV_{motor}"
-                rec[f"estimate_rmse_{motor}"] = (
-                    float(np.sqrt(np.mean((est[ek][mask] - dV_true[mask, m]) ** 2)))
-                    if ek in est and mask.any()
-                    else None
-                )
-            events_out = [
-                {
-                    **base,
-                    "detector": name,
-                    "reference": name in REFERENCES,
-                    "calibration": mode,
-                    **e,
-                }
-                for e in evs
-            ]
-            series = {}
-            if task.want_series:
-                s = _decimate(len(trace), SERIES_POINTS)
-                series["scores"] = scores[s].astype(np.float32)
-                series["thr"] = np.asarray(thr, dtype=np.float64)
-                for m, motor in enumerate(("front", "back")):
-                    lab = truth[auc_idx, m]
-                    if lab.any() and (~lab).any():
-                        fpr, tpr = metrics.roc_curve(scores[auc_idx, m], lab)
-                        series[f"roc_{motor}"] = np.vstack([fpr, tpr])
-            out["runs"].append({"key": key, "run": rec, "events": events_out, "series": series})
-    del trace
+        out["runs"] += [case.scored(det, m, scores, est, us) for m in job.modes]
     return out

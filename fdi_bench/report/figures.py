@@ -6,10 +6,15 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from fdi_bench.bench.results import Results, SeriesKey
+from fdi_bench.report.tables import kf_table
+from fdi_bench.sim.faults import FaultEvent
+from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.storage import atomic_path
 
-__all__ = ["plot_trace", "plot_residuals", "shade_faults"]
+__all__ = ["plot_trace", "plot_residuals", "shade_faults", "make_figures"]
 
 _MOTOR_COLORS = {"front": "tab:red", "back": "tab:blue"}
 
@@ -113,7 +118,7 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
 def plot_roc(rocs: dict, path: str | Path) -> None:
     """ROC curves, one panel per case and motor, one line per detector."""
     plt = _pyplot()
-    keys = sorted({(k.split("|")[1], k.split("|")[3]) for k in rocs})
+    keys = sorted({(k.case, k.motor) for k in rocs})
     keys = keys[:12]
     cols = min(4, len(keys))
     rows = -(-len(keys) // cols)
@@ -122,9 +127,8 @@ def plot_roc(rocs: dict, path: str | Path) -> None:
         ax.set_visible(False)
     for ax, (case, motor) in zip(axes.flat, keys, strict=False):
         for k, v in rocs.items():
-            _, c, det, m = k.split("|")
-            if c == case and m == motor:
-                ax.plot(v[0], v[1], lw=1.0, label=det)
+            if k.case == case and k.motor == motor:
+                ax.plot(v[0], v[1], lw=1.0, label=k.detector)
         ax.plot([0, 1], [0, 1], color="0.7", lw=0.6, ls=":")
         ax.set_title(f"{case}: {motor}", fontsize=8)
         ax.set_xlabel("false-positive rate", fontsize=7)
@@ -217,3 +221,63 @@ def plot_residuals(
     scores = frame[["r_front", "r_back"]].to_numpy()[::step]
     thr = np.array([(thresholds or {}).get(m, np.nan) for m in ("front", "back")])
     plot_residual_panels(t[::step], [("", scores, thr)], events, path, title=title)
+
+
+# ---------------------------------------------------------------------------------------
+# The figures of a results folder
+
+
+def _safe(label: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in label)
+
+
+def _case_events(rows: np.ndarray) -> list[FaultEvent]:
+    """Fault intervals from a case's ``events`` series: rows of (start, end or -1, motor)."""
+    motors = HELICOPTER.motors
+    return [FaultEvent(motors[int(m)], "", a, math.inf if b < 0 else b) for a, b, m in rows]
+
+
+def make_figures(results: Results, out: str | Path) -> list[Path]:
+    """Draw every figure of a results folder from its records and series; the paths."""
+    out = Path(out)
+    s = results.series
+    written = []
+    dets = [d for d in results.meta.get("detectors", [])]
+    for case in results.cases_with_series():
+        t = s[SeriesKey("time", case)]
+        evs = _case_events(s[SeriesKey("events", case)])
+        panels = [
+            (d, s[SeriesKey("scores", case, d)], s[SeriesKey("thr", case, d)])
+            for d in dets
+            if SeriesKey("scores", case, d) in s
+        ]
+        if panels:
+            p = out / f"residuals_{_safe(case)}.png"
+            plot_residual_panels(t, panels, evs, p, title=f"{results.suite}: {case}")
+            written.append(p)
+        p = out / f"closed_loop_{_safe(case)}.png"
+        plot_closed_loop(
+            t,
+            s[SeriesKey("states", case)],
+            s[SeriesKey("inputs", case)],
+            evs,
+            p,
+            title=f"{case} (seed {results.meta.get('seeds', [0])[0]})",
+        )
+        written.append(p)
+    rocs = {k: v for k, v in s.items() if k.kind == "roc"}
+    if rocs:
+        p = out / "roc.png"
+        plot_roc(rocs, p)
+        written.append(p)
+    kf = kf_table(results)
+    if not kf.empty and kf["model_K_f"].nunique() > 1:
+        p = out / "kf_sweep.png"
+        plot_kf_sweep(kf, p)
+        written.append(p)
+    ev = pd.DataFrame(results.events)
+    if not ev.empty and (ev["sweep"].astype(str) != "").any():
+        p = out / "delay_vs_size.png"
+        if plot_delay_vs_size(ev[ev["sweep"].astype(str) != ""], p):
+            written.append(p)
+    return written

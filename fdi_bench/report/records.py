@@ -8,7 +8,7 @@ Layout of ``DIR``::
     closed_loop.csv           closed-loop quality per case x seed
     thresholds.csv            calibrated thresholds per detector and calibration scenario
     series.npz                decimated signals for the figures (seed 0)
-    leaderboard.{md,csv,json} and *.png, rendered from the above by fdi_bench.report.tables
+    leaderboard.{md,csv,json} and *.png, rendered from the above by fdi_bench.report
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdi_bench.bench.harness import Results
+from fdi_bench.bench.results import Results, SeriesKey
 from fdi_bench.storage import atomic_path, write_text
 
 __all__ = ["save_results", "load_results", "RecordsError"]
@@ -57,7 +57,7 @@ def save_results(results: Results, out: str | Path) -> Path:
         if name in ("runs", "events"):
             write_text(out / f"{name}.json", _json(rows))
     buf = io.BytesIO()
-    np.savez_compressed(buf, **results.series)
+    np.savez_compressed(buf, **{k.encode(): v for k, v in results.series.items()})
     with atomic_path(out / "series.npz") as tmp:
         tmp.write_bytes(buf.getvalue())
     return out
@@ -99,7 +99,7 @@ def load_results(folder: str | Path) -> Results:
     series = {}
     if (folder / "series.npz").exists():
         with np.load(folder / "series.npz") as z:
-            series = {k: z[k] for k in z.files}
+            series = {SeriesKey.decode(k): z[k] for k in z.files}
     return Results(
         suite=meta.get("suite", folder.name),
         meta=meta,

@@ -1,0 +1,67 @@
+"""Assembling a suite run: the stored records, in plan order, become :class:`Results`."""
+
+from __future__ import annotations
+
+from fdi_bench.bench.plan import EvaluationPlan
+from fdi_bench.bench.results import Results, SeriesKey
+from fdi_bench.scale.store import RecordStore
+
+__all__ = ["store_result", "assemble"]
+
+
+def store_result(store: RecordStore, result: dict, keys: tuple[str, str]) -> tuple[int, int]:
+    """Write what one evaluation task returned; (records computed, of which failed)."""
+    cl_key, case_key = keys
+    if result["closed_loop"] is not None:
+        store.put_json("cl", cl_key, result["closed_loop"])
+    if result["series"]:
+        store.put_arrays("series", case_key, result["series"])
+    computed = failed = 0
+    for item in result["runs"]:
+        if item["series"]:
+            store.put_arrays("series", item["key"], item["series"])
+        store.put_json("eval", item["key"], {"run": item["run"], "events": item["events"]})
+        computed += 1
+        failed += item["run"].get("status", "ok") != "ok"
+    return computed, failed
+
+
+def _stamped(row: dict, stamp: dict) -> dict:
+    return {**{k: v for k, v in row.items() if not k.startswith("sweep:")}, **stamp}
+
+
+def _series_key(name: str, case: str, detector: str) -> SeriesKey:
+    """Member ``name`` of a stored record's series (``scores``, ``thr``, ``roc_front``)."""
+    if name.startswith("roc_"):
+        return SeriesKey("roc", case, detector, name[4:])
+    return SeriesKey(name, case, detector)
+
+
+def assemble(results: Results, plan: EvaluationPlan, store: RecordStore) -> Results:
+    """Fill ``results`` with the runs, events, closed-loop rows and series of the plan, in
+    plan order (never completion order), so that they do not depend on scheduling."""
+    seen_cl: set[tuple[str, str]] = set()
+    for row in plan.rows:
+        rec = plan.loaded.get(row.key) or store.get_json("eval", row.key)
+        case = row.stamp["case"]
+        results.runs.append(_stamped(rec["run"], row.stamp))
+        results.events.extend(_stamped(e, row.stamp) for e in rec["events"])
+        if (row.cl_key, case) not in seen_cl:
+            seen_cl.add((row.cl_key, case))
+            results.closed_loop.append(_stamped(store.get_json("cl", row.cl_key), row.stamp))
+        if row.series and store.path("series", row.key).exists():
+            for k, v in store.get_arrays("series", row.key).items():
+                results.series[_series_key(k, case, row.series)] = v
+    for ref in plan.cases:  # the case's own signals (angles, voltages, events), seed 0
+        if store.path("series", ref.key).exists():
+            for k, v in store.get_arrays("series", ref.key).items():
+                results.series[SeriesKey(k, ref.label)] = v
+    failures: dict[str, dict] = {}
+    for r in results.runs:
+        if r.get("status", "ok") != "ok":
+            failures.setdefault(
+                r["detector"],
+                {"detector": r["detector"], "status": r["status"], "reason": r["reason"]},
+            )
+    results.meta["failures"] = list(failures.values())
+    return results

@@ -1,0 +1,243 @@
+"""Planning a suite run: which calibration and evaluation tasks, keyed by content.
+
+The plan is typed: :class:`CalibrationPlan` and :class:`EvaluationPlan` hold the tasks
+still to compute and, for assembling, one :class:`RowRef` per record and one
+:class:`CaseRef` per case. Records already in the store are not planned again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import fdi_bench
+from fdi_bench.bench.decision import calibrate
+from fdi_bench.bench.entrants import Unusable, identity, usable
+from fdi_bench.bench.suite import Suite
+from fdi_bench.bench.tasks import (
+    QUANTILE_STRIDE,
+    CalibrationTask,
+    CaseInfo,
+    EvaluationTask,
+    ModeJob,
+    ScoreJob,
+)
+from fdi_bench.scale.store import RecordStore, content_key
+from fdi_bench.sim.scenario import Scenario, scenario_from_dict
+
+__all__ = [
+    "CalibrationPlan",
+    "EvaluationPlan",
+    "RowRef",
+    "CaseRef",
+    "plan_calibration",
+    "thresholds_from",
+    "plan_evaluation",
+    "calibration_scenario",
+    "scenario_key",
+]
+
+VERSION = fdi_bench.__version__
+
+
+def calibration_scenario(sc: Scenario, mode: str) -> Scenario:
+    """The fault-free scenario thresholds for ``sc`` are calibrated on."""
+    d = sc.to_dict()
+    d["faults"] = []
+    if mode == "nominal":
+        d["plant"] = dict(d["model"])
+    d["id"] = f"{sc.id}~{mode}"
+    d["description"] = f"fault-free calibration run for {sc.id} ({mode})"
+    return scenario_from_dict(d, source=f"<calibration of {sc.id}>")
+
+
+def scenario_content(sc: Scenario) -> dict:
+    """What determines a scenario's trace: its resolved contents without id/description."""
+    d = sc.to_dict()
+    d.pop("id")
+    d.pop("description")
+    return d
+
+
+def scenario_key(sc: Scenario) -> str:
+    """Content hash of a scenario (its id and description left out)."""
+    return content_key(scenario_content(sc))
+
+
+@dataclass
+class CalibrationPlan:
+    scenarios: dict[str, Scenario]  # calibration scenario key -> scenario
+    case_scenario: dict[tuple[str, str], str]  # (case label, mode) -> scenario key
+    keys: dict[tuple[str, int, str], str]  # (scenario key, seed, entrant) -> record key
+    tasks: list[CalibrationTask] = field(default_factory=list)
+    cached: int = 0
+
+
+@dataclass(frozen=True)
+class RowRef:
+    """One record of the results, with the case fields stamped on when assembling."""
+
+    key: str
+    cl_key: str
+    series: str | None  # entrant whose series to keep (seed 0, first mode), or None
+    stamp: dict
+
+
+@dataclass(frozen=True)
+class CaseRef:
+    """A case's own signals (seed 0)."""
+
+    key: str
+    label: str
+
+
+@dataclass
+class EvaluationPlan:
+    rows: list[RowRef] = field(default_factory=list)
+    cases: list[CaseRef] = field(default_factory=list)
+    tasks: list[EvaluationTask] = field(default_factory=list)
+    task_keys: list[tuple[str, str]] = field(default_factory=list)  # (cl key, case key)
+    loaded: dict[str, dict] = field(default_factory=dict)  # records read while planning
+    cached: int = 0
+    cached_units: list[str] = field(default_factory=list)
+
+
+def plan_calibration(suite: Suite, entrants: list, store: RecordStore, timeout) -> CalibrationPlan:
+    """Fault-free calibration runs per case and mode, shared where their content is."""
+    dec, settle = suite.decision, suite.settling
+    plan = CalibrationPlan({}, {}, {})
+    for case in suite.cases:
+        for mode in case.calibrations:
+            cs = calibration_scenario(case.scenario, mode)
+            k = scenario_key(cs)
+            plan.scenarios.setdefault(k, cs)
+            plan.case_scenario[(case.label, mode)] = k
+    for ck, cs in plan.scenarios.items():
+        content = scenario_content(cs)
+        for seed in suite.calibration_seed_list:
+            task = CalibrationTask(cs, seed, [], dec.rule, settle, timeout=timeout)
+            for d in filter(usable, entrants):
+                key = content_key(
+                    "cal", VERSION, content, seed, identity(d), dec.rule, settle, QUANTILE_STRIDE
+                )
+                plan.keys[(ck, seed, d.display_name)] = key
+                if store.has("cal", key):
+                    plan.cached += 1
+                else:
+                    task.entrants.append(d)
+                    task.keys.append(key)
+            if task.entrants:
+                plan.tasks.append(task)
+    return plan
+
+
+def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: RecordStore):
+    """Thresholds per (entrant, calibration scenario key), the threshold rows, and the
+    entrants that failed during calibration (as ``Unusable``)."""
+    thresholds: dict[tuple[str, str], tuple[float, float]] = {}
+    rows, broken = [], {}
+    for ck, cs in plan.scenarios.items():
+        for d in entrants:
+            name = d.display_name
+            if not usable(d):
+                thresholds[(name, ck)] = (float("nan"), float("nan"))
+                continue
+            parts = [
+                store.get_arrays("cal", plan.keys[(ck, s, name)])
+                for s in suite.calibration_seed_list
+            ]
+            fails = [str(p["failure"]) for p in parts if "failure" in p]
+            if fails:
+                status, _, reason = fails[0].partition(": ")
+                broken.setdefault(name, Unusable(name, status, f"{reason} (in calibration)"))
+            thr = tuple(
+                calibrate([p[m] for p in parts], suite.decision) for m in ("front", "back")
+            )
+            thresholds[(name, ck)] = thr
+            rows.append(
+                {
+                    "detector": name,
+                    "calibration_scenario": cs.id,
+                    "calibration_key": ck,
+                    "threshold_front": thr[0],
+                    "threshold_back": thr[1],
+                    "calibration_runs_diverged": int(sum(bool(p["diverged"]) for p in parts)),
+                }
+            )
+    return thresholds, rows, broken
+
+
+def _stored_ok(store: RecordStore, key: str) -> dict | None:
+    """A stored evaluation record that succeeded, or None; failures are always tried again."""
+    if not store.has("eval", key):
+        return None
+    try:
+        rec = store.get_json("eval", key)
+    except (OSError, ValueError):
+        return None
+    return rec if rec.get("run", {}).get("status", "ok") == "ok" else None
+
+
+def _stamp(case, seed: int) -> dict:
+    # Records are keyed by content, so two cases with the same content share them; which
+    # case a row belongs to is stamped on when the results are assembled.
+    stamp = {
+        "case": case.label,
+        "scenario": case.scenario.id,
+        "group": case.group,
+        "sweep": case.sweep,
+        "seed": seed,
+    }
+    stamp.update({f"sweep:{k}": v for k, v in case.sweep_values})
+    return stamp
+
+
+def plan_evaluation(
+    suite: Suite, entrants: list, thresholds, cal: CalibrationPlan, store: RecordStore, timeout
+) -> EvaluationPlan:
+    """One task per case x seed with the records it still has to compute."""
+    dec, settle = suite.decision, suite.settling
+    settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
+    plan = EvaluationPlan()
+    first_seed = suite.evaluation_seeds[0]
+    for case in suite.cases:
+        content = scenario_content(case.scenario)
+        case_key = content_key("case", VERSION, case.label, content)
+        info = CaseInfo(case.label, case.group, case.sweep, tuple(case.sweep_values))
+        for seed in suite.evaluation_seeds:
+            cl_key = content_key("cl", VERSION, content, seed, settle)
+            want_series = seed == first_seed
+            stamp = _stamp(case, seed)
+            jobs = []
+            for d in entrants:
+                modes = []
+                for mode in case.calibrations:
+                    thr = thresholds[(d.display_name, cal.case_scenario[(case.label, mode)])]
+                    key = content_key(
+                        "eval", VERSION, content, seed, identity(d), mode,
+                        [repr(x) for x in thr], settings, want_series,
+                    )  # fmt: skip
+                    keep = want_series and mode == case.calibrations[0]
+                    plan.rows.append(RowRef(key, cl_key, d.display_name if keep else None, stamp))
+                    rec = _stored_ok(store, key)
+                    if rec is not None:
+                        plan.loaded[key] = rec
+                        plan.cached += 1
+                    else:
+                        modes.append(ModeJob(mode, thr, key))
+                if modes:
+                    jobs.append(ScoreJob(d, tuple(modes)))
+            want_cl = not store.has("cl", cl_key)
+            if jobs or want_cl:
+                plan.tasks.append(
+                    EvaluationTask(
+                        info, case.scenario, seed, jobs, settle, suite.transition, dec,
+                        suite.id, want_closed_loop=want_cl, want_series=want_series,
+                        timeout=timeout,
+                    )
+                )  # fmt: skip
+                plan.task_keys.append((cl_key, case_key))
+            else:
+                plan.cached_units.append(f"{case.label} seed {seed} (cached)")
+            if seed == first_seed:
+                plan.cases.append(CaseRef(case_key, case.label))
+    return plan

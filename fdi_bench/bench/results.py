@@ -1,0 +1,63 @@
+"""What a suite run hands to the report: :class:`Results`, and typed keys of its series.
+
+No numba, no harness: ``fdi_bench.report`` reads these without loading the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Results", "SeriesKey"]
+
+
+def _escape(part: str) -> str:
+    return part.replace("%", "%25").replace("|", "%7C")
+
+
+def _unescape(part: str) -> str:
+    return part.replace("%7C", "|").replace("%25", "%")
+
+
+@dataclass(frozen=True)
+class SeriesKey:
+    """Which decimated signal of a run a series is (seed 0 of each case).
+
+    ``kind`` is ``time``, ``states``, ``inputs``, ``events`` (per case), ``scores``,
+    ``thr`` (per case and detector) or ``roc`` (per case, detector and motor).
+    """
+
+    kind: str
+    case: str
+    detector: str = ""
+    motor: str = ""
+
+    def encode(self) -> str:
+        """The key as one string (``|``-separated; ``|`` and ``%`` in names escaped), the
+        member name in ``series.npz``."""
+        parts = [self.kind, self.case, self.detector, self.motor]
+        while parts and parts[-1] == "":
+            parts.pop()
+        return "|".join(_escape(p) for p in parts)
+
+    @classmethod
+    def decode(cls, text: str) -> SeriesKey:
+        return cls(*[_unescape(p) for p in text.split("|")])
+
+
+@dataclass
+class Results:
+    """Everything a suite run produced; ``report`` renders it and saves it."""
+
+    suite: str
+    meta: dict
+    runs: list[dict] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)
+    closed_loop: list[dict] = field(default_factory=list)
+    thresholds: list[dict] = field(default_factory=list)
+    series: dict[SeriesKey, np.ndarray] = field(default_factory=dict)
+
+    def cases_with_series(self) -> list[str]:
+        """Cases whose signals were kept, in run order."""
+        return [k.case for k in self.series if k.kind == "time"]

@@ -1,0 +1,207 @@
+"""Scoring one run's alarms and scores against the truth (aggregation: ``metrics``).
+
+Vocabulary as in river's drift evaluation: a fault *event* is one interval during which a
+motor is faulty; it is *detected* when that motor's alarm is on at some sample inside it,
+with *detection delay* from onset to the first such sample. Everything is evaluated after
+the settling time. Per-sample statistics skip ``transition`` seconds after every change
+of the fault state, where no detector can be right yet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from fdi_bench.sim.signals import HELICOPTER
+
+__all__ = [
+    "RunData",
+    "LABELS",
+    "event_metrics",
+    "sample_metrics",
+    "roc_auc",
+    "roc_curve",
+    "closed_loop_quality",
+]
+
+LABELS = HELICOPTER.classes  # confusion classes: none, front, back, both
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One entrant's scoring of one run, as registered metrics receive it.
+
+    ``scores`` (n, 2) and ``alarms`` (n, 2, bool) per motor, ``truth`` the true fault
+    state (n, 2), ``mask`` the samples per-sample metrics use (after settling, off
+    transitions), ``events`` the per-event records, ``thresholds`` per motor.
+    """
+
+    t: np.ndarray
+    dt: float
+    scores: np.ndarray
+    estimates: dict
+    alarms: np.ndarray
+    truth: np.ndarray
+    mask: np.ndarray
+    events: list
+    thresholds: tuple
+
+
+def _label(flags: np.ndarray) -> np.ndarray:
+    """0 none, 1 front, 2 back, 3 both, per row of a (n, 2) bool array."""
+    return flags[:, 0].astype(np.int8) + 2 * flags[:, 1].astype(np.int8)
+
+
+def _first(mask: np.ndarray) -> int | None:
+    idx = np.flatnonzero(mask)
+    return int(idx[0]) if idx.size else None
+
+
+def event_metrics(
+    t, alarm, truth, events, settling: float, t_end: float, diverged: bool = False
+) -> list[dict]:
+    """One dict per fault event that starts after settling.
+
+    Keys: motor, kind, start, end, detected, delay, isolated, isolation_delay,
+    clearing_delay (events that end before the run does), toggles (alarm rises on that
+    motor during the event), lost_to_divergence (the run diverged before the event
+    started: scored as missed, since a monitor that lost the plant detected nothing).
+    """
+    out = []
+    for ev in events:
+        if ev.start < settling:
+            continue
+        if ev.start >= t_end:
+            if diverged:
+                out.append(
+                    {
+                        "motor": ev.motor,
+                        "kind": ev.kind,
+                        "start": float(ev.start),
+                        "end": float(ev.end) if math.isfinite(ev.end) else None,
+                        "detected": False,
+                        "delay": None,
+                        "isolated": False,
+                        "isolation_delay": None,
+                        "clearing_delay": None,
+                        "toggles": 0,
+                        "lost_to_divergence": True,
+                    }
+                )
+            continue
+        m = HELICOPTER.index(ev.motor)
+        end = min(ev.end, t_end)
+        i0, i1 = np.searchsorted(t, [ev.start, end], side="left")
+        a = alarm[i0:i1, m]
+        k = _first(a)
+        rec = {
+            "motor": ev.motor,
+            "kind": ev.kind,
+            "start": float(ev.start),
+            "end": float(ev.end) if math.isfinite(ev.end) else None,
+            "detected": k is not None,
+            "delay": float(t[i0 + k] - ev.start) if k is not None else None,
+        }
+        # Isolated: the alarm pattern equals the true fault pattern at some sample.
+        match = np.all(alarm[i0:i1] == truth[i0:i1], axis=1)
+        j = _first(match & a)
+        rec["isolated"] = j is not None
+        rec["isolation_delay"] = float(t[i0 + j] - ev.start) if j is not None else None
+        # Clearing: after the fault ends, when does this motor's alarm go quiet?
+        rec["clearing_delay"] = None
+        if math.isfinite(ev.end) and ev.end < t_end and k is not None:
+            after = alarm[i1:, m]
+            c = _first(~after)
+            rec["clearing_delay"] = float(t[i1 + c] - ev.end) if c is not None else None
+        seg = alarm[i0:i1, m].astype(np.int8)
+        rises = int(np.count_nonzero(np.diff(seg) == 1)) + int(seg.size > 0 and seg[0] == 1)
+        rec["toggles"] = rises
+        rec["lost_to_divergence"] = False
+        out.append(rec)
+    return out
+
+
+def evaluation_mask(t, truth, settling: float, transition: float) -> np.ndarray:
+    """Samples after settling and at least ``transition`` s after any fault-state change."""
+    mask = t >= settling
+    change = np.flatnonzero(np.any(truth[1:] != truth[:-1], axis=1)) + 1
+    for c in change:
+        i1 = np.searchsorted(t, t[c] + transition, side="left")
+        mask[c:i1] = False
+    return mask
+
+
+def sample_metrics(t, alarm, truth, settling: float, transition: float, dt: float) -> dict:
+    """Confusion matrix over {none, front, back, both} and false alarms in fault-free time."""
+    mask = evaluation_mask(t, truth, settling, transition)
+    tl, al = _label(truth[mask]), _label(alarm[mask])
+    conf = np.zeros((4, 4), dtype=np.int64)
+    np.add.at(conf, (tl, al), 1)
+    rec = {f"conf_{LABELS[i]}_{LABELS[j]}": int(conf[i, j]) for i in range(4) for j in range(4)}
+    correct = np.trace(conf)
+    rec["sample_accuracy"] = float(correct / conf.sum()) if conf.sum() else None
+    # False alarms: rising edges while no motor is faulty (after settling, off transitions).
+    healthy = mask & ~np.any(truth, axis=1)
+    minutes = healthy.sum() * dt / 60.0
+    any_alarm = np.any(alarm, axis=1)
+    # One false alarm per stretch of alarm inside healthy time (an alarm already on when
+    # a healthy stretch begins counts too).
+    a = (any_alarm & healthy).astype(np.int8)
+    n_fa = int(np.count_nonzero(np.diff(a) == 1)) + int(a.size > 0 and a[0] == 1)
+    rec["healthy_minutes"] = float(minutes)
+    rec["false_alarms"] = n_fa
+    rec["false_alarms_per_min"] = float(n_fa / minutes) if minutes > 0 else None
+    rec["false_alarm_fraction"] = (
+        float(np.count_nonzero(any_alarm & healthy) / healthy.sum()) if healthy.sum() else None
+    )
+    return rec
+
+
+def roc_auc(score: np.ndarray, label: np.ndarray) -> float | None:
+    """Area under the ROC curve of |score| for a boolean label (Mann-Whitney, ties halved)."""
+    label = np.asarray(label, dtype=bool)
+    n_pos, n_neg = int(label.sum()), int((~label).sum())
+    if n_pos == 0 or n_neg == 0:
+        return None
+    ranks = stats.rankdata(np.abs(score))
+    return float((ranks[label].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def roc_curve(score: np.ndarray, label: np.ndarray, points: int = 200):
+    """False-positive and true-positive rates of |score| > threshold, over thresholds."""
+    s = np.abs(np.asarray(score, dtype=float))
+    label = np.asarray(label, dtype=bool)
+    thr = np.unique(np.quantile(s, np.linspace(0, 1, points)))[::-1]
+    pos, neg = max(label.sum(), 1), max((~label).sum(), 1)
+    tpr = np.array([np.count_nonzero(label & (s > th)) / pos for th in thr])
+    fpr = np.array([np.count_nonzero(~label & (s > th)) / neg for th in thr])
+    return np.concatenate([[0.0], fpr, [1.0]]), np.concatenate([[0.0], tpr, [1.0]])
+
+
+def closed_loop_quality(trace, after: float, v_eq: float) -> dict:
+    """Fault-tolerant-control side: angle deviations, control effort and chattering.
+
+    ``after`` is the first fault onset (or the settling time if there is none). Chattering
+    is the RMS of the voltage minus its 0.5 s moving average.
+    """
+    w = trace.time >= after
+    rec = {"cl_after": float(after)}
+    if not np.any(w):
+        return rec
+    ang = np.degrees(trace.states[w, :3])
+    for i, n in enumerate(s.name for s in HELICOPTER.outputs):
+        rec[f"rms_{n}_deg"] = float(np.sqrt(np.mean(ang[:, i] ** 2)))
+        rec[f"peak_{n}_deg"] = float(np.max(np.abs(ang[:, i])))
+    V = trace.inputs[w]
+    rec["effort_rms_V"] = float(np.sqrt(np.mean(V**2)))
+    rec["effort_dev_rms_V"] = float(np.sqrt(np.mean((V - v_eq) ** 2)))
+    k = max(1, int(round(0.5 / trace.dt)))
+    if V.shape[0] > k:
+        c = np.cumsum(np.vstack([np.zeros((1, 2)), V]), axis=0)
+        avg = (c[k:] - c[:-k]) / k
+        rec["chattering_V"] = float(np.sqrt(np.mean((V[k - 1 :] - avg) ** 2)))
+    rec["saturated_fraction"] = float(np.mean(np.abs(V) >= trace.scenario.actuator.V_max - 1e-9))
+    return rec

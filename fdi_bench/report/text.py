@@ -1,0 +1,155 @@
+"""The leaderboard as text: a printed table, Markdown, CSV, JSON, and the results page."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+
+from fdi_bench.bench.metrics import METRICS
+from fdi_bench.bench.results import Results
+from fdi_bench.report.tables import closed_loop_table, intermittent_table, kf_table, leaderboard
+from fdi_bench.storage import write_text
+
+__all__ = ["display_frame", "format_table", "markdown_report", "render"]
+
+
+def _ci(v, lo, hi, fmt="{:.2f}") -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    s = fmt.format(v)
+    if lo is None or hi is None or (isinstance(lo, float) and math.isnan(lo)):
+        return s
+    return f"{s} [{fmt.format(lo)}, {fmt.format(hi)}]"
+
+
+def display_frame(board: pd.DataFrame) -> pd.DataFrame:
+    """The leaderboard with intervals folded into readable cells, one column per metric."""
+    if board.empty:
+        return board
+    rows = []
+    for _, r in board.iterrows():
+        row = {
+            "group": r["group"],
+            "rank": "ref" if r["reference"] else str(int(r["rank"])),
+            "detector": r["detector"],
+        }
+        for m in METRICS.values():
+            lo, hi = (r[f"{m.name}_lo"], r[f"{m.name}_hi"]) if m.interval else (None, None)
+            v = r[m.name]
+            row[m.label] = _ci(None if v is None or pd.isna(v) else v, lo, hi, m.fmt)
+        row["runs"] = str(int(r["runs"])) + (
+            f" ({int(r['diverged_runs'])} diverged)" if r["diverged_runs"] else ""
+        )
+        row["status"] = r.get("status", "ok")
+        rows.append(row)
+    disp = pd.DataFrame(rows)
+    if (disp["status"] == "ok").all():
+        disp = disp.drop(columns="status")  # the column appears when something failed
+    return disp
+
+
+def _markdown(df: pd.DataFrame, floatfmt: str = "{:.4g}") -> str:
+    if df.empty:
+        return "(empty)\n"
+
+    def cell(v):
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            return "-"
+        if isinstance(v, float):
+            return floatfmt.format(v)
+        return str(v).replace("|", "\\|")
+
+    head = "| " + " | ".join(map(str, df.columns)) + " |"
+    sep = "|" + "|".join("---" for _ in df.columns) + "|"
+    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join([head, sep, *body]) + "\n"
+
+
+def _text(df: pd.DataFrame) -> str:
+    if df.empty:
+        return "(empty)\n"
+    return df.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.4g}") + "\n"
+
+
+def format_table(results: Results, fmt: str = "table", sort: str = "detection_rate") -> str:
+    """The leaderboard as ``table``, ``markdown``, ``csv`` or ``json`` text."""
+    board = leaderboard(results, sort=sort)
+    if fmt == "csv":
+        return board.to_csv(index=False)
+    if fmt == "json":
+        payload = {
+            "meta": results.meta,
+            "leaderboard": json.loads(board.to_json(orient="records")),
+            "kf": json.loads(kf_table(results).to_json(orient="records")),
+            "intermittent": json.loads(intermittent_table(results).to_json(orient="records")),
+            "closed_loop": json.loads(closed_loop_table(results).to_json(orient="records")),
+        }
+        return json.dumps(payload, indent=1, default=str) + "\n"
+    disp = display_frame(board)
+    if fmt == "markdown":
+        return _markdown(disp)
+    if fmt == "table":
+        return _text(disp)
+    raise ValueError(f"format must be table, markdown, csv or json, got {fmt!r}")
+
+
+def markdown_report(results: Results, sort: str = "detection_rate") -> str:
+    m = results.meta
+    lines = [
+        f"# fdi-bench leaderboard: suite `{m.get('suite')}`",
+        "",
+        f"{m.get('description', '')}",
+        "",
+        f"Seeds {m.get('seeds')}; thresholds: {m.get('decision', {}).get('description', '')}; "
+        f"calibration seeds {m.get('calibration_seeds')}; settling {m.get('settling')} s; "
+        f"per-sample metrics skip {m.get('transition')} s after each fault change. "
+        "Intervals are 95 % (Wilson for rates, bootstrap for medians). `oracle` (score = "
+        "truth) and `null` (never alarms) are references, not ranked.",
+        "",
+        "## Leaderboard (recalibrated thresholds)",
+        "",
+        format_table(results, "markdown", sort),
+        "## K_f uncertainty (fault-free runs)",
+        "",
+        "`nominal`: thresholds calibrated where the plant equals the model; `recalibrated`: "
+        "on the mismatched plant's own fault-free run. `implied_K_f` is the K_f that the "
+        "residual offset implies.",
+        "",
+        _markdown(kf_table(results)),
+        "## Faults that end: clearing and toggling",
+        "",
+        "Clearing delay: from the end of the fault until that motor's alarm falls. Toggles: "
+        "alarm rises on the faulty motor during the fault (1 is ideal).",
+        "",
+        _markdown(intermittent_table(results)),
+        "## Closed-loop quality (after the first fault, medians over seeds)",
+        "",
+        _markdown(closed_loop_table(results)),
+        f"{m.get('runs')} evaluation runs, {m.get('calibration_runs')} calibration runs, "
+        f"{m.get('wall_time_s', float('nan')):.1f} s.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def render(
+    results: Results, out: str | Path, sort: str = "detection_rate", figures: bool = True
+) -> list[Path]:
+    """Write leaderboard.{md,csv,json} (and the figures) into ``out``."""
+    out = Path(out)
+    written = []
+    for ext, text in (
+        ("md", markdown_report(results, sort)),
+        ("csv", format_table(results, "csv", sort)),
+        ("json", format_table(results, "json", sort)),
+    ):
+        write_text(out / f"leaderboard.{ext}", text)
+        written.append(out / f"leaderboard.{ext}")
+    if figures:
+        from fdi_bench.report.figures import make_figures
+
+        written += make_figures(results, out)
+    return written
