@@ -11,21 +11,13 @@ from datetime import UTC
 
 import numpy as np
 
+from fdi_bench.cli_args import Parser, csv_list, positive, seconds, seed
+
 __all__ = ["main"]
 
 
 class UsageError(Exception):
     """A mistake in what the user asked for: reported in one line, exit status 2."""
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
-    return value
 
 
 def _check_out(path: str | None, flag: str) -> None:
@@ -190,23 +182,6 @@ def _cmd_simulate(args) -> int:
     return 1 if trace.diverged and args.strict else 0
 
 
-def _csv_list(text: str) -> list[str]:
-    items = [x.strip() for x in text.split(",") if x.strip()]
-    if not items:
-        raise argparse.ArgumentTypeError("must be a comma-separated list, e.g. A,B")
-    return items
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {value}")
-    return value
-
-
 def _check_out_dir(path: str) -> None:
     """Create the results folder now, so that a bad --out fails before any work."""
     from fdi_bench.storage import check_writable
@@ -290,66 +265,20 @@ def _cmd_report(args) -> int:
     return 0
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error message (and the same exit status 2)."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"must be a number of seconds > 0, got {text!r}"
-        ) from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}")
-    return value
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog="fdi-bench",
-        description="Fault detection and isolation benchmark on the 3-DoF helicopter "
-        "(Perez-Ventura et al., 2020).",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    sub.required = True
-
-    p = sub.add_parser("list", help="list scenarios")
-    p.set_defaults(func=_cmd_list)
-
-    p = sub.add_parser("simulate", help="simulate one scenario and summarize it")
-    p.add_argument("scenario", help="scenario id (see 'fdi-bench list') or path to a TOML file")
-    p.add_argument("--seed", type=_seed, default=0, help="noise seed (default 0)")
-    p.add_argument("--out", metavar="FILE.csv", help="write the whole trace as CSV")
-    p.add_argument("--plot", metavar="FILE.png", help="plot angles and voltages")
-    p.add_argument("--strict", action="store_true", help="exit 1 if the run diverged")
-    p.set_defaults(func=_cmd_simulate)
-
-    p = sub.add_parser("detect", help="run a detector on a recorded measurement table")
-    p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
-    p.add_argument("log", help="CSV with columns t, eps_meas, rho_meas, theta_meas, V_f, V_b")
-    p.add_argument("--out", metavar="FILE.csv", help="write t, r_front, r_back, estimates")
-    p.add_argument("--plot", metavar="FILE.png", help="plot the residuals")
-    p.set_defaults(func=_cmd_detect)
-
-    formats = ("table", "markdown", "csv", "json")
+def _add_run(sub, formats) -> None:
     p = sub.add_parser("run", help="run a benchmark suite and print the leaderboard")
     p.add_argument("suite", nargs="?", default="paper", help="suite id or TOML path (paper)")
-    p.add_argument("--detectors", type=_csv_list, help="comma-separated detector specs")
-    p.add_argument("--scenarios", type=_csv_list, help="comma-separated scenario ids or groups")
-    p.add_argument("--seeds", type=_positive, help="number of evaluation seeds")
+    p.add_argument("--detectors", type=csv_list, help="comma-separated detector specs")
+    p.add_argument("--scenarios", type=csv_list, help="comma-separated scenario ids or groups")
+    p.add_argument("--seeds", type=positive, help="number of evaluation seeds")
     p.add_argument("--out", help="results folder (default results/SUITE-TIMESTAMP)")
     p.add_argument("--format", choices=formats, default="table")
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--jobs", type=_positive, help="worker processes (default: all cores)")
+    p.add_argument("--jobs", type=positive, help="worker processes (default: all cores)")
     p.add_argument(
         "--timeout",
-        type=_seconds,
+        type=seconds,
         metavar="SECONDS",
         help="time limit for one detector on one trace (default: none)",
     )
@@ -376,6 +305,37 @@ def build_parser() -> argparse.ArgumentParser:
         help="progress bar on stderr (default: when it is a terminal)",
     )
     p.set_defaults(func=_cmd_run)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(
+        prog="fdi-bench",
+        description="Fault detection and isolation benchmark on the 3-DoF helicopter "
+        "(Perez-Ventura et al., 2020).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("list", help="list scenarios")
+    p.set_defaults(func=_cmd_list)
+
+    p = sub.add_parser("simulate", help="simulate one scenario and summarize it")
+    p.add_argument("scenario", help="scenario id (see 'fdi-bench list') or path to a TOML file")
+    p.add_argument("--seed", type=seed, default=0, help="noise seed (default 0)")
+    p.add_argument("--out", metavar="FILE.csv", help="write the whole trace as CSV")
+    p.add_argument("--plot", metavar="FILE.png", help="plot angles and voltages")
+    p.add_argument("--strict", action="store_true", help="exit 1 if the run diverged")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("detect", help="run a detector on a recorded measurement table")
+    p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
+    p.add_argument("log", help="CSV with columns t, eps_meas, rho_meas, theta_meas, V_f, V_b")
+    p.add_argument("--out", metavar="FILE.csv", help="write t, r_front, r_back, estimates")
+    p.add_argument("--plot", metavar="FILE.png", help="plot the residuals")
+    p.set_defaults(func=_cmd_detect)
+
+    formats = ("table", "markdown", "csv", "json")
+    _add_run(sub, formats)
 
     p = sub.add_parser("report", help="re-render a results folder without simulating")
     p.add_argument("dir", help="a folder written by 'fdi-bench run'")

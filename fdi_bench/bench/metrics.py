@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 __all__ = [
     "Metric",
@@ -198,6 +197,8 @@ def median_ci(values, level: float = 0.95, n_boot: int = 2000, seed: int = 0):
 
 def wilson_ci(successes: int, n: int, level: float = 0.95):
     """Rate and Wilson score interval; (rate, lo, hi, n)."""
+    from scipy import stats  # here: scipy.stats takes ~0.5 s to import
+
     if n == 0:
         return None, None, None, 0
     z = stats.norm.ppf(1 - (1 - level) / 2)

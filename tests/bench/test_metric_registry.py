@@ -1,0 +1,70 @@
+"""Adding a metric is one function and one registration; the leaderboard follows it."""
+
+import numpy as np
+import pytest
+
+from fdi_bench.bench.harness import run_suite
+from fdi_bench.bench.metrics import METRICS, register_metric, sort_keys, unregister_metric
+from fdi_bench.bench.suite import suite_from_dict
+from fdi_bench.report import display_frame, format_table, leaderboard
+
+SUITE = {
+    "id": "tiny",
+    "seeds": 1,
+    "calibration_seeds": 1,
+    "settling": 5.0,
+    "transition": 1.0,
+    "detectors": ["diff-residual"],
+    "cases": [{"scenario": "back-persistent"}],
+}
+
+
+@pytest.fixture
+def peak_metric():
+    @register_metric(
+        "peak_score", label="peak |r| [V]", unit="V", higher_is_better=False, fmt="{:.1f}"
+    )
+    def peak_score(run):
+        return float(np.max(np.abs(run.scores[run.mask])))
+
+    yield "peak_score"
+    unregister_metric("peak_score")
+
+
+def test_a_registered_metric_is_computed_per_run_and_becomes_a_leaderboard_column(
+    peak_metric, tmp_path
+):
+    (tmp_path / "short.toml").write_text(
+        'duration = 12.0\nsample_period = 1e-3\n[[faults]]\nmotor = "back"\ngamma = 0.7\n'
+        "start = 8.0\n"
+    )
+    suite = suite_from_dict(
+        {**SUITE, "cases": [{"scenario": str(tmp_path / "short.toml")}]}, source="<t>"
+    )
+    res = run_suite(suite, progress=False)
+    run = next(r for r in res.runs if r["detector"] == "diff-residual")
+    # A 30 % drop on the back motor drives its residual to 2(1/0.7 - 1) 7.5 V ~ 6.4 V:
+    # the peak over the scored samples is at least that large, and finite.
+    assert 5.0 < run["peak_score"] < 1e3
+    null = next(r for r in res.runs if r["detector"] == "null")
+    assert null["peak_score"] == 0.0
+    board = leaderboard(res)
+    assert {"peak_score", "peak_score_lo", "peak_score_hi"} <= set(board.columns)
+    row = board.set_index("detector").loc["diff-residual"]
+    assert row["peak_score"] == pytest.approx(run["peak_score"])
+    assert "peak |r| [V]" in display_frame(board).columns
+    assert "peak_score" in format_table(res, "csv").splitlines()[0]
+    assert sort_keys()["peak_score"] is False
+    by_peak = leaderboard(res, sort="peak_score")
+    assert list(by_peak["rank"].dropna()) == [1]
+
+
+def test_the_builtin_metrics_define_the_sort_keys_in_order():
+    assert list(METRICS)[:5] == [
+        "detection_rate",
+        "median_delay_s",
+        "isolation_accuracy",
+        "false_alarms_per_min",
+        "auc",
+    ]
+    assert sort_keys()["detection_rate"] is True and sort_keys()["median_delay_s"] is False
