@@ -127,26 +127,36 @@ def _interval_dict(f) -> dict[str, float]:
     return {"start": f.start, **({"end": f.end} if math.isfinite(f.end) else {})}
 
 
-@register_fault_kind
 @dataclass(frozen=True, kw_only=True)
-class Persistent(Fault):
-    """V* = gamma V from ``start`` to ``end`` (default: the end of the run) (2)-(3)."""
+class _Efficiency(Fault):
+    """A loss of efficiency on [start, end): V* = gamma V (the kinds below refine gamma(t))."""
 
     gamma: float
     start: float = 0.0
     end: float = math.inf
-    kind: ClassVar[str] = "persistent"
-    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end")
 
     def act(self, elapsed, gamma, bias):
         gamma *= self.gamma
 
     @classmethod
+    def _fields(cls, r) -> dict[str, float]:
+        return {"gamma": _gamma(r), **_interval(r)}
+
+    @classmethod
     def from_table(cls, r, motor):
-        return cls(motor, gamma=_gamma(r), **_interval(r))
+        return cls(motor, **cls._fields(r))
 
     def to_dict(self):
         return {**super().to_dict(), **_interval_dict(self), "gamma": self.gamma}
+
+
+@register_fault_kind
+@dataclass(frozen=True, kw_only=True)
+class Persistent(_Efficiency):
+    """V* = gamma V from ``start`` to ``end`` (default: the end of the run) (2)-(3)."""
+
+    kind: ClassVar[str] = "persistent"
+    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end")
 
 
 @register_fault_kind
@@ -191,12 +201,9 @@ class Intermittent(Fault):
 
 @register_fault_kind
 @dataclass(frozen=True, kw_only=True)
-class Incipient(Fault):
+class Incipient(_Efficiency):
     """gamma falls linearly from 1 at ``start`` to its value at ``start + ramp``."""
 
-    gamma: float
-    start: float = 0.0
-    end: float = math.inf
     ramp: float = 0.0
     kind: ClassVar[str] = "incipient"
     keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end", "ramp")
@@ -209,24 +216,19 @@ class Incipient(Fault):
             gamma *= self.gamma
 
     @classmethod
-    def from_table(cls, r, motor):
-        g, iv = _gamma(r), _interval(r)
-        return cls(motor, gamma=g, **iv, ramp=r.number("ramp", 0.0, low=0.0))
+    def _fields(cls, r):
+        return {**super()._fields(r), "ramp": r.number("ramp", 0.0, low=0.0)}
 
     def to_dict(self):
-        d = {**super().to_dict(), **_interval_dict(self), "gamma": self.gamma}
-        return {**d, "ramp": self.ramp}
+        return {**super().to_dict(), "ramp": self.ramp}
 
 
 @register_fault_kind
 @dataclass(frozen=True, kw_only=True)
-class Oscillatory(Fault):
+class Oscillatory(_Efficiency):
     """gamma(t) swings between 1 and its value at ``frequency`` Hz, starting at 1."""
 
-    gamma: float
     frequency: float
-    start: float = 0.0
-    end: float = math.inf
     kind: ClassVar[str] = "oscillatory"
     keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end", "frequency")
 
@@ -235,16 +237,14 @@ class Oscillatory(Fault):
         gamma *= 1.0 - (1.0 - self.gamma) * 0.5 * (1.0 - np.cos(phase))
 
     @classmethod
-    def from_table(cls, r, motor):
-        g, iv = _gamma(r), _interval(r)
+    def _fields(cls, r):
+        fields = super()._fields(r)
         if "frequency" not in r.data:
             r.fail("frequency", "is required: the oscillation frequency in Hz, > 0")
-        f = r.number("frequency", 0.0, low=0.0, low_open=True)
-        return cls(motor, gamma=g, frequency=f, **iv)
+        return {**fields, "frequency": r.number("frequency", 0.0, low=0.0, low_open=True)}
 
     def to_dict(self):
-        d = {**super().to_dict(), **_interval_dict(self), "gamma": self.gamma}
-        return {**d, "frequency": self.frequency}
+        return {**super().to_dict(), "frequency": self.frequency}
 
 
 @register_fault_kind
