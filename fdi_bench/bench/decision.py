@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from fdi_bench.validation import check_number
+
 __all__ = ["Decision", "calibrate", "alarms"]
 
 RULES = ("max", "quantile")
@@ -45,14 +47,18 @@ class Decision:
     def __post_init__(self):
         if self.rule not in RULES:
             raise ValueError(f"decision rule must be one of {', '.join(RULES)}, got {self.rule!r}")
-        if not (self.margin > 0 and np.isfinite(self.margin)):
-            raise ValueError(f"decision margin must be a finite number > 0, got {self.margin!r}")
+        for name, low, low_open, what in (
+            ("margin", 0.0, True, "a finite number > 0"),
+            ("confirm", 0.0, False, "a finite number >= 0"),
+            ("hold", 0.0, False, "a finite number >= 0"),
+        ):
+            v = getattr(self, name)
+            try:
+                check_number(v, low=low, low_open=low_open)
+            except ValueError:
+                raise ValueError(f"decision {name} must be {what}, got {v!r}") from None
         if not (0 < self.quantile < 1):
             raise ValueError(f"decision quantile must be in (0, 1), got {self.quantile!r}")
-        for name in ("confirm", "hold"):
-            v = getattr(self, name)
-            if not (v >= 0 and np.isfinite(v)):
-                raise ValueError(f"decision {name} must be a finite number >= 0, got {v!r}")
 
     def describe(self) -> str:
         base = (

@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.numerics import sign, spow
+from fdi_bench.validation import check_number
 
 __all__ = ["LAMBDAS", "LevantDifferentiator", "levant_coefficients"]
 
@@ -28,8 +29,10 @@ def levant_coefficients(order: int, L: float, lambdas: tuple[float, ...] | None 
     """Packed gains ``coef[i] = lambda_(n-i) L^(1/(n+1-i))``, i = 0..n, for the kernels."""
     if not (isinstance(order, int | np.integer) and 1 <= order <= MAX_ORDER):
         raise ValueError(f"differentiator order must be an integer from 1 to {MAX_ORDER}")
-    if not (np.isfinite(L) and L > 0):
-        raise ValueError(f"differentiator L must be a finite number > 0, got {L!r}")
+    try:
+        L = check_number(float(L) if isinstance(L, np.floating) else L, low=0.0, low_open=True)
+    except ValueError:
+        raise ValueError(f"differentiator L must be a finite number > 0, got {L!r}") from None
     lam = LAMBDAS if lambdas is None else tuple(float(v) for v in lambdas)
     if len(lam) < order + 1:
         raise ValueError(f"order {order} needs {order + 1} lambdas, got {len(lam)}")
