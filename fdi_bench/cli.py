@@ -12,6 +12,7 @@ from datetime import UTC
 import numpy as np
 
 from fdi_bench.cli_args import Parser, csv_list, positive, seconds, seed
+from fdi_bench.sim.signals import HELICOPTER
 
 __all__ = ["main"]
 
@@ -126,7 +127,7 @@ def _cmd_check(args) -> int:
 
 
 def _phase_label(flags) -> str:
-    names = [m for m, on in zip(("front", "back"), flags, strict=True) if on]
+    names = [m for m, on in zip(HELICOPTER.motors, flags, strict=True) if on]
     return "+".join(names) if names else "no fault"
 
 

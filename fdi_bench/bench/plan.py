@@ -23,6 +23,7 @@ from fdi_bench.bench.tasks import (
 )
 from fdi_bench.scale.store import RecordStore, content_key
 from fdi_bench.sim.scenario import Scenario, scenario_from_dict
+from fdi_bench.sim.signals import HELICOPTER
 
 __all__ = [
     "CalibrationPlan",
@@ -150,7 +151,7 @@ def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: 
                 status, _, reason = fails[0].partition(": ")
                 broken.setdefault(name, Unusable(name, status, f"{reason} (in calibration)"))
             thr = tuple(
-                calibrate([p[m] for p in parts], suite.decision) for m in ("front", "back")
+                calibrate([p[m] for p in parts], suite.decision) for m in HELICOPTER.motors
             )
             thresholds[(name, ck)] = thr
             rows.append(

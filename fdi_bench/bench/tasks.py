@@ -208,7 +208,7 @@ def _calibrate(task: CalibrationTask) -> dict:
             sc, _, _ = scores_of(det, trace, task.timeout)
         except DetectorFailure as exc:
             out["stats"].append(
-                {"front": np.zeros(0), "back": np.zeros(0), "failure": np.array(str(exc))}
+                {**{m: np.zeros(0) for m in MOTORS}, "failure": np.array(str(exc))}
             )
             continue
         stats = {}

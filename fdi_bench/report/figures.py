@@ -95,7 +95,7 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
         2, n, figsize=(max(9.0, 4.2 * n + 1), 5.5), sharex=True, squeeze=False
     )
     for j, (name, scores, thr) in enumerate(panels):
-        for i, motor in enumerate(("front", "back")):
+        for i, motor in enumerate(HELICOPTER.motors):
             ax = axes[i, j]
             ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[motor])
             if np.isfinite(thr[i]):
@@ -219,7 +219,7 @@ def plot_residuals(
     t = frame["t"].to_numpy()
     step = max(1, len(t) // 20000)  # decimated to ~20k points a line
     scores = frame[["r_front", "r_back"]].to_numpy()[::step]
-    thr = np.array([(thresholds or {}).get(m, np.nan) for m in ("front", "back")])
+    thr = np.array([(thresholds or {}).get(m, np.nan) for m in HELICOPTER.motors])
     plot_residual_panels(t[::step], [("", scores, thr)], events, path, title=title)
 
 

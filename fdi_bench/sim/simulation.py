@@ -126,18 +126,18 @@ _DIVERGENCE = {
 
 
 @njit(cache=True, inline="always")
-def _measure(x, noise_j, quant, y):
+def _measure(x, noise, j, quant, y):
     """Measured angles y = x + noise, rounded to the encoder quanta where there are any."""
     for c in range(3):
-        yc = x[c] + noise_j[c]
+        yc = x[c] + noise[j, c]
         if quant[c] > 0.0:
             yc = math.floor(yc / quant[c] + 0.5) * quant[c]
         y[c] = yc
 
 
 @njit(cache=True, inline="always")
-def _plant_step(x, F, Va_f, Va_b, plant, dt, mu, first):
-    """One explicit-Euler step of (1a)-(1c) with the motor lag (20); F = [F_f, F_b]."""
+def _plant_step(x, F_f, F_b, Va_f, Va_b, plant, dt, mu, first):
+    """One explicit-Euler step of (1a)-(1c) with the motor lag (20); returns the thrusts."""
     J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g = (
         plant[0],
         plant[1],
@@ -148,21 +148,22 @@ def _plant_step(x, F, Va_f, Va_b, plant, dt, mu, first):
         plant[6],
     )
     if mu <= 0.0 or first:  # ideal motors, or the thrust starting at its commanded value
-        F[0] = K_f * Va_f
-        F[1] = K_f * Va_b
-    F_sum = F[0] + F[1]
+        F_f = K_f * Va_f
+        F_b = K_f * Va_b
+    F_sum = F_f + F_b
     eps_dd = (L_a * math.cos(x[1]) * F_sum + tau_g * math.cos(x[0])) / J_eps  # (1a)
-    rho_dd = L_h * (F[0] - F[1]) / J_rho  # (1b)
+    rho_dd = L_h * (F_f - F_b) / J_rho  # (1b)
     theta_dd = -L_a * math.sin(x[1]) * F_sum / J_theta  # (1c)
     if mu > 0.0:  # (20): mu dF/dt + F = K_f V*
-        F[0] += dt / mu * (K_f * Va_f - F[0])
-        F[1] += dt / mu * (K_f * Va_b - F[1])
+        F_f += dt / mu * (K_f * Va_f - F_f)
+        F_b += dt / mu * (K_f * Va_b - F_b)
     x[0] += dt * x[3]
     x[1] += dt * x[4]
     x[2] += dt * x[5]
     x[3] += dt * eps_dd
     x[4] += dt * rho_dd
     x[5] += dt * theta_dd
+    return F_f, F_b
 
 
 @njit(cache=True, inline="always")
@@ -206,8 +207,7 @@ def closed_loop(x0, steps, params, coef, faults, noise_in, outs):
     z = np.zeros((3, order + 1))
     work = np.empty(order + 1)
     y = np.empty(3)
-    F = np.zeros(2)
-    v1 = v2 = V_f = V_b = 0.0
+    v1 = v2 = V_f = V_b = F_f = F_b = 0.0
     j = -1
     countdown = 0
     for k in range(n_steps):
@@ -215,9 +215,10 @@ def closed_loop(x0, steps, params, coef, faults, noise_in, outs):
         if sample:
             countdown = ratio
             j += 1
-            _measure(x, noise[j], quant, y)
+            _measure(x, noise, j, quant, y)
             if k == 0:
-                z[:, 0] = y
+                for c in range(3):
+                    z[c, 0] = y[c]
             for c in range(3):
                 levant_step(z[c], y[c], coef[c], order, h, work)
             if truth_feedback:
@@ -230,8 +231,10 @@ def closed_loop(x0, steps, params, coef, faults, noise_in, outs):
             v2 += h * v2_dot
             V_f = min(max(0.5 * (u_s + u_d), -v_max), v_max)
             V_b = min(max(0.5 * (u_s - u_d), -v_max), v_max)
-            out_x[j] = x
-            out_y[j] = y
+            for c in range(6):
+                out_x[j, c] = x[c]
+            for c in range(3):
+                out_y[j, c] = y[c]
             if gyro_noise.shape[0] > 0:
                 for c in range(3):
                     out_gyro[j, c] = x[3 + c] + gyro_noise[j, c]
@@ -244,7 +247,7 @@ def closed_loop(x0, steps, params, coef, faults, noise_in, outs):
         if sample:
             out_Va[j, 0] = Va_f
             out_Va[j, 1] = Va_b
-        _plant_step(x, F, Va_f, Va_b, plant, dt, mu, k == 0)
+        F_f, F_b = _plant_step(x, F_f, F_b, Va_f, Va_b, plant, dt, mu, k == 0)
         status = _status(x, eps_max, rho_max)
         if status != OK:
             return j + 1, status, k + 1
