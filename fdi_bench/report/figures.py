@@ -66,17 +66,16 @@ def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str 
     plt = _pyplot()
     t_end = float(t[-1]) if len(t) else 0.0
     fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
-    names = [r"$\varepsilon$", r"$\rho$", r"$\theta$"]
-    for i, (ax, name) in enumerate(zip(axes[:3], names, strict=True)):
-        ax.plot(t, np.degrees(angles[:, i]), lw=0.8, color="k")
-        ax.set_ylabel(f"{name} [deg]")
+    for i, (ax, sig) in enumerate(zip(axes[:3], HELICOPTER.outputs, strict=True)):
+        ax.plot(t, np.degrees(angles[:, i]), lw=0.8, color="k")  # rad in, deg shown
+        ax.set_ylabel(sig.axis_label())
         shade_faults(ax, events, t_end)
         ax.grid(alpha=0.3)
     ax = axes[3]
     ax.plot(t, inputs[:, 0], lw=0.7, color=_MOTOR_COLORS["front"], label="$V_f$")
     ax.plot(t, inputs[:, 1], lw=0.7, color=_MOTOR_COLORS["back"], label="$V_b$")
     shade_faults(ax, events, t_end)
-    ax.set_ylabel("voltage [V]")
+    ax.set_ylabel(f"voltage [{HELICOPTER.input_unit}]")
     ax.set_xlabel("time [s]")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), fontsize=8, ncol=4)

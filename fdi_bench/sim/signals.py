@@ -7,7 +7,6 @@ that a second plant is a second :class:`SignalSpec`, not edits across the packag
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 __all__ = ["Signal", "Channel", "SignalSpec", "HELICOPTER"]
@@ -15,13 +14,12 @@ __all__ = ["Signal", "Channel", "SignalSpec", "HELICOPTER"]
 
 @dataclass(frozen=True)
 class Signal:
-    """One named signal: SI unit, and how figures show it (``scale`` x value in ``shown``)."""
+    """One named signal: its SI unit, a label for figures and the unit figures show it in."""
 
     name: str
     unit: str
     label: str = ""
     shown: str = ""
-    scale: float = 1.0
 
     def axis_label(self) -> str:
         """``label [unit]`` in the unit figures use."""
@@ -114,19 +112,17 @@ class SignalSpec:
         return tuple(f"{what}_{c.short}" for c in self.channels)
 
 
-_DEG = 180.0 / math.pi
-
 HELICOPTER = SignalSpec(
     plant="Quanser 3-DoF helicopter (Perez-Ventura et al., 2020)",
     outputs=(
-        Signal("eps", "rad", r"$\varepsilon$", "deg", _DEG),
-        Signal("rho", "rad", r"$\rho$", "deg", _DEG),
-        Signal("theta", "rad", r"$\theta$", "deg", _DEG),
+        Signal("eps", "rad", r"$\varepsilon$", "deg"),
+        Signal("rho", "rad", r"$\rho$", "deg"),
+        Signal("theta", "rad", r"$\theta$", "deg"),
     ),
     rates=(
-        Signal("eps_dot", "rad/s", r"$\dot\varepsilon$", "deg/s", _DEG),
-        Signal("rho_dot", "rad/s", r"$\dot\rho$", "deg/s", _DEG),
-        Signal("theta_dot", "rad/s", r"$\dot\theta$", "deg/s", _DEG),
+        Signal("eps_dot", "rad/s", r"$\dot\varepsilon$", "deg/s"),
+        Signal("rho_dot", "rad/s", r"$\dot\rho$", "deg/s"),
+        Signal("theta_dot", "rad/s", r"$\dot\theta$", "deg/s"),
     ),
     channels=(Channel("front", "f", "V_f"), Channel("back", "b", "V_b")),
 )
