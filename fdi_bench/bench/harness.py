@@ -82,11 +82,10 @@ def _resolve(suite: Suite, detectors: list[str] | None) -> list:
             except PluginLoadError as exc:  # other spec errors are the user's: they raise
                 dets.append(Unusable(spec, "failed-to-load", str(exc)))
     else:
-        dets = [e.cls() for e in list_detectors() if e.ok]
+        entries = list_detectors()  # one scan of the folder and entry points
+        dets = [e.cls() for e in entries if e.ok]
         dets += [
-            Unusable(e.name, "failed-to-load", e.error)
-            for e in list_detectors()
-            if e.status == "failed"
+            Unusable(e.name, "failed-to-load", e.error) for e in entries if e.status == "failed"
         ]
     names = [d.display_name for d in dets]
     dup = sorted({n for n in names if names.count(n) > 1})

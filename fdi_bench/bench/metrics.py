@@ -32,6 +32,7 @@ __all__ = [
     "register_metric",
     "unregister_metric",
     "sort_keys",
+    "number_or_none",
     "median_ci",
     "wilson_ci",
 ]
@@ -69,7 +70,8 @@ class Metric:
         ``compute(run)`` -> a float or None, evaluated per scored run in the worker and
         stored in the run record under ``name``.
     fields : tuple of str
-        Run-record fields the metric reads (they may be missing in old records).
+        Run-record fields the metric reads (they may be missing in old records); a computed
+        metric reads its own ``name``.
     """
 
     name: str
@@ -92,14 +94,13 @@ class Metric:
             raise ValueError("source must be 'runs' or 'events'")
         if self.values is None and self.compute is None:
             raise ValueError(f"metric {self.name!r} needs values or compute")
+        if self.values is None:  # a computed metric aggregates its own run-record column
+            object.__setattr__(self, "values", _column(self.name))
 
     def summarize(self, runs: pd.DataFrame, events: pd.DataFrame):
         """(value, lo, hi, n) over one group's records."""
         rows = runs if self.source == "runs" else events
-        if self.values is not None:
-            vals = list(self.values(rows)) if len(rows) else []
-        else:
-            vals = [_num(v) for v in rows[self.name]] if self.name in rows else []
+        vals = list(self.values(rows)) if len(rows) else []
         if self.aggregate == "rate":
             return wilson_ci(int(sum(bool(v) for v in vals)), len(vals))
         return median_ci(vals)
@@ -130,7 +131,8 @@ def sort_keys() -> dict[str, bool]:
     return {m.name: m.higher_is_better for m in METRICS.values()}
 
 
-def _num(v):
+def number_or_none(v):
+    """None for a missing value (None or NaN, as pandas reads it), else the value."""
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
 
@@ -140,7 +142,7 @@ def motor_means(prefix: str) -> Callable[[pd.DataFrame], list]:
     def values(runs: pd.DataFrame) -> list:
         out = []
         for a, b in zip(runs[f"{prefix}_front"], runs[f"{prefix}_back"], strict=True):
-            vals = [x for x in (_num(a), _num(b)) if x is not None]
+            vals = [x for x in (number_or_none(a), number_or_none(b)) if x is not None]
             out.append(float(np.mean(vals)) if vals else None)
         return out
 
@@ -148,7 +150,7 @@ def motor_means(prefix: str) -> Callable[[pd.DataFrame], list]:
 
 
 def _column(name: str) -> Callable[[pd.DataFrame], list]:
-    return lambda rows: [_num(v) for v in rows[name]]
+    return lambda rows: [number_or_none(v) for v in rows[name]]
 
 
 def _detected_delays(events: pd.DataFrame) -> list:

@@ -22,8 +22,7 @@ import traceback
 from dataclasses import dataclass
 
 from fdi_bench.detect.detector import Detector
-from fdi_bench.resources import builtin_detectors as _builtin_package
-from fdi_bench.resources import package_folder
+from fdi_bench.resources import builtin_detectors, package_folder
 
 __all__ = ["Entry", "DetectorSpecError", "list_detectors", "get_detector", "parse_spec"]
 
@@ -84,7 +83,7 @@ def _classes_in(module) -> list[type]:
 def _builtin_entries() -> list[Entry]:
     entries = []
     try:
-        pkg = _builtin_package()
+        pkg = builtin_detectors()
     except Exception as exc:  # a broken __init__ must not break listing
         return [Entry("<builtin>", "builtin", _PACKAGE, error=_short_error(exc))]
     for path in sorted(package_folder("detectors").glob("*.py")):

@@ -8,11 +8,10 @@ bound every group and are marked as references, not ranked.
 
 from __future__ import annotations
 
-import math
-
 import pandas as pd
 
 from fdi_bench.bench.metrics import METRICS, median_ci, sort_keys
+from fdi_bench.bench.metrics import number_or_none as _num
 from fdi_bench.bench.results import Results
 
 __all__ = ["leaderboard", "kf_table", "closed_loop_table", "intermittent_table"]
@@ -21,21 +20,21 @@ __all__ = ["leaderboard", "kf_table", "closed_loop_table", "intermittent_table"]
 _KF_FIELDS = ("model_K_f", "plant_K_f", "model_tau_g_over_L_a", "offset_front", "offset_back")
 
 
-def _num(v):
-    return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
-
-
 def _with_status(runs: pd.DataFrame) -> pd.DataFrame:
     """Records written before statuses existed count as ok; failed ones lack metrics."""
     runs = runs.copy()
-    runs = runs.loc[:, ~runs.columns.duplicated()]
     if "status" not in runs:
         runs["status"] = "ok"
     runs["status"] = runs["status"].fillna("ok")
     if "reason" not in runs:
         runs["reason"] = ""
     runs["reason"] = runs["reason"].fillna("")
-    needed = {f for m in METRICS.values() for f in (*m.fields, m.name) if m.source == "runs"}
+    needed = {
+        f
+        for m in METRICS.values()
+        if m.source == "runs"
+        for f in (*m.fields, *((m.name,) if m.compute else ()))
+    }
     for col in sorted(needed | set(_KF_FIELDS)) + ["diverged", "reference", "events"]:
         if col not in runs:
             runs[col] = None
