@@ -1,18 +1,23 @@
-"""Who is scored: detectors, the reference bounds (oracle, null), and unusable entries.
+"""Who is scored: contestants, the reference bounds (oracle, null), and unusable entries.
 
 Every entrant has a ``display_name`` (its row key) and an :func:`identity` (what its
-records are keyed by). The harness never compares names to tell them apart.
+records are keyed by). The harness never compares names to tell them apart. A detector
+is known to the harness only as a :class:`Contestant`: how to load it and what it said
+about itself; its code runs in a contestant process (:mod:`fdi_bench.bench.sandbox`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from fdi_bench.detect.detector import Detector
+from fdi_bench.scale.store import content_key
 
 __all__ = [
+    "Contestant",
+    "DetectorFailure",
     "Reference",
     "ORACLE",
     "NULL",
@@ -22,6 +27,36 @@ __all__ = [
     "identity",
     "usable",
 ]
+
+
+class DetectorFailure(Exception):
+    """A detector misbehaved on a record: ``status`` says how, ``reason`` what happened."""
+
+    def __init__(self, status: str, reason: str):
+        super().__init__(f"{status}: {reason}")
+        self.status, self.reason = status, reason
+
+
+@dataclass(frozen=True)
+class Contestant:
+    """A detector as the harness holds it: plain data, never the detector's code.
+
+    ``target`` (``module:Class``) and ``params`` (literals from the spec) load it in a
+    contestant process; ``display_name``, ``params_repr`` (its ``get_params()``) and
+    ``code`` (a hash of its defining module's source) are what it reported when loaded.
+    """
+
+    spec: str
+    target: str
+    params: tuple[tuple[str, Any], ...]
+    display_name: str = ""
+    params_repr: str = ""
+    code: str = ""
+
+    @property
+    def key(self) -> str:
+        """Which contestant process runs it: one per target and parameters."""
+        return content_key("contestant", self.target, repr(self.params))
 
 
 @dataclass(frozen=True)
@@ -62,7 +97,7 @@ class Unusable:
         return self.name
 
 
-Entrant = Detector | Reference | Unusable
+Entrant = Contestant | Reference | Unusable
 
 
 def usable(entrant: Entrant) -> bool:
@@ -70,14 +105,9 @@ def usable(entrant: Entrant) -> bool:
 
 
 def identity(entrant: Entrant) -> list:
-    """What makes an entrant's output what it is: class, parameters and name."""
+    """What makes an entrant's output what it is: class, parameters, name and code."""
     if isinstance(entrant, Reference):
         return ["reference", entrant.name]
     if isinstance(entrant, Unusable):
         return ["unusable", entrant.name, entrant.status, entrant.reason]
-    cls = type(entrant)
-    return [
-        f"{cls.__module__}:{cls.__qualname__}",
-        repr(sorted(entrant.get_params().items())),
-        entrant.display_name,
-    ]
+    return [entrant.target, entrant.params_repr, entrant.display_name, entrant.code]

@@ -22,7 +22,13 @@ from collections.abc import Callable
 import numpy as np
 
 from fdi_bench.bench.assemble import assemble, store_result
-from fdi_bench.bench.entrants import REFERENCE_NAMES, REFERENCES, Unusable, usable
+from fdi_bench.bench.entrants import (
+    REFERENCE_NAMES,
+    REFERENCES,
+    Contestant,
+    DetectorFailure,
+    Unusable,
+)
 from fdi_bench.bench.plan import (
     VERSION,
     calibration_scenario,
@@ -32,13 +38,22 @@ from fdi_bench.bench.plan import (
     thresholds_from,
 )
 from fdi_bench.bench.results import Results
+from fdi_bench.bench.sandbox import (
+    Sandbox,
+    SharedRecord,
+    close_all,
+    limit_for_loading,
+    sandbox_for,
+)
 from fdi_bench.bench.suite import Suite
-from fdi_bench.bench.tasks import DetectorFailure, scores_of, time_limit
 from fdi_bench.detect.registry import (
     DetectorSpecError,
+    Entry,
     PluginLoadError,
-    get_detector,
-    list_detectors,
+    builtin_modules,
+    find_entry,
+    merge_entries,
+    parse_spec,
 )
 from fdi_bench.scale.executors import Executor
 from fdi_bench.scale.store import RecordStore
@@ -71,22 +86,71 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _resolve(suite: Suite, detectors: list[str] | None) -> list:
-    """Detector instances; a spec that fails to load becomes an ``Unusable`` row."""
+def _registry(limit: float | None) -> list[Entry]:
+    """The registry, each built-in module imported in a process of its own (so that none
+    can patch another), the entry points in one more."""
+    found = []
+    for module in [*builtin_modules(), None]:
+        box = Sandbox()
+        try:
+            found += [
+                Entry(
+                    str(e.get("name", "?")),
+                    str(e.get("origin", "")),
+                    str(e.get("target", "")),
+                    error=str(e.get("error", "")),
+                )
+                for e in box.entries(module, limit)
+            ]
+        except DetectorFailure as exc:
+            stem = (module or "entry points").rsplit(".", 1)[-1]
+            found.append(Entry(stem, f"builtin:{stem}", module or "", error=exc.reason))
+        finally:
+            box.close()
+    return merge_entries(found)
+
+
+def _contestant(spec: str, target: str, params: dict, limit: float | None):
+    """Load ``target`` in its own process: a Contestant, or Unusable saying why not."""
+    c = Contestant(spec, target, tuple(sorted(params.items())))
+    try:
+        d = sandbox_for(c).load(limit_for_loading(limit))
+    except DetectorFailure as exc:
+        return Unusable(spec, "failed-to-load", exc.reason)
+    name = d.get("display_name")
+    if not isinstance(name, str) or not name.strip() or len(name) > 200:
+        return Unusable(
+            spec, "failed-to-load", f"display_name must be a short text, got {name!r:.60}"
+        )
+    return Contestant(
+        spec, target, c.params, name, str(d.get("params_repr", "")), str(d.get("code", ""))
+    )
+
+
+def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None) -> list:
+    """Contestants, each loaded in its own process; a spec that fails to load becomes an
+    ``Unusable`` row. An unknown name or parameter is the user's mistake: it raises."""
     specs = detectors or suite.detectors
+    registry = None
+    dets = []
     if specs:
-        dets = []
         for spec in specs:
-            try:
-                dets.append(get_detector(spec))
-            except PluginLoadError as exc:  # other spec errors are the user's: they raise
-                dets.append(Unusable(spec, "failed-to-load", str(exc)))
+            name, params = parse_spec(spec)
+            target = name
+            if ":" not in name:
+                registry = registry if registry is not None else _registry(limit)
+                try:
+                    target = find_entry(name, registry).target
+                except PluginLoadError as exc:
+                    dets.append(Unusable(spec, "failed-to-load", str(exc)))
+                    continue
+            dets.append(_contestant(spec, target, params, limit))
     else:
-        entries = list_detectors()  # one scan of the folder and entry points
-        dets = [e.cls() for e in entries if e.ok]
-        dets += [
-            Unusable(e.name, "failed-to-load", e.error) for e in entries if e.status == "failed"
-        ]
+        for e in _registry(limit):
+            if e.ok:
+                dets.append(_contestant(e.name, e.target, {}, limit))
+            elif e.status == "failed":
+                dets.append(Unusable(e.name, "failed-to-load", e.error))
     names = [d.display_name for d in dets]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -101,46 +165,47 @@ def _resolve(suite: Suite, detectors: list[str] | None) -> list:
 def _conformance(dets: list, timeout: float | None) -> list:
     """Try each detector on a short record, then run the conformance checks.
 
-    A detector that raises, returns the wrong shape or NaN, or runs past the limit there is
-    marked with that status; one that runs but fails a check (e.g. is not causal) is
-    marked ``non-conformant``. Either way it is not scored, and its rows say why.
+    A detector that raises, exits, crashes, returns the wrong shape or NaN, or runs past
+    the limit there is marked with that status; one that runs but fails a check (e.g. is
+    not causal) is marked ``non-conformant``. Either way it is not scored, and its rows
+    say why.
     """
-    from fdi_bench.detect.checks import check_trace, run_checks
+    from fdi_bench.detect.checks import check_trace
 
     out = []
-    for d in dets:
-        if not usable(d):
-            out.append(d)
-            continue
-        try:
-            scores_of(d, check_trace(False), timeout)
-        except DetectorFailure as exc:
-            out.append(Unusable(d.display_name, exc.status, f"{exc.reason} (on the check record)"))
-            continue
-        try:
-            with time_limit(timeout * 20 if timeout else None):
-                failed = [r for r in run_checks(d) if not r.passed]
-        except BaseException as exc:  # the time limit: the checks run the detector ~10 times
-            if isinstance(exc, KeyboardInterrupt | SystemExit):
-                raise
-            out.append(
-                Unusable(
-                    d.display_name,
-                    "timeout",
-                    f"the conformance checks ran past {20 * timeout:g} s",
+    with SharedRecord.of_trace(check_trace(False)) as record:
+        for d in dets:
+            if not isinstance(d, Contestant):
+                out.append(d)
+                continue
+            box = sandbox_for(d)
+            try:
+                box.run(record, timeout)
+            except DetectorFailure as exc:
+                out.append(
+                    Unusable(d.display_name, exc.status, f"{exc.reason} (on the check record)")
                 )
-            )
-            continue
-        if failed:
-            out.append(
-                Unusable(
-                    d.display_name,
-                    "non-conformant",
-                    "; ".join(f"{r.name}: {r.message}" for r in failed),
+                continue
+            try:  # the checks run the detector ~10 times
+                failed = box.checks(timeout * 20 if timeout else None)
+            except DetectorFailure as exc:
+                reason = (
+                    f"the conformance checks ran past {20 * timeout:g} s"
+                    if exc.status == "timeout"
+                    else exc.reason
                 )
-            )
-        else:
-            out.append(d)
+                out.append(Unusable(d.display_name, exc.status, reason))
+                continue
+            if failed:
+                out.append(
+                    Unusable(
+                        d.display_name,
+                        "non-conformant",
+                        "; ".join(f"{name}: {msg}" for name, msg in failed),
+                    )
+                )
+            else:
+                out.append(d)
     return out
 
 
@@ -198,37 +263,25 @@ def run_suite(
                 checks=checks,
                 log=log,
             )
-    dets = _resolve(suite, detectors)
-    if checks:
-        dets = _conformance(dets, timeout)
-    store = RecordStore(out, enabled=cache)
-    with Executor(jobs, dask) as ex:
-        return _run(
-            ex,
-            suite,
-            dets,
-            store,
-            jobs=jobs,
-            dask=dask,
-            timeout=timeout,
-            progress=progress,
-            log=log,
-        )
-
-
-def _warm_up(dets: list, timeout: float | None) -> None:
-    """Untimed: compile (or load) the kernels here, so that compile time stays out of the
-    us/sample figures and worker processes find them in the on-disk JIT cache."""
-    from fdi_bench.detect.checks import check_trace
-
-    warm = check_trace(False)
-    for d in filter(usable, dets):
-        try:
-            with time_limit(timeout):
-                d.run(warm)
-        except BaseException as exc:  # scored (and reported) as a failure later
-            if isinstance(exc, KeyboardInterrupt):
-                raise
+    try:
+        dets = _resolve(suite, detectors, timeout)
+        if checks:
+            dets = _conformance(dets, timeout)
+        store = RecordStore(out, enabled=cache)
+        with Executor(jobs, dask) as ex:
+            return _run(
+                ex,
+                suite,
+                dets,
+                store,
+                jobs=jobs,
+                dask=dask,
+                timeout=timeout,
+                progress=progress,
+                log=log,
+            )
+    finally:
+        close_all()  # no contestant process (or thread it started) outlives the run
 
 
 def _meta(suite: Suite, dets: list) -> dict:
@@ -253,7 +306,6 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
     entrants: list = [*dets, *REFERENCES]
     start = time.perf_counter()
     counts = {"computed": 0, "cached": 0, "failed": 0}
-    _warm_up(dets, timeout)
 
     cal = plan_calibration(suite, entrants, store, timeout)
     counts["cached"] += cal.cached

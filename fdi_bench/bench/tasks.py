@@ -8,19 +8,16 @@ they ran.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import signal
-import threading
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from fdi_bench.bench import scoring
 from fdi_bench.bench.decision import Decision, alarms
-from fdi_bench.bench.entrants import Reference, Unusable
+from fdi_bench.bench.entrants import DetectorFailure, Reference, Unusable
 from fdi_bench.bench.metrics import METRICS
+from fdi_bench.bench.sandbox import SharedRecord, sandbox_for
 from fdi_bench.bench.scoring import RunData
 from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
@@ -32,10 +29,8 @@ __all__ = [
     "EvaluationTask",
     "ModeJob",
     "ScoreJob",
-    "DetectorFailure",
     "run_task",
     "scores_of",
-    "time_limit",
 ]
 
 MOTORS = HELICOPTER.motors
@@ -46,93 +41,23 @@ SERIES_POINTS = 4000
 TIMING_FIELDS = ("us_per_sample",)
 
 
-class DetectorFailure(Exception):
-    """A detector misbehaved on a trace: ``status`` says how, ``reason`` what happened."""
+def scores_of(entrant, trace: Trace, record: SharedRecord, timeout: float | None = None):
+    """Scores (n, 2), estimates and microseconds per sample, for a contestant or reference.
 
-    def __init__(self, status: str, reason: str):
-        super().__init__(f"{status}: {reason}")
-        self.status, self.reason = status, reason
-
-
-class _Timeout(BaseException):
-    """Raised by the alarm inside a detector that runs past its limit (not an Exception, so
-    that a detector's own ``except Exception`` cannot swallow it)."""
-
-
-@contextlib.contextmanager
-def time_limit(seconds: float | None):
-    """Interrupt the block after ``seconds`` where signals allow (the main thread)."""
-    usable = (
-        seconds
-        and hasattr(signal, "setitimer")
-        and threading.current_thread() is threading.main_thread()
-    )
-    if not usable:
-        yield
-        return
-
-    def _ring(signum, frame):
-        raise _Timeout()
-
-    old = signal.signal(signal.SIGALRM, _ring)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-
-
-def scores_of(det, trace: Trace, timeout: float | None = None):
-    """Scores (n, 2), estimates and microseconds per sample, for a detector or reference.
+    A contestant runs in its own process on ``record`` (the trace's measurements, shared
+    read-only); a reference scores the trace here.
 
     Raises
     ------
     DetectorFailure
-        If the entrant is unusable, or the detector raises, runs past ``timeout`` seconds,
-        or returns scores of the wrong shape or with NaN/inf.
+        If the entrant is unusable, or the detector raises, exits, crashes, runs past
+        ``timeout`` seconds, or returns scores of the wrong shape or with NaN/inf.
     """
-    if isinstance(det, Reference):
-        return det.scores(trace), {}, math.nan
-    if isinstance(det, Unusable):
-        raise DetectorFailure(det.status, det.reason)
-    t0 = time.perf_counter()
-    try:
-        with time_limit(timeout):
-            res = det.run(trace)
-    except _Timeout:
-        raise DetectorFailure("timeout", f"ran longer than the {timeout:g} s limit") from None
-    except Exception as exc:
-        raise DetectorFailure("error", f"{type(exc).__name__}: {exc}") from None
-    wall = time.perf_counter() - t0
-    if timeout and wall > timeout:  # where no alarm could interrupt it (worker threads)
-        raise DetectorFailure("timeout", f"took {wall:.1f} s, over the {timeout:g} s limit")
-    values = _validated(getattr(res, "values", None), trace)
-    return values, res.estimates, wall / max(len(trace), 1) * 1e6
-
-
-def _validated(values, trace: Trace) -> np.ndarray:
-    """The two score columns as float64, or DetectorFailure saying what is wrong."""
-    n = len(trace)
-    if (
-        not isinstance(values, np.ndarray)
-        or values.ndim != 2
-        or values.shape[0] != n
-        or (values.shape[1] < 2)
-    ):
-        shape = getattr(values, "shape", type(values).__name__)
-        raise DetectorFailure("wrong-shape", f"returned {shape}, expected ({n}, >=2)")
-    if not np.issubdtype(values.dtype, np.floating) and not np.issubdtype(
-        values.dtype, np.integer
-    ):
-        raise DetectorFailure("wrong-type", f"returned dtype {values.dtype}, expected float")
-    bad = ~np.isfinite(values[:, :2])
-    if bad.any():
-        k = int(np.flatnonzero(bad.any(axis=1))[0])
-        raise DetectorFailure(
-            "non-finite", f"NaN or inf in the scores, first at t = {trace.time[k]:.4f} s"
-        )
-    return np.asarray(values[:, :2], dtype=np.float64)
+    if isinstance(entrant, Reference):
+        return entrant.scores(trace), {}, math.nan
+    if isinstance(entrant, Unusable):
+        raise DetectorFailure(entrant.status, entrant.reason)
+    return sandbox_for(entrant).run(record, timeout)
 
 
 @dataclass(frozen=True)
@@ -201,11 +126,16 @@ def run_task(task):
 
 def _calibrate(task: CalibrationTask) -> dict:
     trace = simulate(task.scenario, task.seed)
+    with SharedRecord.of_trace(trace) as record:
+        return _calibration_stats(task, trace, record)
+
+
+def _calibration_stats(task: CalibrationTask, trace: Trace, record: SharedRecord) -> dict:
     w = trace.time >= task.settling
     out = {"diverged": bool(trace.diverged), "stats": []}
     for det in task.entrants:
         try:
-            sc, _, _ = scores_of(det, trace, task.timeout)
+            sc, _, _ = scores_of(det, trace, record, task.timeout)
         except DetectorFailure as exc:
             out["stats"].append(
                 {**{m: np.zeros(0) for m in MOTORS}, "failure": np.array(str(exc))}
@@ -371,6 +301,11 @@ class _Case:
 
 def _evaluate(task: EvaluationTask) -> dict:
     case = _Case(task, simulate(task.scenario, task.seed))
+    with SharedRecord.of_trace(case.trace) as record:
+        return _scored_case(task, case, record)
+
+
+def _scored_case(task: EvaluationTask, case: _Case, record: SharedRecord) -> dict:
     out: dict = {"runs": [], "closed_loop": None, "series": {}}
     if task.want_closed_loop:
         out["closed_loop"] = case.closed_loop()
@@ -379,7 +314,7 @@ def _evaluate(task: EvaluationTask) -> dict:
     for job in task.jobs:
         det = job.entrant
         try:
-            scores, est, us = scores_of(det, case.trace, task.timeout)
+            scores, est, us = scores_of(det, case.trace, record, task.timeout)
         except DetectorFailure as exc:
             out["runs"] += [case.failed(det.display_name, m, exc) for m in job.modes]
             continue

@@ -7,24 +7,39 @@
   (``name = "package.module:Class"``), loaded only when listed or asked for.
 - ``"package.module:Class"`` is accepted anywhere a name is.
 
-A module or entry point that fails to load becomes a ``failed`` entry with its reason; it
-never breaks the others. A name found twice is reported; the first one found wins.
+A module or entry point that fails to load (raises, or calls ``sys.exit``) becomes a
+``failed`` entry with its reason; it never breaks the others, and what it prints goes to
+stderr. A name found twice is reported; the first one found wins.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
 import importlib
 import importlib.metadata
 import importlib.util
 import re
+import sys
 import traceback
 from dataclasses import dataclass
 
 from fdi_bench.detect.detector import Detector
 from fdi_bench.resources import builtin_detectors, package_folder
 
-__all__ = ["Entry", "DetectorSpecError", "list_detectors", "get_detector", "parse_spec"]
+__all__ = [
+    "Entry",
+    "DetectorSpecError",
+    "PluginLoadError",
+    "list_detectors",
+    "get_detector",
+    "parse_spec",
+    "builtin_modules",
+    "module_entries",
+    "entry_point_entries",
+    "merge_entries",
+    "find_entry",
+]
 
 ENTRY_POINT_GROUP = "fdi_bench.detectors"
 _PACKAGE = "fdi_bench.detectors"
@@ -51,16 +66,37 @@ class Entry:
 
     @property
     def ok(self) -> bool:
-        return self.cls is not None and not self.duplicate_of
+        return not self.error and not self.duplicate_of
 
     @property
     def status(self) -> str:
-        if self.cls is None:
+        if self.error:
             return "failed"
         return "duplicate" if self.duplicate_of else "ok"
 
 
+@contextlib.contextmanager
+def _importing():
+    """Plug-in code at import: its output goes to stderr; ``sys.exit`` or a bare
+    ``BaseException`` becomes an ordinary error (Ctrl-C still stops the program)."""
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    except (Exception, KeyboardInterrupt):
+        raise
+    except SystemExit as exc:
+        raise _ImportFailed(f"called sys.exit({exc.code!r}) at import") from None
+    except BaseException as exc:
+        raise _ImportFailed(f"{type(exc).__name__} at import: {exc}") from None
+
+
+class _ImportFailed(Exception):
+    pass
+
+
 def _short_error(exc: BaseException) -> str:
+    if isinstance(exc, _ImportFailed):
+        return str(exc)
     last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
     where = f" ({last[0].filename.rsplit('/', 1)[-1]}:{last[0].lineno})" if last else ""
     return f"{type(exc).__name__}: {exc}{where}"
@@ -80,35 +116,40 @@ def _classes_in(module) -> list[type]:
     return out
 
 
-def _builtin_entries() -> list[Entry]:
-    entries = []
+def builtin_modules() -> list[str]:
+    """The module names of the built-in ``detectors/*.py``, found without importing them."""
+    return [
+        f"{_PACKAGE}.{path.stem}"
+        for path in sorted(package_folder("detectors").glob("*.py"))
+        if not path.name.startswith("_")
+    ]
+
+
+def module_entries(modname: str) -> list[Entry]:
+    """The detectors one built-in module defines (a failed entry if it does not import)."""
+    stem = modname.rsplit(".", 1)[-1]
     try:
-        pkg = builtin_detectors()
-    except Exception as exc:  # a broken __init__ must not break listing
-        return [Entry("<builtin>", "builtin", _PACKAGE, error=_short_error(exc))]
-    for path in sorted(package_folder("detectors").glob("*.py")):
-        if path.name.startswith("_"):
-            continue
-        modname = f"{pkg.__name__}.{path.stem}"
-        try:
+        with _importing():
+            builtin_detectors()
             module = importlib.import_module(modname)
-        except Exception as exc:
-            entries.append(
-                Entry(path.stem, f"builtin:{path.stem}", modname, error=_short_error(exc))
-            )
-            continue
-        for cls in _classes_in(module):
-            entries.append(
-                Entry(cls.name, f"builtin:{path.stem}", f"{modname}:{cls.__name__}", cls=cls)
-            )
-    return entries
+    except Exception as exc:  # a broken module must not break listing
+        return [Entry(stem, f"builtin:{stem}", modname, error=_short_error(exc))]
+    return [
+        Entry(cls.name, f"builtin:{stem}", f"{modname}:{cls.__name__}", cls=cls)
+        for cls in _classes_in(module)
+    ]
+
+
+def _builtin_entries() -> list[Entry]:
+    return [e for modname in builtin_modules() for e in module_entries(modname)]
 
 
 def _load_target(target: str) -> type:
     modname, _, attr = target.partition(":")
     if not modname or not attr:
         raise DetectorSpecError(f"{target!r} is not of the form 'package.module:Class'")
-    module = importlib.import_module(modname)
+    with _importing():
+        module = importlib.import_module(modname)
     obj = module
     for part in attr.split("."):
         obj = getattr(obj, part)
@@ -117,13 +158,15 @@ def _load_target(target: str) -> type:
     return obj
 
 
-def _entry_point_entries() -> list[Entry]:
+def entry_point_entries() -> list[Entry]:
+    """The detectors installed packages register (loaded here)."""
     entries = []
     for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
         dist = getattr(ep, "dist", None)
         origin = f"entry-point:{dist.name if dist else '?'}"
         try:
-            cls = ep.load()
+            with _importing():
+                cls = ep.load()
             if not (isinstance(cls, type) and issubclass(cls, Detector)):
                 raise TypeError(
                     f"{ep.value} is not a subclass of fdi_bench.detect.detector.Detector"
@@ -135,17 +178,22 @@ def _entry_point_entries() -> list[Entry]:
     return entries
 
 
-def list_detectors() -> list[Entry]:
-    """Every detector found, built-ins first, with failures and duplicates marked."""
+def merge_entries(entries: list[Entry]) -> list[Entry]:
+    """Mark every later entry of a name already found as a duplicate."""
     seen: dict[str, Entry] = {}
     out = []
-    for e in [*_builtin_entries(), *_entry_point_entries()]:
-        if e.cls is not None and e.name in seen:
+    for e in entries:
+        if not e.error and e.name in seen:
             e = Entry(e.name, e.origin, e.target, e.cls, duplicate_of=seen[e.name].origin)
-        elif e.cls is not None:
+        elif not e.error:
             seen[e.name] = e
         out.append(e)
     return out
+
+
+def list_detectors() -> list[Entry]:
+    """Every detector found, built-ins first, with failures and duplicates marked."""
+    return merge_entries([*_builtin_entries(), *entry_point_entries()])
 
 
 _SPEC = re.compile(r"^(?P<name>[^\[\]]+?)(?:\[(?P<params>.*)\])?$")
@@ -178,6 +226,23 @@ def parse_spec(spec: str) -> tuple[str, dict]:
     return m.group("name").strip(), params
 
 
+def find_entry(name: str, entries: list[Entry]) -> Entry:
+    """The usable entry called ``name``; PluginLoadError if it failed to load,
+    DetectorSpecError (with the closest name) if there is none."""
+    for e in entries:
+        if e.name == name and e.ok:
+            return e
+    failed = [e for e in entries if e.name == name and e.error]
+    if failed:
+        raise PluginLoadError(f"detector {name!r} failed to load: {failed[0].error}")
+    known = sorted({e.name for e in entries if e.ok})
+    import difflib
+
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise DetectorSpecError(f"unknown detector {name!r}{hint}; available: {', '.join(known)}")
+
+
 def get_detector(name_or_spec: str | type, **params) -> Detector:
     """Instantiate a detector by registry name, ``module:Class`` or ``name[k=v,...]``.
 
@@ -197,23 +262,7 @@ def get_detector(name_or_spec: str | type, **params) -> Detector:
             except Exception as exc:
                 raise PluginLoadError(f"cannot load {name}: {_short_error(exc)}") from None
         else:
-            entries = list_detectors()
-            for e in entries:
-                if e.name == name and e.cls is not None and not e.duplicate_of:
-                    cls = e.cls
-                    break
-            if cls is None:
-                failed = [e for e in entries if e.name == name and e.cls is None]
-                if failed:
-                    raise PluginLoadError(f"detector {name!r} failed to load: {failed[0].error}")
-                known = sorted({e.name for e in entries if e.cls is not None})
-                import difflib
-
-                close = difflib.get_close_matches(name, known, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise DetectorSpecError(
-                    f"unknown detector {name!r}{hint}; available: {', '.join(known)}"
-                )
+            cls = find_entry(name, list_detectors()).cls
     merged = {**spec_params, **params}
     allowed = cls._param_names()
     bad = [k for k in merged if k not in allowed]

@@ -12,6 +12,7 @@ import os
 from collections.abc import Iterator, Sequence
 
 from fdi_bench.bench.tasks import run_task
+from fdi_bench.scale.processes import context, watch_parent
 
 __all__ = ["Executor", "execute", "default_jobs"]
 
@@ -78,21 +79,18 @@ class Executor:
             yield from self._map_pool(tasks)
 
     def _map_pool(self, tasks):
-        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         if self._pool is None:
             self._env = _single_threaded_children()
             self._env.__enter__()
-            # Fresh interpreters, never a fork of this (possibly threaded) process: a fork
-            # server that has imported fdi-bench once where available, else spawn. The
-            # kernels load from the on-disk JIT cache written by the parent's warm-up.
-            if "forkserver" in mp.get_all_start_methods():
-                ctx = mp.get_context("forkserver")
-                ctx.set_forkserver_preload(["fdi_bench.bench.tasks"])
-            else:  # pragma: no cover - Windows, macOS without forkserver
-                ctx = mp.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx)
+            # Fresh interpreters, never a fork of this process (which holds traces): a
+            # fork server that has imported fdi-bench once where available, else spawn.
+            # The kernels load from the on-disk JIT cache written when the contestants
+            # were loaded here. Each worker ends when this process does.
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.jobs, mp_context=context(), initializer=watch_parent
+            )
         futures = {self._pool.submit(run_task, t): i for i, t in enumerate(tasks)}
         try:
             for f in as_completed(futures):

@@ -1,0 +1,506 @@
+"""Where contestant code runs: a process of its own that sees measurements only.
+
+Detector code (plug-ins and built-ins alike) never runs in a process that holds a trace.
+Each contestant gets its own process, so that one cannot patch another's code. The
+harness side (:class:`Sandbox`) puts a record's measurement arrays in shared memory,
+which the contestant process maps read-only, and asks it to run the detector through the
+base class's batch path (``Detector.run``, never an override). The contestant process
+has no trace, scenario, truth array or record store; a record's ``source`` is opaque.
+
+Replies come back as JSON and raw float64 bytes, never as pickles (unpickling runs code),
+so nothing a contestant sends can execute in the harness. The harness ends a contestant
+process when it runs past the time limit (no cooperation needed), starts a new one when
+it dies, and kills it with everything it started (threads, subprocesses) at the end of
+the run. Output a contestant prints goes to stderr.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import mmap
+import os
+import signal
+import sys
+import time
+from multiprocessing import shared_memory, util
+from pathlib import Path
+
+import numpy as np
+
+from fdi_bench.bench.entrants import Contestant, DetectorFailure
+from fdi_bench.scale.processes import context, start_process, watch_parent
+
+__all__ = ["SharedRecord", "Sandbox", "sandbox_for", "close_all", "OPAQUE_SOURCE"]
+
+OPAQUE_SOURCE = "<record>"
+MAX_COLUMNS = 64
+_HEADER_BYTES = 1 << 20
+_REASON_CHARS = 600
+_STATUSES = {"error", "exited", "wrong-shape", "wrong-type", "failed-to-load"}
+
+
+class SharedRecord:
+    """One record's measurement arrays in shared memory, mapped read-only by contestants.
+
+    Use as a context manager; the memory is released on exit. ``time`` stays here (it
+    names the sample where scores go wrong); contestants get their own read-only view.
+    """
+
+    def __init__(self, t, angles, inputs, rates, dt: float, model):
+        arrays = {"t": t, "angles": angles, "inputs": inputs}
+        if rates is not None:
+            arrays["rates"] = rates
+        arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
+        layout, offset = [], 0
+        for name, a in arrays.items():
+            layout.append([name, offset, list(a.shape)])
+            offset += a.nbytes
+        self.time = arrays["t"]
+        self.n = int(self.time.shape[0])
+        self._shm = shared_memory.SharedMemory(create=True, size=max(offset, 8))
+        try:
+            fd = getattr(self._shm, "_fd", -1)
+            if fd >= 0 and hasattr(os, "posix_fallocate"):  # ENOSPC now, not SIGBUS later
+                os.posix_fallocate(fd, 0, max(offset, 8))
+            for (_, off, shape), a in zip(layout, arrays.values(), strict=True):
+                view = np.ndarray(shape, np.float64, buffer=self._shm.buf, offset=off)
+                view[...] = a
+                del view
+        except BaseException:
+            self.close()
+            raise
+        self.descriptor = {
+            "name": self._shm.name,
+            "size": max(offset, 8),
+            "layout": layout,
+            "dt": float(dt),
+            "model": model.to_dict(),
+        }
+
+    @classmethod
+    def of_trace(cls, trace) -> SharedRecord:
+        """The measurements of a simulated trace (never its truth)."""
+        return cls(
+            trace.time,
+            trace.measurements,
+            trace.inputs,
+            trace.gyros,
+            trace.dt,
+            trace.scenario.model,
+        )
+
+    def close(self) -> None:
+        if self._shm is None:
+            return
+        self._shm.close()
+        try:
+            self._shm.unlink()
+        except FileNotFoundError:
+            pass
+        self._shm = None
+
+    def __enter__(self) -> SharedRecord:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# -- the contestant process ------------------------------------------------------------
+
+
+def _describe(exc: BaseException) -> str:
+    try:
+        text = f"{type(exc).__name__}: {exc}"
+    except Exception:  # a hostile __str__
+        text = type(exc).__name__
+    return text[:_REASON_CHARS]
+
+
+def _attach(desc: dict):
+    """The record's arrays, mapped read-only, as Measurements with an opaque source."""
+    from fdi_bench.detect.measurements import Measurements
+    from fdi_bench.sim.plant import PlantParams
+
+    path = Path("/dev/shm") / desc["name"]
+    if path.exists():
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            buf = mmap.mmap(fd, desc["size"], prot=mmap.PROT_READ)
+        finally:
+            os.close(fd)
+        arrays = {
+            name: np.ndarray(shape, np.float64, buffer=buf, offset=off)
+            for name, off, shape in desc["layout"]
+        }
+    else:  # pragma: no cover - no /dev/shm: private read-only copies
+        shm = shared_memory.SharedMemory(name=desc["name"])
+        arrays = {}
+        for name, off, shape in desc["layout"]:
+            a = np.ndarray(shape, np.float64, buffer=shm.buf, offset=off).copy()
+            a.flags.writeable = False
+            arrays[name] = a
+        shm.close()
+    return Measurements(
+        t=arrays["t"],
+        angles=arrays["angles"],
+        inputs=arrays["inputs"],
+        dt=desc["dt"],
+        model=PlantParams(**desc["model"]),
+        rates=arrays.get("rates"),
+        source=OPAQUE_SOURCE,
+    )
+
+
+def _source_hash(cls) -> str:
+    try:
+        path = inspect.getsourcefile(cls)
+        data = Path(path).read_bytes() if path else b""
+    except (OSError, TypeError):
+        data = b""
+    return hashlib.sha256(data).hexdigest()[:24] if data else ""
+
+
+def _load(state: dict, target: str, params: dict) -> tuple[dict, None]:
+    from fdi_bench.detect.detector import Detector
+    from fdi_bench.detect.registry import DetectorSpecError, PluginLoadError, get_detector
+
+    try:
+        det = get_detector(target, **params)
+    except PluginLoadError as exc:
+        return {"status": "failed-to-load", "reason": str(exc)[:_REASON_CHARS]}, None
+    except DetectorSpecError as exc:
+        return {"spec_error": str(exc)[:_REASON_CHARS]}, None
+    except SystemExit as exc:
+        return {"status": "failed-to-load", "reason": f"called sys.exit({exc.code!r})"}, None
+    except BaseException as exc:
+        return {"status": "failed-to-load", "reason": _describe(exc)}, None
+    state["det"] = det
+    cls = type(det)
+    reply = {
+        "target": f"{cls.__module__}:{cls.__qualname__}",
+        "display_name": str(det.display_name),
+        "params_repr": repr(sorted(det.get_params().items())),
+        "code": _source_hash(cls),
+    }
+    # Compile (or load) its kernels now, untimed, on the public check record.
+    from fdi_bench.detect.checks import check_trace
+
+    try:
+        Detector.run(det, _check_measurements(check_trace(False)))
+    except Exception:  # scored (and reported) when it runs for real
+        pass
+    return reply, None
+
+
+def _check_measurements(trace):
+    from fdi_bench.detect.measurements import Measurements
+
+    return Measurements(
+        t=trace.time,
+        angles=trace.measurements,
+        inputs=trace.inputs,
+        dt=trace.dt,
+        model=trace.scenario.model,
+        rates=trace.gyros,
+        source=OPAQUE_SOURCE,
+    )
+
+
+def _run(state: dict, desc: dict) -> tuple[dict, bytes | None]:
+    from fdi_bench.detect.detector import Detector
+
+    meas = _attach(desc)
+    res = Detector.run(state["det"], meas)
+    v = res.values
+    if not isinstance(v, np.ndarray) or v.ndim != 2:
+        shape = getattr(v, "shape", type(v).__name__)
+        return {"status": "wrong-shape", "reason": f"returned {shape!s:.80}"}, None
+    if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
+        return {"status": "wrong-type", "reason": f"returned dtype {v.dtype!s:.40}"}, None
+    names = [str(x)[:100] for x in list(res.names)[:MAX_COLUMNS]]
+    data = np.ascontiguousarray(v, dtype=np.float64)
+    return {"shape": list(data.shape), "names": names}, data.tobytes()
+
+
+def _checks(state: dict) -> tuple[dict, None]:
+    from fdi_bench.detect.checks import run_checks
+
+    results = run_checks(state["det"])
+    return {
+        "failed": [[r.name, str(r.message)[:_REASON_CHARS]] for r in results if not r.passed]
+    }, None
+
+
+def _entries(state: dict, module: str | None) -> tuple[dict, None]:
+    from fdi_bench.detect import registry
+
+    found = registry.module_entries(module) if module else registry.entry_point_entries()
+    return {
+        "entries": [
+            {"name": e.name, "origin": e.origin, "target": e.target, "error": e.error}
+            for e in found
+        ]
+    }, None
+
+
+_HANDLERS = {"load": _load, "run": _run, "checks": _checks, "entries": _entries}
+
+
+def _serve(conn) -> None:
+    """The contestant process: answer requests until told to quit or orphaned."""
+    os.setsid()  # its own process group: the harness kills it with all it started
+    os.dup2(2, 1)  # what a contestant prints never reaches the results on stdout
+    sys.stdout = sys.stderr
+    watch_parent()
+    state: dict = {}
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            break
+        if msg[0] == "quit":
+            break
+        try:
+            header, payload = _HANDLERS[msg[0]](state, *msg[1:])
+        except SystemExit as exc:
+            header, payload = (
+                {"status": "exited", "reason": f"called sys.exit({exc.code!r})"},
+                None,
+            )
+        except BaseException as exc:
+            header, payload = {"status": "error", "reason": _describe(exc)}, None
+        try:
+            conn.send_bytes(json.dumps(header).encode())
+            if payload is not None:
+                conn.send_bytes(payload)
+        except (OSError, ValueError, TypeError):
+            break
+    os._exit(0)  # lingering non-daemon threads cannot keep it alive
+
+
+# -- the harness side ------------------------------------------------------------------
+
+
+def _ended(code) -> str:
+    if code is None:
+        return "its process stopped answering"
+    if code < 0:
+        try:
+            return f"its process was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"its process was killed by signal {-code}"
+    return f"its process ended with exit code {code}"
+
+
+class Sandbox:
+    """A contestant process for one detector (or, with ``target=None``, for listing)."""
+
+    def __init__(self, target: str | None = None, params: dict | None = None):
+        self.target, self.params = target, dict(params or {})
+        self._proc = None
+        self._conn = None
+        self.description: dict | None = None
+
+    # process life ------------------------------------------------------------------
+
+    def _start(self, limit: float | None) -> None:
+        ctx = context()
+        mine, theirs = ctx.Pipe(duplex=True)
+        self._proc = start_process(ctx, _serve, (theirs,), "fdi-bench-contestant")
+        theirs.close()
+        self._conn = mine
+        if self.target is not None:
+            header = self._ask(("load", self.target, self.params), limit, " while loading")
+            if "spec_error" not in header and not header.get("status"):
+                self.description = header
+            else:
+                self.discard()
+                if "spec_error" in header:
+                    from fdi_bench.detect.registry import DetectorSpecError
+
+                    raise DetectorSpecError(str(header["spec_error"])[:_REASON_CHARS])
+                raise DetectorFailure(
+                    "failed-to-load", str(header.get("reason", ""))[:_REASON_CHARS]
+                )
+
+    def _alive(self) -> bool:
+        return self._proc is not None and self._proc.is_alive()
+
+    def discard(self) -> None:
+        """Kill the contestant process and everything it started."""
+        proc, conn = self._proc, self._conn
+        self._proc = self._conn = None
+        if proc is None:
+            return
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except OSError:  # not yet its own group, or already gone
+            pass
+        proc.kill()
+        proc.join(5)
+        conn.close()
+
+    def close(self) -> None:
+        """Ask the process to quit; kill it (and what it started) if it does not."""
+        if self._proc is None:
+            return
+        try:
+            self._conn.send(("quit",))
+            self._proc.join(1.0)
+        except OSError:
+            pass
+        self.discard()
+
+    # requests ----------------------------------------------------------------------
+
+    def _header(self, limit: float | None, what: str) -> dict:
+        if not self._conn.poll(limit):
+            self.discard()
+            raise DetectorFailure("timeout", f"ran longer than the {limit:g} s limit{what}")
+        try:
+            header = json.loads(self._conn.recv_bytes(_HEADER_BYTES))
+        except (EOFError, OSError):
+            proc = self._proc
+            proc.join(2)
+            code = proc.exitcode
+            self.discard()
+            raise DetectorFailure("crashed", f"{_ended(code)}{what}") from None
+        except ValueError:
+            self.discard()
+            raise DetectorFailure("error", f"its process sent an unreadable reply{what}") from None
+        if not isinstance(header, dict):
+            self.discard()
+            raise DetectorFailure("error", f"its process sent an unreadable reply{what}")
+        return header
+
+    def _ask(self, msg: tuple, limit: float | None, what: str = "") -> dict:
+        try:
+            self._conn.send(msg)
+        except OSError:
+            self._proc.join(2)
+            code = self._proc.exitcode
+            self.discard()
+            raise DetectorFailure("crashed", f"{_ended(code)}{what}") from None
+        return self._header(limit, what)
+
+    def _ready(self, limit: float | None) -> None:
+        if not self._alive():
+            self.discard()
+            self._start(limit_for_loading(limit))
+
+    @staticmethod
+    def _failed(header: dict, what: str = ""):
+        status = header.get("status")
+        status = status if status in _STATUSES else "error"
+        return DetectorFailure(status, f"{str(header.get('reason', ''))[:_REASON_CHARS]}{what}")
+
+    def load(self, limit: float | None = None) -> dict:
+        """Start the process and load the detector: what it says about itself."""
+        self._ready(limit)
+        return dict(self.description or {})
+
+    def run(self, record: SharedRecord, limit: float | None = None):
+        """Scores (n, 2) as float64, estimates and microseconds per sample on ``record``.
+
+        Raises
+        ------
+        DetectorFailure
+            If the detector raises, exits, crashes, runs past ``limit`` seconds, or returns
+            scores of the wrong shape or with NaN/inf.
+        """
+        self._ready(limit)
+        t0 = time.perf_counter()
+        header = self._ask(("run", record.descriptor), limit)
+        wall = time.perf_counter() - t0
+        if "shape" not in header:
+            raise self._failed(header)
+        n = record.n
+        shape, names = header.get("shape"), header.get("names")
+        if (
+            not isinstance(shape, list)
+            or len(shape) != 2
+            or not all(isinstance(x, int) for x in shape)
+            or shape[0] != n
+            or not 2 <= shape[1] <= MAX_COLUMNS
+        ):
+            self.discard()  # its payload (if any) is not read: start clean
+            raise DetectorFailure(
+                "wrong-shape", f"returned {tuple(shape or ())}, expected ({n}, >=2)"
+            )
+        values = np.empty((n, shape[1]), dtype=np.float64)
+        if not self._conn.poll(60.0 if limit is None else max(limit, 10.0)):
+            self.discard()
+            raise DetectorFailure("timeout", "sent its scores too slowly")
+        try:
+            got = self._conn.recv_bytes_into(memoryview(values).cast("B"))
+        except Exception:  # too long (BufferTooShort), or the process died
+            self.discard()
+            raise DetectorFailure("error", "its process sent malformed scores") from None
+        if got != values.nbytes:
+            self.discard()
+            raise DetectorFailure("error", "its process sent malformed scores")
+        bad = ~np.isfinite(values[:, :2])
+        if bad.any():
+            k = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise DetectorFailure(
+                "non-finite", f"NaN or inf in the scores, first at t = {record.time[k]:.4f} s"
+            )
+        names = [x for x in names if isinstance(x, str)] if isinstance(names, list) else []
+        est = {nm: values[:, 2 + i] for i, nm in enumerate(names[2 : shape[1]])}
+        return values[:, :2], est, wall / max(n, 1) * 1e6
+
+    def checks(self, limit: float | None = None) -> list[tuple[str, str]]:
+        """The conformance checks that fail, as (name, message)."""
+        self._ready(limit)
+        header = self._ask(("checks",), limit, " in the conformance checks")
+        failed = header.get("failed")
+        if not isinstance(failed, list):
+            raise self._failed(header, " in the conformance checks")
+        return [(str(f[0]), str(f[1])) for f in failed if isinstance(f, list) and len(f) == 2]
+
+    def entries(self, module: str | None, limit: float | None = None) -> list[dict]:
+        """Registry entries of one built-in module (or of the entry points)."""
+        if not self._alive():
+            self.discard()
+            self._start(limit)
+        header = self._ask(("entries", module), limit, " while importing")
+        found = header.get("entries")
+        if not isinstance(found, list):
+            raise self._failed(header, " while importing")
+        return [e for e in found if isinstance(e, dict)]
+
+
+# -- one process per contestant, per harness process -------------------------------------
+
+_SANDBOXES: dict[tuple[int, str], Sandbox] = {}
+_FINALIZER = None
+
+
+def sandbox_for(c: Contestant) -> Sandbox:
+    """This process's sandbox for ``c`` (started on first use)."""
+    global _FINALIZER
+    key = (os.getpid(), c.key)
+    box = _SANDBOXES.get(key)
+    if box is None:
+        box = _SANDBOXES[key] = Sandbox(c.target, dict(c.params))
+        if _FINALIZER is None:
+            # Before multiprocessing joins its children at exit: a contestant that
+            # ignores SIGTERM must not hold the exit up.
+            _FINALIZER = util.Finalize(None, close_all, exitpriority=10)
+    return box
+
+
+def close_all() -> None:
+    """End every contestant process this process started."""
+    for key in [k for k in _SANDBOXES if k[0] == os.getpid()]:
+        _SANDBOXES.pop(key).close()
+    for key in [k for k in _SANDBOXES if k[0] != os.getpid()]:
+        _SANDBOXES.pop(key)  # inherited entries of a parent: not ours to close
+
+
+def limit_for_loading(limit: float | None) -> float | None:
+    """Time allowed to import, build and warm up a detector (kernels may compile)."""
+    return None if limit is None else max(60.0, 20 * limit)

@@ -1,0 +1,63 @@
+"""How fdi-bench starts processes, and how it makes sure none outlives the run.
+
+Every child comes from a fork server that has imported the package once (or is spawned
+where there is none): never a fork of a process that may already hold a trace. Each child
+watches the process that started it and ends when that process is gone, so killing the
+``fdi-bench`` process (even with ``kill -9``) takes its workers with it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import threading
+from multiprocessing.connection import wait
+
+__all__ = ["context", "watch_parent", "start_process", "PRELOAD"]
+
+# What the fork server imports once: the task code (simulation, scoring) and the
+# contestant sandbox. Neither holds data at import.
+PRELOAD = ["fdi_bench.bench.tasks", "fdi_bench.bench.sandbox"]
+
+
+def context():
+    """The multiprocessing context for every fdi-bench child process."""
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)
+        return ctx
+    return mp.get_context("spawn")  # pragma: no cover - Windows, macOS without forkserver
+
+
+def _watch(sentinel) -> None:
+    wait([sentinel])
+    os._exit(70)
+
+
+def watch_parent() -> None:
+    """In a child: end this process as soon as the process that started it is gone."""
+    parent = mp.parent_process()
+    if parent is None or parent.sentinel is None:
+        return
+    threading.Thread(target=_watch, args=(parent.sentinel,), daemon=True).start()
+
+
+def start_process(ctx, target, args: tuple, name: str):
+    """Start a daemonic child running ``target(*args)``.
+
+    From a daemonic process (a Dask worker), multiprocessing refuses to start children;
+    the child here is daemonic itself and watches its parent, so it cannot outlive it, and
+    the refusal is lifted for the one start.
+    """
+    proc = ctx.Process(target=target, args=args, name=name, daemon=True)
+    me = mp.current_process()
+    was = me._config.get("daemon")
+    me._config["daemon"] = False
+    try:
+        proc.start()
+    finally:
+        if was is None:
+            me._config.pop("daemon", None)
+        else:
+            me._config["daemon"] = was
+    return proc
