@@ -49,13 +49,12 @@ def assemble(results: Results, plan: EvaluationPlan, store: RecordStore) -> Resu
         if (row.cl_key, case) not in seen_cl:
             seen_cl.add((row.cl_key, case))
             results.closed_loop.append(_stamped(store.get_json("cl", row.cl_key), row.stamp))
-        if row.series and store.path("series", row.key).exists():
-            for k, v in store.get_arrays("series", row.key).items():
-                results.series[_series_key(k, case, row.series)] = v
+        series = store.load("series", row.key) if row.series else None
+        for k, v in (series or {}).items():
+            results.series[_series_key(k, case, row.series)] = v
     for ref in plan.cases:  # the case's own signals (angles, voltages, events), seed 0
-        if store.path("series", ref.key).exists():
-            for k, v in store.get_arrays("series", ref.key).items():
-                results.series[SeriesKey(k, ref.label)] = v
+        for k, v in (store.load("series", ref.key) or {}).items():
+            results.series[SeriesKey(k, ref.label)] = v
     failures: dict[str, dict] = {}
     for r in results.runs:
         if r.get("status", "ok") != "ok":

@@ -42,7 +42,6 @@ from fdi_bench.bench.sandbox import (
     Sandbox,
     SharedRecord,
     close_all,
-    limit_for_loading,
     sandbox_for,
 )
 from fdi_bench.bench.suite import Suite
@@ -113,10 +112,14 @@ def _registry(limit: float | None) -> list[Entry]:
 def _contestant(spec: str, target: str, params: dict, limit: float | None):
     """Load ``target`` in its own process: a Contestant, or Unusable saying why not."""
     c = Contestant(spec, target, tuple(sorted(params.items())))
+    box = sandbox_for(c)
     try:
-        d = sandbox_for(c).load(limit_for_loading(limit))
+        box.load(limit)
     except DetectorFailure as exc:
-        return Unusable(spec, "failed-to-load", exc.reason)
+        if box.description is None:
+            return Unusable(spec, "failed-to-load", exc.reason)
+        # It loaded but failed its warm-up run: the box remembers, its rows will say so.
+    d = box.description
     name = d.get("display_name")
     if not isinstance(name, str) or not name.strip() or len(name) > 200:
         return Unusable(
@@ -182,9 +185,12 @@ def _conformance(dets: list, timeout: float | None) -> list:
             try:
                 box.run(record, timeout)
             except DetectorFailure as exc:
-                out.append(
-                    Unusable(d.display_name, exc.status, f"{exc.reason} (on the check record)")
+                where = (
+                    ""
+                    if exc.reason.endswith("(on the check record)")
+                    else " (on the check record)"
                 )
+                out.append(Unusable(d.display_name, exc.status, f"{exc.reason}{where}"))
                 continue
             try:  # the checks run the detector ~10 times
                 failed = box.checks(timeout * 20 if timeout else None)

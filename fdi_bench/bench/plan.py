@@ -21,6 +21,7 @@ from fdi_bench.bench.tasks import (
     ModeJob,
     ScoreJob,
 )
+from fdi_bench.scale.fingerprints import record_fingerprint
 from fdi_bench.scale.store import RecordStore, content_key
 from fdi_bench.sim.scenario import Scenario, scenario_from_dict
 from fdi_bench.sim.signals import HELICOPTER
@@ -105,6 +106,7 @@ class EvaluationPlan:
 def plan_calibration(suite: Suite, entrants: list, store: RecordStore, timeout) -> CalibrationPlan:
     """Fault-free calibration runs per case and mode, shared where their content is."""
     dec, settle = suite.decision, suite.settling
+    code = record_fingerprint("cal")
     plan = CalibrationPlan({}, {}, {})
     for case in suite.cases:
         for mode in case.calibrations:
@@ -118,8 +120,9 @@ def plan_calibration(suite: Suite, entrants: list, store: RecordStore, timeout) 
             task = CalibrationTask(cs, seed, [], dec.rule, settle, timeout=timeout)
             for d in filter(usable, entrants):
                 key = content_key(
-                    "cal", VERSION, content, seed, identity(d), dec.rule, settle, QUANTILE_STRIDE
-                )
+                    "cal", VERSION, code, content, seed, identity(d), dec.rule, settle,
+                    QUANTILE_STRIDE,
+                )  # fmt: skip
                 plan.keys[(ck, seed, d.display_name)] = key
                 if store.has("cal", key):
                     plan.cached += 1
@@ -167,15 +170,15 @@ def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: 
     return thresholds, rows, broken
 
 
-def _stored_ok(store: RecordStore, key: str) -> dict | None:
-    """A stored evaluation record that succeeded, or None; failures are always tried again."""
-    if not store.has("eval", key):
+def _stored_ok(store: RecordStore, key: str, with_series: bool) -> dict | None:
+    """A stored evaluation record that succeeded (with its series, if it keeps one), or
+    None; failures are always tried again."""
+    rec = store.load("eval", key)
+    if rec is None or rec["run"]["status"] != "ok":
         return None
-    try:
-        rec = store.get_json("eval", key)
-    except (OSError, ValueError):
+    if with_series and not store.has("series", key):
         return None
-    return rec if rec.get("run", {}).get("status", "ok") == "ok" else None
+    return rec
 
 
 def _stamp(case, seed: int) -> dict:
@@ -198,14 +201,15 @@ def plan_evaluation(
     """One task per case x seed with the records it still has to compute."""
     dec, settle = suite.decision, suite.settling
     settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
+    code = {kind: record_fingerprint(kind) for kind in ("eval", "cl", "series")}
     plan = EvaluationPlan()
     first_seed = suite.evaluation_seeds[0]
     for case in suite.cases:
         content = scenario_content(case.scenario)
-        case_key = content_key("case", VERSION, case.label, content)
+        case_key = content_key("case", VERSION, code["series"], case.label, content)
         info = CaseInfo(case.label, case.group, case.sweep, tuple(case.sweep_values))
         for seed in suite.evaluation_seeds:
-            cl_key = content_key("cl", VERSION, content, seed, settle)
+            cl_key = content_key("cl", VERSION, code["cl"], content, seed, settle)
             want_series = seed == first_seed
             stamp = _stamp(case, seed)
             jobs = []
@@ -214,12 +218,12 @@ def plan_evaluation(
                 for mode in case.calibrations:
                     thr = thresholds[(d.display_name, cal.case_scenario[(case.label, mode)])]
                     key = content_key(
-                        "eval", VERSION, content, seed, identity(d), mode,
+                        "eval", VERSION, code["eval"], content, seed, identity(d), mode,
                         [repr(x) for x in thr], settings, want_series,
                     )  # fmt: skip
                     keep = want_series and mode == case.calibrations[0]
                     plan.rows.append(RowRef(key, cl_key, d.display_name if keep else None, stamp))
-                    rec = _stored_ok(store, key)
+                    rec = _stored_ok(store, key, keep and usable(d))
                     if rec is not None:
                         plan.loaded[key] = rec
                         plan.cached += 1
@@ -228,7 +232,8 @@ def plan_evaluation(
                 if modes:
                     jobs.append(ScoreJob(d, tuple(modes)))
             want_cl = not store.has("cl", cl_key)
-            if jobs or want_cl:
+            want_case_series = want_series and not store.has("series", case_key)
+            if jobs or want_cl or want_case_series:
                 plan.tasks.append(
                     EvaluationTask(
                         info, case.scenario, seed, jobs, settle, suite.transition, dec,

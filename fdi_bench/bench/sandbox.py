@@ -164,7 +164,6 @@ def _source_hash(cls) -> str:
 
 
 def _load(state: dict, target: str, params: dict) -> tuple[dict, None]:
-    from fdi_bench.detect.detector import Detector
     from fdi_bench.detect.registry import DetectorSpecError, PluginLoadError, get_detector
 
     try:
@@ -185,28 +184,7 @@ def _load(state: dict, target: str, params: dict) -> tuple[dict, None]:
         "params_repr": repr(sorted(det.get_params().items())),
         "code": _source_hash(cls),
     }
-    # Compile (or load) its kernels now, untimed, on the public check record.
-    from fdi_bench.detect.checks import check_trace
-
-    try:
-        Detector.run(det, _check_measurements(check_trace(False)))
-    except Exception:  # scored (and reported) when it runs for real
-        pass
     return reply, None
-
-
-def _check_measurements(trace):
-    from fdi_bench.detect.measurements import Measurements
-
-    return Measurements(
-        t=trace.time,
-        angles=trace.measurements,
-        inputs=trace.inputs,
-        dt=trace.dt,
-        model=trace.scenario.model,
-        rates=trace.gyros,
-        source=OPAQUE_SOURCE,
-    )
 
 
 def _run(state: dict, desc: dict) -> tuple[dict, bytes | None]:
@@ -303,6 +281,7 @@ class Sandbox:
         self._proc = None
         self._conn = None
         self.description: dict | None = None
+        self.failure: DetectorFailure | None = None  # its warm-up already failed
 
     # process life ------------------------------------------------------------------
 
@@ -387,9 +366,35 @@ class Sandbox:
         return self._header(limit, what)
 
     def _ready(self, limit: float | None) -> None:
+        if self.failure is not None:
+            raise self.failure
         if not self._alive():
             self.discard()
             self._start(limit_for_loading(limit))
+            self._warm_up(limit)
+
+    def _warm_up(self, limit: float | None) -> None:
+        """A first run on the public check record: its kernels compile (or load from the
+        disk cache) here, so that compile time stays out of the timed runs. One that runs
+        past the limit or kills its process there is not tried again."""
+        from fdi_bench.detect.checks import check_trace
+
+        with SharedRecord.of_trace(check_trace(False)) as record:
+            try:
+                header = self._ask(("run", record.descriptor), limit, " (on the check record)")
+            except DetectorFailure as exc:
+                self.failure = exc
+                raise
+            if "shape" in header:
+                self._drain(record)
+
+    def _drain(self, record: SharedRecord) -> None:
+        """Read (and drop) the scores that follow a reply header, if any."""
+        if self._conn.poll(10.0):
+            try:
+                self._conn.recv_bytes(record.n * MAX_COLUMNS * 8 + 1)
+            except (EOFError, OSError):
+                self.discard()
 
     @staticmethod
     def _failed(header: dict, what: str = ""):

@@ -1,11 +1,17 @@
 """Content-addressed record store: what a suite run has computed, one file per record.
 
 Every record is keyed by a hash of what determines it (the scenario's content after
-loading, the seed, the detector's name and parameters, the calibration settings, the
-package version), never by its position in a list. Each record is written atomically as
-it completes, so an interrupted run (even ``kill -9``) loses nothing that completed and
-leaves no half-written file; running again on the same folder computes only what is
-missing.
+loading, the seed, the detector's identity and code, the calibration settings, and a
+fingerprint of the package code the record depends on), never by its position in a list.
+Each record is written atomically as it completes, so an interrupted run (even ``kill -9``)
+loses nothing that completed and leaves no half-written file; running again on the same
+folder computes only what is missing.
+
+Every record carries a SHA-256 of its content and is checked against a schema when read.
+An entry that is unreadable, of the wrong shape, fails its checksum, is not a regular file
+(a FIFO, a device) or is a symbolic link is reported in one line and treated as missing,
+so it is computed again; nothing is loaded with pickle. The checksum guards against
+corruption, not against forgery by code running as the same user.
 
 Layout under ``DIR/cache/``: ``cal/<key>.npz`` (calibration statistics),
 ``eval/<key>.json`` (a run record and its events), ``cl/<key>.json`` (closed-loop quality),
@@ -14,10 +20,17 @@ Layout under ``DIR/cache/``: ``cal/<key>.npz`` (calibration statistics),
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import json
 import math
+import os
+import stat
+import sys
+import time
+import zipfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -47,45 +60,255 @@ def content_key(*parts) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
-class RecordStore:
-    """Records of one results folder. ``enabled=False`` (``--no-cache``) reads nothing."""
+MAX_RECORD_BYTES = 512 * 2**20
+_SCHEMA = "fdi-bench-record/1"
+_SUM = "__sha256__"
+# A temporary file is garbage once its writer is gone, or in any case after a day.
+_TMP_MAX_AGE = 86400.0
 
-    def __init__(self, root: str | Path, enabled: bool = True):
+
+class CorruptRecord(Exception):
+    """A stored entry that cannot be used: the message says why."""
+
+
+def _json_body(obj) -> bytes:
+    return json.dumps(obj, default=_json_default).encode()
+
+
+def _arrays_sum(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _is_dict_of(obj, fields: dict[str, type]) -> str | None:
+    if not isinstance(obj, dict):
+        return f"expected an object, got {type(obj).__name__}"
+    for name, kind in fields.items():
+        v = obj.get(name)
+        if not isinstance(v, kind) or (kind is int and isinstance(v, bool)):
+            return f"field {name!r} missing or not {kind.__name__}"
+    return None
+
+
+def _check_eval(body) -> str | None:
+    why = _is_dict_of(body, {"run": dict, "events": list})
+    if why:
+        return why
+    run, events = body["run"], body["events"]
+    why = _is_dict_of(run, {"detector": str, "status": str, "calibration": str, "seed": int})
+    if why:
+        return f"run: {why}"
+    if not all(isinstance(e, dict) for e in events):
+        return "events: not a list of objects"
+    if run["status"] == "ok" and run.get("events") != len(events):
+        return f"run says {run.get('events')!r} events, {len(events)} stored"
+    return None
+
+
+def _check_cl(body) -> str | None:
+    why = _is_dict_of(body, {"scenario": str, "seed": int, "diverged": bool})
+    return f"closed loop: {why}" if why else None
+
+
+def _check_cal(arrays: dict[str, np.ndarray]) -> str | None:
+    from fdi_bench.sim.signals import HELICOPTER
+
+    for m in HELICOPTER.motors:
+        a = arrays.get(m)
+        if a is None or a.ndim != 1 or not np.issubdtype(a.dtype, np.floating):
+            return f"{m}: missing or not a 1-D float array"
+    d = arrays.get("diverged")
+    if d is None or d.shape != () or d.dtype != np.bool_:
+        return "diverged: missing or not a boolean"
+    f = arrays.get("failure")
+    if f is not None and (f.shape != () or f.dtype.kind != "U"):
+        return "failure: not a text"
+    return None
+
+
+def _check_series(arrays: dict[str, np.ndarray]) -> str | None:
+    for name, a in arrays.items():
+        if a.dtype.kind not in "fiub":
+            return f"{name}: not a numeric array"
+    return None
+
+
+_CHECKS: dict[str, Callable] = {
+    "eval": _check_eval,
+    "cl": _check_cl,
+    "cal": _check_cal,
+    "series": _check_series,
+}
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, owned by someone else
+        return True
+    return True
+
+
+class RecordStore:
+    """Records of one results folder. ``enabled=False`` (``--no-cache``) reads nothing.
+
+    Reads are verified (see the module docstring) and remembered; a corrupt entry is
+    reported once through ``report`` (default: a line on stderr) and counted in
+    ``corrupt``.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        enabled: bool = True,
+        report: Callable[[str], None] | None = None,
+    ):
         self.root = Path(root) / "cache"
         self.enabled = enabled
-        for kind in KINDS:
-            (self.root / kind).mkdir(parents=True, exist_ok=True)
+        self.report = report or (lambda msg: print(msg, file=sys.stderr))
+        self.corrupt: list[str] = []
+        self._memo: dict[tuple[str, str], object] = {}
+        for folder in [self.root, *(self.root / kind for kind in KINDS)]:
+            if folder.is_symlink():  # never write through a link out of the folder
+                self._bad(folder, "is a symbolic link")
+                folder.unlink()
+            folder.mkdir(parents=True, exist_ok=True)
         self._clean_temporaries()
 
+    def _bad(self, path: Path, why: str) -> None:
+        rel = os.path.relpath(path, self.root.parent)
+        self.corrupt.append(rel)
+        self.report(f"record {rel} is corrupt ({why}): recomputing")
+
     def _clean_temporaries(self) -> None:
-        # A killed writer may leave its temporary file; the record itself was never renamed
-        # into place, so the temporary is garbage.
+        # A killed writer may leave its temporary file (the record itself was never renamed
+        # into place). Another live run's temporaries are left alone: only those whose
+        # writer is gone (its pid is in the name) are removed. (Runs on several machines
+        # sharing one folder are not told apart.)
+        now = time.time()
         for kind in KINDS:
             for p in (self.root / kind).glob(".*.tmp"):
-                p.unlink(missing_ok=True)
+                try:
+                    age = now - p.lstat().st_mtime
+                except OSError:
+                    continue
+                parts = p.name.split(".")
+                pid = int(parts[-3]) if len(parts) >= 4 and parts[-3].isdigit() else None
+                gone = pid is None or not _pid_alive(pid)
+                if gone or age > _TMP_MAX_AGE:
+                    p.unlink(missing_ok=True)
 
     def path(self, kind: str, key: str) -> Path:
         ext = "npz" if kind in ("cal", "series") else "json"
         return self.root / kind / f"{key}.{ext}"
 
-    def has(self, kind: str, key: str) -> bool:
-        return self.enabled and self.path(kind, key).exists()
+    # reading ------------------------------------------------------------------------
 
-    def put_json(self, kind: str, key: str, obj) -> None:
-        write_text(self.path(kind, key), json.dumps(obj, default=_json_default) + "\n")
+    def _read_bytes(self, path: Path) -> bytes | None:
+        flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+        try:
+            fd = os.open(path, flags)
+        except FileNotFoundError:
+            return None
+        except OSError as exc:
+            if exc.errno == errno.ELOOP or path.is_symlink():
+                raise CorruptRecord("is a symbolic link") from None
+            raise CorruptRecord(exc.strerror or str(exc)) from None
+        with os.fdopen(fd, "rb") as fh:
+            st = os.fstat(fh.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                raise CorruptRecord("is not a regular file")
+            if st.st_size > MAX_RECORD_BYTES:
+                raise CorruptRecord(f"is {st.st_size} bytes, over {MAX_RECORD_BYTES}")
+            return fh.read(MAX_RECORD_BYTES + 1)
+
+    def _decode(self, kind: str, data: bytes):
+        if kind in ("cal", "series"):
+            try:
+                zf = zipfile.ZipFile(io.BytesIO(data))
+                if sum(i.file_size for i in zf.infolist()) > MAX_RECORD_BYTES:
+                    raise CorruptRecord("expands past the size limit")
+                with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                    arrays = {k: z[k] for k in z.files}
+            except CorruptRecord:
+                raise
+            except Exception as exc:  # BadZipFile, EOFError, ValueError, zlib.error, ...
+                raise CorruptRecord(f"unreadable: {type(exc).__name__}") from None
+            stored = arrays.pop(_SUM, None)
+            if stored is None or stored.shape != () or str(stored) != _arrays_sum(arrays):
+                raise CorruptRecord("checksum mismatch")
+            obj = arrays
+        else:
+            head, _, body = data.partition(b"\n")
+            try:
+                meta = json.loads(head)
+            except ValueError:
+                raise CorruptRecord("unreadable header") from None
+            if not isinstance(meta, dict) or meta.get("schema") != _SCHEMA:
+                raise CorruptRecord("not a record of this format")
+            body = body.rstrip(b"\n")
+            if meta.get("sha256") != hashlib.sha256(body).hexdigest():
+                raise CorruptRecord("checksum mismatch")
+            try:
+                obj = json.loads(body)
+            except ValueError:
+                raise CorruptRecord("unreadable content") from None
+        why = _CHECKS[kind](obj)
+        if why:
+            raise CorruptRecord(f"wrong shape: {why}")
+        return obj
+
+    def load(self, kind: str, key: str):
+        """The verified record, or None if it is absent or corrupt (reported). With the
+        store disabled, only what this run wrote."""
+        if (kind, key) in self._memo:
+            return self._memo[(kind, key)]
+        if not self.enabled:
+            return None
+        path = self.path(kind, key)
+        try:
+            data = self._read_bytes(path)
+            obj = None if data is None else self._decode(kind, data)
+        except CorruptRecord as exc:
+            self._bad(path, str(exc))
+            obj = None
+        if obj is not None:
+            self._memo[(kind, key)] = obj
+        return obj
+
+    def has(self, kind: str, key: str) -> bool:
+        return self.load(kind, key) is not None
 
     def get_json(self, kind: str, key: str):
-        return json.loads(self.path(kind, key).read_text())
-
-    def put_arrays(self, kind: str, key: str, arrays: dict[str, np.ndarray]) -> None:
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        with atomic_path(self.path(kind, key)) as tmp:
-            tmp.write_bytes(buf.getvalue())
+        obj = self.load(kind, key)
+        if obj is None:
+            raise KeyError(f"no usable {kind} record {key}")
+        return obj
 
     def get_arrays(self, kind: str, key: str) -> dict[str, np.ndarray]:
-        with np.load(self.path(kind, key)) as z:
-            return {k: z[k] for k in z.files}
+        return self.get_json(kind, key)
+
+    # writing ------------------------------------------------------------------------
+
+    def put_json(self, kind: str, key: str, obj) -> None:
+        body = _json_body(obj)
+        head = json.dumps({"schema": _SCHEMA, "sha256": hashlib.sha256(body).hexdigest()})
+        write_text(self.path(kind, key), f"{head}\n{body.decode()}\n")
+        self._memo[(kind, key)] = json.loads(body)
+
+    def put_arrays(self, kind: str, key: str, arrays: dict[str, np.ndarray]) -> None:
+        arrays = {k: np.asarray(v) for k, v in arrays.items()}
+        buf = io.BytesIO()
+        np.savez(buf, **arrays, **{_SUM: np.array(_arrays_sum(arrays))})
+        with atomic_path(self.path(kind, key)) as tmp:
+            tmp.write_bytes(buf.getvalue())
+        self._memo[(kind, key)] = arrays
 
     def count(self, kind: str) -> int:
         return sum(1 for _ in (self.root / kind).glob("*.*"))

@@ -7,11 +7,13 @@ import subprocess
 import sys
 import time
 
+import psutil
 import pytest
 
 from fdi_bench.bench.harness import run_suite
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.bench.tasks import TIMING_FIELDS
+from fdi_bench.scale.store import RecordStore
 
 SCEN = """
 duration = 25.0
@@ -138,11 +140,17 @@ def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path)
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the run finished before it could be interrupted"
+    children = psutil.Process(proc.pid).children(recursive=True)  # fork server, contestants
+    assert children
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    _, alive = psutil.wait_procs(children, timeout=15)
+    assert not alive, f"{len(alive)} child processes outlived the killed run"
     done = list(evals.glob("*.json"))
-    for f in done:  # every record on disk is complete
-        json.loads(f.read_text())
+    store = RecordStore(out)
+    for f in done:  # every record on disk is complete and passes its checksum
+        assert store.load("eval", f.stem) is not None, f
+    assert not store.corrupt
     total = 2 * 6 * 4  # cases x seeds x (detectors + references)
     assert 8 <= len(done) < total
     resumed = run_suite(load_suite(path), out=str(out), progress=False)
