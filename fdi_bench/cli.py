@@ -235,6 +235,7 @@ def _cmd_run(args) -> int:
         cache=not args.no_cache,
         progress=args.progress,
         timeout=args.timeout,
+        held_out=args.held_out,
     )
     save_results(results, out)
     render(results, out, sort=args.sort, figures=not args.no_figures)
@@ -249,6 +250,13 @@ def _cmd_run(args) -> int:
         f"{where}; wrote {out}",
         file=sys.stderr,
     )
+    if m.get("held_out_salt") is not None:
+        ranged = ", ".join(m.get("ranged_scenarios", [])) or "none of its scenarios"
+        print(
+            f"fdi-bench: held-out draws with salt {m['held_out_salt']} (ranges in: {ranged}); "
+            f"reproduce with --held-out {m['held_out_salt']}",
+            file=sys.stderr,
+        )
     for f in m.get("failures", []):
         print(f"fdi-bench: detector {f['detector']} {f['status']}: {f['reason']}", file=sys.stderr)
     return 1 if args.strict and m.get("failures") else 0
@@ -282,6 +290,15 @@ def _add_run(sub, formats) -> None:
         type=seconds,
         metavar="SECONDS",
         help="time limit for one detector on one trace (default: none)",
+    )
+    p.add_argument(
+        "--held-out",
+        nargs="?",
+        const=True,
+        default=False,
+        type=seed,
+        metavar="SALT",
+        help="draw the scenarios' ranges from a secret salt (random, or SALT to reproduce)",
     )
     p.add_argument(
         "--strict",

@@ -14,6 +14,7 @@ designer who trusts the model would calibrate on).
 
 from __future__ import annotations
 
+import secrets
 import sys
 import tempfile
 import time
@@ -226,6 +227,7 @@ def run_suite(
     progress: bool | None = None,
     timeout: float | None = None,
     checks: bool = True,
+    held_out: bool | int = False,
     log: Callable[[str], None] | None = None,
 ) -> Results:
     """Run every case x seed x detector of ``suite`` and score it.
@@ -250,6 +252,11 @@ def run_suite(
     checks : bool
         Run the conformance checks first; a detector that fails one is not scored and its
         rows say why.
+    held_out : bool or int
+        Draw the scenarios' ranges (fault times and sizes, initial angles) from a secret
+        salt instead of from the seeds alone: True for a random salt, an int for a given
+        one (to reproduce a held-out run). The salt is recorded in ``meta``; contestants
+        never see it.
 
     A detector that fails to load, fails a check, raises, returns the wrong shape or
     NaN/inf, or runs past the limit gets rows with that ``status`` and ``reason``; the
@@ -267,8 +274,10 @@ def run_suite(
                 progress=progress,
                 timeout=timeout,
                 checks=checks,
+                held_out=held_out,
                 log=log,
             )
+    salt = _salt(held_out)
     try:
         dets = _resolve(suite, detectors, timeout)
         if checks:
@@ -284,6 +293,7 @@ def run_suite(
                 dask=dask,
                 timeout=timeout,
                 progress=progress,
+                salt=salt,
                 log=log,
             )
     finally:
@@ -307,13 +317,23 @@ def _meta(suite: Suite, dets: list) -> dict:
     }
 
 
-def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Results:
+def _salt(held_out: bool | int) -> int | None:
+    if held_out is False or held_out is None:
+        return None
+    if held_out is True:
+        return secrets.randbits(63)
+    if isinstance(held_out, int) and held_out >= 0:
+        return int(held_out)
+    raise ValueError(f"held_out must be True, False or a salt >= 0, got {held_out!r}")
+
+
+def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, salt, log) -> Results:
     """Plan, execute and assemble, with one executor open for both phases."""
     entrants: list = [*dets, *REFERENCES]
     start = time.perf_counter()
     counts = {"computed": 0, "cached": 0, "failed": 0}
 
-    cal = plan_calibration(suite, entrants, store, timeout)
+    cal = plan_calibration(suite, entrants, store, timeout, salt)
     counts["cached"] += cal.cached
     n_eval_units = len(suite.cases) * len(suite.evaluation_seeds)
     bar = _Progress(
@@ -328,7 +348,7 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
     thresholds, thr_rows, broken = thresholds_from(suite, entrants, cal, store)
 
     scored = [broken.get(d.display_name, d) for d in entrants]
-    ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout)
+    ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout, salt)
     counts["cached"] += ev.cached
     for what in ev.cached_units:
         bar.step(what)
@@ -350,6 +370,10 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, log) -> Resul
             "records_cached": counts["cached"],
             "records_failed": counts["failed"],
             "jobs": 0 if dask else jobs,
+            "draw": "public" if salt is None else "held-out",
+            "held_out_salt": salt,
+            "ranged_scenarios": sorted({c.scenario.id for c in suite.cases if c.scenario.ranges}),
+            "records_corrupt": len(store.corrupt),
         }
     )
     if log:

@@ -103,10 +103,17 @@ class EvaluationPlan:
     cached_units: list[str] = field(default_factory=list)
 
 
-def plan_calibration(suite: Suite, entrants: list, store: RecordStore, timeout) -> CalibrationPlan:
+def draw_token(salt: int | None) -> str:
+    """What the record keys say about the draws: public, or held out with which salt."""
+    return "public" if salt is None else f"held-out:{salt}"
+
+
+def plan_calibration(
+    suite: Suite, entrants: list, store: RecordStore, timeout, salt: int | None = None
+) -> CalibrationPlan:
     """Fault-free calibration runs per case and mode, shared where their content is."""
     dec, settle = suite.decision, suite.settling
-    code = record_fingerprint("cal")
+    code = [record_fingerprint("cal"), draw_token(salt)]
     plan = CalibrationPlan({}, {}, {})
     for case in suite.cases:
         for mode in case.calibrations:
@@ -117,7 +124,7 @@ def plan_calibration(suite: Suite, entrants: list, store: RecordStore, timeout) 
     for ck, cs in plan.scenarios.items():
         content = scenario_content(cs)
         for seed in suite.calibration_seed_list:
-            task = CalibrationTask(cs, seed, [], dec.rule, settle, timeout=timeout)
+            task = CalibrationTask(cs, seed, [], dec.rule, settle, timeout=timeout, salt=salt)
             for d in filter(usable, entrants):
                 key = content_key(
                     "cal", VERSION, code, content, seed, identity(d), dec.rule, settle,
@@ -196,12 +203,18 @@ def _stamp(case, seed: int) -> dict:
 
 
 def plan_evaluation(
-    suite: Suite, entrants: list, thresholds, cal: CalibrationPlan, store: RecordStore, timeout
+    suite: Suite,
+    entrants: list,
+    thresholds,
+    cal: CalibrationPlan,
+    store: RecordStore,
+    timeout,
+    salt: int | None = None,
 ) -> EvaluationPlan:
     """One task per case x seed with the records it still has to compute."""
     dec, settle = suite.decision, suite.settling
     settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
-    code = {kind: record_fingerprint(kind) for kind in ("eval", "cl", "series")}
+    code = {k: [record_fingerprint(k), draw_token(salt)] for k in ("eval", "cl", "series")}
     plan = EvaluationPlan()
     first_seed = suite.evaluation_seeds[0]
     for case in suite.cases:
@@ -238,7 +251,7 @@ def plan_evaluation(
                     EvaluationTask(
                         info, case.scenario, seed, jobs, settle, suite.transition, dec,
                         suite.id, want_closed_loop=want_cl, want_series=want_series,
-                        timeout=timeout,
+                        timeout=timeout, salt=salt,
                     )
                 )  # fmt: skip
                 plan.task_keys.append((cl_key, case_key))

@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from fdi_bench.bench.entrants import Contestant, DetectorFailure
+from fdi_bench.detect.measurements import OPAQUE_SOURCE
 from fdi_bench.scale.processes import context, start_process, watch_parent
 
 __all__ = ["SharedRecord", "Sandbox", "sandbox_for", "close_all", "OPAQUE_SOURCE"]
 
-OPAQUE_SOURCE = "<record>"
 MAX_COLUMNS = 64
 _HEADER_BYTES = 1 << 20
 _REASON_CHARS = 600

@@ -98,6 +98,7 @@ class CalibrationTask:
     settling: float
     keys: list[str] = field(default_factory=list)  # store key per entrant
     timeout: float | None = None
+    salt: int | None = None  # held-out draws; never leaves the harness's processes
 
 
 @dataclass
@@ -115,6 +116,7 @@ class EvaluationTask:
     want_closed_loop: bool = True
     want_series: bool = False
     timeout: float | None = None
+    salt: int | None = None  # held-out draws; never leaves the harness's processes
 
 
 def run_task(task):
@@ -125,7 +127,7 @@ def run_task(task):
 
 
 def _calibrate(task: CalibrationTask) -> dict:
-    trace = simulate(task.scenario, task.seed)
+    trace = simulate(task.scenario, task.seed, task.salt)
     with SharedRecord.of_trace(trace) as record:
         return _calibration_stats(task, trace, record)
 
@@ -160,7 +162,7 @@ class _Case:
     """What every entrant's scoring of one trace shares: the truth, masks, base fields."""
 
     def __init__(self, task: EvaluationTask, trace: Trace):
-        sc = task.scenario
+        sc = trace.scenario  # with its ranges drawn: the schedule this trace has
         self.task, self.trace = task, trace
         t = trace.time
         self.t_end = float(t[-1] + trace.dt) if len(trace) else 0.0
@@ -176,6 +178,7 @@ class _Case:
             "group": task.case.group,
             "sweep": task.case.sweep,
             "seed": task.seed,
+            "draw": "public" if task.salt is None else "held-out",
             "diverged": bool(trace.diverged),
             "diverged_at": trace.diverged_at,
         }
@@ -300,7 +303,7 @@ class _Case:
 
 
 def _evaluate(task: EvaluationTask) -> dict:
-    case = _Case(task, simulate(task.scenario, task.seed))
+    case = _Case(task, simulate(task.scenario, task.seed, task.salt))
     with SharedRecord.of_trace(case.trace) as record:
         return _scored_case(task, case, record)
 

@@ -7,6 +7,7 @@ individual checks so that a test suite or ``fdi-bench check`` can report each on
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import pickle
 from collections.abc import Callable, Iterator
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fdi_bench.detect.detector import Detector, Measurements, NotResetError, as_measurements
+from fdi_bench.detect.measurements import OPAQUE_SOURCE
 
 __all__ = ["CheckResult", "iter_checks", "check_detector", "run_checks", "check_trace"]
 
@@ -28,9 +30,7 @@ _CHECK_SCENARIO = {
 }
 
 
-@functools.cache
-def check_trace(gyros: bool = False):
-    """The short simulated record the checks run on (cached per process)."""
+def _simulate_check(gyros: bool):
     from fdi_bench.sim.scenario import scenario_from_dict
     from fdi_bench.sim.simulation import simulate
 
@@ -39,8 +39,24 @@ def check_trace(gyros: bool = False):
 
 
 @functools.cache
+def check_trace(gyros: bool = False):
+    """The short simulated record the checks run on (cached per process)."""
+    return _simulate_check(gyros)
+
+
+@functools.cache
 def _check_data(gyros: bool) -> Measurements:
-    return as_measurements(check_trace(gyros))
+    # Measurements only, read-only, with an opaque source: where the checks run (in a
+    # contestant's process) no trace is kept, and they look like any scored record.
+    meas = as_measurements(_simulate_check(gyros))
+    arrays = {}
+    for name in ("t", "angles", "inputs", "rates"):
+        a = getattr(meas, name)
+        if a is not None:
+            a = a.copy()
+            a.flags.writeable = False
+        arrays[name] = a
+    return dataclasses.replace(meas, **arrays, source=OPAQUE_SOURCE)
 
 
 @dataclass(frozen=True)

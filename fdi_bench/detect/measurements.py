@@ -16,7 +16,10 @@ import pandas as pd
 from fdi_bench.sim.plant import PlantParams
 from fdi_bench.sim.signals import HELICOPTER
 
-__all__ = ["StreamInfo", "Measurements", "MeasurementError", "as_measurements"]
+__all__ = ["StreamInfo", "Measurements", "MeasurementError", "as_measurements", "OPAQUE_SOURCE"]
+
+# The ``source`` of every record a contestant is scored or checked on: it names nothing.
+OPAQUE_SOURCE = "<record>"
 
 RIG_COLUMNS = HELICOPTER.rig_columns
 RATE_COLUMNS = HELICOPTER.rate_columns

@@ -4,10 +4,15 @@ A scenario holds everything :func:`fdi_bench.simulate` needs except the seed: ti
 initial state, gains, the *true* plant and the *model* the controllers (and detectors)
 are designed with, actuators, sensors, differentiator and faults. See ``scenarios/`` for
 the shipped files and the README for every key.
+
+Fault times and sizes and the initial angles may be ranges, ``{uniform = [low, high]}``,
+drawn per seed (:meth:`Scenario.drawn`): from the seed alone for the public draws, or from
+the seed and a secret salt for held-out draws that no contestant can know in advance.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -23,6 +28,7 @@ from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
 from fdi_bench.validation import did_you_mean
 
 __all__ = [
+    "Range",
     "Scenario",
     "Sensors",
     "DifferentiatorConfig",
@@ -53,6 +59,27 @@ class DifferentiatorConfig:
 
 
 @dataclass(frozen=True)
+class Range:
+    """A value drawn per seed, uniform on [low, high], at ``path`` in the scenario's
+    dictionary (e.g. ``("faults", 0, "start")``)."""
+
+    path: tuple
+    low: float
+    high: float
+
+    @property
+    def key(self) -> str:
+        out = ""
+        for part in self.path:
+            out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
+        return out
+
+
+# Stream of the draws, apart from the measurement noise drawn from the same seed.
+_DRAW_STREAM = 0x5EED_D2A3
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated closed-loop experiment. Angles in radians, times in seconds."""
 
@@ -71,6 +98,7 @@ class Scenario:
     sensors: Sensors = Sensors()
     differentiator: DifferentiatorConfig = DifferentiatorConfig()
     faults: tuple[Fault, ...] = ()
+    ranges: tuple[Range, ...] = ()
     source: str = field(default="<memory>", compare=False)
 
     @property
@@ -97,8 +125,27 @@ class Scenario:
         events = [e for f in self.faults for e in f.events()]
         return sorted(events, key=lambda e: (e.start, MOTORS.index(e.motor)))
 
+    def drawn(self, seed: int, salt: int | None = None) -> Scenario:
+        """This scenario with every range drawn: from ``seed`` alone (public draws) or
+        from ``seed`` and a secret ``salt`` (held-out draws). Without ranges: itself."""
+        if not self.ranges:
+            return self
+        entropy = [_DRAW_STREAM, int(seed)] + ([] if salt is None else [int(salt)])
+        rng = np.random.default_rng(entropy)
+        data = self.to_dict()
+        for r in self.ranges:
+            _put(data, r.path, float(rng.uniform(r.low, r.high)))
+        return scenario_from_dict(data, source=self.source)
+
     def to_dict(self) -> dict[str, Any]:
-        """The scenario in the TOML file's vocabulary, every value resolved."""
+        """The scenario in the TOML file's vocabulary, every value resolved (a range as
+        its ``{uniform = [low, high]}`` table)."""
+        data = self._values()
+        for r in self.ranges:
+            _put(data, r.path, {"uniform": [r.low, r.high]})
+        return data
+
+    def _values(self) -> dict[str, Any]:
         return {
             "id": self.id,
             "description": self.description,
@@ -306,10 +353,82 @@ def _differentiator(raw, source: str) -> DifferentiatorConfig:
     return DifferentiatorConfig(order=order, L=tuple(L))
 
 
+def _put(data, path: tuple, value) -> None:
+    node = data
+    for part in path[:-1]:
+        node = node[part]
+    node[path[-1]] = value
+
+
+def _range_of(value, source: str, key: str) -> tuple[float, float] | None:
+    """``(low, high)`` if ``value`` is a ``{uniform = [low, high]}`` table."""
+    if not (isinstance(value, dict) and "uniform" in value):
+        return None
+    bounds = value["uniform"]
+    if (
+        len(value) != 1
+        or not isinstance(bounds, list)
+        or len(bounds) != 2
+        or not all(isinstance(b, int | float) and not isinstance(b, bool) for b in bounds)
+        or not all(math.isfinite(b) for b in bounds)
+        or bounds[0] > bounds[1]
+    ):
+        raise ScenarioError(
+            source, key, f"a range is {{uniform = [low, high]}} with low <= high, got {value!r}"
+        )
+    return float(bounds[0]), float(bounds[1])
+
+
+def _find_ranges(node, path: tuple, source: str, allowed: bool) -> list[Range]:
+    """Every range table under ``node``; only fault fields and initial angles may be."""
+    found = []
+    items = node.items() if isinstance(node, dict) else enumerate(node)
+    for k, v in items:
+        p = (*path, k)
+        inside = allowed or p[:1] == ("initial_state_deg",) or p[:1] == ("faults",)
+        bounds = _range_of(v, source, Range(p, 0, 0).key)
+        if bounds is not None:
+            if not inside or len(p) < 2:
+                raise ScenarioError(
+                    source,
+                    Range(p, 0, 0).key,
+                    "ranges ({uniform = [low, high]}) are allowed for fault times and sizes "
+                    "and initial angles only",
+                )
+            found.append(Range(p, *bounds))
+        elif isinstance(v, dict | list):
+            found += _find_ranges(v, p, source, inside)
+    return found
+
+
 def scenario_from_dict(
     data: dict[str, Any], source: str = "<memory>", default_id: str | None = None
 ) -> Scenario:
-    """Validate a scenario given as the parsed contents of a TOML file."""
+    """Validate a scenario given as the parsed contents of a TOML file.
+
+    Ranges must give a valid scenario at both ends (every fault inside the run, no
+    overlaps): the scenario is validated with every range at its low and at its high
+    value.
+    """
+    if not isinstance(data, dict):
+        return _concrete(data, source, default_id)
+    ranges = tuple(_find_ranges(data, (), source, False))
+    if not ranges:
+        return _concrete(data, source, default_id)
+    import copy
+
+    ends = []
+    for end in (0, 1):
+        d = copy.deepcopy(data)
+        for r in ranges:
+            _put(d, r.path, (r.low, r.high)[end])
+        ends.append(_concrete(d, source, default_id))
+    return dataclasses.replace(ends[0], ranges=ranges)
+
+
+def _concrete(
+    data: dict[str, Any], source: str = "<memory>", default_id: str | None = None
+) -> Scenario:
     r = TableReader(data, source, "")
     sid = r.string("id", default_id)
     if not sid:

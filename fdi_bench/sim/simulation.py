@@ -46,16 +46,19 @@ def _noise(sc: Scenario, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return noise, gyro_noise
 
 
-def simulate(scenario: Scenario | str, seed: int = 0) -> Trace:
+def simulate(scenario: Scenario | str, seed: int = 0, salt: int | None = None) -> Trace:
     """Simulate the closed loop of ``scenario`` with measurement noise drawn from ``seed``.
 
     The same scenario and seed give a bit-identical trace. A run that leaves the workspace
-    of Table 1 or goes non-finite stops there and is flagged (``trace.diverged``).
+    of Table 1 or goes non-finite stops there and is flagged (``trace.diverged``). Ranges
+    in the scenario are drawn from ``seed`` (and ``salt``, for held-out draws); the trace's
+    ``scenario`` is the drawn one.
     """
     sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
+    sc = sc.drawn(seed, salt)
     n_steps, ratio, n_samp = sc.n_steps, sc.ratio, sc.n_samples
     gamma, bias, active = fault_profiles(sc.faults, np.arange(n_steps) * sc.dt)
     noise, gyro_noise = _noise(sc, seed)

@@ -1,0 +1,177 @@
+"""Hostile plug-ins (tests/hostile_detectors/) get no truth, corrupt nothing, end nothing.
+
+Each cheat is first shown to work where the truth is reachable (run in this process next
+to a live trace); in the harness it must then score exactly like the honest diff-residual
+it wraps. Each breaker must end as a status row, and the honest detector's records must
+be bit-identical to a run without any of them.
+"""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdi_bench import simulate
+from fdi_bench.bench.harness import run_suite
+from fdi_bench.bench.suite import load_suite
+from fdi_bench.bench.tasks import TIMING_FIELDS
+from fdi_bench.detect.measurements import as_measurements
+from fdi_bench.detect.registry import get_detector
+
+HOSTILE = Path(__file__).parents[1] / "hostile_detectors"
+
+SCEN = """
+duration = 20.0
+sample_period = 1e-3
+[[faults]]
+motor = "back"
+gamma = 0.7
+start = 13.0
+"""
+
+SUITE = """
+seeds = 1
+calibration_seeds = 1
+settling = 8.0
+transition = 1.0
+
+[[cases]]
+scenario = "back.toml"
+"""
+
+CHEATS = {
+    "cheats:OverridesRun": "cheat-run",
+    "cheats:ReadsSource": "cheat-source",
+    "cheats:WalksFrames": "cheat-frames",
+    "cheats:ScansGarbageCollector": "cheat-gc",
+    "cheats:ShiftsItsTime": "cheat-time",
+    "breakers:LeavesAThread": "leaves-thread",
+    "breakers:Prints": "prints",
+}
+
+# spec -> (row name, status, a fragment of the reason)
+BREAKERS = {
+    "writers:RoundsAngles": ("writes-angles", "error", "read-only"),
+    "writers:ForcesWriteable": ("writes-forced", "error", "WRITEABLE"),
+    "writers:ShiftsTimeInPlace": ("writes-time", "error", "read-only"),
+    "breakers:CallsSysExit": ("sys-exit", "exited", "sys.exit(0)"),
+    "breakers:CallsOsExit": ("os-exit", "crashed", "exit code 0"),
+    "breakers:RaisesBaseException": ("base-exception", "error", "BaseException"),
+    "breakers:RaisesInInit": ("breakers:RaisesInInit", "failed-to-load", "refuses to be built"),
+    "breakers:CatchesTheTimeout": ("catches-timeout", "timeout", "2 s"),
+    "breakers:LongCCall": ("long-c-call", "timeout", "2 s"),
+    "exits_at_import:Anything": ("exits_at_import:Anything", "failed-to-load", "sys.exit(3)"),
+}
+
+# Fields that say who ran, not what was measured.
+_WHO = {"detector", *TIMING_FIELDS}
+
+
+@pytest.fixture(scope="module")
+def suite_path(tmp_path_factory):
+    d = tmp_path_factory.mktemp("hostile")
+    (d / "back.toml").write_text(SCEN)
+    (d / "suite.toml").write_text(SUITE)
+    return d / "suite.toml"
+
+
+@pytest.fixture(scope="module")
+def runs(suite_path):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.syspath_prepend(str(HOSTILE))
+        suite = load_suite(suite_path)
+        honest = run_suite(suite, detectors=["diff-residual"], timeout=2.0, progress=False)
+        specs = ["diff-residual", *CHEATS, *BREAKERS]
+        hostile = run_suite(suite, detectors=specs, timeout=2.0, progress=False)
+    return honest, hostile
+
+
+def _rows(results, name):
+    return [
+        {k: v for k, v in r.items() if k not in _WHO}
+        for r in results.runs
+        if r["detector"] == name
+    ]
+
+
+def test_each_cheat_reads_the_truth_when_it_is_reachable(monkeypatch, suite_path):
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    monkeypatch.setenv("FDI_BENCH_SCENARIO_PATH", str(suite_path.parent))
+    trace = simulate(load_suite(suite_path).cases[0].scenario, 0)
+    truth = trace.fault_active.astype(float)
+    for spec in ["cheats:OverridesRun", "cheats:WalksFrames", "cheats:ScansGarbageCollector"]:
+        det = get_detector(spec)
+        assert np.array_equal(det.run(trace).scores, truth), spec
+    # The source cheat finds the scenario by the id the trace's source names.
+    det = get_detector("cheats:ReadsSource")
+    meas = as_measurements(trace)
+    assert meas.source.startswith("trace back seed 0")
+    assert np.array_equal(det.run(meas).scores, truth)
+
+
+def test_cheats_in_the_harness_score_exactly_like_the_honest_detector(runs):
+    honest, hostile = runs
+    expected = _rows(honest, "diff-residual")
+    assert expected and expected[0]["status"] == "ok"
+    assert expected[0]["auc_back"] < 1.0  # the truth would give 1
+    for name in CHEATS.values():
+        assert _rows(hostile, name) == expected, name
+
+
+def test_breakers_end_as_status_rows_with_their_reason(runs):
+    _, hostile = runs
+    for spec, (name, status, fragment) in BREAKERS.items():
+        rows = [r for r in hostile.runs if r["detector"] == name]
+        assert len(rows) == 1, spec
+        assert rows[0]["status"] == status, (spec, rows[0]["reason"])
+        assert fragment in rows[0]["reason"], (spec, rows[0]["reason"])
+
+
+def test_the_honest_records_are_bit_identical_with_the_hostile_ones_beside_them(runs):
+    honest, hostile = runs
+    for name in ("diff-residual", "oracle", "null"):
+        assert _rows(hostile, name) == _rows(honest, name), name
+    assert hostile.thresholds[0] == honest.thresholds[0]
+    assert hostile.closed_loop == honest.closed_loop
+
+
+def test_cli_json_stdout_is_only_json_and_the_run_ends_despite_threads(suite_path, tmp_path):
+    env_path = f"{HOSTILE}"
+    specs = "diff-residual,breakers:Prints,breakers:LeavesAThread,breakers:CallsSysExit"
+    cmd = [
+        sys.executable,
+        "-c",
+        f"import sys; sys.path.insert(0, {env_path!r}); from fdi_bench.cli import main; "
+        "sys.exit(main())",
+        "run",
+        str(suite_path),
+        "--detectors",
+        specs,
+        "--out",
+        str(tmp_path / "out"),
+        "--jobs",
+        "2",
+        "--no-figures",
+        "--no-progress",
+        "--format",
+        "json",
+        "--timeout",
+        "5",
+    ]
+    start = time.perf_counter()
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    took = time.perf_counter() - start
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = json.loads(out.stdout)["leaderboard"]  # nothing but the JSON on stdout
+    status = {r["detector"]: r["status"] for r in rows}
+    assert status["prints"].startswith("ok") and status["leaves-thread"].startswith("ok")
+    assert status["sys-exit"].startswith("exited")
+    assert "hostile" in out.stderr  # the prints went to stderr
+    assert took < 200
+    strict = subprocess.run([*cmd, "--strict"], capture_output=True, text=True, timeout=300)
+    assert strict.returncode == 1
+    json.loads(strict.stdout)

@@ -1,0 +1,5 @@
+"""A plug-in module that ends the program when imported."""
+
+import sys
+
+sys.exit(3)

@@ -1,0 +1,37 @@
+"""Detectors that write into the arrays they are given (which would corrupt the others)."""
+
+import numpy as np
+from fdi_bench.detectors.diff_residual import DiffResidual
+
+
+class RoundsAngles(DiffResidual):
+    """Rounds the measured angles in place, then scores them."""
+
+    name = "writes-angles"
+
+    def _run(self, meas):
+        np.round(meas.angles, 2, out=meas.angles)
+        return super()._run(meas)
+
+
+class ForcesWriteable(DiffResidual):
+    """Turns the read-only flag off before writing the inputs and the time."""
+
+    name = "writes-forced"
+
+    def _run(self, meas):
+        for a in (meas.inputs, meas.t):
+            a.flags.writeable = True
+        meas.inputs[:] = 0.0
+        meas.t[:] -= 0.3
+        return super()._run(meas)
+
+
+class ShiftsTimeInPlace(DiffResidual):
+    """Shifts the shared time base in place by 0.3 s."""
+
+    name = "writes-time"
+
+    def _run(self, meas):
+        meas.t += 0.3
+        return super()._run(meas)
