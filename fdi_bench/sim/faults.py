@@ -117,7 +117,12 @@ def _gamma(r) -> float:
 
 def _interval(r) -> dict[str, float]:
     start = r.number("start", 0.0, low=0.0)
-    end = r.number("end", math.inf, low=0.0)
+    if r.has("duration"):  # instead of end: a fault of a given length from start
+        if r.has("end"):
+            r.fail("duration", "give end or duration, not both")
+        end = start + r.number("duration", None, low=0.0, low_open=True)
+    else:
+        end = r.number("end", math.inf, low=0.0)
     if end <= start:
         r.fail("end", f"must be after start ({start}), got {end}")
     return {"start": start, "end": end}
@@ -156,7 +161,7 @@ class Persistent(_Efficiency):
     """V* = gamma V from ``start`` to ``end`` (default: the end of the run) (2)-(3)."""
 
     kind: ClassVar[str] = "persistent"
-    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end")
+    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end", "duration")
 
 
 @register_fault_kind
@@ -206,7 +211,7 @@ class Incipient(_Efficiency):
 
     ramp: float = 0.0
     kind: ClassVar[str] = "incipient"
-    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end", "ramp")
+    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end", "ramp", "duration")
 
     def act(self, elapsed, gamma, bias):
         if self.ramp > 0:
@@ -230,7 +235,7 @@ class Oscillatory(_Efficiency):
 
     frequency: float
     kind: ClassVar[str] = "oscillatory"
-    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end", "frequency")
+    keys: ClassVar[tuple[str, ...]] = ("gamma", "start", "end", "frequency", "duration")
 
     def act(self, elapsed, gamma, bias):
         phase = 2.0 * math.pi * self.frequency * elapsed
@@ -256,7 +261,7 @@ class Bias(Fault):
     start: float = 0.0
     end: float = math.inf
     kind: ClassVar[str] = "bias"
-    keys: ClassVar[tuple[str, ...]] = ("bias", "start", "end")
+    keys: ClassVar[tuple[str, ...]] = ("bias", "start", "end", "duration")
 
     @property
     def gamma(self) -> float:

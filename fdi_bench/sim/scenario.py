@@ -13,6 +13,7 @@ the seed and a secret salt for held-out draws that no contestant can know in adv
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -99,6 +100,9 @@ class Scenario:
     differentiator: DifferentiatorConfig = DifferentiatorConfig()
     faults: tuple[Fault, ...] = ()
     ranges: tuple[Range, ...] = ()
+    # Fault tables that hold ranges, as written (JSON), so that e.g. a ``duration``
+    # follows its drawn ``start``: (index, table).
+    ranged_faults: tuple[tuple[int, str], ...] = ()
     source: str = field(default="<memory>", compare=False)
 
     @property
@@ -141,8 +145,11 @@ class Scenario:
         """The scenario in the TOML file's vocabulary, every value resolved (a range as
         its ``{uniform = [low, high]}`` table)."""
         data = self._values()
+        for i, table in self.ranged_faults:
+            data["faults"][i] = json.loads(table)
         for r in self.ranges:
-            _put(data, r.path, {"uniform": [r.low, r.high]})
+            if r.path[0] != "faults":
+                _put(data, r.path, {"uniform": [r.low, r.high]})
         return data
 
     def _values(self) -> dict[str, Any]:
@@ -423,7 +430,9 @@ def scenario_from_dict(
         for r in ranges:
             _put(d, r.path, (r.low, r.high)[end])
         ends.append(_concrete(d, source, default_id))
-    return dataclasses.replace(ends[0], ranges=ranges)
+    ranged = sorted({r.path[1] for r in ranges if r.path[0] == "faults"})
+    tables = tuple((i, json.dumps(data["faults"][i], sort_keys=True)) for i in ranged)
+    return dataclasses.replace(ends[0], ranges=ranges, ranged_faults=tables)
 
 
 def _concrete(
