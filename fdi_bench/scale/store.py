@@ -26,6 +26,7 @@ import io
 import json
 import math
 import os
+import shutil
 import stat
 import sys
 import time
@@ -220,10 +221,11 @@ class RecordStore:
             if exc.errno == errno.ELOOP or path.is_symlink():
                 raise CorruptRecord("is a symbolic link") from None
             raise CorruptRecord(exc.strerror or str(exc)) from None
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            os.close(fd)
+            raise CorruptRecord("is not a regular file")
         with os.fdopen(fd, "rb") as fh:
-            st = os.fstat(fh.fileno())
-            if not stat.S_ISREG(st.st_mode):
-                raise CorruptRecord("is not a regular file")
             if st.st_size > MAX_RECORD_BYTES:
                 raise CorruptRecord(f"is {st.st_size} bytes, over {MAX_RECORD_BYTES}")
             return fh.read(MAX_RECORD_BYTES + 1)
@@ -277,6 +279,7 @@ class RecordStore:
             obj = None if data is None else self._decode(kind, data)
         except CorruptRecord as exc:
             self._bad(path, str(exc))
+            _remove(path)  # so that the recomputed record can take its place
             obj = None
         if obj is not None:
             self._memo[(kind, key)] = obj
@@ -312,6 +315,14 @@ class RecordStore:
 
     def count(self, kind: str) -> int:
         return sum(1 for _ in (self.root / kind).glob("*.*"))
+
+
+def _remove(path: Path) -> None:
+    """Remove an entry of the store (a link itself, never what it points to)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def _json_default(v):
