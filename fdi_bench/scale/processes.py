@@ -15,9 +15,15 @@ from multiprocessing.connection import wait
 
 __all__ = ["context", "watch_parent", "start_process", "PRELOAD"]
 
-# What the fork server imports once: the task code (simulation, scoring) and the
-# contestant sandbox. Neither holds data at import.
-PRELOAD = ["fdi_bench.bench.tasks", "fdi_bench.bench.sandbox"]
+# What the fork server imports once: the task code (simulation, scoring), the contestant
+# sandbox and the detectors shipped with the package (python-control, scipy). Package code
+# only, holding no data at import: never a plug-in, which would then run in every child.
+PRELOAD = [
+    "fdi_bench.bench.tasks",
+    "fdi_bench.bench.sandbox",
+    "fdi_bench.detectors.diff_residual",
+    "fdi_bench.detectors.sm_uio",
+]
 
 
 def context():

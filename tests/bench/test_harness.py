@@ -60,9 +60,9 @@ def test_each_case_and_seed_is_simulated_once_and_shared(suite_file, monkeypatch
     calls = []
     real = tasks.simulate
 
-    def counting(sc, seed):
+    def counting(sc, seed, salt=None):
         calls.append((sc.id, seed))
-        return real(sc, seed)
+        return real(sc, seed, salt)
 
     monkeypatch.setattr(tasks, "simulate", counting)
     res = harness.run_suite(load_suite(suite_file), progress=False)
