@@ -7,8 +7,9 @@ which the contestant process maps read-only, and asks it to run the detector thr
 base class's batch path (``Detector.run``, never an override). The contestant process
 has no trace, scenario, truth array or record store; a record's ``source`` is opaque.
 
-Replies come back as JSON and raw float64 bytes, never as pickles (unpickling runs code),
-so nothing a contestant sends can execute in the harness. The harness ends a contestant
+Replies come back as JSON, and scores as float64 written into a shared block the harness
+made for them, never as pickles (unpickling runs code), so nothing a contestant sends can
+execute in the harness. The harness ends a contestant
 process when it runs past the time limit (no cooperation needed), starts a new one when
 it dies, and kills it with everything it started (threads, subprocesses) at the end of
 the run. Output a contestant prints goes to stderr.
@@ -41,6 +42,43 @@ _REASON_CHARS = 600
 _STATUSES = {"error", "exited", "wrong-shape", "wrong-type", "failed-to-load"}
 
 
+def _block(nbytes: int) -> shared_memory.SharedMemory:
+    """A new shared-memory block of ``nbytes``, its pages reserved (ENOSPC now, rather
+    than SIGBUS on a full /dev/shm later)."""
+    shm = shared_memory.SharedMemory(create=True, size=max(nbytes, 8))
+    fd = getattr(shm, "_fd", -1)
+    if fd >= 0 and hasattr(os, "posix_fallocate"):
+        try:
+            os.posix_fallocate(fd, 0, shm.size)
+        except OSError:
+            _release(shm)
+            raise
+    return shm
+
+
+def _release(shm: shared_memory.SharedMemory) -> None:
+    shm.close()
+    try:
+        shm.unlink()
+    except FileNotFoundError:
+        pass
+
+
+def _mapped(name: str, size: int, writable: bool):
+    """In a contestant process: a block made by the harness, mapped read-only (inputs) or
+    writable (its scores), or None where there is no /dev/shm."""
+    path = Path("/dev/shm") / name
+    if not path.exists():
+        return None
+    fd = os.open(path, os.O_RDWR if writable else os.O_RDONLY)
+    try:
+        prot = mmap.PROT_READ | (mmap.PROT_WRITE if writable else 0)
+        flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)  # fault the pages in once
+        return mmap.mmap(fd, size, flags=flags, prot=prot)
+    finally:
+        os.close(fd)
+
+
 class SharedRecord:
     """One record's measurement arrays in shared memory, mapped read-only by contestants.
 
@@ -59,11 +97,8 @@ class SharedRecord:
             offset += a.nbytes
         self.time = arrays["t"]
         self.n = int(self.time.shape[0])
-        self._shm = shared_memory.SharedMemory(create=True, size=max(offset, 8))
+        self._shm = _block(offset)
         try:
-            fd = getattr(self._shm, "_fd", -1)
-            if fd >= 0 and hasattr(os, "posix_fallocate"):  # ENOSPC now, not SIGBUS later
-                os.posix_fallocate(fd, 0, max(offset, 8))
             for (_, off, shape), a in zip(layout, arrays.values(), strict=True):
                 view = np.ndarray(shape, np.float64, buffer=self._shm.buf, offset=off)
                 view[...] = a
@@ -73,7 +108,7 @@ class SharedRecord:
             raise
         self.descriptor = {
             "name": self._shm.name,
-            "size": max(offset, 8),
+            "size": self._shm.size,
             "layout": layout,
             "dt": float(dt),
             "model": model.to_dict(),
@@ -92,14 +127,9 @@ class SharedRecord:
         )
 
     def close(self) -> None:
-        if self._shm is None:
-            return
-        self._shm.close()
-        try:
-            self._shm.unlink()
-        except FileNotFoundError:
-            pass
-        self._shm = None
+        if self._shm is not None:
+            _release(self._shm)
+            self._shm = None
 
     def __enter__(self) -> SharedRecord:
         return self
@@ -124,13 +154,8 @@ def _attach(desc: dict):
     from fdi_bench.detect.measurements import Measurements
     from fdi_bench.sim.plant import PlantParams
 
-    path = Path("/dev/shm") / desc["name"]
-    if path.exists():
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            buf = mmap.mmap(fd, desc["size"], prot=mmap.PROT_READ)
-        finally:
-            os.close(fd)
+    buf = _mapped(desc["name"], desc["size"], writable=False)
+    if buf is not None:
         arrays = {
             name: np.ndarray(shape, np.float64, buffer=buf, offset=off)
             for name, off, shape in desc["layout"]
@@ -187,9 +212,10 @@ def _load(state: dict, target: str, params: dict) -> tuple[dict, None]:
     return reply, None
 
 
-def _run(state: dict, desc: dict) -> tuple[dict, bytes | None]:
+def _run(state: dict, desc: dict) -> tuple[dict, None]:
     from fdi_bench.detect.detector import Detector
 
+    state.pop("scores", None)
     meas = _attach(desc)
     res = Detector.run(state["det"], meas)
     v = res.values
@@ -199,8 +225,22 @@ def _run(state: dict, desc: dict) -> tuple[dict, bytes | None]:
     if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
         return {"status": "wrong-type", "reason": f"returned dtype {v.dtype!s:.40}"}, None
     names = [str(x)[:100] for x in list(res.names)[:MAX_COLUMNS]]
-    data = np.ascontiguousarray(v, dtype=np.float64)
-    return {"shape": list(data.shape), "names": names}, data.tobytes()
+    state["scores"] = v
+    return {"shape": list(v.shape), "names": names}, None
+
+
+def _put(state: dict, name: str, size: int) -> tuple[dict, None]:
+    """Copy the pending scores into the block the harness made for them (kept mapped:
+    the harness reuses it for the next record while it is large enough)."""
+    v = state.pop("scores")
+    if state.get("out", (None,))[0] != name:
+        state.pop("out", None)
+        buf = _mapped(name, size, writable=True)
+        if buf is None:  # pragma: no cover - no /dev/shm
+            buf = shared_memory.SharedMemory(name=name).buf
+        state["out"] = (name, buf)
+    np.ndarray(v.shape, np.float64, buffer=state["out"][1])[...] = v
+    return {"ok": True}, None
 
 
 def _checks(state: dict) -> tuple[dict, None]:
@@ -224,7 +264,7 @@ def _entries(state: dict, module: str | None) -> tuple[dict, None]:
     }, None
 
 
-_HANDLERS = {"load": _load, "run": _run, "checks": _checks, "entries": _entries}
+_HANDLERS = {"load": _load, "run": _run, "put": _put, "checks": _checks, "entries": _entries}
 
 
 def _serve(conn) -> None:
@@ -282,6 +322,7 @@ class Sandbox:
         self._conn = None
         self.description: dict | None = None
         self.failure: DetectorFailure | None = None  # its warm-up already failed
+        self._out: shared_memory.SharedMemory | None = None  # where it writes its scores
 
     # process life ------------------------------------------------------------------
 
@@ -312,6 +353,7 @@ class Sandbox:
         """Kill the contestant process and everything it started."""
         proc, conn = self._proc, self._conn
         self._proc = self._conn = None
+        self._drop_block()
         if proc is None:
             return
         try:
@@ -381,20 +423,10 @@ class Sandbox:
 
         with SharedRecord.of_trace(check_trace(False)) as record:
             try:
-                header = self._ask(("run", record.descriptor), limit, " (on the check record)")
+                self._ask(("run", record.descriptor), limit, " (on the check record)")
             except DetectorFailure as exc:
                 self.failure = exc
                 raise
-            if "shape" in header:
-                self._drain(record)
-
-    def _drain(self, record: SharedRecord) -> None:
-        """Read (and drop) the scores that follow a reply header, if any."""
-        if self._conn.poll(10.0):
-            try:
-                self._conn.recv_bytes(record.n * MAX_COLUMNS * 8 + 1)
-            except (EOFError, OSError):
-                self.discard()
 
     @staticmethod
     def _failed(header: dict, what: str = ""):
@@ -431,22 +463,10 @@ class Sandbox:
             or shape[0] != n
             or not 2 <= shape[1] <= MAX_COLUMNS
         ):
-            self.discard()  # its payload (if any) is not read: start clean
             raise DetectorFailure(
                 "wrong-shape", f"returned {tuple(shape or ())}, expected ({n}, >=2)"
             )
-        values = np.empty((n, shape[1]), dtype=np.float64)
-        if not self._conn.poll(60.0 if limit is None else max(limit, 10.0)):
-            self.discard()
-            raise DetectorFailure("timeout", "sent its scores too slowly")
-        try:
-            got = self._conn.recv_bytes_into(memoryview(values).cast("B"))
-        except Exception:  # too long (BufferTooShort), or the process died
-            self.discard()
-            raise DetectorFailure("error", "its process sent malformed scores") from None
-        if got != values.nbytes:
-            self.discard()
-            raise DetectorFailure("error", "its process sent malformed scores")
+        values = self._collect(n, shape[1], limit)
         bad = ~np.isfinite(values[:, :2])
         if bad.any():
             k = int(np.flatnonzero(bad.any(axis=1))[0])
@@ -456,6 +476,28 @@ class Sandbox:
         names = [x for x in names if isinstance(x, str)] if isinstance(names, list) else []
         est = {nm: values[:, 2 + i] for i, nm in enumerate(names[2 : shape[1]])}
         return values[:, :2], est, wall / max(n, 1) * 1e6
+
+    def _collect(self, n: int, k: int, limit: float | None) -> np.ndarray:
+        """The scores just computed, copied out of a block made here (never a pickle);
+        the block is kept for the next record while it is large enough."""
+        if self._out is None or self._out.size < n * k * 8:
+            self._drop_block()
+            self._out = _block(n * k * 8)
+        block = self._out
+        header = self._ask(
+            ("put", block.name, block.size), None if limit is None else max(limit, 10.0)
+        )
+        if header.get("ok") is not True:
+            raise self._failed(header)
+        view = np.ndarray((n, k), np.float64, buffer=block.buf)
+        values = view.copy()
+        del view
+        return values
+
+    def _drop_block(self) -> None:
+        if self._out is not None:
+            _release(self._out)
+            self._out = None
 
     def checks(self, limit: float | None = None) -> list[tuple[str, str]]:
         """The conformance checks that fail, as (name, message)."""

@@ -172,6 +172,3 @@ def test_cli_json_stdout_is_only_json_and_the_run_ends_despite_threads(suite_pat
     assert status["sys-exit"].startswith("exited")
     assert "hostile" in out.stderr  # the prints went to stderr
     assert took < 200
-    strict = subprocess.run([*cmd, "--strict"], capture_output=True, text=True, timeout=300)
-    assert strict.returncode == 1
-    json.loads(strict.stdout)

@@ -70,6 +70,9 @@ def pristine(tmp_path_factory):
 
 def _entry(folder: Path, kind: str, n: int = 0) -> Path:
     files = sorted(p for p in (folder / "cache" / kind).iterdir() if not p.name.startswith("."))
+    if kind == "series":  # the case's own series: a detector's is rewritten with its record
+        evals = {p.stem for p in (folder / "cache" / "eval").iterdir()}
+        files = [p for p in files if p.stem not in evals]
     return files[n]
 
 
@@ -180,28 +183,67 @@ CORRUPTIONS = {
 }
 
 
-@pytest.mark.parametrize("corruption", list(CORRUPTIONS))
-def test_a_corrupt_entry_is_reported_recomputed_and_the_results_unchanged(
-    corruption, pristine, tmp_path, capsys
+# Each group corrupts distinct entries of one folder at once (one rerun per group).
+GROUPS = {
+    "contents": [
+        "eval-truncated",
+        "eval-empty",
+        "eval-old-format",
+        "eval-tampered-value",
+        "eval-wrong-shape",
+        "eval-wrong-type",
+        "cl-empty-object",
+        "cal-garbage",
+        "cal-pickled-object",
+        "series-garbage",
+    ],
+    "files": [
+        "eval-symlink-outside",
+        "eval-fifo",
+        "eval-dev-zero",
+        "eval-directory",
+        "cl-wrong-type",
+        "cal-truncated",
+        "cal-tampered-thresholds",
+        "cal-missing-motor",
+    ],
+}
+
+
+def test_every_corruption_is_in_a_group():
+    assert sorted(n for g in GROUPS.values() for n in g) == sorted(CORRUPTIONS)
+
+
+@pytest.mark.parametrize("group", list(GROUPS))
+def test_corrupt_entries_are_reported_recomputed_and_the_results_unchanged(
+    group, pristine, tmp_path, capsys
 ):
     suite_path, out, clean = pristine
     folder = tmp_path / "run"
     shutil.copytree(out, folder, symlinks=True)
-    kind, corrupt = CORRUPTIONS[corruption]
-    target = _entry(folder, kind)
-    corrupt(target)
+    used: dict[str, int] = {}
+    targets = []
+    for name in GROUPS[group]:
+        kind, corrupt = CORRUPTIONS[name]
+        target = _entry(folder, kind, used.get(kind, 0))
+        used[kind] = used.get(kind, 0) + 1
+        corrupt(target)
+        targets.append((name, kind, target))
     capsys.readouterr()
     again = run_suite(load_suite(suite_path), out=str(folder), progress=False)
     err = capsys.readouterr().err
-    rel = f"cache/{kind}/{target.name}"
     lines = [ln for ln in err.splitlines() if "is corrupt" in ln]
-    assert lines == [lines[0]] and f"record {rel} is corrupt" in lines[0], err
-    assert lines[0].endswith(": recomputing")
-    assert again.meta["records_corrupt"] == 1
+    assert len(lines) == len(targets), err
+    for name, kind, target in targets:
+        mine = [ln for ln in lines if f"record cache/{kind}/{target.name} is corrupt (" in ln]
+        assert len(mine) == 1 and mine[0].endswith(": recomputing"), (name, err)
+    assert again.meta["records_corrupt"] == len(targets)
     _same(again, clean)
-    # The entry is a sound record again, and a third run computes nothing.
-    assert target.is_file() and not target.is_symlink()
-    assert RecordStore(folder).load(kind, target.stem) is not None
+    # Each entry is a sound record again, and a third run computes nothing.
+    store = RecordStore(folder)
+    for name, kind, target in targets:
+        assert target.is_file() and not target.is_symlink(), name
+        assert store.load(kind, target.stem) is not None, name
     third = run_suite(load_suite(suite_path), out=str(folder), progress=False)
     assert third.meta["records_computed"] == 0 and third.meta["records_corrupt"] == 0
 
