@@ -258,9 +258,10 @@ def run_suite(
         one (to reproduce a held-out run). The salt is recorded in ``meta``; contestants
         never see it.
 
-    A detector that fails to load, fails a check, raises, returns the wrong shape or
-    NaN/inf, or runs past the limit gets rows with that ``status`` and ``reason``; the
-    other detectors' records do not change.
+    Each detector runs in a process of its own that sees measurements only
+    (:mod:`fdi_bench.bench.sandbox`). One that fails to load, fails a check, raises, exits,
+    crashes, returns the wrong shape or NaN/inf, or runs past the limit gets rows with that
+    ``status`` and ``reason``; the other detectors' records do not change.
     """
     if out is None:
         with tempfile.TemporaryDirectory(prefix="fdi-bench-") as tmp:

@@ -27,3 +27,22 @@ def test_detector_batch_run(benchmark, trace, spec):
         benchmark.extra_info["samples_per_s_best"] = len(trace) / best
         benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]
         benchmark.extra_info["us_per_sample_median"] = benchmark.stats["median"] / len(trace) * 1e6
+
+
+@pytest.mark.parametrize("spec", ["diff-residual", "sm-uio"])
+def test_detector_run_in_its_contestant_process(benchmark, trace, spec):
+    """The same run as the harness makes it: measurements shared read-only, the detector
+    in its own process, the scores copied back. Compare with ``test_detector_batch_run``."""
+    from fdi_bench.bench.sandbox import Sandbox, SharedRecord
+
+    cls = type(fdi_bench.get_detector(spec))
+    box = Sandbox(f"{cls.__module__}:{cls.__qualname__}", {})
+    box.load()
+    try:
+        with SharedRecord.of_trace(trace) as record:
+            scores, _, _ = benchmark.pedantic(box.run, args=(record,), rounds=5, iterations=1)
+    finally:
+        box.close()
+    assert scores.shape == (len(trace), 2)
+    if benchmark.stats:
+        benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]

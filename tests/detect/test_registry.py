@@ -148,3 +148,27 @@ def test_builtin_detector_unpickles_in_a_fresh_process(tmp_path):
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.stdout.strip() == "sm-uio[mu_F=0.1]", out.stderr
+
+
+HOSTILE = __import__("pathlib").Path(__file__).parents[1] / "hostile_detectors"
+
+
+def test_a_module_calling_sys_exit_at_import_is_a_failed_entry(monkeypatch):
+    from fdi_bench.detect.registry import PluginLoadError, module_entries
+
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    (entry,) = module_entries("exits_at_import")
+    assert entry.status == "failed" and "called sys.exit(3) at import" in entry.error
+    with pytest.raises(PluginLoadError, match=r"sys.exit\(3\)"):
+        get_detector("exits_at_import:Anything")
+
+
+def test_what_a_plugin_prints_at_import_goes_to_stderr(monkeypatch, capsys):
+    from fdi_bench.detect.registry import module_entries
+
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    sys.modules.pop("breakers", None)
+    names = {e.name for e in module_entries("breakers")}
+    assert {"sys-exit", "prints"} <= names
+    out = capsys.readouterr()
+    assert "hostile import" not in out.out and "hostile import" in out.err
