@@ -141,7 +141,10 @@ def test_the_honest_records_are_bit_identical_with_the_hostile_ones_beside_them(
 
 def test_cli_json_stdout_is_only_json_and_the_run_ends_despite_threads(suite_path, tmp_path):
     env_path = f"{HOSTILE}"
-    specs = "diff-residual,breakers:Prints,breakers:LeavesAThread,breakers:CallsSysExit"
+    specs = (
+        "diff-residual,breakers:Prints,breakers:LeavesAThread,breakers:CallsSysExit,"
+        "breakers:CallsOsExit"
+    )
     cmd = [
         sys.executable,
         "-c",
@@ -170,5 +173,7 @@ def test_cli_json_stdout_is_only_json_and_the_run_ends_despite_threads(suite_pat
     status = {r["detector"]: r["status"] for r in rows}
     assert status["prints"].startswith("ok") and status["leaves-thread"].startswith("ok")
     assert status["sys-exit"].startswith("exited")
+    assert status["os-exit"].startswith("crashed")  # in a pool worker's contestant process
+    assert status["diff-residual"] == "ok"
     assert "hostile" in out.stderr  # the prints went to stderr
     assert took < 200

@@ -164,6 +164,26 @@ def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path)
     _same(clean, resumed)
 
 
+def test_killing_a_parallel_run_ends_its_workers_and_contestants(tmp_path):
+    path = _write_suite(tmp_path, seeds=6)
+    out = tmp_path / "res"
+    cmd = [sys.executable, "-m", "fdi_bench.cli", "run", str(path), "--out", str(out)]
+    cmd += ["--jobs", "2", "--no-figures", "--no-progress", "--format", "csv"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if any((out / "cache" / "eval").glob("*.json")):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be interrupted"
+    children = psutil.Process(proc.pid).children(recursive=True)
+    assert len(children) >= 4  # fork servers, 2 workers, their contestant processes
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    _, alive = psutil.wait_procs(children, timeout=15)
+    assert not alive, [p.cmdline()[:3] for p in alive]
+
+
 def test_without_dask_nothing_imports_it(suite_path):
     code = (
         "import sys\nfrom fdi_bench.cli import main\n"
