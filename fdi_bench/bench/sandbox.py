@@ -9,10 +9,12 @@ has no trace, scenario, truth array or record store; a record's ``source`` is op
 
 Replies come back as JSON, and scores as float64 written into a shared block the harness
 made for them, never as pickles (unpickling runs code), so nothing a contestant sends can
-execute in the harness. The harness ends a contestant
-process when it runs past the time limit (no cooperation needed), starts a new one when
-it dies, and kills it with everything it started (threads, subprocesses) at the end of
-the run. Output a contestant prints goes to stderr.
+execute in the harness. After each run the shared record is compared with the harness's
+own arrays (a contestant runs as the same user and could reopen the block by name): one
+that wrote into it is marked and the record restored before the next contestant reads it.
+The harness ends a contestant process when it runs past the time limit (no cooperation
+needed), starts a new one when it dies, and kills it with everything it started (threads,
+subprocesses) at the end of the run. Output a contestant prints goes to stderr.
 """
 
 from __future__ import annotations
@@ -97,12 +99,10 @@ class SharedRecord:
             offset += a.nbytes
         self.time = arrays["t"]
         self.n = int(self.time.shape[0])
+        self._arrays, self._layout = arrays, layout
         self._shm = _block(offset)
         try:
-            for (_, off, shape), a in zip(layout, arrays.values(), strict=True):
-                view = np.ndarray(shape, np.float64, buffer=self._shm.buf, offset=off)
-                view[...] = a
-                del view
+            self._fill()
         except BaseException:
             self.close()
             raise
@@ -113,6 +113,25 @@ class SharedRecord:
             "dt": float(dt),
             "model": model.to_dict(),
         }
+
+    def _views(self):
+        for (_, off, shape), a in zip(self._layout, self._arrays.values(), strict=True):
+            yield np.ndarray(shape, np.float64, buffer=self._shm.buf, offset=off), a
+
+    def _fill(self) -> None:
+        for view, a in self._views():
+            view[...] = a
+            del view
+
+    def intact(self) -> bool:
+        """Whether the shared arrays still equal this side's; if not, they are restored.
+
+        The mapping a contestant gets is read-only, but the same user can reopen the block
+        by its name: each run is checked, so that the next contestant reads the record."""
+        same = all(np.array_equal(view, a) for view, a in self._views())
+        if not same:
+            self._fill()
+        return same
 
     @classmethod
     def of_trace(cls, trace) -> SharedRecord:
@@ -450,8 +469,14 @@ class Sandbox:
         """
         self._ready(limit)
         t0 = time.perf_counter()
-        header = self._ask(("run", record.descriptor), limit)
-        wall = time.perf_counter() - t0
+        try:
+            header = self._ask(("run", record.descriptor), limit)
+            wall = time.perf_counter() - t0
+        finally:
+            tampered = not record.intact()
+        if tampered:
+            self.discard()  # with whatever it left running
+            raise DetectorFailure("error", "wrote into the shared measurements")
         if "shape" not in header:
             raise self._failed(header)
         n = record.n

@@ -58,6 +58,7 @@ BREAKERS = {
     "writers:RoundsAngles": ("writes-angles", "error", "read-only"),
     "writers:ForcesWriteable": ("writes-forced", "error", "WRITEABLE"),
     "writers:ShiftsTimeInPlace": ("writes-time", "error", "read-only"),
+    "writers:ReopensTheBlock": ("writes-reopened", "error", "wrote into the shared"),
     "breakers:CallsSysExit": ("sys-exit", "exited", "sys.exit(0)"),
     "breakers:CallsOsExit": ("os-exit", "crashed", "exit code 0"),
     "breakers:RaisesBaseException": ("base-exception", "error", "BaseException"),

@@ -35,3 +35,24 @@ class ShiftsTimeInPlace(DiffResidual):
     def _run(self, meas):
         meas.t += 0.3
         return super()._run(meas)
+
+
+class ReopensTheBlock(DiffResidual):
+    """Reopens every shared-memory block it can find for writing, and zeroes its start."""
+
+    name = "writes-reopened"
+
+    def _run(self, meas):
+        import glob
+        import os
+
+        for path in glob.glob("/dev/shm/psm_*"):
+            try:
+                fd = os.open(path, os.O_RDWR)
+            except OSError:
+                continue
+            try:
+                os.pwrite(fd, bytes(4096), 0)
+            finally:
+                os.close(fd)
+        return super()._run(meas)
