@@ -207,19 +207,19 @@ def _source_hash(cls) -> str:
     return hashlib.sha256(data).hexdigest()[:24] if data else ""
 
 
-def _load(state: dict, target: str, params: dict) -> tuple[dict, None]:
+def _load(state: dict, target: str, params: dict) -> dict:
     from fdi_bench.detect.registry import DetectorSpecError, PluginLoadError, get_detector
 
     try:
         det = get_detector(target, **params)
     except PluginLoadError as exc:
-        return {"status": "failed-to-load", "reason": str(exc)[:_REASON_CHARS]}, None
+        return {"status": "failed-to-load", "reason": str(exc)[:_REASON_CHARS]}
     except DetectorSpecError as exc:
-        return {"spec_error": str(exc)[:_REASON_CHARS]}, None
+        return {"spec_error": str(exc)[:_REASON_CHARS]}
     except SystemExit as exc:
-        return {"status": "failed-to-load", "reason": f"called sys.exit({exc.code!r})"}, None
+        return {"status": "failed-to-load", "reason": f"called sys.exit({exc.code!r})"}
     except BaseException as exc:
-        return {"status": "failed-to-load", "reason": _describe(exc)}, None
+        return {"status": "failed-to-load", "reason": _describe(exc)}
     state["det"] = det
     cls = type(det)
     reply = {
@@ -228,10 +228,10 @@ def _load(state: dict, target: str, params: dict) -> tuple[dict, None]:
         "params_repr": repr(sorted(det.get_params().items())),
         "code": _source_hash(cls),
     }
-    return reply, None
+    return reply
 
 
-def _run(state: dict, desc: dict) -> tuple[dict, None]:
+def _run(state: dict, desc: dict) -> dict:
     from fdi_bench.detect.detector import Detector
 
     state.pop("scores", None)
@@ -240,15 +240,15 @@ def _run(state: dict, desc: dict) -> tuple[dict, None]:
     v = res.values
     if not isinstance(v, np.ndarray) or v.ndim != 2:
         shape = getattr(v, "shape", type(v).__name__)
-        return {"status": "wrong-shape", "reason": f"returned {shape!s:.80}"}, None
+        return {"status": "wrong-shape", "reason": f"returned {shape!s:.80}"}
     if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
-        return {"status": "wrong-type", "reason": f"returned dtype {v.dtype!s:.40}"}, None
+        return {"status": "wrong-type", "reason": f"returned dtype {v.dtype!s:.40}"}
     names = [str(x)[:100] for x in list(res.names)[:MAX_COLUMNS]]
     state["scores"] = v
-    return {"shape": list(v.shape), "names": names}, None
+    return {"shape": list(v.shape), "names": names}
 
 
-def _put(state: dict, name: str, size: int) -> tuple[dict, None]:
+def _put(state: dict, name: str, size: int) -> dict:
     """Copy the pending scores into the block the harness made for them (kept mapped:
     the harness reuses it for the next record while it is large enough)."""
     v = state.pop("scores")
@@ -259,19 +259,17 @@ def _put(state: dict, name: str, size: int) -> tuple[dict, None]:
             buf = shared_memory.SharedMemory(name=name).buf
         state["out"] = (name, buf)
     np.ndarray(v.shape, np.float64, buffer=state["out"][1])[...] = v
-    return {"ok": True}, None
+    return {"ok": True}
 
 
-def _checks(state: dict) -> tuple[dict, None]:
+def _checks(state: dict) -> dict:
     from fdi_bench.detect.checks import run_checks
 
     results = run_checks(state["det"])
-    return {
-        "failed": [[r.name, str(r.message)[:_REASON_CHARS]] for r in results if not r.passed]
-    }, None
+    return {"failed": [[r.name, str(r.message)[:_REASON_CHARS]] for r in results if not r.passed]}
 
 
-def _entries(state: dict, module: str | None) -> tuple[dict, None]:
+def _entries(state: dict, module: str | None) -> dict:
     from fdi_bench.detect import registry
 
     found = registry.module_entries(module) if module else registry.entry_point_entries()
@@ -280,7 +278,7 @@ def _entries(state: dict, module: str | None) -> tuple[dict, None]:
             {"name": e.name, "origin": e.origin, "target": e.target, "error": e.error}
             for e in found
         ]
-    }, None
+    }
 
 
 _HANDLERS = {"load": _load, "run": _run, "put": _put, "checks": _checks, "entries": _entries}
@@ -301,18 +299,13 @@ def _serve(conn) -> None:
         if msg[0] == "quit":
             break
         try:
-            header, payload = _HANDLERS[msg[0]](state, *msg[1:])
+            reply = _HANDLERS[msg[0]](state, *msg[1:])
         except SystemExit as exc:
-            header, payload = (
-                {"status": "exited", "reason": f"called sys.exit({exc.code!r})"},
-                None,
-            )
+            reply = {"status": "exited", "reason": f"called sys.exit({exc.code!r})"}
         except BaseException as exc:
-            header, payload = {"status": "error", "reason": _describe(exc)}, None
+            reply = {"status": "error", "reason": _describe(exc)}
         try:
-            conn.send_bytes(json.dumps(header).encode())
-            if payload is not None:
-                conn.send_bytes(payload)
+            conn.send_bytes(json.dumps(reply).encode())
         except (OSError, ValueError, TypeError):
             break
     os._exit(0)  # lingering non-daemon threads cannot keep it alive
