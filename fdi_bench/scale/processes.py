@@ -8,8 +8,10 @@ watches the process that started it and ends when that process is gone, so killi
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
+import sys
 import threading
 from multiprocessing.connection import wait
 
@@ -48,8 +50,28 @@ def watch_parent() -> None:
     threading.Thread(target=_watch, args=(parent.sentinel,), daemon=True).start()
 
 
+@contextlib.contextmanager
+def _without_main():
+    """Hide the user's ``__main__`` from a child that runs fdi-bench code only, so that
+    multiprocessing does not run the user's script again in it (a script without a main
+    guard, or one read from stdin, would otherwise break or recurse)."""
+    main = sys.modules.get("__main__")
+    if main is None:
+        yield
+        return
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+    main.__dict__.pop("__file__", None)
+    main.__spec__ = None
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(saved)
+
+
 def start_process(ctx, target, args: tuple, name: str):
-    """Start a daemonic child running ``target(*args)``.
+    """Start a daemonic child running ``target(*args)`` (fdi-bench code, not the user's
+    script).
 
     From a daemonic process (a Dask worker), multiprocessing refuses to start children;
     the child here is daemonic itself and watches its parent, so it cannot outlive it, and
@@ -60,7 +82,8 @@ def start_process(ctx, target, args: tuple, name: str):
     was = me._config.get("daemon")
     me._config["daemon"] = False
     try:
-        proc.start()
+        with _without_main():
+            proc.start()
     finally:
         if was is None:
             me._config.pop("daemon", None)
