@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -11,7 +12,7 @@ from datetime import UTC
 
 import numpy as np
 
-from fdi_bench.cli_args import Parser, csv_list, positive, seconds, seed
+from fdi_bench.cli_args import Parser, csv_list, job_count, seconds, seed, seed_count
 from fdi_bench.sim.signals import HELICOPTER
 
 __all__ = ["main"]
@@ -279,12 +280,12 @@ def _add_run(sub, formats) -> None:
     p.add_argument("suite", nargs="?", default="paper", help="suite id or TOML path (paper)")
     p.add_argument("--detectors", type=csv_list, help="comma-separated detector specs")
     p.add_argument("--scenarios", type=csv_list, help="comma-separated scenario ids or groups")
-    p.add_argument("--seeds", type=positive, help="number of evaluation seeds")
+    p.add_argument("--seeds", type=seed_count, help="number of evaluation seeds")
     p.add_argument("--out", help="results folder (default results/SUITE-TIMESTAMP)")
     p.add_argument("--format", choices=formats, default="table")
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--jobs", type=positive, help="worker processes (default: all cores)")
+    p.add_argument("--jobs", type=job_count, help="worker processes (default: all cores)")
     p.add_argument(
         "--timeout",
         type=seconds,
@@ -371,21 +372,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fdi-bench``; returns the exit status."""
-    from fdi_bench.detect.detector import MeasurementError
-    from fdi_bench.detect.registry import DetectorSpecError
-    from fdi_bench.report import RecordsError
-    from fdi_bench.sim.scenario import ScenarioError
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
-    except (UsageError, ScenarioError, DetectorSpecError, MeasurementError, RecordsError) as exc:
-        print(f"fdi-bench: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
+        from fdi_bench.detect.detector import MeasurementError
+        from fdi_bench.detect.registry import DetectorSpecError
+        from fdi_bench.report import RecordsError
+        from fdi_bench.sim.scenario import ScenarioError
+
+        args = build_parser().parse_args(argv)
+        try:
+            return int(args.func(args) or 0)
+        except (
+            UsageError,
+            ScenarioError,
+            DetectorSpecError,
+            MeasurementError,
+            RecordsError,
+        ) as exc:
+            print(f"fdi-bench: error: {exc}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:  # at any moment, workers included: no traceback
         print("fdi-bench: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (``| head``): stop quietly
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["Parser", "seed", "csv_list", "positive", "seconds"]
+__all__ = ["Parser", "seed", "csv_list", "positive", "seconds", "seed_count", "job_count"]
+
+MAX_SECONDS = 1e6  # --timeout: about 11.6 days
 
 
 def seed(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"must be a non-negative integer, got {text[:80]!r}"
+        ) from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
     return value
@@ -28,7 +32,9 @@ def positive(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"must be a whole number >= 1, got {text[:80]!r}"
+        ) from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {value}")
     return value
@@ -41,8 +47,31 @@ def seconds(text: str) -> float:
         raise argparse.ArgumentTypeError(
             f"must be a number of seconds > 0, got {text!r}"
         ) from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}")
+    if not (value > 0 and value <= MAX_SECONDS):
+        raise argparse.ArgumentTypeError(
+            f"must be a number of seconds in (0, {MAX_SECONDS:g}], got {text[:80]!r}"
+        )
+    return value
+
+
+def seed_count(text: str) -> int:
+    from fdi_bench.bench.suite import MAX_SEEDS
+
+    value = positive(text)
+    if value > MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SEEDS}, got {value}")
+    return value
+
+
+def job_count(text: str) -> int:
+    from fdi_bench.scale.executors import default_jobs
+
+    value = positive(text)
+    cores = default_jobs()
+    if value > 4 * cores:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {4 * cores} (4 x the {cores} cores here), got {value}"
+        )
     return value
 
 

@@ -2,17 +2,36 @@
 
 Every message names the file and the key path and says what is allowed, e.g.
 ``paper.toml: faults[0].gamma: must be <= 1.0, got 1.5``.
+
+Files are read with limits before they are parsed: a regular file only (never a FIFO,
+device or folder, which could hang or never end), at most :data:`MAX_TOML_BYTES`, nested
+at most :data:`MAX_NESTING` arrays/tables deep and with dotted keys of at most
+:data:`MAX_NESTING` parts (Python's TOML parser recurses, and grows quadratically, there).
+``FDI_BENCH_MAX_TOML_BYTES`` raises the size limit.
 """
 
 from __future__ import annotations
 
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from fdi_bench.validation import check_number, did_you_mean, show, typename
 
-__all__ = ["ScenarioError", "TableReader", "read_toml", "toml_index"]
+__all__ = [
+    "ScenarioError",
+    "TableReader",
+    "read_toml",
+    "read_text_safely",
+    "toml_index",
+    "MAX_TOML_BYTES",
+    "MAX_NESTING",
+]
+
+MAX_TOML_BYTES = 1 << 20
+MAX_NESTING = 64
 
 
 class ScenarioError(ValueError):
@@ -131,13 +150,104 @@ def read_toml(id_or_path: str | Path, index: dict[str, Path], what: str) -> tupl
                 + f"; available: {', '.join(sorted(index)) or 'none'}",
             )
         path = index[text]
+    limit = _size_limit()
     try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(str(path), "", f"cannot read the file: {exc.strerror}") from None
+        raw = read_text_safely(path, limit)
+    except ValueError as exc:
+        raise ScenarioError(str(path), "", str(exc)) from None
     try:
-        return path, tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ScenarioError(str(path), "", "is not UTF-8 text") from None
+    why = _too_deep(text)
+    if why:
+        raise ScenarioError(str(path), "", why)
+    try:
+        return path, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "", f"TOML syntax error: {exc}") from None
+    except RecursionError:  # pragma: no cover - _too_deep refuses these first
+        raise ScenarioError(str(path), "", "nested too deeply") from None
+
+
+def _size_limit() -> int:
+    raw = os.environ.get("FDI_BENCH_MAX_TOML_BYTES", "")
+    return int(raw) if raw.isdigit() and int(raw) > 0 else MAX_TOML_BYTES
+
+
+def read_text_safely(path: str | Path, limit: int) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes.
+
+    Raises
+    ------
+    ValueError
+        For a FIFO, device or folder (read without blocking), an unreadable file, or one
+        over the limit, saying which (the caller names the file).
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise ValueError(f"cannot read the file: {exc.strerror}") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise ValueError("is a folder, not a file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError("is not a regular file (a FIFO or a device?)")
+        if st.st_size > limit:
+            raise ValueError(f"is {st.st_size} bytes, over the limit of {limit}")
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            data = fh.read(limit + 1)
+    except OSError as exc:
+        raise ValueError(f"cannot read the file: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise ValueError(f"is over the limit of {limit} bytes")
+    return data
+
+
+def _too_deep(text: str) -> str | None:
+    """Why ``text`` nests arrays/tables or dotted keys past :data:`MAX_NESTING`, or None.
+
+    A linear scan that skips strings and comments; it does not validate TOML."""
+    stack: list[str] = []  # open brackets: "[" array or table header, "{" inline table
+    dots, line, in_value = 0, 1, False  # in_value: after a key's '=', until the next key
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            quote = text[i : i + 3] if text[i : i + 3] in ('"""', "'''") else c
+            j = i + len(quote)
+            while j < n and text[j : j + len(quote)] != quote:
+                line += text[j] == "\n"
+                j += 2 if (quote[0] == '"' and text[j] == "\\") else 1
+            i = j + len(quote)
+            continue
+        if c == "#":
+            while i < n and text[i] != "\n":
+                i += 1
+            continue
+        if c == "\n":
+            line += 1
+            if not stack:
+                dots, in_value = 0, False
+        elif c in "[{":
+            stack.append(c)
+            if len(stack) > MAX_NESTING:
+                return f"line {line}: nested more than {MAX_NESTING} arrays or tables deep"
+            if c == "{":
+                dots, in_value = 0, False
+        elif c in "]}":
+            if stack:
+                stack.pop()
+        elif c == "=":
+            in_value = True
+        elif c == "," and stack and stack[-1] == "{":
+            dots, in_value = 0, False
+        elif c == "." and not in_value:
+            dots += 1
+            if dots >= MAX_NESTING:
+                return f"line {line}: a dotted key of more than {MAX_NESTING} parts"
+        i += 1
+    return None

@@ -17,6 +17,7 @@ from fdi_bench.validation import check_number
 __all__ = ["Decision", "calibrate", "alarms"]
 
 RULES = ("max", "quantile")
+MAX_WINDOW = 1e6  # seconds: confirm and hold, kept far from overflowing a sample count
 
 
 @dataclass(frozen=True)
@@ -49,12 +50,13 @@ class Decision:
             raise ValueError(f"decision rule must be one of {', '.join(RULES)}, got {self.rule!r}")
         for name, low, low_open, what in (
             ("margin", 0.0, True, "a finite number > 0"),
-            ("confirm", 0.0, False, "a finite number >= 0"),
-            ("hold", 0.0, False, "a finite number >= 0"),
+            ("confirm", 0.0, False, f"a number of seconds in [0, {MAX_WINDOW:g}]"),
+            ("hold", 0.0, False, f"a number of seconds in [0, {MAX_WINDOW:g}]"),
         ):
             v = getattr(self, name)
+            high = None if name == "margin" else MAX_WINDOW
             try:
-                check_number(v, low=low, low_open=low_open)
+                check_number(v, low=low, low_open=low_open, high=high)
             except ValueError:
                 raise ValueError(f"decision {name} must be {what}, got {v!r}") from None
         if not (0 < self.quantile < 1):

@@ -27,6 +27,7 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,8 @@ __all__ = ["Suite", "Case", "load_suite", "list_suites", "CALIBRATIONS"]
 
 CALIBRATIONS = ("recalibrated", "nominal")
 CALIBRATION_SEED_BASE = 1_000_000  # calibration seeds never meet evaluation seeds
+MAX_SEEDS = 100_000  # evaluation (or calibration) seeds: below CALIBRATION_SEED_BASE
+MAX_CASES = 100_000  # cases of a suite, sweeps expanded
 
 
 @dataclass(frozen=True)
@@ -140,6 +143,15 @@ def _cases(r: TableReader, source: str) -> list[Case]:
         out.append(Case(sc.id, sc, group, calibrations=cal))
     for i, ri, base in _entries(r, "sweeps", source):
         name = ri.string("name", f"{base.id} sweep")
+        sets_raw = ri.data.get("set")
+        if isinstance(sets_raw, dict) and all(isinstance(v, list) for v in sets_raw.values()):
+            size = math.prod(len(v) for v in sets_raw.values())  # before expanding
+            if len(out) + size > MAX_CASES:
+                ri.fail(
+                    "set",
+                    f"expands to {size} cases (the suite to {len(out) + size}), over the "
+                    f"limit of {MAX_CASES}",
+                )
         group = ri.string("group", f"sweep: {name}")
         cal = _calibrations(ri)
         sets = ri.raw("set")
@@ -164,10 +176,11 @@ def _cases(r: TableReader, source: str) -> list[Case]:
                     source, f"sweeps[{i}].set", f"{label}: {exc.key}: {exc.detail}"
                 ) from None
             out.append(Case(label, sc, group, name, tuple(changes.items()), cal))
-    labels = [c.label for c in out]
-    dup = {x for x in labels if labels.count(x) > 1}
-    if dup:
-        raise ScenarioError(source, "cases", f"scenario {sorted(dup)[0]!r} appears twice")
+    seen: set[str] = set()
+    for c in out:
+        if c.label in seen:
+            raise ScenarioError(source, "cases", f"scenario {c.label!r} appears twice")
+        seen.add(c.label)
     if not out:
         raise ScenarioError(source, "cases", "the suite has no cases and no sweeps")
     return out
@@ -199,8 +212,8 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     r = TableReader(data, source, "")
     sid = r.string("id", default_id)
     description = r.string("description", "")
-    seeds = r.number("seeds", 3, low=1, integer=True)
-    cal_seeds = r.number("calibration_seeds", 2, low=1, integer=True)
+    seeds = r.number("seeds", 3, low=1, high=MAX_SEEDS, integer=True)
+    cal_seeds = r.number("calibration_seeds", 2, low=1, high=MAX_SEEDS, integer=True)
     settling = r.number("settling", 20.0, low=0.0)
     transition = r.number("transition", 5.0, low=0.0)
     dets = r.raw("detectors")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -291,15 +292,42 @@ def _check_overlaps(faults: list[Fault], source: str) -> None:
                 )
 
 
+# Bytes one trace needs per plant step (fault profiles, time) and per sample (noise,
+# states, measurements, inputs, scores), roughly: what simulate() and scoring allocate.
+BYTES_PER_STEP = 48
+BYTES_PER_SAMPLE = 256
+MAX_TRACE_BYTES = 4 << 30  # FDI_BENCH_MAX_TRACE_BYTES raises it
+
+
+def max_trace_bytes() -> int:
+    raw = os.environ.get("FDI_BENCH_MAX_TRACE_BYTES", "")
+    return int(raw) if raw.isdigit() and int(raw) > 0 else MAX_TRACE_BYTES
+
+
 def _timing(r: TableReader) -> dict[str, float]:
     duration = r.number("duration", 100.0, low=0.0, low_open=True)
     dt = r.number("dt", 1e-4, low=0.0, low_open=True)
     if dt > duration:
         r.fail("dt", f"must not exceed the duration ({duration} s), got {dt}")
     sample_period = r.number("sample_period", dt, low=0.0, low_open=True)
+    steps = duration / dt
     ratio = sample_period / dt
-    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+    if (
+        not math.isfinite(ratio)
+        or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio)
+        or (round(ratio) < 1)
+    ):
         r.fail("sample_period", f"must be a whole multiple of dt ({dt}), got {sample_period}")
+    # Before any allocation: what the run would need, against the limit.
+    need = steps * BYTES_PER_STEP + steps / round(ratio) * BYTES_PER_SAMPLE
+    limit = max_trace_bytes()
+    if not math.isfinite(need) or need > limit:
+        r.fail(
+            "duration",
+            f"a run of {duration:g} s at dt = {dt:g} s ({steps:.3g} steps) needs about "
+            f"{need / 2**30:.3g} GiB, over the limit of {limit / 2**30:.3g} GiB "
+            "(FDI_BENCH_MAX_TRACE_BYTES raises it)",
+        )
     return {"duration": duration, "dt": dt, "sample_period": sample_period}
 
 
@@ -339,11 +367,11 @@ def _sensors(raw, source: str) -> Sensors:
     rs = TableReader(raw, source, "sensors")
     pulses = rs.number_list("pulses", (4096, 4096, 8192), 3, low=1, integer=True)
     sensors = Sensors(
-        noise=rs.number("noise", 3e-4, low=0.0),
+        noise=rs.number("noise", 3e-4, low=0.0, high=1.0),
         quantization=rs.boolean("quantization", False),
         pulses=tuple(int(p) for p in pulses),
         gyros=rs.boolean("gyros", False),
-        gyro_noise=rs.number("gyro_noise", 1e-3, low=0.0),
+        gyro_noise=rs.number("gyro_noise", 1e-3, low=0.0, high=100.0),
     )
     rs.finish(("noise", "quantization", "pulses", "gyros", "gyro_noise"))
     return sensors
