@@ -32,6 +32,7 @@ __all__ = [
 
 MAX_TOML_BYTES = 1 << 20
 MAX_NESTING = 64
+MAX_ECHO = 80  # characters of a user's key echoed back in a message
 
 
 class ScenarioError(ValueError):
@@ -113,9 +114,9 @@ class TableReader:
         for k in self.data:
             if k not in allowed:
                 self.fail(
-                    k,
+                    k if len(k) <= MAX_ECHO else k[: MAX_ECHO - 3] + "...",
                     "unknown key"
-                    + did_you_mean(k, allowed)
+                    + did_you_mean(k[:200], allowed)
                     + f"; allowed: {', '.join(sorted(allowed))}",
                 )
 

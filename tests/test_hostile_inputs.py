@@ -145,7 +145,7 @@ def test_decision_windows_beyond_a_million_seconds_are_refused(key, tmp_path, ca
         f'seeds = 1\n[decision]\n{key} = 1e300\n[[cases]]\nscenario = "paper"\n',
     )
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
-    _one_line(capsys.readouterr().err, f"{key} must be a number of seconds in [0, 1e+06]")
+    _one_line(capsys.readouterr().err, f"decision.{key}: must be <= 1000000.0, got 1e+300")
 
 
 # -- command line ------------------------------------------------------------------------
@@ -177,3 +177,32 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 141
     assert "Traceback" not in err and "BrokenPipe" not in err
+
+
+def test_ctrl_c_during_a_parallel_run_exits_130_without_traceback(tmp_path):
+    import signal
+    import time
+
+    import psutil
+
+    scen = "duration = 20.0\nsample_period = 1e-3\n"
+    _write(tmp_path, "s.toml", 'seeds = 8\nsettling = 5.0\n[[cases]]\nscenario = "q.toml"\n')
+    _write(tmp_path, "q.toml", scen)
+    cmd = [sys.executable, "-m", "fdi_bench.cli", "run", str(tmp_path / "s.toml")]
+    cmd += ["--out", str(tmp_path / "o"), "--jobs", "2", "--no-figures", "--no-progress"]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if any((tmp_path / "o" / "cache" / "cal").glob("*.npz")):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    children = psutil.Process(proc.pid).children(recursive=True)
+    os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "interrupted" in err
+    _, alive = psutil.wait_procs(children, timeout=15)
+    assert not alive

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fdi_bench.bench.decision import Decision
+from fdi_bench.bench.decision import MAX_WINDOW, Decision
 from fdi_bench.resources import suite_dirs
 from fdi_bench.sim.scenario import Scenario, load_scenario
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
@@ -227,9 +227,11 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
             rule=rd.string("rule", "max", allowed=("max", "quantile")),
             margin=rd.number("margin", 1.2, low=0.0, low_open=True),
             quantile=rd.number("quantile", 0.999, low=0.0, low_open=True, high=1.0),
-            confirm=rd.number("confirm", 0.0, low=0.0),
-            hold=rd.number("hold", 0.0, low=0.0),
+            confirm=rd.number("confirm", 0.0, low=0.0, high=MAX_WINDOW),
+            hold=rd.number("hold", 0.0, low=0.0, high=MAX_WINDOW),
         )
+    except ScenarioError:
+        raise  # already names the file and key
     except ValueError as exc:
         rd.fail("", str(exc))
     rd.finish(("rule", "margin", "quantile", "confirm", "hold"))

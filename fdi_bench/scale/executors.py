@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 from collections.abc import Iterator, Sequence
 
 from fdi_bench.bench.tasks import run_task
@@ -43,6 +44,13 @@ def _single_threaded_children():
                 os.environ[k] = v
 
 
+def _worker_start() -> None:
+    """In each pool worker: Ctrl-C is the parent's to handle (no traceback per worker),
+    and the worker ends when the parent does."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watch_parent()
+
+
 class Executor:
     """Runs batches of tasks on one pool (or cluster client) kept for the whole suite.
 
@@ -59,9 +67,11 @@ class Executor:
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            # Interrupted (Ctrl-C) or failed: do not wait for the running tasks; the
+            # workers end by themselves once this process is gone.
+            self._pool.shutdown(wait=exc_type is None, cancel_futures=True)
         if self._client is not None:
             self._client.close()
         if self._env is not None:
@@ -89,7 +99,7 @@ class Executor:
             # The kernels load from the on-disk JIT cache written when the contestants
             # were loaded here. Each worker ends when this process does.
             self._pool = ProcessPoolExecutor(
-                max_workers=self.jobs, mp_context=context(), initializer=watch_parent
+                max_workers=self.jobs, mp_context=context(), initializer=_worker_start
             )
         futures = {self._pool.submit(run_task, t): i for i, t in enumerate(tasks)}
         try:
