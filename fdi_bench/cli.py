@@ -376,6 +376,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from fdi_bench.detect.detector import MeasurementError
         from fdi_bench.detect.registry import DetectorSpecError
         from fdi_bench.report import RecordsError
+        from fdi_bench.scale.executors import ClusterError
         from fdi_bench.sim.scenario import ScenarioError
 
         args = build_parser().parse_args(argv)
@@ -387,6 +388,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             DetectorSpecError,
             MeasurementError,
             RecordsError,
+            ClusterError,
         ) as exc:
             print(f"fdi-bench: error: {exc}", file=sys.stderr)
             return 2

@@ -206,3 +206,62 @@ def test_ctrl_c_during_a_parallel_run_exits_130_without_traceback(tmp_path):
     assert "Traceback" not in err and "interrupted" in err
     _, alive = psutil.wait_procs(children, timeout=15)
     assert not alive
+
+
+# -- Dask ------------------------------------------------------------------------------
+
+
+def _server(reply: bytes | None):
+    """A local TCP server that refuses nothing, and answers ``reply`` (or stays silent)."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+
+    def serve():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            if reply is not None:
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+
+
+def _refused_address() -> str:
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return f"tcp://127.0.0.1:{port}"
+
+
+@pytest.mark.parametrize("kind", ["refused", "silent", "http", "malformed"])
+def test_a_bad_dask_address_fails_fast_in_one_line(kind, monkeypatch, capsys, tmp_path):
+    import time
+
+    monkeypatch.setenv("FDI_BENCH_DASK_TIMEOUT", "2")
+    srv = None
+    if kind == "refused":
+        address = _refused_address()
+    elif kind == "malformed":
+        address = "not an address::" + "x" * 500
+    else:
+        reply = None if kind == "silent" else b"HTTP/1.1 200 OK\r\n" + b"\xff" * 64
+        srv, address = _server(reply)
+    start = time.perf_counter()
+    try:
+        code = main(["run", "paper", "--dask", address, "--out", str(tmp_path / "o")])
+    finally:
+        if srv is not None:
+            srv.close()
+    assert code == 2
+    assert time.perf_counter() - start < 30
+    _one_line(capsys.readouterr().err, "--dask", limit=300)

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 from collections.abc import Iterator, Sequence
 
 from fdi_bench.bench.tasks import run_task
 from fdi_bench.scale.processes import context, watch_parent
 
-__all__ = ["Executor", "execute", "default_jobs"]
+__all__ = ["Executor", "execute", "default_jobs", "connect", "ClusterError"]
 
 # One thread per worker: the kernels are single-threaded and two BLAS pools per core
 # would only fight.
@@ -65,6 +66,8 @@ class Executor:
         self._env = None
 
     def __enter__(self) -> Executor:
+        if self.dask and self._client is None:
+            self._client = connect(self.dask)  # before any work: a bad address fails now
         return self
 
     def __exit__(self, exc_type, *exc) -> None:
@@ -111,14 +114,99 @@ class Executor:
             raise
 
     def _map_dask(self, tasks):
-        from dask.distributed import Client, as_completed
+        from dask.distributed import as_completed
 
         if self._client is None:
-            self._client = Client(self.dask)
+            self._client = connect(self.dask)
         futures = self._client.map(run_task, list(tasks), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         for f in as_completed(futures):
             yield index[f.key], f.result()
+
+
+class ClusterError(RuntimeError):
+    """The Dask scheduler cannot be reached; the message says which address and why."""
+
+
+_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ucx|ws|wss)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
+DASK_TIMEOUT = 10.0  # seconds; FDI_BENCH_DASK_TIMEOUT changes it
+
+
+async def _identity(address: str, timeout: float):
+    import asyncio
+
+    from distributed.comm import connect as comm_connect
+
+    comm = await asyncio.wait_for(comm_connect(address, timeout=timeout), timeout + 1)
+    try:
+        await asyncio.wait_for(comm.write({"op": "identity"}), timeout)
+        return await asyncio.wait_for(comm.read(), timeout)
+    finally:
+        comm.abort()
+
+
+def _probe(address: str, timeout: float, shown: str) -> None:
+    """Ask the address who it is, with a hard deadline (a server that accepts and never
+    answers would otherwise hold the client forever), in a thread of its own so that it
+    works under a running event loop too."""
+    import asyncio
+    import threading
+
+    box: dict = {}
+
+    def ask():
+        try:
+            box["reply"] = asyncio.run(_identity(address, timeout))
+        except BaseException as exc:  # reported below
+            box["error"] = exc
+
+    t = threading.Thread(target=ask, daemon=True)
+    t.start()
+    t.join(timeout + 5)
+    reply, error = box.get("reply"), box.get("error")
+    if t.is_alive() or isinstance(error, TimeoutError | asyncio.TimeoutError):
+        why = "no answer"
+    elif isinstance(error, MemoryError):
+        why = "the server there is not a Dask scheduler"
+    elif error is not None:
+        why = type(error).__name__
+    elif not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
+        why = "the server there is not a Dask scheduler"
+    else:
+        return
+    raise ClusterError(
+        f"--dask {shown}: cannot reach a Dask scheduler within {timeout:g} s ({why}); "
+        "is it running, and is this its address?"
+    )
+
+
+def connect(address: str, timeout: float | None = None):
+    """A Dask client for the scheduler at ``address``, or ClusterError in one line: a
+    malformed address, a refused or silent port, or something that is not a scheduler."""
+    shown = address if len(address) <= 80 else address[:77] + "..."
+    if not _ADDRESS.match(address):
+        raise ClusterError(
+            f"--dask {shown!r}: not a scheduler address; expected e.g. tcp://host:8786"
+        )
+    if timeout is None:
+        raw = os.environ.get("FDI_BENCH_DASK_TIMEOUT", "")
+        try:
+            timeout = float(raw) if raw else DASK_TIMEOUT
+        except ValueError:
+            timeout = DASK_TIMEOUT
+    from dask.distributed import Client
+
+    _probe(address, timeout, shown)
+    try:
+        return Client(address, timeout=f"{timeout}s")
+    except MemoryError:  # a server that is not Dask announced an absurd message size
+        raise ClusterError(f"--dask {shown}: the server there is not a Dask scheduler") from None
+    except Exception as exc:  # refused, silent, a protocol error ...
+        why = "no answer" if isinstance(exc, TimeoutError) else type(exc).__name__
+        raise ClusterError(
+            f"--dask {shown}: cannot reach a Dask scheduler within {timeout:g} s ({why}); "
+            "is it running, and is this its address?"
+        ) from None
 
 
 def execute(
