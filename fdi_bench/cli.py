@@ -67,6 +67,9 @@ def _cmd_list(args) -> int:
     return 0
 
 
+MAX_LOG_BYTES = 4 << 30  # a measurement CSV for ``detect``
+
+
 def _cmd_detect(args) -> int:
     import pandas as pd
 
@@ -76,12 +79,18 @@ def _cmd_detect(args) -> int:
     _check_out(args.out, "--out")
     _check_out(args.plot, "--plot")
     det = get_detector(args.detector)
+    import io
+
+    from fdi_bench.tomlfile import read_text_safely
+
+    try:  # a regular, readable file of bounded size: never a FIFO, folder or device
+        data = read_text_safely(args.log, MAX_LOG_BYTES)
+    except ValueError as exc:
+        raise UsageError(f"{args.log}: {exc}") from None
     try:
-        frame = pd.read_csv(args.log)
-    except FileNotFoundError:
-        raise UsageError(f"{args.log}: no such file") from None
+        frame = pd.read_csv(io.BytesIO(data))
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{args.log}: cannot read it as CSV ({exc})") from None
+        raise UsageError(f"{args.log}: cannot read it as CSV ({str(exc)[:120]})") from None
     frame.attrs["source"] = args.log
     meas = as_measurements(frame)
     start = time.perf_counter()
@@ -91,6 +100,13 @@ def _cmd_detect(args) -> int:
         raise UsageError(f"{args.detector}: {exc}") from None
     wall = time.perf_counter() - start
     out = res.to_frame()
+    bad = ~np.isfinite(out.to_numpy(dtype=np.float64))
+    if bad.any():  # never statistics of NaN with exit 0
+        k = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise UsageError(
+            f"{res.detector} on {args.log}: NaN or inf in its output from t = "
+            f"{out['t'].iloc[k]:g} s; check the log's units and values"
+        )
     print(
         f"{res.detector} on {args.log}: {len(meas)} samples, dt = {meas.dt:g} s, "
         f"{wall:.3f} s ({wall / max(len(meas), 1) * 1e6:.3f} us/sample)"

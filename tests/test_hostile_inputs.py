@@ -14,24 +14,38 @@ import pytest
 from fdi_bench.cli import main
 
 # 1.5 GiB of address space: far below what the hostile inputs used to ask for, above
-# what importing fdi-bench and refusing them needs.
+# what importing fdi-bench and refusing them needs. One child runs a batch of commands
+# (main() in turn, stderr captured per command) and prints their outcomes as JSON.
 _LIMITED = """
-import resource, sys
+import contextlib, io, json, resource, sys
 resource.setrlimit(resource.RLIMIT_AS, (3 << 29, 3 << 29))
 from fdi_bench.cli import main
-sys.exit(main(sys.argv[1:]))
+out = []
+for argv in json.loads(sys.argv[1]):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    out.append([code, err.getvalue()])
+print(json.dumps(out))
 """
 
 
-def _limited(args, cwd, timeout=60):
+def _limited_batch(commands, cwd, timeout=120):
+    """[(exit status, stderr)] of ``commands`` run in one memory-limited child."""
+    import json
+
     out = subprocess.run(
-        [sys.executable, "-c", _LIMITED, *args],
+        [sys.executable, "-c", _LIMITED, json.dumps(commands)],
         cwd=cwd,
         capture_output=True,
         text=True,
         timeout=timeout,
     )
-    return out
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def _one_line(err: str, fragment: str, limit: int = 400) -> None:
@@ -64,27 +78,32 @@ HOSTILE_SCENARIOS = {
 }
 
 
-@pytest.mark.parametrize("case", list(HOSTILE_SCENARIOS))
-def test_a_hostile_scenario_file_is_refused_in_one_line_within_bounds(case, tmp_path):
-    text, fragment = HOSTILE_SCENARIOS[case]
-    (tmp_path / "x.toml").write_text(text)
-    out = _limited(["simulate", str(tmp_path / "x.toml")], tmp_path)
-    assert out.returncode == 2, out.stderr[-2000:]
-    _one_line(out.stderr, fragment)
-
-
-@pytest.mark.parametrize("kind", ["fifo", "dev-zero", "folder"])
-def test_a_scenario_that_is_not_a_regular_file_is_refused_without_reading(kind, tmp_path):
-    path = tmp_path / "x.toml"
-    if kind == "fifo":
-        os.mkfifo(path)
-    elif kind == "dev-zero":
-        path.symlink_to("/dev/zero")
-    else:
-        path.mkdir()
-    out = _limited(["simulate", str(path)], tmp_path, timeout=30)
-    assert out.returncode == 2
-    _one_line(out.stderr, "folder" if kind == "folder" else "not a regular file")
+def test_hostile_scenario_files_are_refused_in_one_line_within_bounds(tmp_path):
+    commands, expected = [], []
+    for case, (text, fragment) in HOSTILE_SCENARIOS.items():
+        (tmp_path / f"{case}.toml").write_text(text)
+        commands.append(["simulate", str(tmp_path / f"{case}.toml")])
+        expected.append((case, fragment))
+    for kind in ("fifo", "dev-zero", "folder"):
+        path = tmp_path / f"{kind}.toml"
+        if kind == "fifo":
+            os.mkfifo(path)
+        elif kind == "dev-zero":
+            path.symlink_to("/dev/zero")
+        else:
+            path.mkdir()
+        commands.append(["simulate", str(path)])
+        expected.append((kind, "folder" if kind == "folder" else "not a regular file"))
+    for kind in ("fifo", "folder"):  # measurement logs for ``detect``
+        path = tmp_path / f"{kind}-log.csv"
+        os.mkfifo(path) if kind == "fifo" else path.mkdir()
+        commands.append(["detect", "diff-residual", str(path)])
+        expected.append((f"log {kind}", "folder" if kind == "folder" else "not a regular file"))
+    for (case, fragment), (code, err) in zip(
+        expected, _limited_batch(commands, tmp_path), strict=True
+    ):
+        assert code == 2, (case, err[-1000:])
+        _one_line(err, fragment)
 
 
 def test_list_does_not_hang_on_a_fifo_in_the_scenario_path(tmp_path):
@@ -132,9 +151,9 @@ scenario = "paper"
 set = {{ "faults[0].gamma" = {values}, "initial_state_deg[0]" = {values} }}
 """
     path = _write(tmp_path, "s.toml", text)
-    out = _limited(["run", str(path), "--out", str(tmp_path / "o")], tmp_path, timeout=60)
-    assert out.returncode == 2
-    _one_line(out.stderr, "expands to 1000000 cases", limit=500)
+    ((code, err),) = _limited_batch([["run", str(path), "--out", str(tmp_path / "o")]], tmp_path)
+    assert code == 2
+    _one_line(err, "expands to 1000000 cases", limit=500)
 
 
 @pytest.mark.parametrize("key", ["confirm", "hold"])
@@ -265,3 +284,53 @@ def test_a_bad_dask_address_fails_fast_in_one_line(kind, monkeypatch, capsys, tm
     assert code == 2
     assert time.perf_counter() - start < 30
     _one_line(capsys.readouterr().err, "--dask", limit=300)
+
+
+# -- measurement logs for ``fdi-bench detect`` -------------------------------------------
+
+
+def _log(tmp_path, **changes):
+    import numpy as np
+    import pandas as pd
+
+    n, dt = 3000, 1e-3
+    cols = {"t": np.arange(n) * dt, "eps_meas": 0.01, "rho_meas": 0.02, "theta_meas": 0.0}
+    cols.update({"V_f": -7.5, "V_b": -7.5})
+    frame = pd.DataFrame(cols)
+    for k, fn in changes.items():
+        frame[k] = fn(frame[k].to_numpy())
+    path = tmp_path / "log.csv"
+    frame.to_csv(path, index=False)
+    return path
+
+
+@pytest.mark.parametrize(
+    "changes, fragment",
+    [
+        ({"t": lambda t: t * 1000}, "column t: a step of 1 s is outside"),
+        ({"t": lambda t: t * 1e303}, "column t: a step of"),
+        ({"t": lambda t: t * 1e-297}, "column t: a step of"),
+        ({"V_f": lambda v: v * 0 + 1e308}, "column V_f: values up to 1e+308 V are beyond"),
+        ({"eps_meas": lambda e: e * 0 + 12.0}, "column eps_meas: values up to 12 rad"),
+        ({"rho_meas": lambda r: r * 0 + 45.0}, "degrees?"),
+    ],
+)
+def test_a_log_in_the_wrong_units_is_refused_naming_the_column(
+    changes, fragment, tmp_path, capsys
+):
+    path = _log(tmp_path, **changes)
+    assert main(["detect", "diff-residual", str(path)]) == 2
+    _one_line(capsys.readouterr().err, fragment)
+
+
+def test_unix_epoch_timestamps_are_evenly_spaced(tmp_path, capsys):
+    plain = _log(tmp_path)
+    assert main(["detect", "diff-residual", str(plain), "--out", str(tmp_path / "a.csv")]) == 0
+    epoch = _log(tmp_path, t=lambda t: t + 1.7e9)
+    assert main(["detect", "diff-residual", str(epoch), "--out", str(tmp_path / "b.csv")]) == 0
+    import pandas as pd
+
+    a, b = pd.read_csv(tmp_path / "a.csv"), pd.read_csv(tmp_path / "b.csv")
+    a, b = a.drop(columns="t").to_numpy(), b.drop(columns="t").to_numpy()
+    # The same scores, up to the step float64 can resolve at 1.7e9 s (2.4e-7 s in 1e-3 s).
+    assert abs(a - b).max() <= 1e-3 * abs(a).max()

@@ -280,11 +280,11 @@ def run_suite(
             )
     salt = _salt(held_out)
     try:
-        dets = _resolve(suite, detectors, timeout)
-        if checks:
-            dets = _conformance(dets, timeout)
-        store = RecordStore(out, enabled=cache)
-        with Executor(jobs, dask) as ex:
+        with Executor(jobs, dask) as ex:  # a cluster is reached (or refused) before any work
+            dets = _resolve(suite, detectors, timeout)
+            if checks:
+                dets = _conformance(dets, timeout)
+            store = RecordStore(out, enabled=cache)
             return _run(
                 ex,
                 suite,

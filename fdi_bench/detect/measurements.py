@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.sim.plant import WORKSPACE, Actuator, PlantParams
 from fdi_bench.sim.signals import HELICOPTER
 
 __all__ = ["StreamInfo", "Measurements", "MeasurementError", "as_measurements", "OPAQUE_SOURCE"]
@@ -97,6 +97,27 @@ class Measurements:
         )
 
 
+# What a log of this rig can hold (Table 1's workspace, the supply), with room to spare:
+# beyond it, the column is in other units (degrees, milliseconds) or not this rig's.
+STEP_RANGE = (1e-6, 0.1)  # seconds per sample
+_PEAKS = {
+    "eps_meas": (2 * WORKSPACE["eps"], "rad", "twice the workspace of Table 1: degrees?"),
+    "rho_meas": (2 * WORKSPACE["rho"], "rad", "twice the workspace of Table 1: degrees?"),
+    "V_f": (1.5 * Actuator().V_max, "V", "1.5 x the 12 V supply"),
+    "V_b": (1.5 * Actuator().V_max, "V", "1.5 x the 12 V supply"),
+}
+
+
+def _plausible(arrays: dict[str, np.ndarray], source: str) -> None:
+    for col, (limit, unit, why) in _PEAKS.items():
+        peak = float(np.max(np.abs(arrays[col]))) if arrays[col].size else 0.0
+        if peak > limit:
+            raise MeasurementError(
+                f"{source}: column {col}: values up to {peak:.4g} {unit} are beyond "
+                f"{limit:.3g} {unit} ({why}); the columns are in seconds, radians and volts"
+            )
+
+
 def _uniform_dt(t: np.ndarray, source: str) -> float:
     if t.size < 2:
         raise MeasurementError(f"{source}: column t: needs at least 2 samples")
@@ -104,7 +125,16 @@ def _uniform_dt(t: np.ndarray, source: str) -> float:
     dt = float(np.median(d))
     if not dt > 0:
         raise MeasurementError(f"{source}: column t: must increase, got step {dt}")
-    if np.max(np.abs(d - dt)) > 1e-6 * dt + 1e-12:
+    low, high = STEP_RANGE
+    if not low <= dt <= high:
+        raise MeasurementError(
+            f"{source}: column t: a step of {dt:.3g} s is outside [{low:g}, {high:g}] s "
+            "(is t in milliseconds? it is in seconds)"
+        )
+    # Spacing within a tolerance relative to the step, and to what float64 can resolve
+    # at these times (Unix-epoch timestamps are spaced as finely as 1e9 allows).
+    tol = 1e-6 * dt + 4 * float(np.spacing(np.max(np.abs(t))))
+    if np.max(np.abs(d - dt)) > tol:
         bad = int(np.argmax(np.abs(d - dt)))
         raise MeasurementError(
             f"{source}: column t: samples must be evenly spaced (step {dt:g} s), but "
@@ -158,6 +188,7 @@ def as_measurements(data: Any, model: PlantParams | None = None) -> Measurements
                 i = int(np.flatnonzero(~np.isfinite(arr))[0])
                 raise MeasurementError(f"{source}: column {col}: non-finite value at row {i}")
             arrays[col] = arr
+        _plausible(arrays, source)
         has_rates = all(c in arrays for c in RATE_COLUMNS)
         t = arrays["t"]
         return Measurements(
