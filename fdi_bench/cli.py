@@ -134,12 +134,19 @@ def _cmd_check(args) -> int:
     det = get_detector(args.detector)
     results = run_checks(det, gyros=args.gyros)
     for r in results:
-        print(
-            f"  {'PASS' if r.passed else 'FAIL'}  {r.name}"
-            + (f": {r.message}" if r.message else "")
-        )
-    failed = sum(not r.passed for r in results)
-    print(f"{det.display_name}: {len(results) - failed} passed, {failed} failed")
+        mark = "PASS" if r.passed else ("SKIP" if r.skipped else "FAIL")
+        print(f"  {mark}  {r.name}" + (f": {r.message}" if r.message else ""))
+    failed = sum(r.failed for r in results)
+    skipped = sum(r.skipped for r in results)
+    passed = len(results) - failed - skipped
+    try:
+        name = det.display_name
+    except Exception:  # its parameters are broken: the checks above say how
+        name = det.name or type(det).__name__
+    print(
+        f"{name}: {passed} passed, {failed} failed"
+        + (f", {skipped} skipped" if skipped else "")
+    )
     return 1 if failed else 0
 
 

@@ -1,6 +1,7 @@
 import pandas as pd
 
 from fdi_bench.cli import main
+from fdi_bench.detect.checks import CHECKS
 
 SHORT = """
 description = "short"
@@ -79,4 +80,4 @@ def test_detect_with_a_bad_log_or_detector_exits_2(tmp_path, capsys):
 def test_check_reports_each_check(capsys):
     assert main(["check", "diff-residual"]) == 0
     out = capsys.readouterr().out
-    assert "PASS  check_causal" in out and "8 passed, 0 failed" in out
+    assert "PASS  check_causal" in out and f"{len(CHECKS)} passed, 0 failed" in out

@@ -266,7 +266,7 @@ def _checks(state: dict) -> dict:
     from fdi_bench.detect.checks import run_checks
 
     results = run_checks(state["det"])
-    return {"failed": [[r.name, str(r.message)[:_REASON_CHARS]] for r in results if not r.passed]}
+    return {"failed": [[r.name, str(r.message)[:_REASON_CHARS]] for r in results if r.failed]}
 
 
 def _entries(state: dict, module: str | None) -> dict:

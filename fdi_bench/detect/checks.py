@@ -7,8 +7,10 @@ individual checks so that a test suite or ``fdi-bench check`` can report each on
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
+import inspect
 import pickle
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -61,9 +63,17 @@ def _check_data(gyros: bool) -> Measurements:
 
 @dataclass(frozen=True)
 class CheckResult:
+    """One check's outcome; ``skipped`` when a check it builds on failed (one failure per
+    cause, not a cascade)."""
+
     name: str
     passed: bool
     message: str = ""
+    skipped: bool = False
+
+    @property
+    def failed(self) -> bool:
+        return not self.passed and not self.skipped
 
 
 def _values(det: Detector, meas: Measurements) -> np.ndarray:
@@ -74,6 +84,37 @@ def _stepped(det: Detector, meas: Measurements) -> np.ndarray:
     det.reset(meas.info)
     y = meas.outputs
     return np.array([det.update(meas.t[k], y[k], meas.inputs[k]) for k in range(len(meas))])
+
+
+def check_keyword_only_params(det: Detector, meas: Measurements) -> None:
+    sig = inspect.signature(type(det).__init__)
+    positional = [
+        p.name
+        for p in sig.parameters.values()
+        if p.name != "self" and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+    ]
+    assert not positional, (
+        f"parameter(s) {', '.join(positional)} can be given by position; declare them "
+        "after * in __init__ (keyword-only)"
+    )
+
+
+def check_params_stored_as_given(det: Detector, meas: Measurements) -> None:
+    missing = [n for n in det._param_names() if not hasattr(det, n)]
+    assert not missing, (
+        f"__init__ does not store parameter(s) {', '.join(missing)} as attributes of the "
+        "same name (get_params() reads them back)"
+    )
+
+
+def check_output_width(det: Detector, meas: Measurements) -> None:
+    d = copy.deepcopy(det)  # not clone(): that needs the parameters checked above
+    d.reset(meas.info)
+    out = np.asarray(d.update(meas.t[0], meas.outputs[0], meas.inputs[0]))
+    names = d.output_names
+    assert out.ndim == 1 and out.shape[0] == len(names), (
+        f"update() returned shape {out.shape}, expected ({len(names)},): {', '.join(names)}"
+    )
 
 
 def check_params_round_trip(det: Detector, meas: Measurements) -> None:
@@ -107,22 +148,24 @@ def check_output_shape_and_finite(det: Detector, meas: Measurements) -> None:
 
 def check_same_input_same_output(det: Detector, meas: Measurements) -> None:
     a, b = _values(det.clone(), meas), _values(det.clone(), meas)
-    assert np.array_equal(a, b), "two runs on the same input differ"
+    assert np.array_equal(a, b, equal_nan=True), "two runs on the same input differ"
 
 
 def check_reset_clears_state(det: Detector, meas: Measurements) -> None:
     d = det.clone()
     d.run(meas.slice(len(meas) // 2))  # leave state behind
     again = _values(d, meas)
-    assert np.array_equal(again, _values(det.clone(), meas)), "reset() does not clear state"
+    fresh = _values(det.clone(), meas)
+    assert np.array_equal(again, fresh, equal_nan=True), "reset() does not clear state"
 
 
 def check_run_equals_update(det: Detector, meas: Measurements) -> None:
     ran = _values(det.clone(), meas)
     stepped = _stepped(det.clone(), meas)
     assert stepped.shape == ran.shape, f"update() rows {stepped.shape} vs run() {ran.shape}"
-    if not np.allclose(ran, stepped, rtol=1e-9, atol=1e-9):
-        k = int(np.argmax(np.any(~np.isclose(ran, stepped, rtol=1e-9, atol=1e-9), axis=1)))
+    close = np.isclose(ran, stepped, rtol=1e-9, atol=1e-9, equal_nan=True)
+    if not close.all():
+        k = int(np.argmax(np.any(~close, axis=1)))
         raise AssertionError(f"run() and stepping update() differ first at sample {k}")
 
 
@@ -140,8 +183,12 @@ def check_causal(det: Detector, meas: Measurements) -> None:
     )
     a = _values(det.clone(), meas)
     b = _values(det.clone(), meas.replace_from(cut, future))
-    assert np.array_equal(a[:cut], b[:cut]), "changing future samples changed past outputs"
-    assert not np.array_equal(a[cut:], b[cut:]), "the outputs ignore the measurements"
+    assert np.array_equal(a[:cut], b[:cut], equal_nan=True), (
+        "changing future samples changed past outputs"
+    )
+    assert not np.array_equal(a[cut:], b[cut:], equal_nan=True), (
+        "the outputs ignore the measurements"
+    )
 
 
 def check_pickle(det: Detector, meas: Measurements) -> None:
@@ -157,10 +204,18 @@ def check_pickle(det: Detector, meas: Measurements) -> None:
     for k in range(half, min(len(meas), half + 200)):
         a = d.update(meas.t[k], y[k], meas.inputs[k])
         b = twin.update(meas.t[k], y[k], meas.inputs[k])
-        assert np.array_equal(a, b), "a pickled detector does not continue identically"
+        assert np.array_equal(a, b, equal_nan=True), (
+            "a pickled detector does not continue identically"
+        )
 
+
+# The others build on these: if one fails, they are skipped rather than failed.
+BASIC = ("check_keyword_only_params", "check_params_stored_as_given", "check_output_width")
 
 CHECKS: tuple[Callable[[Detector, Measurements], None], ...] = (
+    check_keyword_only_params,
+    check_params_stored_as_given,
+    check_output_width,
     check_params_round_trip,
     check_update_before_reset_raises,
     check_output_shape_and_finite,
@@ -179,14 +234,22 @@ def iter_checks(det: Detector, *, gyros: bool = False) -> Iterator[tuple[str, Ca
 
 
 def run_checks(det: Detector, *, gyros: bool = False) -> list[CheckResult]:
-    """Run every check and collect the outcomes (exceptions become failures)."""
+    """Run every check and collect the outcomes (exceptions become failures). A check is
+    skipped when a basic one (:data:`BASIC`) has failed, and when the outputs are not
+    finite the comparisons are NaN-tolerant: one failure per cause."""
     out = []
+    broken = ""
     for name, check in iter_checks(det, gyros=gyros):
+        if broken and name not in BASIC:
+            out.append(CheckResult(name, False, f"not run: {broken} failed", skipped=True))
+            continue
         try:
             check()
         except Exception as exc:
             msg = str(exc) if isinstance(exc, AssertionError) else f"{type(exc).__name__}: {exc}"
-            out.append(CheckResult(name, False, msg))
+            out.append(CheckResult(name, False, msg[:600]))
+            if name in BASIC:
+                broken = broken or name
         else:
             out.append(CheckResult(name, True))
     return out
@@ -195,5 +258,5 @@ def run_checks(det: Detector, *, gyros: bool = False) -> list[CheckResult]:
 def check_detector(det: Detector, *, gyros: bool = False) -> None:
     """Raise ``AssertionError`` naming the first failed check; return None if all pass."""
     for r in run_checks(det, gyros=gyros):
-        if not r.passed:
+        if r.failed:
             raise AssertionError(f"{det.display_name}: {r.name}: {r.message}")

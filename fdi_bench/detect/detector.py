@@ -12,6 +12,7 @@ path is optional and must equal stepping ``update``.
 
 from __future__ import annotations
 
+import copy
 import inspect
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -113,8 +114,9 @@ class Detector:
         return {name: getattr(self, name) for name in self._param_names()}
 
     def clone(self) -> Detector:
-        """A new, un-reset detector with the same parameters."""
-        return type(self)(**self.get_params())
+        """A new, un-reset detector with the same parameters (deep copies: a mutable
+        parameter is never shared)."""
+        return type(self)(**copy.deepcopy(self.get_params()))
 
     @property
     def display_name(self) -> str:

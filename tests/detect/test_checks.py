@@ -67,3 +67,56 @@ def test_a_stateful_detector_fails_reset_and_update_before_reset():
     assert not results["check_reset_clears_state"].passed
     with pytest.raises(AssertionError, match="sloppy: check_update_before_reset_raises"):
         check_detector(Sloppy())
+
+
+BROKEN = __import__("pathlib").Path(__file__).parents[1] / "broken_detectors"
+
+
+@pytest.fixture
+def contract(monkeypatch):
+    monkeypatch.syspath_prepend(str(BROKEN))
+    import importlib
+
+    return importlib.import_module("contract")
+
+
+def _failed(det):
+    return [r for r in run_checks(det) if r.failed]
+
+
+def test_positional_parameters_fail_one_check_naming_them(contract):
+    (f,) = _failed(contract.Positional())
+    assert f.name == "check_keyword_only_params" and "k can be given by position" in f.message
+
+
+def test_a_parameter_not_stored_as_given_is_one_failed_check_not_a_traceback(contract):
+    results = run_checks(contract.Altered())
+    (f,) = [r for r in results if r.failed]
+    assert f.name == "check_params_stored_as_given" and "k" in f.message
+    assert all(r.skipped for r in results if not r.passed and r is not f)
+
+
+def test_a_wrong_output_width_is_said_plainly(contract):
+    (f,) = _failed(contract.WrongWidth())
+    assert f.name == "check_output_width"
+    assert "returned shape (3,), expected (2,): r_front, r_back" in f.message
+
+
+def test_one_nan_is_one_failure(contract):
+    (f,) = _failed(contract.OneNaN())
+    assert f.name == "check_output_shape_and_finite" and "NaN" in f.message
+
+
+def test_clone_does_not_share_mutable_parameters(contract):
+    d = contract.HoldsAModel(model={"K_f": 0.3})
+    twin = d.clone()
+    assert twin.model == d.model and twin.model is not d.model
+
+
+def test_cli_check_prints_pass_fail_and_skip_and_exits_1(contract, capsys):
+    from fdi_bench.cli import main
+
+    assert main(["check", "contract:Altered"]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL  check_params_stored_as_given" in out and "SKIP" in out
+    assert "1 failed" in out and "skipped" in out
