@@ -1,8 +1,8 @@
 """Scaling: the default suite on 1 and 2 worker processes, and peak memory against runs.
 
 ``pytest tests/benchmarks --benchmark-enable`` runs the full default suite twice (about
-3.5 minutes) and a 200-run sweep; with benchmarks disabled (the normal test run) the
-suite part runs a one-case smoke version instead.
+3.5 minutes) and a 200-run sweep; with benchmarks disabled (the normal test run) both run
+small smoke versions instead (one case and one detector; 3 and 12 runs).
 """
 
 from __future__ import annotations
@@ -35,7 +35,9 @@ def _run(args, cwd) -> dict:
 
 def test_default_suite_two_jobs_against_one(benchmark, tmp_path):
     smoke = benchmark.disabled
-    extra = ["--scenarios", "paper", "--seeds", "1"] if smoke else []
+    extra = (
+        ["--scenarios", "paper", "--seeds", "1", "--detectors", "diff-residual"] if smoke else []
+    )
     timings = {}
 
     def both():
@@ -95,8 +97,10 @@ def test_peak_memory_does_not_grow_with_the_number_of_runs(benchmark, tmp_path):
     (tmp_path / "short.toml").write_text(SHORT)
     result = {}
 
+    small, large = (3, 12) if benchmark.disabled else (10, 200)  # smoke: the path only
+
     def sweep():
-        for n in (10, 200):
+        for n in (small, large):
             (tmp_path / f"s{n}.toml").write_text(SWEEP.format(seeds=n))
             result[n] = _run(
                 [
@@ -115,9 +119,9 @@ def test_peak_memory_does_not_grow_with_the_number_of_runs(benchmark, tmp_path):
             )
 
     benchmark.pedantic(sweep, rounds=1, iterations=1)
-    r10, r200 = result[10]["rss_kb"], result[200]["rss_kb"]
-    benchmark.extra_info["peak_rss_MB_10_runs"] = r10 / 1024
-    benchmark.extra_info["peak_rss_MB_200_runs"] = r200 / 1024
-    benchmark.extra_info["rss_ratio"] = r200 / r10
-    benchmark.extra_info["runs_per_s_200"] = 200 / result[200]["wall"]
-    assert result[200]["code"] == 0
+    r_small, r_large = result[small]["rss_kb"], result[large]["rss_kb"]
+    benchmark.extra_info[f"peak_rss_MB_{small}_runs"] = r_small / 1024
+    benchmark.extra_info[f"peak_rss_MB_{large}_runs"] = r_large / 1024
+    benchmark.extra_info["rss_ratio"] = r_large / r_small
+    benchmark.extra_info[f"runs_per_s_{large}"] = large / result[large]["wall"]
+    assert result[large]["code"] == 0
