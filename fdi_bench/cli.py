@@ -144,8 +144,7 @@ def _cmd_check(args) -> int:
     except Exception:  # its parameters are broken: the checks above say how
         name = det.name or type(det).__name__
     print(
-        f"{name}: {passed} passed, {failed} failed"
-        + (f", {skipped} skipped" if skipped else "")
+        f"{name}: {passed} passed, {failed} failed" + (f", {skipped} skipped" if skipped else "")
     )
     return 1 if failed else 0
 

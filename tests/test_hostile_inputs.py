@@ -334,3 +334,42 @@ def test_unix_epoch_timestamps_are_evenly_spaced(tmp_path, capsys):
     a, b = a.drop(columns="t").to_numpy(), b.drop(columns="t").to_numpy()
     # The same scores, up to the step float64 can resolve at 1.7e9 s (2.4e-7 s in 1e-3 s).
     assert abs(a - b).max() <= 1e-3 * abs(a).max()
+
+
+# -- identifiers and figures -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("sid", ["a|b", "x" * 300, "with space", "../up", ""])
+def test_an_unsafe_scenario_id_is_refused_in_one_short_line(sid, tmp_path, capsys):
+    path = _write(tmp_path, "s.toml", f"id = {sid!r}\nduration = 5.0\n".replace("'", '"'))
+    assert main(["simulate", str(path)]) == 2
+    err = capsys.readouterr().err
+    _one_line(err, "id: " if sid else "id: is required", limit=300)
+
+
+def test_figures_take_a_sweep_over_text_and_long_labels(tmp_path):
+    from fdi_bench.bench.harness import run_suite
+    from fdi_bench.bench.suite import load_suite
+    from fdi_bench.report import render, save_results
+    from fdi_bench.report.figures import _safe
+
+    _write(
+        tmp_path,
+        "q.toml",
+        "duration = 14.0\nsample_period = 1e-3\n"
+        '[[faults]]\nmotor = "back"\ngamma = 0.6\nstart = 10.0\n',
+    )
+    _write(
+        tmp_path,
+        "s.toml",
+        "seeds = 1\ncalibration_seeds = 1\nsettling = 5.0\ntransition = 1.0\n"
+        'detectors = ["diff-residual"]\n'
+        '[[sweeps]]\nscenario = "q.toml"\nset = { feedback = ["estimated", "truth"] }\n',
+    )
+    res = run_suite(load_suite(tmp_path / "s.toml"), progress=False)
+    out = tmp_path / "out"
+    save_results(res, out)
+    render(res, out, figures=True)
+    assert (out / "delay_vs_size.png").stat().st_size > 1000
+    long = "q[" + ",".join(f"faults[0].k{i}=0.5" for i in range(60)) + "]"
+    assert len(_safe(long)) <= 100 and _safe(long) != _safe(long + "x")

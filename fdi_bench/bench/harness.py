@@ -122,7 +122,7 @@ def _contestant(spec: str, target: str, params: dict, limit: float | None):
         # It loaded but failed its warm-up run: the box remembers, its rows will say so.
     d = box.description
     name = d.get("display_name")
-    if not isinstance(name, str) or not name.strip() or len(name) > 200:
+    if not isinstance(name, str) or not name.strip() or len(name) > 200 or not name.isprintable():
         return Unusable(
             spec, "failed-to-load", f"display_name must be a short text, got {name!r:.60}"
         )

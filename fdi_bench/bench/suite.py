@@ -34,7 +34,7 @@ from typing import Any
 
 from fdi_bench.bench.decision import MAX_WINDOW, Decision
 from fdi_bench.resources import suite_dirs
-from fdi_bench.sim.scenario import Scenario, load_scenario
+from fdi_bench.sim.scenario import Scenario, check_id, load_scenario
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
 from fdi_bench.validation import did_you_mean
 
@@ -211,6 +211,7 @@ def _load_in_suite(sid: str, source: str, key: str) -> Scenario:
 def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "suite") -> Suite:
     r = TableReader(data, source, "")
     sid = r.string("id", default_id)
+    check_id(r, sid)
     description = r.string("description", "")
     seeds = r.number("seeds", 3, low=1, high=MAX_SEEDS, integer=True)
     cal_seeds = r.number("calibration_seeds", 2, low=1, high=MAX_SEEDS, integer=True)

@@ -182,21 +182,24 @@ def plot_delay_vs_size(events, path: str | Path) -> bool:
     ev = ev[ev[col].notna()]
     if ev.empty:
         return False
+    values = list(dict.fromkeys(ev[col]))
+    try:
+        position = {v: float(v) for v in values}
+        categorical = False
+    except (TypeError, ValueError):  # a sweep over text (e.g. feedback): one tick each
+        position = {v: float(i) for i, v in enumerate(values)}
+        categorical = True
     fig, ax = plt.subplots(figsize=(6, 4))
     for det, g in ev.groupby("detector", sort=False):
         pts = []
-        for v, gg in g.groupby(col):
+        for v, gg in g.groupby(col, sort=False):
             d = gg.loc[gg["detected"].astype(bool), "delay"]
-            pts.append(
-                (
-                    float(v),
-                    float(d.median()) if len(d) else np.nan,
-                    float(gg["detected"].astype(bool).mean()),
-                )
-            )
+            pts.append((position[v], float(d.median()) if len(d) else np.nan))
         pts.sort()
-        x, y, _ = zip(*pts, strict=True)
+        x, y = zip(*pts, strict=True)
         ax.plot(x, y, "o-", label=det)
+    if categorical:
+        ax.set_xticks([position[v] for v in values], [str(v)[:20] for v in values])
     ax.set_xlabel(col.removeprefix("sweep:"))
     ax.set_ylabel("median detection delay [s]")
     ax.grid(alpha=0.3)
@@ -226,8 +229,15 @@ def plot_residuals(
 # The figures of a results folder
 
 
-def _safe(label: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in label)
+def _safe(label: str, width: int = 100) -> str:
+    """A file-name part for ``label``: safe characters, and at most ``width`` of them (a
+    long label is cut and told apart by a short hash)."""
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in label)
+    if len(safe) <= width:
+        return safe
+    import hashlib
+
+    return f"{safe[: width - 9]}-{hashlib.sha256(label.encode()).hexdigest()[:8]}"
 
 
 def _case_events(rows: np.ndarray) -> list[FaultEvent]:

@@ -16,6 +16,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,8 @@ from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
 from fdi_bench.validation import did_you_mean
 
 __all__ = [
+    "ID_RULE",
+    "check_id",
     "Range",
     "Scenario",
     "Sensors",
@@ -436,6 +439,19 @@ def _find_ranges(node, path: tuple, source: str, allowed: bool) -> list[Range]:
     return found
 
 
+# Ids name files, figures and records: a safe alphabet and length (``~`` joins a
+# calibration mode to the id it calibrates, e.g. ``paper~nominal``).
+_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+~-]{0,99}")
+ID_RULE = "1 to 100 letters, digits, '.', '_', '+', '-' or '~', starting with a letter or digit"
+
+
+def check_id(r: TableReader, value: str) -> None:
+    """Fail at ``id`` unless ``value`` follows :data:`ID_RULE`."""
+    if not _ID.fullmatch(value):
+        shown = value if len(value) <= 60 else value[:57] + "..."
+        r.fail("id", f"must be {ID_RULE} (it names files and records), got {shown!r}")
+
+
 def scenario_from_dict(
     data: dict[str, Any], source: str = "<memory>", default_id: str | None = None
 ) -> Scenario:
@@ -470,6 +486,7 @@ def _concrete(
     sid = r.string("id", default_id)
     if not sid:
         r.fail("id", "is required (a short name such as 'paper')")
+    check_id(r, sid)
     description = r.string("description", "")
     timing = _timing(r)
     x0 = _initial_state(r)
