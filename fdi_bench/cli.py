@@ -29,7 +29,7 @@ def _check_out(path: str | None, flag: str) -> None:
         return
     why = check_writable(path)
     if why:
-        raise UsageError(f"{flag} {path}: cannot write there ({why})")
+        raise UsageError(f"{flag} {_short(str(path))}: cannot write there ({why})")
 
 
 def _cmd_list(args) -> int:
@@ -68,6 +68,11 @@ def _cmd_list(args) -> int:
 
 
 MAX_LOG_BYTES = 4 << 30  # a measurement CSV for ``detect``
+
+
+def _short(text: str, width: int = 80) -> str:
+    """User input echoed in a message, cut to ``width`` characters."""
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _cmd_detect(args) -> int:
@@ -212,7 +217,7 @@ def _check_out_dir(path: str) -> None:
 
     why = check_writable(path, directory=True)
     if why:
-        raise UsageError(f"--out {path}: cannot write there ({why})")
+        raise UsageError(f"--out {_short(path)}: cannot write there ({why})")
 
 
 def _emit(text: str) -> None:
@@ -414,6 +419,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         ) as exc:
             print(f"fdi-bench: error: {exc}", file=sys.stderr)
             return 2
+    except OSError as exc:  # a full disk, a read-only folder, a name too long ...
+        where = str(exc.filename or "")
+        where = where if len(where) <= 80 else where[:77] + "..."
+        print(
+            f"fdi-bench: error: {exc.strerror or exc}{': ' + where if where else ''}; "
+            "what was written before is kept (results are written atomically)",
+            file=sys.stderr,
+        )
+        return 1
     except KeyboardInterrupt:  # at any moment, workers included: no traceback
         print("fdi-bench: interrupted", file=sys.stderr)
         return 130

@@ -56,6 +56,9 @@ def check_writable(target: str | Path, *, directory: bool = False) -> str | None
     """Why ``target`` (a file, or a folder with ``directory=True``) cannot be written, or
     None if it can. Creates the folder it would be written in, and probes it with a file."""
     target = Path(target)
+    for part in target.parts:
+        if len(part.encode()) > 255:  # what most file systems allow for one name
+            return f"a name of {len(part.encode())} bytes, over the 255 a file system allows"
     folder = target if directory else (target.parent if str(target.parent) else Path("."))
     if directory and target.exists() and not target.is_dir():
         return f"{target} exists and is not a directory"

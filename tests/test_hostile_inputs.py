@@ -373,3 +373,32 @@ def test_figures_take_a_sweep_over_text_and_long_labels(tmp_path):
     assert (out / "delay_vs_size.png").stat().st_size > 1000
     long = "q[" + ",".join(f"faults[0].k{i}=0.5" for i in range(60)) + "]"
     assert len(_safe(long)) <= 100 and _safe(long) != _safe(long + "x")
+
+
+# -- file system -------------------------------------------------------------------------
+
+
+def test_an_output_name_over_255_bytes_is_one_short_line(tmp_path, capsys):
+    out = tmp_path / ("x" * 300 + ".csv")
+    assert main(["simulate", "fault-free", "--out", str(out)]) == 2
+    _one_line(capsys.readouterr().err, "over the 255 a file system allows", limit=300)
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_partial_file(tmp_path):
+    import resource
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, 100_000))
+
+    out = subprocess.run(
+        [sys.executable, "-m", "fdi_bench.cli", "simulate", "fault-free"]
+        + ["--out", str(tmp_path / "t.csv")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=limit_file_size,
+    )
+    assert out.returncode == 1
+    _one_line(out.stderr, "File too large")
+    assert not (tmp_path / "t.csv").exists()
+    assert not list(tmp_path.glob(".*.tmp"))
