@@ -402,3 +402,46 @@ def test_a_full_disk_is_one_line_and_leaves_no_partial_file(tmp_path):
     _one_line(out.stderr, "File too large")
     assert not (tmp_path / "t.csv").exists()
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+# -- generated variants ------------------------------------------------------------------
+
+
+def test_generated_nesting_is_parsed_or_refused_never_a_recursion_error(tmp_path):
+    from hypothesis import example, given, settings
+    from hypothesis import strategies as st
+
+    from fdi_bench.tomlfile import MAX_NESTING, ScenarioError, read_toml
+
+    @settings(max_examples=60, deadline=None)
+    @given(
+        depth=st.integers(1, 3 * MAX_NESTING),
+        kind=st.sampled_from(["array", "table", "dotted"]),
+        spaces=st.booleans(),
+    )
+    @example(depth=MAX_NESTING, kind="table", spaces=True)
+    @example(depth=MAX_NESTING + 1, kind="table", spaces=False)
+    @example(depth=MAX_NESTING, kind="array", spaces=False)
+    @example(depth=MAX_NESTING + 1, kind="array", spaces=True)
+    @example(depth=MAX_NESTING, kind="dotted", spaces=False)
+    @example(depth=MAX_NESTING + 1, kind="dotted", spaces=False)
+    def check(depth, kind, spaces):
+        sep = " " if spaces else ""
+        if kind == "array":
+            text = f"x{sep}={sep}" + "[" * depth + "1" + "]" * depth
+        elif kind == "table":
+            text = f"x{sep}={sep}" + f"{{a{sep}={sep}" * depth + "1" + "}" * depth
+        else:
+            text = ".".join(["k"] * depth) + f"{sep}={sep}1"
+        path = tmp_path / "g.toml"
+        path.write_text(text + "\n")
+        deep = depth > MAX_NESTING
+        try:
+            read_toml(path, {}, "scenario id")
+        except ScenarioError as exc:
+            assert deep, (kind, depth, str(exc))
+            assert "nested more than" in str(exc) or "dotted key" in str(exc)
+        else:
+            assert not deep, (kind, depth)
+
+    check()
