@@ -419,6 +419,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         ) as exc:
             print(f"fdi-bench: error: {exc}", file=sys.stderr)
             return 2
+    except BrokenPipeError:  # the reader went away (``| head``): stop quietly
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
     except OSError as exc:  # a full disk, a read-only folder, a name too long ...
         where = str(exc.filename or "")
         where = where if len(where) <= 80 else where[:77] + "..."
@@ -431,12 +437,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # at any moment, workers included: no traceback
         print("fdi-bench: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # the reader went away (``| head``): stop quietly
-        try:
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        except OSError:
-            pass
-        return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

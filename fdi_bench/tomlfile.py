@@ -141,13 +141,17 @@ def read_toml(id_or_path: str | Path, index: dict[str, Path], what: str) -> tupl
     """
     text = str(id_or_path)
     path = Path(text)
-    if not (text.endswith(".toml") or path.is_file()):
+    try:
+        is_file = path.is_file()
+    except OSError:  # a name too long to be a path: an id, then
+        is_file = False
+    if not (text.endswith(".toml") or is_file):
         if text not in index:
             raise ScenarioError(
-                text,
+                text if len(text) <= MAX_ECHO else text[: MAX_ECHO - 3] + "...",
                 "",
                 f"unknown {what}"
-                + did_you_mean(text, index)
+                + did_you_mean(text[:200], index)
                 + f"; available: {', '.join(sorted(index)) or 'none'}",
             )
         path = index[text]

@@ -177,13 +177,17 @@ def test_decision_windows_beyond_a_million_seconds_are_refused(key, tmp_path, ca
         (["run", "paper", "--timeout", "1e300"], "--timeout: must be a number of seconds in"),
         (["run", "paper", "--jobs", "10000"], "--jobs: must be at most"),
         (["run", "paper", "--seeds", "x" * 1_000_000], "--seeds: must be a whole number"),
+        (["simulate", "y" * 1_000_000], "unknown scenario id"),
+        (["run", "z" * 1_000_000], "unknown suite"),
     ],
 )
 def test_cli_limits_exit_2_with_one_short_line(argv, fragment, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    _one_line(capsys.readouterr().err, fragment, limit=300)
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    assert code == 2
+    _one_line(capsys.readouterr().err, fragment, limit=400)
 
 
 def test_a_closed_pipe_ends_quietly(tmp_path):
