@@ -28,7 +28,7 @@ from fdi_bench.sim.controllers import GAIN_SETS, CTAGains
 from fdi_bench.sim.faults import FAULT_KINDS, MOTORS, Fault
 from fdi_bench.sim.plant import Actuator, PlantParams
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
-from fdi_bench.validation import did_you_mean
+from fdi_bench.validation import did_you_mean, show
 
 __all__ = [
     "ID_RULE",
@@ -412,7 +412,9 @@ def _range_of(value, source: str, key: str) -> tuple[float, float] | None:
         or bounds[0] > bounds[1]
     ):
         raise ScenarioError(
-            source, key, f"a range is {{uniform = [low, high]}} with low <= high, got {value!r}"
+            source,
+            key,
+            f"a range is {{uniform = [low, high]}} with low <= high, got {show(value)}",
         )
     return float(bounds[0]), float(bounds[1])
 
