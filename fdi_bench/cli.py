@@ -14,6 +14,7 @@ import numpy as np
 
 from fdi_bench.cli_args import Parser, csv_list, job_count, seconds, seed, seed_count
 from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.validation import cut
 
 __all__ = ["main"]
 
@@ -29,7 +30,7 @@ def _check_out(path: str | None, flag: str) -> None:
         return
     why = check_writable(path)
     if why:
-        raise UsageError(f"{flag} {_short(str(path))}: cannot write there ({why})")
+        raise UsageError(f"{flag} {cut(str(path))}: cannot write there ({why})")
 
 
 def _cmd_list(args) -> int:
@@ -68,11 +69,6 @@ def _cmd_list(args) -> int:
 
 
 MAX_LOG_BYTES = 4 << 30  # a measurement CSV for ``detect``
-
-
-def _short(text: str, width: int = 80) -> str:
-    """User input echoed in a message, cut to ``width`` characters."""
-    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _cmd_detect(args) -> int:
@@ -217,7 +213,7 @@ def _check_out_dir(path: str) -> None:
 
     why = check_writable(path, directory=True)
     if why:
-        raise UsageError(f"--out {_short(path)}: cannot write there ({why})")
+        raise UsageError(f"--out {cut(path)}: cannot write there ({why})")
 
 
 def _emit(text: str) -> None:
@@ -426,8 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             pass
         return 141
     except OSError as exc:  # a full disk, a read-only folder, a name too long ...
-        where = str(exc.filename or "")
-        where = where if len(where) <= 80 else where[:77] + "..."
+        where = cut(str(exc.filename or ""))
         print(
             f"fdi-bench: error: {exc.strerror or exc}{': ' + where if where else ''}; "
             "what was written before is kept (results are written atomically)",

@@ -18,7 +18,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from fdi_bench.validation import check_number, did_you_mean, show, typename
+from fdi_bench.validation import check_number, cut, did_you_mean, env_limit, show, typename
 
 __all__ = [
     "ScenarioError",
@@ -114,7 +114,7 @@ class TableReader:
         for k in self.data:
             if k not in allowed:
                 self.fail(
-                    k if len(k) <= MAX_ECHO else k[: MAX_ECHO - 3] + "...",
+                    cut(k, MAX_ECHO),
                     "unknown key"
                     + did_you_mean(k[:200], allowed)
                     + f"; allowed: {', '.join(sorted(allowed))}",
@@ -148,14 +148,14 @@ def read_toml(id_or_path: str | Path, index: dict[str, Path], what: str) -> tupl
     if not (text.endswith(".toml") or is_file):
         if text not in index:
             raise ScenarioError(
-                text if len(text) <= MAX_ECHO else text[: MAX_ECHO - 3] + "...",
+                cut(text, MAX_ECHO),
                 "",
                 f"unknown {what}"
                 + did_you_mean(text[:200], index)
                 + f"; available: {', '.join(sorted(index)) or 'none'}",
             )
         path = index[text]
-    limit = _size_limit()
+    limit = env_limit("FDI_BENCH_MAX_TOML_BYTES", MAX_TOML_BYTES)
     try:
         raw = read_text_safely(path, limit)
     except ValueError as exc:
@@ -173,11 +173,6 @@ def read_toml(id_or_path: str | Path, index: dict[str, Path], what: str) -> tupl
         raise ScenarioError(str(path), "", f"TOML syntax error: {exc}") from None
     except RecursionError:  # pragma: no cover - _too_deep refuses these first
         raise ScenarioError(str(path), "", "nested too deeply") from None
-
-
-def _size_limit() -> int:
-    raw = os.environ.get("FDI_BENCH_MAX_TOML_BYTES", "")
-    return int(raw) if raw.isdigit() and int(raw) > 0 else MAX_TOML_BYTES
 
 
 def read_text_safely(path: str | Path, limit: int) -> bytes:

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 from typing import Any
 
-__all__ = ["check_number", "did_you_mean", "typename", "show"]
+__all__ = ["check_number", "did_you_mean", "typename", "show", "cut", "env_limit"]
 
 
 def typename(v: Any) -> str:
@@ -25,10 +26,21 @@ def typename(v: Any) -> str:
     }.get(type(v), type(v).__name__)
 
 
+def cut(text: str, width: int = 80) -> str:
+    """``text`` (user input echoed in a message) cut to ``width`` characters."""
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
 def show(v: Any, width: int = 60) -> str:
     """``repr(v)``, cut to ``width`` characters."""
-    s = repr(v)
-    return s if len(s) <= width else s[: width - 3] + "..."
+    return cut(repr(v), width)
+
+
+def env_limit(name: str, default: int) -> int:
+    """A limit from the environment variable ``name`` (a positive integer), else
+    ``default``."""
+    raw = os.environ.get(name, "")
+    return int(raw) if raw.isdigit() and int(raw) > 0 else default
 
 
 def did_you_mean(key: str, allowed) -> str:

@@ -389,6 +389,13 @@ class Sandbox:
 
     # requests ----------------------------------------------------------------------
 
+    def _crashed(self, what: str) -> DetectorFailure:
+        """The failure of a process that is gone (or stopped answering); it is discarded."""
+        self._proc.join(2)
+        code = self._proc.exitcode
+        self.discard()
+        return DetectorFailure("crashed", f"{_ended(code)}{what}")
+
     def _header(self, limit: float | None, what: str) -> dict:
         if not self._conn.poll(limit):
             self.discard()
@@ -396,11 +403,7 @@ class Sandbox:
         try:
             header = json.loads(self._conn.recv_bytes(_HEADER_BYTES))
         except (EOFError, OSError):
-            proc = self._proc
-            proc.join(2)
-            code = proc.exitcode
-            self.discard()
-            raise DetectorFailure("crashed", f"{_ended(code)}{what}") from None
+            raise self._crashed(what) from None
         except ValueError:
             self.discard()
             raise DetectorFailure("error", f"its process sent an unreadable reply{what}") from None
@@ -413,10 +416,7 @@ class Sandbox:
         try:
             self._conn.send(msg)
         except OSError:
-            self._proc.join(2)
-            code = self._proc.exitcode
-            self.discard()
-            raise DetectorFailure("crashed", f"{_ended(code)}{what}") from None
+            raise self._crashed(what) from None
         return self._header(limit, what)
 
     def _ready(self, limit: float | None) -> None:

@@ -15,6 +15,7 @@ from collections.abc import Iterator, Sequence
 
 from fdi_bench.bench.tasks import run_task
 from fdi_bench.scale.processes import context, watch_parent
+from fdi_bench.validation import cut
 
 __all__ = ["Executor", "execute", "default_jobs", "connect", "ClusterError"]
 
@@ -183,7 +184,7 @@ def _probe(address: str, timeout: float, shown: str) -> None:
 def connect(address: str, timeout: float | None = None):
     """A Dask client for the scheduler at ``address``, or ClusterError in one line: a
     malformed address, a refused or silent port, or something that is not a scheduler."""
-    shown = address if len(address) <= 80 else address[:77] + "..."
+    shown = cut(address)
     if not _ADDRESS.match(address):
         raise ClusterError(
             f"--dask {shown!r}: not a scheduler address; expected e.g. tcp://host:8786"

@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -28,7 +27,7 @@ from fdi_bench.sim.controllers import GAIN_SETS, CTAGains
 from fdi_bench.sim.faults import FAULT_KINDS, MOTORS, Fault
 from fdi_bench.sim.plant import Actuator, PlantParams
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
-from fdi_bench.validation import did_you_mean, show
+from fdi_bench.validation import cut, did_you_mean, env_limit, show
 
 __all__ = [
     "ID_RULE",
@@ -303,8 +302,7 @@ MAX_TRACE_BYTES = 4 << 30  # FDI_BENCH_MAX_TRACE_BYTES raises it
 
 
 def max_trace_bytes() -> int:
-    raw = os.environ.get("FDI_BENCH_MAX_TRACE_BYTES", "")
-    return int(raw) if raw.isdigit() and int(raw) > 0 else MAX_TRACE_BYTES
+    return env_limit("FDI_BENCH_MAX_TRACE_BYTES", MAX_TRACE_BYTES)
 
 
 def _timing(r: TableReader) -> dict[str, float]:
@@ -450,8 +448,7 @@ ID_RULE = "1 to 100 letters, digits, '.', '_', '+', '-' or '~', starting with a 
 def check_id(r: TableReader, value: str) -> None:
     """Fail at ``id`` unless ``value`` follows :data:`ID_RULE`."""
     if not _ID.fullmatch(value):
-        shown = value if len(value) <= 60 else value[:57] + "..."
-        r.fail("id", f"must be {ID_RULE} (it names files and records), got {shown!r}")
+        r.fail("id", f"must be {ID_RULE} (it names files and records), got {cut(value, 60)!r}")
 
 
 def scenario_from_dict(
