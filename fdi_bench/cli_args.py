@@ -21,8 +21,27 @@ def seed(text: str) -> int:
     return value
 
 
+def _top_level_split(text: str) -> list[str]:
+    """Split at commas outside brackets and quotes: ``a[x=[1,2]],b`` is two items."""
+    parts, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[({":
+            depth += 1
+        elif ch in "])}":
+            depth = max(depth - 1, 0)
+        elif ch == "," and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return parts
+
+
 def csv_list(text: str) -> list[str]:
-    items = [x.strip() for x in text.split(",") if x.strip()]
+    items = [x.strip() for x in _top_level_split(text) if x.strip()]
     if not items:
         raise argparse.ArgumentTypeError("must be a comma-separated list, e.g. A,B")
     return items

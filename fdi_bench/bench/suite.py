@@ -3,7 +3,8 @@
 A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
 
     description = "..."
-    seeds = 3                 # evaluation seeds 0 .. seeds-1
+    seeds = 3                 # evaluation seeds first_seed .. first_seed + seeds - 1
+    first_seed = 0            # e.g. a development suite's seeds apart from the test's
     calibration_seeds = 2     # fault-free calibration seeds, disjoint from those
     settling = 20.0           # s, nothing is scored before
     transition = 5.0          # s skipped after each fault change in per-sample metrics
@@ -70,14 +71,16 @@ class Suite:
     detectors: tuple[str, ...] | None = None
     decision: Decision = field(default_factory=Decision)
     source: str = "<memory>"
+    first_seed: int = 0
 
     @property
     def evaluation_seeds(self) -> list[int]:
-        return list(range(self.seeds))
+        return list(range(self.first_seed, self.first_seed + self.seeds))
 
     @property
     def calibration_seed_list(self) -> list[int]:
-        return [CALIBRATION_SEED_BASE + i for i in range(self.calibration_seeds)]
+        base = CALIBRATION_SEED_BASE + self.first_seed
+        return [base + i for i in range(self.calibration_seeds)]
 
     def select(
         self,
@@ -114,6 +117,7 @@ class Suite:
             tuple(detectors) if detectors else self.detectors,
             self.decision,
             self.source,
+            self.first_seed,
         )
 
 
@@ -214,6 +218,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     check_id(r, sid)
     description = r.string("description", "")
     seeds = r.number("seeds", 3, low=1, high=MAX_SEEDS, integer=True)
+    first_seed = r.number("first_seed", 0, low=0, high=MAX_SEEDS, integer=True)
     cal_seeds = r.number("calibration_seeds", 2, low=1, high=MAX_SEEDS, integer=True)
     settling = r.number("settling", 20.0, low=0.0)
     transition = r.number("transition", 5.0, low=0.0)
@@ -248,6 +253,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
             "id",
             "description",
             "seeds",
+            "first_seed",
             "calibration_seeds",
             "settling",
             "transition",
@@ -268,6 +274,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         tuple(dets) if dets else None,
         decision,
         source,
+        first_seed,
     )
 
 

@@ -200,6 +200,22 @@ class Detector:
                 f"{low:g}, got {v!r}"
             ) from None
 
+    def _check_numbers(
+        self, name: str, length: int, *, low: float | None = 0.0, strict: bool = False
+    ) -> np.ndarray:
+        """The parameter ``name`` as ``length`` finite floats, each >= ``low`` (> with
+        ``strict``; ``low=None``: any sign), or a ValueError naming detector and parameter."""
+        v = getattr(self, name)
+        bound = "" if low is None else f" {'>' if strict else '>='} {low:g}"
+        msg = f"{self.display_name}: {name} must be {length} numbers{bound}, got {v!r}"
+        try:
+            items = [float(check_number(x, low=low, low_open=strict)) for x in v]
+        except (TypeError, ValueError):
+            raise ValueError(msg) from None
+        if len(items) != length:
+            raise ValueError(msg)
+        return np.array(items)
+
     def _design_model(self, info: StreamInfo) -> PlantParams:
         """The model to design with: the stream's, overridden by ``model`` / ``K_f`` params."""
         m = info.model

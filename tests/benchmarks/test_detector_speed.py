@@ -16,7 +16,19 @@ def trace():
     return fdi_bench.simulate("paper", seed=0)
 
 
-@pytest.mark.parametrize("spec", ["diff-residual", "sm-uio"])
+BATCH = [
+    "diff-residual",
+    "sm-uio",
+    "kalman",
+    "kalman[q_fault=0.1,mu=0.2]",
+    "sto",
+    "sto[mu_f=0.2,mu=0.2]",
+    "pi-observer",
+    "pi-observer[omega=10,mu=0.2]",
+]
+
+
+@pytest.mark.parametrize("spec", BATCH)
 def test_detector_batch_run(benchmark, trace, spec):
     det = fdi_bench.get_detector(spec)
     det.run(trace)  # compile / load the kernels outside the timing

@@ -1,0 +1,93 @@
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+from fdi_bench.detectors.kalman import ENCODER_PULSES, design
+
+import fdi_bench
+from fdi_bench.detect.linear_observer import sensor_variance
+from fdi_bench.sim.plant import PlantParams
+
+H = 1e-4
+
+
+@pytest.fixture(scope="module", params=[0.0, 0.2], ids=["no-lag", "lag"])
+def channels(request):
+    return design(PlantParams(), H, q_fault=0.1, mu=request.param)
+
+
+def test_error_covariance_solves_the_discrete_riccati_equation(channels):
+    for ch in channels:
+        A, C = np.asarray(ch["sys"].A), np.asarray(ch["sys"].C)
+        GQG = ch["G"] @ ch["Q"] @ ch["G"].T
+        P, R = ch["P"], ch["R"]
+        # P = A P A' - A P C' (C P C' + R)^-1 C P A' + G Q G'  (the filter's DARE)
+        res = A @ P @ A.T - A @ P @ C.T @ np.linalg.solve(C @ P @ C.T + R, C @ P @ A.T) + GQG - P
+        assert np.linalg.norm(res) < 1e-9 * np.linalg.norm(P)
+        ref = scipy.linalg.solve_discrete_are(A.T, C.T, GQG, R)
+        assert np.linalg.norm(P - ref) < 1e-6 * np.linalg.norm(ref)
+
+
+def test_gain_is_the_predictor_gain_of_that_covariance_and_the_poles_are_stable(channels):
+    for ch in channels:
+        A, C, P, R = np.asarray(ch["sys"].A), np.asarray(ch["sys"].C), ch["P"], ch["R"]
+        L = A @ P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
+        assert ch["L"] == pytest.approx(L, rel=1e-6, abs=1e-12)
+        poles = np.linalg.eigvals(A - ch["L"] @ C)
+        assert np.all(np.abs(poles) < 1.0)
+        assert np.sort_complex(poles) == pytest.approx(np.sort_complex(ch["poles"]), abs=1e-9)
+
+
+def test_measurement_noise_default_is_the_papers_sensors():
+    ch = design(PlantParams(), H)
+    q = 2 * math.pi / np.array(ENCODER_PULSES)
+    var = (3e-4) ** 2 / 3 + q**2 / 12  # uniform half-width a: a^2/3; quantization q^2/12
+    assert np.diag(ch[0]["R"]) == pytest.approx(var[:1])
+    assert np.diag(ch[1]["R"]) == pytest.approx(var[1:])
+    assert sensor_variance(1e-3, None) == pytest.approx(np.full(3, 1e-6 / 3))
+
+
+def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_model(channels):
+    # Data from the filter's own (exact, noise-free) sampled model with a constant fault:
+    # the augmented fault state must converge to it.
+    from fdi_bench.detect.linear_observer import _channel
+
+    for ch, f_true in zip(channels, (2.0, -1.5), strict=True):
+        A, B, C = (np.asarray(m) for m in (ch["sys"].A, ch["sys"].B, ch["sys"].C))
+        n, p = A.shape[0], C.shape[0]
+        x = np.zeros(n)
+        x[-1] = f_true  # the fault is the last state, constant
+        x[0] = 0.01
+        xh, work = np.zeros(n), np.zeros(n)
+        xh[0] = 0.01
+        rate = [i for i, s in enumerate(ch["sys"].state_labels) if s.endswith("_dot")][0]
+        for _ in range(100_000):
+            u = -20.0 * x[0] - 5.0 * x[rate]  # any known input; this one keeps x bounded
+            y = C @ x
+            f_hat = _channel(xh, ch["packed"], u, y[0], y[1] if p == 2 else 0.0, work)
+            x = A @ x + B[:, 0] * u
+        assert f_hat == pytest.approx(f_true, rel=1e-3)
+
+
+def test_the_filter_sees_no_truth_only_model_parameters(paper_trace):
+    # Designed from the stream's model: an explicit K_f changes the design, the trace's
+    # noise level does not enter (R is a parameter).
+    a = fdi_bench.get_detector("kalman").run(paper_trace).scores
+    b = fdi_bench.get_detector("kalman[K_f=0.2]").run(paper_trace).scores
+    assert not np.allclose(a, b)
+
+
+@pytest.mark.parametrize(
+    "spec, key",
+    [
+        ("kalman[q_fault=0]", "q_fault"),
+        ("kalman[noise=-1]", "noise"),
+        ("kalman[pulses=[4096, 4096]]", "pulses"),
+        ("kalman[mu='x']", "mu"),
+        ("kalman[noise=0,pulses=None]", "noise"),
+    ],
+)
+def test_bad_parameters_are_refused_naming_the_parameter(paper_trace, spec, key):
+    with pytest.raises(ValueError, match=key):
+        fdi_bench.get_detector(spec).run(paper_trace)
