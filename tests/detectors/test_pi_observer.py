@@ -13,7 +13,8 @@ H = 1e-4
 def test_error_dynamics_have_the_placed_eigenvalues(mu):
     lag = 1 if mu else 0
     p1, p2 = default_poles(3 + lag, 10.0), [-4.0, -6.0, -8.0, -10.0, -12.0, -14.0][: 5 + lag]
-    for ch, poles in zip(design(PlantParams(), H, poles_1=p1, poles_2=p2, mu=mu), (p1, p2)):
+    channels = design(PlantParams(), H, poles_1=p1, poles_2=p2, mu=mu)
+    for ch, poles in zip(channels, (p1, p2), strict=True):
         A, C = np.asarray(ch["sys"].A), np.asarray(ch["sys"].C)
         ev = np.sort(np.linalg.eigvals(A - ch["L"] @ C).real)
         assert ev == pytest.approx(np.sort(poles), rel=1e-6)

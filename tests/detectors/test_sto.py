@@ -32,7 +32,7 @@ def _simulate(u_fault, mu=0.0, seconds=10.0, h=1e-4):
     F = np.zeros(2)  # thrust-equivalent voltages reaching the motors
     V_eq = -p.tau_g / (2 * p.K_f * p.L_a)
     hist = []
-    for k in range(int(seconds / h)):
+    for _ in range(int(seconds / h)):
         v_s, v_d = -3 * x[0] - 2 * x[1], -2 * x[2] - x[3]  # a stabilizing PD law
         V = np.array([V_eq + v_s + v_d, V_eq + v_s - v_d])
         applied = V + np.array([u_fault, 0.0])
