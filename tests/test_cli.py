@@ -81,3 +81,10 @@ def test_check_reports_each_check(capsys):
     assert main(["check", "diff-residual"]) == 0
     out = capsys.readouterr().out
     assert "PASS  check_causal" in out and f"{len(CHECKS)} passed, 0 failed" in out
+
+
+def test_detector_lists_split_only_at_top_level_commas():
+    from fdi_bench.cli_args import csv_list
+
+    got = csv_list("diff-residual, sto[f_plus=[1,5],mu=0.2],x[name='a,b'] ,kalman")
+    assert got == ["diff-residual", "sto[f_plus=[1,5],mu=0.2]", "x[name='a,b']", "kalman"]

@@ -27,3 +27,19 @@ def test_readme_leaderboard_is_the_committed_cli_output():
     table = md.split("## Leaderboard (recalibrated thresholds)\n\n", 1)[1].split("\n## ", 1)[0]
     assert m.group(1).strip() == table.strip()
     assert (ROOT / "results" / "paper" / "residuals_paper.png").exists()
+
+
+def test_readme_findings_are_generated_from_the_committed_leaderboard():
+    import json
+
+    from fdi_bench.report.findings import baseline_findings
+
+    text = _readme()
+    m = re.search(r"<!-- findings:start -->\n(.*?)<!-- findings:end -->", text, re.S)
+    assert m, "findings markers missing"
+    data = json.loads((ROOT / "results" / "paper" / "leaderboard.json").read_text())
+    generated = baseline_findings(data["leaderboard"])
+    assert generated and m.group(1).strip() == generated.strip()
+    md = (ROOT / "results" / "paper" / "leaderboard.md").read_text()
+    section = md.split("## Baselines against the paper's schemes\n\n", 1)[1].split("\n## ", 1)[0]
+    assert section.strip() == generated.strip()

@@ -85,17 +85,31 @@ def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str 
     _save(fig, path)
 
 
+PANELS_PER_ROW = 3  # detectors side by side before the figure wraps
+
+
 def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = "") -> None:
-    """One column per detector, rows front/back: scores, +-thresholds, faults shaded."""
+    """One column per detector (wrapping after ``PANELS_PER_ROW``), rows front/back:
+    scores, +-thresholds, faults shaded."""
     plt = _pyplot()
     n = len(panels)
+    cols = max(1, min(n, PANELS_PER_ROW))
+    blocks = -(-n // cols)
     t_end = float(t[-1]) if len(t) else 0.0
     fig, axes = plt.subplots(
-        2, n, figsize=(max(9.0, 4.2 * n + 1), 5.5), sharex=True, squeeze=False
+        2 * blocks,
+        cols,
+        figsize=(max(9.0, 4.2 * cols + 1), 5.5 * blocks),
+        sharex=True,
+        squeeze=False,
     )
-    for j, (name, scores, thr) in enumerate(panels):
+    for k in range(n, blocks * cols):  # empty places in the last row
+        for i in range(2):
+            axes[2 * (k // cols) + i, k % cols].set_visible(False)
+    for k, (name, scores, thr) in enumerate(panels):
+        j = k % cols
         for i, motor in enumerate(HELICOPTER.motors):
-            ax = axes[i, j]
+            ax = axes[2 * (k // cols) + i, j]
             ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[motor])
             if np.isfinite(thr[i]):
                 ax.axhline(thr[i], color="k", ls="--", lw=0.8)
@@ -108,9 +122,12 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
                 ax.set_title(name, fontsize=9)
             if i == 1:
                 ax.set_xlabel("time [s]")
+                ax.xaxis.set_tick_params(labelbottom=True)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+        fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / fig.get_figheight()))
+    else:
+        fig.tight_layout()
     _save(fig, path)
 
 

@@ -10,6 +10,7 @@ import pandas as pd
 
 from fdi_bench.bench.metrics import METRICS
 from fdi_bench.bench.results import Results
+from fdi_bench.report.findings import baseline_findings
 from fdi_bench.report.tables import closed_loop_table, intermittent_table, kf_table, leaderboard
 from fdi_bench.storage import write_text
 
@@ -98,6 +99,8 @@ def format_table(results: Results, fmt: str = "table", sort: str = "detection_ra
 
 def markdown_report(results: Results, sort: str = "detection_rate") -> str:
     m = results.meta
+    board = json.loads(leaderboard(results, sort=sort).to_json(orient="records"))
+    findings = baseline_findings(board)
     lines = [
         f"# fdi-bench leaderboard: suite `{m.get('suite')}`",
         "",
@@ -112,6 +115,7 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         "## Leaderboard (recalibrated thresholds)",
         "",
         format_table(results, "markdown", sort),
+        *(["## Baselines against the paper's schemes", "", findings] if findings else []),
         "## K_f uncertainty (fault-free runs)",
         "",
         "`nominal`: thresholds calibrated where the plant equals the model; `recalibrated`: "

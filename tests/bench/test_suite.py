@@ -35,6 +35,24 @@ def test_calibration_seeds_never_meet_evaluation_seeds():
     assert min(s.calibration_seed_list) == CALIBRATION_SEED_BASE
 
 
+def test_dev_suite_shares_no_scenario_or_seed_with_the_reported_paper_suite():
+    dev, paper = load_suite("dev"), load_suite("paper")
+    assert {c.scenario.id for c in dev.cases}.isdisjoint(c.scenario.id for c in paper.cases)
+    dev_seeds = set(dev.evaluation_seeds) | set(dev.calibration_seed_list)
+    paper_seeds = set(paper.evaluation_seeds) | set(paper.calibration_seed_list)
+    assert dev.evaluation_seeds == [100, 101, 102, 103] and dev_seeds.isdisjoint(paper_seeds)
+    assert all(c.scenario.ranges for c in dev.cases)  # fault sizes and onsets are drawn
+    assert "dev" in list_suites()
+
+
+def test_first_seed_moves_evaluation_and_calibration_seeds_and_survives_select(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text("seeds = 2\nfirst_seed = 7\ncalibration_seeds = 1\n[[cases]]\nscenario = 'paper'")
+    s = load_suite(p).select(seeds=3)
+    assert s.evaluation_seeds == [7, 8, 9]
+    assert s.calibration_seed_list == [CALIBRATION_SEED_BASE + 7]
+
+
 def test_select_filters_by_id_or_group_and_names_unknown_ones():
     s = load_suite("paper")
     assert {c.scenario.id for c in s.select(scenarios=["simultaneous"]).cases} == {
@@ -78,6 +96,7 @@ def test_select_filters_by_id_or_group_and_names_unknown_ones():
         ),
         ("[[cases]]\nscenario = 'paper'\n[[cases]]\nscenario = 'paper'", "cases", "twice"),
         ("seeds = = 3", "", "TOML syntax error"),
+        ("first_seed = -1\n[[cases]]\nscenario = 'paper'", "first_seed", ">= 0"),
     ],
 )
 def test_bad_suite_files_name_the_file_and_key(tmp_path, text, key, fragment):

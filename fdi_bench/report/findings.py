@@ -1,0 +1,116 @@
+"""The comparison in words: where the baselines beat the paper's schemes.
+
+Generated from the leaderboard records (``leaderboard.json``), so the paragraph in the
+results page, and the README's copy of it, cannot drift from the numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from fdi_bench.detect.registry import DetectorSpecError, parse_spec
+
+__all__ = ["PAPER_SCHEMES", "baseline_findings"]
+
+PAPER_SCHEMES = ("diff-residual", "sm-uio")  # Sections 4 and 6 of Perez-Ventura et al.
+
+
+def _base(detector: str) -> str:
+    return detector.split("[", 1)[0]
+
+
+def _models_lag(detector: str) -> bool:
+    """A baseline that models the motor lag (20): a ``mu`` parameter > 0."""
+    try:
+        _, params = parse_spec(detector)
+    except DetectorSpecError:
+        return False
+    mu = params.get("mu", 0)
+    return isinstance(mu, int | float) and mu > 0
+
+
+def _num(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def _key(row: Mapping[str, Any]) -> tuple[float, float, float]:
+    """Better first: detection rate, then fewer false alarms, then a shorter delay."""
+    rate = _num(row.get("detection_rate"))
+    delay = _num(row.get("median_delay_s"))
+    fa = _num(row.get("false_alarms_per_min"))
+    return (
+        -(rate if not math.isnan(rate) else -1.0),
+        fa if not math.isnan(fa) else math.inf,
+        delay if not math.isnan(delay) else math.inf,
+    )
+
+
+def _beats(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    return _key(a) < _key(b)
+
+
+def _describe(row: Mapping[str, Any]) -> str:
+    parts = [f"detection {_num(row['detection_rate']):.2f}"]
+    delay = _num(row.get("median_delay_s"))
+    if not math.isnan(delay):
+        lo, hi = _num(row.get("median_delay_s_lo")), _num(row.get("median_delay_s_hi"))
+        ci = "" if math.isnan(lo) or math.isnan(hi) else f" [{lo:.3f}, {hi:.3f}]"
+        parts.append(f"median delay {delay:.3f} s{ci}")
+    fa = _num(row.get("false_alarms_per_min"))
+    if fa > 0:
+        parts.append(f"{fa:.2f} false alarms/min")
+    return f"`{row['detector']}` ({', '.join(parts)})"
+
+
+def baseline_findings(records: Iterable[Mapping[str, Any]]) -> str:
+    """A Markdown paragraph: per scenario group, the best baseline against the best of the
+    paper's schemes, overall and among baselines that leave the motor lag out as the paper
+    does. Empty when the records lack either side.
+
+    Parameters
+    ----------
+    records : iterable of mapping
+        Leaderboard rows (``leaderboard.json``'s ``leaderboard``): ``group``, ``detector``,
+        ``reference``, ``status``, ``detection_rate``, ``median_delay_s``,
+        ``false_alarms_per_min``.
+    """
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for r in records:
+        if r.get("reference") or r.get("status", "ok") != "ok":
+            continue
+        if r.get("detection_rate") is None or math.isnan(_num(r.get("detection_rate"))):
+            continue  # a fault-free group: nothing to detect
+        groups.setdefault(r["group"], []).append(r)
+    lines, wins, wins_no_lag, compared = [], 0, 0, 0
+    for group, rows in groups.items():
+        paper = [r for r in rows if _base(r["detector"]) in PAPER_SCHEMES]
+        others = [r for r in rows if _base(r["detector"]) not in PAPER_SCHEMES]
+        if not paper or not others:
+            continue
+        compared += 1
+        best_p = min(paper, key=_key)
+        best_o = min(others, key=_key)
+        no_lag = [r for r in others if not _models_lag(r["detector"])]
+        best_n = min(no_lag, key=_key) if no_lag else None
+        wins += _beats(best_o, best_p)
+        wins_no_lag += best_n is not None and _beats(best_n, best_p)
+        verdict = "beats" if _beats(best_o, best_p) else "does not beat"
+        line = f"- *{group}*: {_describe(best_o)} {verdict} {_describe(best_p)}."
+        if best_n is not None and best_n is not best_o:
+            verdict_n = "beats it" if _beats(best_n, best_p) else "does not"
+            line += f" Without the lag: {_describe(best_n)} {verdict_n}."
+        lines.append(line)
+    if not compared:
+        return ""
+    head = (
+        f"A baseline beats the best of the paper's schemes ({', '.join(PAPER_SCHEMES)} and "
+        f"their variants) in {wins} of {compared} groups with faults; one that leaves the "
+        f"motor lag (20) out, as the paper does, in {wins_no_lag} of {compared}. Better "
+        "means a higher detection rate, then fewer false alarms, then a shorter median "
+        "delay, on the point estimates (95 % intervals in brackets: where they overlap the "
+        "order is not settled). Per group, the best baseline against the best of the "
+        "paper's schemes:"
+    )
+    return "\n".join([head, "", *lines]) + "\n"

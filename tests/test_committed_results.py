@@ -1,0 +1,36 @@
+"""What the committed `results/paper/` must show: the issue's bar for the baselines."""
+
+import json
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent.parent / "results" / "paper"
+PAPER_GROUP = "paper: intermittent front + persistent back"
+ENCODERS_GROUP = "experimental gains, encoders"
+PAPER_SCHEMES = ("diff-residual", "sm-uio")
+
+
+def _rows():
+    board = json.loads((RESULTS / "leaderboard.json").read_text())["leaderboard"]
+    return {(r["group"], r["detector"]): r for r in board if not r["reference"]}
+
+
+def test_a_baseline_is_as_fast_as_a_newcomers_luenberger_observer_and_detects_on_encoders():
+    # A 100-line Luenberger observer with a motor-lag model reached 0.070 s on `paper`.
+    rows = _rows()
+    good = [
+        det
+        for (group, det), r in rows.items()
+        if group == PAPER_GROUP
+        and det.split("[")[0] not in PAPER_SCHEMES
+        and r["median_delay_s"] is not None
+        and r["median_delay_s"] <= 0.085
+        and r["false_alarms_per_min"] == 0.0
+        and r["detection_rate"] == 1.0
+        and rows[(ENCODERS_GROUP, det)]["detection_rate"] == 1.0
+    ]
+    assert good, "no baseline reaches 0.085 s on paper and detects every encoder fault"
+
+
+def test_every_shipped_baseline_is_in_the_committed_leaderboard():
+    dets = {det.split("[")[0] for _, det in _rows()}
+    assert {"kalman", "sto", "pi-observer", "diff-residual", "sm-uio"} <= dets
