@@ -55,6 +55,7 @@ from fdi_bench.detect.registry import (
     merge_entries,
     parse_spec,
 )
+from fdi_bench.resources import package_folder
 from fdi_bench.scale.executors import Executor
 from fdi_bench.scale.store import RecordStore
 
@@ -86,27 +87,53 @@ class _Progress:
             sys.stderr.flush()
 
 
+# Built-in modules listed in this process, by (module, file size and mtime): a second run
+# in the same process (a notebook, a study, the tests) need not import them again.
+_LISTED: dict[tuple, list[Entry]] = {}
+
+
+def _file_key(module: str) -> tuple:
+    path = package_folder("detectors") / f"{module.rsplit('.', 1)[-1]}.py"
+    try:
+        st = path.stat()
+    except OSError:
+        return (module, None)
+    return (module, st.st_size, st.st_mtime_ns)
+
+
+def _list_module(module: str | None, limit: float | None) -> list[Entry]:
+    box = Sandbox()
+    try:
+        return [
+            Entry(
+                str(e.get("name", "?")),
+                str(e.get("origin", "")),
+                str(e.get("target", "")),
+                error=str(e.get("error", "")),
+            )
+            for e in box.entries(module, limit)
+        ]
+    except DetectorFailure as exc:
+        stem = (module or "entry points").rsplit(".", 1)[-1]
+        return [Entry(stem, f"builtin:{stem}", module or "", error=exc.reason)]
+    finally:
+        box.close()
+
+
 def _registry(limit: float | None) -> list[Entry]:
     """The registry, each built-in module imported in a process of its own (so that none
-    can patch another), the entry points in one more."""
+    can patch another), the entry points in one more. A built-in module that listed
+    cleanly is remembered until its file changes; the entry points are listed each time."""
     found = []
-    for module in [*builtin_modules(), None]:
-        box = Sandbox()
-        try:
-            found += [
-                Entry(
-                    str(e.get("name", "?")),
-                    str(e.get("origin", "")),
-                    str(e.get("target", "")),
-                    error=str(e.get("error", "")),
-                )
-                for e in box.entries(module, limit)
-            ]
-        except DetectorFailure as exc:
-            stem = (module or "entry points").rsplit(".", 1)[-1]
-            found.append(Entry(stem, f"builtin:{stem}", module or "", error=exc.reason))
-        finally:
-            box.close()
+    for module in builtin_modules():
+        key = _file_key(module)
+        entries = _LISTED.get(key)
+        if entries is None:
+            entries = _list_module(module, limit)
+            if not any(e.error for e in entries):
+                _LISTED[key] = entries
+        found += entries
+    found += _list_module(None, limit)
     return merge_entries(found)
 
 

@@ -196,3 +196,20 @@ def test_the_null_reference_survives_the_csv_files(results, tmp_path):
     again = load_results(tmp_path)
     assert "null" in {r["detector"] for r in again.runs}
     assert "null" in {r["detector"] for r in again.thresholds}
+
+
+def test_builtin_modules_are_listed_once_per_process_until_their_file_changes(monkeypatch):
+    from fdi_bench.bench import harness
+
+    calls = []
+    real = harness._list_module
+    monkeypatch.setattr(harness, "_LISTED", {})
+    monkeypatch.setattr(harness, "_list_module", lambda m, lim: calls.append(m) or real(m, lim))
+    first = harness._registry(None)
+    n_builtin = len(harness.builtin_modules())
+    assert len(calls) == n_builtin + 1  # each built-in module, then the entry points
+    assert harness._registry(None) == first
+    assert calls[n_builtin + 1 :] == [None]  # again: only the entry points
+    monkeypatch.setattr(harness, "_file_key", lambda m: (m, "edited"))
+    harness._registry(None)
+    assert len(calls) == 2 * n_builtin + 3  # an edited file is listed again
