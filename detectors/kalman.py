@@ -70,8 +70,8 @@ class KalmanFDI(ChannelObserver):
     ``control.dlqe`` on the zero-order-hold model at the sample period; its fault estimates
     are f_s and f_d, isolated by (29): R_f = f_s + f_d, R_b = f_s - f_d, twice the volts
     lost per motor (Table 3), and dV = R / 2. Measured angles only (rates are estimated).
-    The linear fault model is the standard augmented-state estimator, e.g. Gertler,
-    *Fault Detection and Diagnosis in Engineering Systems* (1998), ch. 9.
+    Augmenting the state with the unknown constant inputs is the classical bias estimator
+    (Friedland, "Treatment of bias in recursive filtering", IEEE TAC 14(4), 1969).
 
     Parameters
     ----------
