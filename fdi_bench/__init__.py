@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-from fdi_bench.resources import builtin_detectors as _builtin_detectors
+from fdi_bench.resources import builtin_package as _builtin_package
 
 __version__ = "0.1.0"
 
@@ -22,6 +22,10 @@ _API = {
     "get_detector": "fdi_bench.detect.registry",
     "list_detectors": "fdi_bench.detect.registry",
     "check_detector": "fdi_bench.detect.checks",
+    "Evaluator": "fdi_bench.evaluate.evaluator",
+    "get_evaluator": "fdi_bench.evaluate.registry",
+    "list_evaluators": "fdi_bench.evaluate.registry",
+    "check_evaluator": "fdi_bench.evaluate.checks",
     "Scenario": "fdi_bench.sim.scenario",
     "load_scenario": "fdi_bench.sim.scenario",
     "list_scenarios": "fdi_bench.sim.scenario",
@@ -86,6 +90,7 @@ def __dir__():
     return sorted({*globals(), *_API})
 
 
-# Make ``fdi_bench.detectors`` importable in a source checkout too, so that pickled
-# built-in detectors load in a fresh process.
-_builtin_detectors()
+# Make ``fdi_bench.detectors`` and ``fdi_bench.evaluators`` importable in a source
+# checkout too, so that pickled built-ins load in a fresh process.
+_builtin_package("detectors")
+_builtin_package("evaluators")

@@ -65,6 +65,15 @@ def _cmd_list(args) -> int:
             )
         else:
             print(f"  {e.name:22s} {e.origin:28s} FAILED: {e.error}")
+    from fdi_bench.evaluate.registry import list_evaluators
+
+    print("evaluators:")
+    for e in list_evaluators():
+        if e.status == "ok":
+            doc = (e.cls.__doc__ or "").strip().splitlines()
+            print(f"  {e.name:22s} {e.origin:28s} {doc[0] if doc else ''}")
+        else:
+            print(f"  {e.name:22s} {e.origin:28s} {e.status.upper()}: {e.error or e.duplicate_of}")
     return 0
 
 
@@ -130,10 +139,20 @@ def _cmd_detect(args) -> int:
 
 def _cmd_check(args) -> int:
     from fdi_bench.detect.checks import run_checks
-    from fdi_bench.detect.registry import get_detector
+    from fdi_bench.detect.registry import DetectorSpecError, get_detector
 
-    det = get_detector(args.detector)
-    results = run_checks(det, gyros=args.gyros)
+    try:
+        det = get_detector(args.detector)
+        results = run_checks(det, gyros=args.gyros)
+    except DetectorSpecError as not_detector:
+        from fdi_bench.evaluate.checks import run_checks as run_evaluator_checks
+        from fdi_bench.evaluate.registry import get_evaluator
+
+        try:
+            det = get_evaluator(args.detector)  # an evaluator, then
+        except DetectorSpecError:
+            raise not_detector from None
+        results = run_evaluator_checks(det)
     for r in results:
         mark = "PASS" if r.passed else ("SKIP" if r.skipped else "FAIL")
         print(f"  {mark}  {r.name}" + (f": {r.message}" if r.message else ""))
@@ -386,8 +405,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("check", help="run the conformance checks on a detector")
-    p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
+    p = sub.add_parser("check", help="run the conformance checks on a detector or evaluator")
+    p.add_argument(
+        "detector", help="detector or evaluator: name, name[k=v,...] or package.module:Class"
+    )
     p.add_argument("--gyros", action="store_true", help="check on data with rate gyros")
     p.set_defaults(func=_cmd_check)
     return parser

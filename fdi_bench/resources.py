@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["package_folder", "scenario_dirs", "suite_dirs", "builtin_detectors"]
+__all__ = ["package_folder", "scenario_dirs", "suite_dirs", "builtin_detectors", "builtin_package"]
 
 _PKG = Path(__file__).resolve().parent
 
@@ -39,22 +39,28 @@ def suite_dirs() -> list[Path]:
     return [d / "suites" for d in scenario_dirs()]
 
 
-def builtin_detectors():
-    """``fdi_bench.detectors``: a real subpackage when installed, mapped in a checkout.
+def builtin_package(folder: str = "detectors"):
+    """``fdi_bench.<folder>`` (``detectors``, ``evaluators``): a real subpackage when
+    installed, mapped in a checkout.
 
-    Called when ``fdi_bench`` is imported, so that pickled built-in detectors load in a
-    fresh process from a source checkout too.
+    Called when ``fdi_bench`` is imported, so that pickled built-ins load in a fresh
+    process from a source checkout too.
     """
-    name = "fdi_bench.detectors"
+    name = f"fdi_bench.{folder}"
     if name in sys.modules:
         return sys.modules[name]
-    folder = package_folder("detectors")
-    if (folder / "__init__.py").is_file():
+    path = package_folder(folder)
+    if (path / "__init__.py").is_file():
         spec = importlib.util.spec_from_file_location(
-            name, folder / "__init__.py", submodule_search_locations=[str(folder)]
+            name, path / "__init__.py", submodule_search_locations=[str(path)]
         )
         mod = importlib.util.module_from_spec(spec)
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
         return mod
     return importlib.import_module(name)
+
+
+def builtin_detectors():
+    """``fdi_bench.detectors`` (see :func:`builtin_package`)."""
+    return builtin_package("detectors")

@@ -20,7 +20,14 @@ import numpy as np
 from fdi_bench.detect.detector import Detector, Measurements, NotResetError, as_measurements
 from fdi_bench.detect.measurements import OPAQUE_SOURCE
 
-__all__ = ["CheckResult", "iter_checks", "check_detector", "run_checks", "check_trace"]
+__all__ = [
+    "CheckResult",
+    "iter_checks",
+    "check_detector",
+    "run_checks",
+    "check_trace",
+    "collect",
+]
 
 _CHECK_SCENARIO = {
     "id": "conformance",
@@ -237,10 +244,16 @@ def run_checks(det: Detector, *, gyros: bool = False) -> list[CheckResult]:
     """Run every check and collect the outcomes (exceptions become failures). A check is
     skipped when a basic one (:data:`BASIC`) has failed, and when the outputs are not
     finite the comparisons are NaN-tolerant: one failure per cause."""
+    return collect(iter_checks(det, gyros=gyros), BASIC)
+
+
+def collect(checks, basic: tuple[str, ...]) -> list[CheckResult]:
+    """Outcomes of ``(name, check)`` pairs; after a failed ``basic`` check the others
+    are skipped."""
     out = []
     broken = ""
-    for name, check in iter_checks(det, gyros=gyros):
-        if broken and name not in BASIC:
+    for name, check in checks:
+        if broken and name not in basic:
             out.append(CheckResult(name, False, f"not run: {broken} failed", skipped=True))
             continue
         try:
@@ -248,7 +261,7 @@ def run_checks(det: Detector, *, gyros: bool = False) -> list[CheckResult]:
         except Exception as exc:
             msg = str(exc) if isinstance(exc, AssertionError) else f"{type(exc).__name__}: {exc}"
             out.append(CheckResult(name, False, msg[:600]))
-            if name in BASIC:
+            if name in basic:
                 broken = broken or name
         else:
             out.append(CheckResult(name, True))

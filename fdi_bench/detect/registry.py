@@ -25,9 +25,11 @@ import traceback
 from dataclasses import dataclass
 
 from fdi_bench.detect.detector import Detector
-from fdi_bench.resources import builtin_detectors, package_folder
+from fdi_bench.resources import builtin_package, package_folder
 
 __all__ = [
+    "Kind",
+    "DETECTORS",
     "Entry",
     "DetectorSpecError",
     "PluginLoadError",
@@ -43,6 +45,24 @@ __all__ = [
 
 ENTRY_POINT_GROUP = "fdi_bench.detectors"
 _PACKAGE = "fdi_bench.detectors"
+
+
+@dataclass(frozen=True)
+class Kind:
+    """What a registry holds: detectors, or (``fdi_bench.evaluate``) evaluators."""
+
+    noun: str  # "detector"
+    base: type  # the class every entry subclasses
+    folder: str  # built-ins: the top-level folder, shipped as fdi_bench.<folder>
+    group: str  # entry-point group
+
+    @property
+    def package(self) -> str:
+        return f"fdi_bench.{self.folder}"
+
+    @property
+    def base_path(self) -> str:
+        return f"{self.base.__module__}.{self.base.__qualname__}"
 
 
 class DetectorSpecError(ValueError):
@@ -75,6 +95,9 @@ class Entry:
         return "duplicate" if self.duplicate_of else "ok"
 
 
+DETECTORS = Kind("detector", Detector, "detectors", ENTRY_POINT_GROUP)
+
+
 @contextlib.contextmanager
 def _importing():
     """Plug-in code at import: its output goes to stderr; ``sys.exit`` or a bare
@@ -102,13 +125,13 @@ def _short_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}{where}"
 
 
-def _classes_in(module) -> list[type]:
+def _classes_in(module, base: type = Detector) -> list[type]:
     out = []
     for obj in vars(module).values():
         if (
             isinstance(obj, type)
-            and issubclass(obj, Detector)
-            and obj is not Detector
+            and issubclass(obj, base)
+            and obj is not base
             and obj.__module__ == module.__name__
             and getattr(obj, "name", "")
         ):
@@ -116,35 +139,36 @@ def _classes_in(module) -> list[type]:
     return out
 
 
-def builtin_modules() -> list[str]:
-    """The module names of the built-in ``detectors/*.py``, found without importing them."""
+def builtin_modules(kind: Kind = DETECTORS) -> list[str]:
+    """The module names of the built-in ``detectors/*.py`` (or another kind's folder),
+    found without importing them."""
     return [
-        f"{_PACKAGE}.{path.stem}"
-        for path in sorted(package_folder("detectors").glob("*.py"))
+        f"{kind.package}.{path.stem}"
+        for path in sorted(package_folder(kind.folder).glob("*.py"))
         if not path.name.startswith("_")
     ]
 
 
-def module_entries(modname: str) -> list[Entry]:
-    """The detectors one built-in module defines (a failed entry if it does not import)."""
+def module_entries(modname: str, kind: Kind = DETECTORS) -> list[Entry]:
+    """The entries one built-in module defines (a failed entry if it does not import)."""
     stem = modname.rsplit(".", 1)[-1]
     try:
         with _importing():
-            builtin_detectors()
+            builtin_package(kind.folder)
             module = importlib.import_module(modname)
     except Exception as exc:  # a broken module must not break listing
         return [Entry(stem, f"builtin:{stem}", modname, error=_short_error(exc))]
     return [
         Entry(cls.name, f"builtin:{stem}", f"{modname}:{cls.__name__}", cls=cls)
-        for cls in _classes_in(module)
+        for cls in _classes_in(module, kind.base)
     ]
 
 
-def _builtin_entries() -> list[Entry]:
-    return [e for modname in builtin_modules() for e in module_entries(modname)]
+def _builtin_entries(kind: Kind = DETECTORS) -> list[Entry]:
+    return [e for modname in builtin_modules(kind) for e in module_entries(modname, kind)]
 
 
-def _load_target(target: str) -> type:
+def _load_target(target: str, kind: Kind = DETECTORS) -> type:
     modname, _, attr = target.partition(":")
     if not modname or not attr:
         raise DetectorSpecError(f"{target!r} is not of the form 'package.module:Class'")
@@ -153,24 +177,22 @@ def _load_target(target: str) -> type:
     obj = module
     for part in attr.split("."):
         obj = getattr(obj, part)
-    if not (isinstance(obj, type) and issubclass(obj, Detector)):
-        raise TypeError(f"{target} is not a subclass of fdi_bench.detect.detector.Detector")
+    if not (isinstance(obj, type) and issubclass(obj, kind.base)):
+        raise TypeError(f"{target} is not a subclass of {kind.base_path}")
     return obj
 
 
-def entry_point_entries() -> list[Entry]:
-    """The detectors installed packages register (loaded here)."""
+def entry_point_entries(kind: Kind = DETECTORS) -> list[Entry]:
+    """The entries installed packages register (loaded here)."""
     entries = []
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+    for ep in importlib.metadata.entry_points(group=kind.group):
         dist = getattr(ep, "dist", None)
         origin = f"entry-point:{dist.name if dist else '?'}"
         try:
             with _importing():
                 cls = ep.load()
-            if not (isinstance(cls, type) and issubclass(cls, Detector)):
-                raise TypeError(
-                    f"{ep.value} is not a subclass of fdi_bench.detect.detector.Detector"
-                )
+            if not (isinstance(cls, type) and issubclass(cls, kind.base)):
+                raise TypeError(f"{ep.value} is not a subclass of {kind.base_path}")
         except Exception as exc:
             entries.append(Entry(ep.name, origin, ep.value, error=_short_error(exc)))
             continue
@@ -191,9 +213,14 @@ def merge_entries(entries: list[Entry]) -> list[Entry]:
     return out
 
 
+def list_entries(kind: Kind) -> list[Entry]:
+    """Every entry of ``kind`` found, built-ins first, failures and duplicates marked."""
+    return merge_entries([*_builtin_entries(kind), *entry_point_entries(kind)])
+
+
 def list_detectors() -> list[Entry]:
     """Every detector found, built-ins first, with failures and duplicates marked."""
-    return merge_entries([*_builtin_entries(), *entry_point_entries()])
+    return list_entries(DETECTORS)
 
 
 _SPEC = re.compile(r"^(?P<name>[^\[\]]+?)(?:\[(?P<params>.*)\])?$")
@@ -203,7 +230,7 @@ def parse_spec(spec: str) -> tuple[str, dict]:
     """Split ``"name[k=v,...]"`` into the name and literal parameters."""
     m = _SPEC.match(spec.strip())
     if not m:
-        raise DetectorSpecError(f"cannot read detector spec {spec!r}; expected NAME[k=v,...]")
+        raise DetectorSpecError(f"cannot read the spec {spec!r}; expected NAME[k=v,...]")
     params = {}
     raw = m.group("params")
     if raw:
@@ -226,7 +253,7 @@ def parse_spec(spec: str) -> tuple[str, dict]:
     return m.group("name").strip(), params
 
 
-def find_entry(name: str, entries: list[Entry]) -> Entry:
+def find_entry(name: str, entries: list[Entry], noun: str = "detector") -> Entry:
     """The usable entry called ``name``; PluginLoadError if it failed to load,
     DetectorSpecError (with the closest name) if there is none."""
     for e in entries:
@@ -234,13 +261,13 @@ def find_entry(name: str, entries: list[Entry]) -> Entry:
             return e
     failed = [e for e in entries if e.name == name and e.error]
     if failed:
-        raise PluginLoadError(f"detector {name!r} failed to load: {failed[0].error}")
+        raise PluginLoadError(f"{noun} {name!r} failed to load: {failed[0].error}")
     known = sorted({e.name for e in entries if e.ok})
     import difflib
 
     close = difflib.get_close_matches(name, known, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    raise DetectorSpecError(f"unknown detector {name!r}{hint}; available: {', '.join(known)}")
+    raise DetectorSpecError(f"unknown {noun} {name!r}{hint}; available: {', '.join(known)}")
 
 
 def get_detector(name_or_spec: str | type, **params) -> Detector:
@@ -248,6 +275,11 @@ def get_detector(name_or_spec: str | type, **params) -> Detector:
 
     Keyword ``params`` override those in the spec.
     """
+    return get_instance(name_or_spec, DETECTORS, **params)
+
+
+def get_instance(name_or_spec: str | type, kind: Kind, **params):
+    """An instance of ``kind`` by registry name, ``module:Class`` or ``name[k=v,...]``."""
     if isinstance(name_or_spec, type):
         cls = name_or_spec
         spec_params: dict = {}
@@ -256,13 +288,13 @@ def get_detector(name_or_spec: str | type, **params) -> Detector:
         cls = None
         if ":" in name:
             try:
-                cls = _load_target(name)
+                cls = _load_target(name, kind)
             except DetectorSpecError:
                 raise
             except Exception as exc:
                 raise PluginLoadError(f"cannot load {name}: {_short_error(exc)}") from None
         else:
-            cls = find_entry(name, list_detectors()).cls
+            cls = find_entry(name, list_entries(kind), kind.noun).cls
     merged = {**spec_params, **params}
     allowed = cls._param_names()
     bad = [k for k in merged if k not in allowed]

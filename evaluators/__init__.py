@@ -1,0 +1,1 @@
+"""Built-in evaluators of fdi-bench, one module each; found by scanning this folder."""

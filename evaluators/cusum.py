@@ -1,0 +1,116 @@
+"""Two-sided Page CUSUM per motor on the normalized residual."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from fdi_bench.evaluate.calibration import mean_std, rate_level
+from fdi_bench.evaluate.evaluator import Evaluator
+
+
+class Cusum(Evaluator):
+    """Page's CUSUM (Basseville & Nikiforov, *Detection of Abrupt Changes*, 1993, §2.2).
+
+    With z = (r - m) / s, m and s the fault-free mean and deviation of the score,
+
+        S+ <- max(0, S+ + z - k),   S- <- max(0, S- - z - k),   g = max(S+, S-),
+
+    the alarm rises when g > h and falls when g returns to 0 (so an intermittent fault
+    has a clearing delay). k is the drift (half the mean shift, in deviations, that it is
+    tuned for); h is calibrated so that the fault-free records give ``per_hour`` false
+    alarms (:func:`~fdi_bench.evaluate.calibration.rate_level`, clearing at 0), unless it
+    is given.
+
+    Parameters
+    ----------
+    k : float
+        Drift, in deviations of the fault-free score (>= 0).
+    per_hour : float
+        Target false alarms per hour for the calibration of h.
+    h : float, optional
+        Decision threshold in deviations; default calibrated.
+    """
+
+    name = "cusum"
+
+    def __init__(self, *, k=0.5, per_hour=1.0, h=None):
+        self.k = k
+        self.per_hour = per_hour
+        self.h = h
+
+    def _calibrate(self, records, dt):
+        k = self._check_number("k")
+        self._check_number("per_hour", strict=True)
+        self.mean_, self.std_ = mean_std(records)
+        if self.h is not None:
+            self.calibration_["method"] = "given"
+            return [self._check_number("h", strict=True)] * 2
+        levels = []
+        for i in range(2):
+            g = [
+                cusum_run(r, _fresh(), self.mean_, self.std_, k, np.full(2, math.inf))[1][:, i]
+                for r in records
+            ]
+            lv = rate_level(g, dt, float(self.per_hour), clear=0.0)
+            levels.append(lv.level)
+            self.calibration_[f"method_{i}"] = lv.method
+            self.calibration_[f"alarms_{i}"] = lv.alarms
+        self.calibration_["method"] = self.calibration_["method_0"]
+        return levels
+
+    def _reset(self):
+        self._state = _fresh()
+        self._out = np.zeros(2, dtype=np.bool_)
+
+    def _update(self, row):
+        cusum_step(
+            self._state, row, self.mean_, self.std_, float(self.k), self.thresholds_, self._out
+        )
+        return self._out.copy()
+
+    def last_statistic(self):
+        return self._state[:, 3].copy()
+
+    def _run(self, scores):
+        return cusum_run(
+            scores, self._state, self.mean_, self.std_, float(self.k), self.thresholds_
+        )
+
+
+def _fresh() -> np.ndarray:
+    return np.zeros((2, 4))  # per motor: S+, S-, on, g
+
+
+@njit(cache=True, inline="always")
+def cusum_step(state, row, mean, std, k, h, out):
+    for i in range(2):
+        z = (row[i] - mean[i]) / std[i]
+        sp = max(0.0, state[i, 0] + z - k)
+        sm = max(0.0, state[i, 1] - z - k)
+        g = max(sp, sm)
+        state[i, 0] = sp
+        state[i, 1] = sm
+        state[i, 3] = g
+        if state[i, 2] != 0.0:
+            if g <= 0.0:
+                state[i, 2] = 0.0
+        elif g > h[i]:
+            state[i, 2] = 1.0
+        out[i] = state[i, 2] != 0.0
+
+
+@njit(cache=True)
+def cusum_run(scores, state, mean, std, k, h):
+    n = scores.shape[0]
+    alarms = np.zeros((n, 2), dtype=np.bool_)
+    stat = np.empty((n, 2))
+    out = np.zeros(2, dtype=np.bool_)
+    for t in range(n):
+        cusum_step(state, scores[t], mean, std, k, h, out)
+        for i in range(2):
+            alarms[t, i] = out[i]
+            stat[t, i] = state[i, 3]
+    return alarms, stat

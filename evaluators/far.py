@@ -1,0 +1,113 @@
+"""A threshold on |score| set for a target false-alarm rate per hour."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from fdi_bench.evaluate.calibration import rate_level
+from fdi_bench.evaluate.evaluator import Evaluator
+
+
+class FalseAlarmRate(Evaluator):
+    """Threshold on |r| per motor for ``per_hour`` false alarms on fault-free data.
+
+    With an optional confirmation window of m = confirm / dt samples, the statistic is
+    g_t = min(|r_{t-m+1}|, ..., |r_t|) (|r| has exceeded theta for m samples exactly when
+    g_t > theta); the alarm is on while g > theta. theta is the level at which the
+    calibration records give ``per_hour`` alarm onsets per hour: read off the data when it
+    is long enough, else from a Gumbel fit of its block maxima
+    (:func:`~fdi_bench.evaluate.calibration.rate_level`; ``calibration_["method"]``).
+
+    Parameters
+    ----------
+    per_hour : float
+        Target false alarms per hour (> 0).
+    confirm : float
+        Seconds above the threshold before the alarm rises.
+    """
+
+    name = "far"
+
+    def __init__(self, *, per_hour=1.0, confirm=0.0):
+        self.per_hour = per_hour
+        self.confirm = confirm
+
+    def _m(self, dt: float) -> int:
+        c = self._check_number("confirm")
+        m = max(1, int(round(c / dt)))
+        if m > 10_000_000:
+            raise ValueError(f"{self.display_name}: confirm is over 10^7 samples")
+        return m
+
+    def _calibrate(self, records, dt):
+        rate = self._check_number("per_hour", strict=True)
+        m = self._m(dt)
+        inf = np.full(2, np.inf)
+        levels = []
+        for i in range(2):
+            g = [far_run(r, *_fresh(m), inf)[1][:, i] for r in records]
+            lv = rate_level(g, dt, rate)
+            levels.append(lv.level)
+            self.calibration_[f"method_{i}"] = lv.method
+            self.calibration_[f"alarms_{i}"] = lv.alarms
+        self.calibration_["method"] = self.calibration_["method_0"]
+        return levels
+
+    def _reset(self):
+        self._state, self._ring = _fresh(self._m(self.dt_))
+        self._out = np.zeros(2, dtype=np.bool_)
+
+    def _update(self, row):
+        far_step(self._state, self._ring, row, self.thresholds_, self._out)
+        return self._out.copy()
+
+    def last_statistic(self):
+        return self._state[:, 3].copy()
+
+    def _run(self, scores):
+        return far_run(scores, self._state, self._ring, self.thresholds_)
+
+
+def _fresh(m: int):
+    # per motor: [t, head, tail, g]; the ring (values, times) is a monotone deque of the
+    # window's |r|, increasing from head to tail, so its head is the window's minimum.
+    return np.zeros((2, 4)), np.zeros((2, 2, m + 1))
+
+
+@njit(cache=True, inline="always")
+def far_step(state, ring, row, theta, out):
+    cap = ring.shape[2]
+    m = cap - 1
+    for i in range(2):
+        t = state[i, 0]
+        head = int(state[i, 1])
+        tail = int(state[i, 2])
+        x = abs(row[i])
+        while tail > head and ring[i, 0, (tail - 1) % cap] >= x:
+            tail -= 1
+        ring[i, 0, tail % cap] = x
+        ring[i, 1, tail % cap] = t
+        tail += 1
+        while ring[i, 1, head % cap] <= t - m:
+            head += 1
+        g = ring[i, 0, head % cap] if t >= m - 1 else 0.0  # a full window first
+        state[i, 0] = t + 1.0
+        state[i, 1] = head
+        state[i, 2] = tail
+        state[i, 3] = g
+        out[i] = g > theta[i]
+
+
+@njit(cache=True)
+def far_run(scores, state, ring, theta):
+    n = scores.shape[0]
+    alarms = np.zeros((n, 2), dtype=np.bool_)
+    stat = np.empty((n, 2))
+    out = np.zeros(2, dtype=np.bool_)
+    for t in range(n):
+        far_step(state, ring, scores[t], theta, out)
+        for i in range(2):
+            alarms[t, i] = out[i]
+            stat[t, i] = state[i, 3]
+    return alarms, stat

@@ -1,0 +1,122 @@
+"""Window-limited GLR test for a change in mean of unknown size, per motor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from fdi_bench.evaluate.calibration import mean_std, rate_level
+from fdi_bench.evaluate.evaluator import Evaluator
+
+
+class Glr(Evaluator):
+    """Generalized likelihood ratio for a mean change of unknown size and sign.
+
+    On z = (r - m) / s (fault-free mean and deviation), with S_t = z_1 + ... + z_t, the
+    log-likelihood ratio maximized over the change size is, for a change L samples ago,
+    (S_t - S_{t-L})^2 / (2 L); the window-limited statistic (Lai 1995; Basseville &
+    Nikiforov 1993, §2.4) maximizes it over 1 <= L <= W:
+
+        g_t = max_{1 <= L <= W} (S_t - S_{t-L})^2 / (2 L).
+
+    The alarm is on while g > h; h is calibrated so that the fault-free records give
+    ``per_hour`` false alarms (:func:`~fdi_bench.evaluate.calibration.rate_level`), unless
+    given. A ring of the last W partial sums keeps the cost O(W) per sample.
+
+    Parameters
+    ----------
+    window : int
+        W, in samples.
+    per_hour : float
+        Target false alarms per hour for the calibration of h.
+    h : float, optional
+        Threshold on g; default calibrated.
+    """
+
+    name = "glr"
+
+    def __init__(self, *, window=100, per_hour=1.0, h=None):
+        self.window = window
+        self.per_hour = per_hour
+        self.h = h
+
+    def _w(self) -> int:
+        w = self.window
+        if isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 100_000:
+            raise ValueError(f"{self.display_name}: window must be an integer from 1 to 100000")
+        return w
+
+    def _calibrate(self, records, dt):
+        w = self._w()
+        self._check_number("per_hour", strict=True)
+        self.mean_, self.std_ = mean_std(records)
+        if self.h is not None:
+            self.calibration_["method"] = "given"
+            return [self._check_number("h", strict=True)] * 2
+        inf = np.full(2, math.inf)
+        levels = []
+        for i in range(2):
+            g = [glr_run(r, *_fresh(w), self.mean_, self.std_, inf)[1][:, i] for r in records]
+            lv = rate_level(g, dt, float(self.per_hour))
+            levels.append(lv.level)
+            self.calibration_[f"method_{i}"] = lv.method
+            self.calibration_[f"alarms_{i}"] = lv.alarms
+        self.calibration_["method"] = self.calibration_["method_0"]
+        return levels
+
+    def _reset(self):
+        self._state, self._ring = _fresh(self._w())
+        self._out = np.zeros(2, dtype=np.bool_)
+
+    def _update(self, row):
+        glr_step(self._state, self._ring, row, self.mean_, self.std_, self.thresholds_, self._out)
+        return self._out.copy()
+
+    def last_statistic(self):
+        return self._state[:, 2].copy()
+
+    def _run(self, scores):
+        return glr_run(scores, self._state, self._ring, self.mean_, self.std_, self.thresholds_)
+
+
+def _fresh(w: int):
+    # per motor: [S_t, samples seen, g, on]; the ring holds S_{t-1}, ..., S_{t-W}
+    return np.zeros((2, 4)), np.zeros((2, w))
+
+
+@njit(cache=True, inline="always")
+def glr_step(state, ring, row, mean, std, h, out):
+    w = ring.shape[1]
+    for i in range(2):
+        seen = int(state[i, 1])
+        s_prev = state[i, 0]
+        ring[i, seen % w] = s_prev  # S_{t-1} enters the ring (S_0 = 0)
+        s = s_prev + (row[i] - mean[i]) / std[i]
+        state[i, 0] = s
+        seen += 1
+        state[i, 1] = seen
+        g = 0.0
+        for L in range(1, min(w, seen) + 1):
+            d = s - ring[i, (seen - L) % w]
+            v = d * d / (2.0 * L)
+            if v > g:
+                g = v
+        state[i, 2] = g
+        state[i, 3] = 1.0 if g > h[i] else 0.0
+        out[i] = g > h[i]
+
+
+@njit(cache=True)
+def glr_run(scores, state, ring, mean, std, h):
+    n = scores.shape[0]
+    alarms = np.zeros((n, 2), dtype=np.bool_)
+    stat = np.empty((n, 2))
+    out = np.zeros(2, dtype=np.bool_)
+    for t in range(n):
+        glr_step(state, ring, scores[t], mean, std, h, out)
+        for i in range(2):
+            alarms[t, i] = out[i]
+            stat[t, i] = state[i, 2]
+    return alarms, stat

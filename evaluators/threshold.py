@@ -1,0 +1,99 @@
+"""Today's decision rule as an evaluator: a threshold on |score|, confirmed and held."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from fdi_bench.bench.decision import Decision, calibrate
+from fdi_bench.evaluate.evaluator import Evaluator
+
+
+class Threshold(Evaluator):
+    """Threshold on |r| per motor (the suites' ``[decision]`` table).
+
+    Calibration: theta = margin x max |r| over the fault-free records (``rule = "max"``),
+    or margin x the ``quantile`` of |r| (a per-sample false-alarm probability of
+    1 - quantile). The alarm rises once |r| > theta for ``confirm`` seconds and falls
+    ``hold`` seconds after it last was; the same logic as ``fdi_bench.bench.decision``.
+
+    Parameters
+    ----------
+    rule : {"max", "quantile"}
+    margin, quantile, confirm, hold : float
+        As in the suites' ``[decision]`` table.
+    """
+
+    name = "threshold"
+
+    def __init__(self, *, rule="max", margin=1.2, quantile=0.999, confirm=0.0, hold=0.0):
+        self.rule = rule
+        self.margin = margin
+        self.quantile = quantile
+        self.confirm = confirm
+        self.hold = hold
+
+    def _decision(self) -> Decision:
+        try:
+            return Decision(self.rule, self.margin, self.quantile, self.confirm, self.hold)
+        except ValueError as exc:
+            raise ValueError(f"{self.display_name}: {exc}") from None
+
+    def _calibrate(self, records, dt):
+        d = self._decision()
+        self.calibration_["method"] = d.rule
+        return [calibrate([r[:, i] for r in records], d) for i in range(2)]
+
+    def _reset(self):
+        d = self._decision()
+        confirm_n = max(1, int(round(d.confirm / self.dt_)))
+        hold_n = int(round(d.hold / self.dt_))
+        # Per motor: [run, since, on, |r|]; then the counts [confirm_n, hold_n].
+        self._state = np.zeros((2, 4))
+        self._state[:, 1] = hold_n + 1
+        self._counts = np.array([confirm_n, hold_n], dtype=np.int64)
+        self._out = np.zeros(2, dtype=np.bool_)
+
+    def _update(self, row):
+        threshold_step(self._state, row, self.thresholds_, self._counts, self._out)
+        return self._out.copy()
+
+    def last_statistic(self):
+        return self._state[:, 3].copy()
+
+    def _run(self, scores):
+        return threshold_run(scores, self._state, self.thresholds_, self._counts)
+
+
+@njit(cache=True, inline="always")
+def threshold_step(state, row, thresholds, counts, out):
+    """One sample of ``decision.alarm_logic`` for both motors (state updated in place)."""
+    for i in range(2):
+        a = abs(row[i])
+        state[i, 3] = a
+        if a > thresholds[i]:
+            state[i, 0] += 1
+        else:
+            state[i, 0] = 0
+        if state[i, 0] >= counts[0]:
+            state[i, 2] = 1.0
+            state[i, 1] = 0
+        elif state[i, 2] != 0.0:
+            state[i, 1] += 1
+            if state[i, 1] > counts[1]:
+                state[i, 2] = 0.0
+        out[i] = state[i, 2] != 0.0
+
+
+@njit(cache=True)
+def threshold_run(scores, state, thresholds, counts):
+    n = scores.shape[0]
+    alarms = np.zeros((n, 2), dtype=np.bool_)
+    stat = np.empty((n, 2))
+    out = np.zeros(2, dtype=np.bool_)
+    for k in range(n):
+        threshold_step(state, scores[k], thresholds, counts, out)
+        for i in range(2):
+            alarms[k, i] = out[i]
+            stat[k, i] = state[i, 3]
+    return alarms, stat

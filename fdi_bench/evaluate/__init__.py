@@ -1,0 +1,1 @@
+"""Residual evaluation: turning a detector's scores into alarms (evaluators)."""

@@ -1,0 +1,131 @@
+"""The common evaluator interface: residual evaluation, the second half of an FDI scheme.
+
+A detector generates residuals (scores, one per motor); an evaluator turns them into
+alarms. It is calibrated on fault-free score records, then runs causally, sample by sample
+(``reset``/``update``) or on a whole record (``run``), and the two must agree. It sees only
+scores and the sample period, never the truth. Motors are evaluated independently.
+
+Subclasses declare keyword-only parameters (stored unchanged, see
+:class:`~fdi_bench.parameters.Parameterized`) and implement ``_calibrate``, ``_reset``,
+``_update`` and, optionally, a compiled ``_run`` equal to stepping ``_update``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Self
+
+import numpy as np
+
+from fdi_bench.parameters import Parameterized
+from fdi_bench.validation import check_number
+
+__all__ = ["Evaluator", "Evaluation", "NotCalibratedError", "as_score_records"]
+
+N_MOTORS = 2
+
+
+class NotCalibratedError(RuntimeError):
+    """``reset``, ``update`` or ``run`` before ``calibrate``."""
+
+
+@dataclass
+class Evaluation:
+    """What an evaluator made of one record: per sample and motor, the alarm and the
+    decision statistic it was compared with."""
+
+    evaluator: str
+    alarms: np.ndarray  # (n, 2) bool
+    statistic: np.ndarray  # (n, 2) float
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def as_score_records(records, what: str = "scores") -> list[np.ndarray]:
+    """Score records as a list of finite float arrays of shape (n, 2), or a ValueError."""
+    if isinstance(records, np.ndarray):
+        records = [records]
+    out = []
+    for i, r in enumerate(records):
+        a = np.ascontiguousarray(r, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != N_MOTORS:
+            raise ValueError(f"{what}[{i}] must have shape (n, 2), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{what}[{i}] has NaN or infinite values")
+        out.append(a)
+    return out
+
+
+class Evaluator(Parameterized):
+    """Base class of every evaluator.
+
+    Fitted attributes (after ``calibrate``) end in ``_``: ``dt_``, ``thresholds_`` (per
+    motor, the level the statistic is compared with) and ``calibration_`` (a dict: method,
+    calibration hours, alarms on the calibration data, ...).
+    """
+
+    def calibrate(self, records: Sequence[np.ndarray] | np.ndarray, dt: float) -> Self:
+        """Fit on fault-free score records (each (n, 2)); returns ``self``."""
+        dt = float(check_number(dt, low=0.0, low_open=True))
+        recs = as_score_records(records, "calibration records")
+        if not recs or sum(len(r) for r in recs) == 0:
+            raise ValueError(f"{self.display_name}: no calibration samples")
+        self.dt_ = dt
+        self.calibration_: dict[str, Any] = {"hours": sum(len(r) for r in recs) * dt / 3600.0}
+        self.thresholds_ = np.asarray(self._calibrate(recs, dt), dtype=np.float64)
+        self._state = None
+        return self
+
+    @property
+    def calibrated(self) -> bool:
+        return getattr(self, "thresholds_", None) is not None
+
+    def _need_calibration(self) -> None:
+        if not self.calibrated:
+            raise NotCalibratedError(f"{self.display_name}: call calibrate() first")
+
+    def reset(self) -> None:
+        """Start a new record: clears the streaming state."""
+        self._need_calibration()
+        self._reset()
+
+    def update(self, scores) -> np.ndarray:
+        """One sample's scores (front, back) in; the two alarms (bool) out."""
+        self._need_calibration()
+        if getattr(self, "_state", None) is None:
+            raise NotCalibratedError(f"{self.display_name}: call reset() before update()")
+        row = np.asarray(scores, dtype=np.float64)
+        return self._update(row)
+
+    def run(self, scores) -> Evaluation:
+        """A whole record from reset: alarms and statistic, shape (n, 2)."""
+        self._need_calibration()
+        (a,) = as_score_records([scores])
+        self._reset()
+        alarms, stat = self._run(a)
+        return Evaluation(self.display_name, alarms, stat, dict(self.calibration_))
+
+    # -- to implement ------------------------------------------------------------------
+
+    def _calibrate(self, records: list[np.ndarray], dt: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def _reset(self) -> None:
+        raise NotImplementedError
+
+    def _update(self, row: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _run(self, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Default batch path: step ``_update``. Override with a compiled one."""
+        n = scores.shape[0]
+        alarms = np.zeros((n, N_MOTORS), dtype=np.bool_)
+        stat = np.zeros((n, N_MOTORS))
+        for k in range(n):
+            alarms[k] = self._update(scores[k])
+            stat[k] = self.last_statistic()
+        return alarms, stat
+
+    def last_statistic(self) -> np.ndarray:
+        """The decision statistic after the last ``update`` (per motor)."""
+        raise NotImplementedError

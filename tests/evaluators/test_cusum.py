@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+from fdi_bench.evaluate.calibration import poisson_interval
+from fdi_bench.evaluate.registry import get_evaluator
+
+DT = 0.01  # any period: the rates below are per hour of samples at this period
+
+
+@pytest.fixture(scope="module")
+def noise_cal():
+    return [np.random.default_rng(1).standard_normal((1_000_000, 2))]
+
+
+@pytest.mark.parametrize("delta", [2.0, 3.0])
+def test_mean_delay_matches_siegmunds_approximation(noise_cal, delta):
+    # Gaussian residual, unit variance, mean step delta from the first sample; k = 0.5,
+    # h = 5: Siegmund's corrected boundary gives a mean delay of (h + 1.166) / (delta - k)
+    # samples (the plain h / (delta - k) is 15-20 % short here).
+    h, k = 5.0, 0.5
+    ev = get_evaluator(f"cusum[k={k},h={h}]").calibrate(noise_cal, DT)
+    delays = []
+    for s in range(300):
+        r = np.random.default_rng(1000 + s).standard_normal((200, 2)) + delta
+        delays.append(np.argmax(ev.run(r).alarms[:, 0]) + 1)
+    siegmund = (h + 1.166) / (delta - k)
+    assert np.mean(delays) == pytest.approx(siegmund, rel=0.10)
+    assert abs(np.mean(delays) - h / (delta - k)) > 0.1 * siegmund  # the plain one misses
+
+
+def test_false_alarm_rate_on_long_noise_meets_the_target_within_its_poisson_interval():
+    target = 20.0
+    cal = [np.random.default_rng(2).standard_normal((7_200_000, 2))]  # 20 hours
+    ev = get_evaluator(f"cusum[per_hour={target}]").calibrate(cal, DT)
+    assert ev.calibration_["method"] == "empirical"
+    test = np.random.default_rng(3).standard_normal((3_600_000, 2))  # 10 new hours
+    onsets = (np.diff(ev.run(test).alarms.astype(np.int8), axis=0) == 1).sum(axis=0)
+    for count in onsets:
+        lo, hi = poisson_interval(int(count), 10.0)
+        assert lo <= target <= hi
+
+
+def test_alarm_clears_only_when_the_statistic_returns_to_zero(noise_cal):
+    ev = get_evaluator("cusum[k=0.5,h=4]").calibrate(noise_cal, DT)
+    r = np.zeros((60, 2))
+    r[5:15, 0] = 2.0  # g climbs by 1.5 a sample, then falls by 0.5 a sample
+    res = ev.run(r)
+    g, on = res.statistic[:, 0], res.alarms[:, 0]
+    first = np.argmax(on)
+    assert g[first] > 4.0 >= g[first - 1]
+    off = first + np.argmax(~on[first:])
+    assert g[off] == 0.0 and np.all(g[first:off] > 0.0)
