@@ -63,40 +63,45 @@ class FalseAlarmRate(Evaluator):
         return self._out.copy()
 
     def last_statistic(self):
-        return self._state[:, 3].copy()
+        return self._state[1].copy()
 
     def _run(self, scores):
         return far_run(scores, self._state, self._ring, self.thresholds_)
 
 
 def _fresh(m: int):
-    # per motor: [t, head, tail, g]; the ring (values, times) is a monotone deque of the
-    # window's |r|, increasing from head to tail, so its head is the window's minimum.
-    return np.zeros((2, 4)), np.zeros((2, 2, m + 1))
+    # per motor: [t, head, tail] (int) and g; the ring (values, times) is a monotone deque
+    # of the window's |r|, increasing from head to tail, so its head is the window minimum.
+    return (np.zeros((2, 3), dtype=np.int64), np.zeros(2)), np.zeros((2, 2, m + 1))
 
 
 @njit(cache=True, inline="always")
 def far_step(state, ring, row, theta, out):
+    pos, g = state
     cap = ring.shape[2]
     m = cap - 1
     for i in range(2):
-        t = state[i, 0]
-        head = int(state[i, 1])
-        tail = int(state[i, 2])
         x = abs(row[i])
-        while tail > head and ring[i, 0, (tail - 1) % cap] >= x:
-            tail -= 1
-        ring[i, 0, tail % cap] = x
-        ring[i, 1, tail % cap] = t
-        tail += 1
-        while ring[i, 1, head % cap] <= t - m:
-            head += 1
-        g = ring[i, 0, head % cap] if t >= m - 1 else 0.0  # a full window first
-        state[i, 0] = t + 1.0
-        state[i, 1] = head
-        state[i, 2] = tail
-        state[i, 3] = g
-        out[i] = g > theta[i]
+        if m == 1:  # no confirmation: g = |r|
+            g[i] = x
+            out[i] = x > theta[i]
+            continue
+        t, head, tail = pos[i, 0], pos[i, 1], pos[i, 2]
+        while tail != head:
+            back = tail - 1 if tail > 0 else cap - 1
+            if ring[i, 0, back] < x:
+                break
+            tail = back
+        ring[i, 0, tail] = x
+        ring[i, 1, tail] = t
+        tail = tail + 1 if tail + 1 < cap else 0
+        while ring[i, 1, head] <= t - m:
+            head = head + 1 if head + 1 < cap else 0
+        g[i] = ring[i, 0, head] if t >= m - 1 else 0.0  # a full window first
+        pos[i, 0] = t + 1
+        pos[i, 1] = head
+        pos[i, 2] = tail
+        out[i] = g[i] > theta[i]
 
 
 @njit(cache=True)
@@ -109,5 +114,5 @@ def far_run(scores, state, ring, theta):
         far_step(state, ring, scores[t], theta, out)
         for i in range(2):
             alarms[t, i] = out[i]
-            stat[t, i] = state[i, 3]
+            stat[t, i] = state[1][i]
     return alarms, stat

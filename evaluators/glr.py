@@ -82,27 +82,44 @@ class Glr(Evaluator):
 
 
 def _fresh(w: int):
-    # per motor: [S_t, samples seen, g, on]; the ring holds S_{t-1}, ..., S_{t-W}
-    return np.zeros((2, 4)), np.zeros((2, w))
+    # per motor: [S_t, samples seen, g, on]; the ring holds S_{t-1}, ..., S_{t-W}; its
+    # last row holds 1 / (2 L) for L = 1..W
+    ring = np.zeros((3, w))
+    ring[2] = 1.0 / (2.0 * np.arange(1, w + 1))
+    return np.zeros((2, 4)), ring
 
 
 @njit(cache=True, inline="always")
 def glr_step(state, ring, row, mean, std, h, out):
     w = ring.shape[1]
+    inv = ring[2]
     for i in range(2):
         seen = int(state[i, 1])
         s_prev = state[i, 0]
-        ring[i, seen % w] = s_prev  # S_{t-1} enters the ring (S_0 = 0)
+        pos = seen % w
+        ring[i, pos] = s_prev  # S_{t-1} enters the ring (S_0 = 0)
         s = s_prev + (row[i] - mean[i]) / std[i]
         state[i, 0] = s
         seen += 1
         state[i, 1] = seen
+        n = min(w, seen)
         g = 0.0
-        for L in range(1, min(w, seen) + 1):
-            d = s - ring[i, (seen - L) % w]
-            v = d * d / (2.0 * L)
-            if v > g:
-                g = v
+        # L = 1, 2, ... walks the ring backwards from pos: two straight runs, no modulo
+        L = 0
+        for j in range(pos, -1, -1):
+            if L == n:
+                break
+            d = s - ring[i, j]
+            v = d * d * inv[L]
+            g = v if v > g else g
+            L += 1
+        for j in range(w - 1, pos, -1):
+            if L == n:
+                break
+            d = s - ring[i, j]
+            v = d * d * inv[L]
+            g = v if v > g else g
+            L += 1
         state[i, 2] = g
         state[i, 3] = 1.0 if g > h[i] else 0.0
         out[i] = g > h[i]
