@@ -143,7 +143,6 @@ def _cmd_check(args) -> int:
 
     try:
         det = get_detector(args.detector)
-        results = run_checks(det, gyros=args.gyros)
     except DetectorSpecError as not_detector:
         from fdi_bench.evaluate.checks import run_checks as run_evaluator_checks
         from fdi_bench.evaluate.registry import get_evaluator
@@ -153,6 +152,8 @@ def _cmd_check(args) -> int:
         except DetectorSpecError:
             raise not_detector from None
         results = run_evaluator_checks(det)
+    else:
+        results = run_checks(det, gyros=args.gyros)
     for r in results:
         mark = "PASS" if r.passed else ("SKIP" if r.skipped else "FAIL")
         print(f"  {mark}  {r.name}" + (f": {r.message}" if r.message else ""))

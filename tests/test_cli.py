@@ -88,3 +88,11 @@ def test_detector_lists_split_only_at_top_level_commas():
 
     got = csv_list("diff-residual, sto[f_plus=[1,5],mu=0.2],x[name='a,b'] ,kalman")
     assert got == ["diff-residual", "sto[f_plus=[1,5],mu=0.2]", "x[name='a,b']", "kalman"]
+
+
+def test_check_and_list_cover_evaluators(capsys):
+    assert main(["check", "cusum[k=0.25]"]) == 0
+    assert "cusum[k=0.25]: 10 passed, 0 failed" in capsys.readouterr().out
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "evaluators:" in out and "glr" in out.split("evaluators:")[1]
