@@ -36,3 +36,14 @@ def test_evaluator_batch_run(benchmark, scores, spec):
         med = benchmark.stats["median"]
         benchmark.extra_info["samples_per_s_median"] = N / med
         benchmark.extra_info["motor_samples_per_s_median"] = 2 * N / med
+
+
+def test_page_hinkley_through_river(benchmark, scores):
+    """river's pure-Python loop, on 10^5 rows: for the README's note on its speed."""
+    cal, x = scores
+    x = x[:100_000]
+    ev = get_evaluator("page-hinkley").calibrate([cal], 1e-4)
+    res = benchmark.pedantic(ev.run, args=(x,), rounds=2, iterations=1)
+    assert res.alarms.shape == (len(x), 2)
+    if benchmark.stats:
+        benchmark.extra_info["samples_per_s_median"] = len(x) / benchmark.stats["median"]
