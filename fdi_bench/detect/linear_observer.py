@@ -9,11 +9,12 @@ u_d = V_f - V_b, outputs rho and theta. Each channel is augmented
 - with one actuator-fault state f that adds to the input, u + f (the fault reaches the
   plant exactly as the commanded voltage does, Table 3), last in the state vector.
 
-In sliding mode the paper's f_s and f_d ((24), (28)) are these f; the scores are
-R_f = f_s + f_d and R_b = f_s - f_d (29), twice the volts lost per motor (Table 3).
+These f are the unknown inputs f_s and f_d that the paper's sliding-mode UIOs estimate
+((24), (28)); the scores are R_f = f_s + f_d and R_b = f_s - f_d (29), twice the volts
+lost per motor (Table 3).
 
 A detector (``kalman``, ``pi-observer``) only chooses the gain; sampled at the record's
-period the observer is the linear recursion x <- Phi x + Gamma [u; y], run by
+period the observer is the linear recursion x <- Phi x + B u + L y, run by
 :func:`observer_step` on both channels.
 """
 
