@@ -44,7 +44,6 @@ __all__ = [
 ]
 
 ENTRY_POINT_GROUP = "fdi_bench.detectors"
-_PACKAGE = "fdi_bench.detectors"
 
 
 @dataclass(frozen=True)
