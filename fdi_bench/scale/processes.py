@@ -25,6 +25,9 @@ PRELOAD = [
     "fdi_bench.bench.sandbox",
     "fdi_bench.detectors.diff_residual",
     "fdi_bench.detectors.sm_uio",
+    "fdi_bench.detectors.kalman",
+    "fdi_bench.detectors.sto",
+    "fdi_bench.detectors.pi_observer",
 ]
 
 
