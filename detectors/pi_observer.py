@@ -108,5 +108,8 @@ class PIObserver(ChannelObserver):
         lag = 1 if mu > 0 else 0
         p1 = self._poles("poles_1", 3 + lag, omega)
         p2 = self._poles("poles_2", 5 + lag, omega)
-        ch = design(model, info.dt, poles_1=p1, poles_2=p2, mu=mu)
+        try:
+            ch = design(model, info.dt, poles_1=p1, poles_2=p2, mu=mu)
+        except ValueError as exc:  # scipy's placement, or ours failing its check
+            raise ValueError(f"{self.display_name}: {exc}") from None
         return ch[0]["packed"], ch[1]["packed"]
