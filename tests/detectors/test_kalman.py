@@ -70,12 +70,23 @@ def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_mode
         assert f_hat == pytest.approx(f_true, rel=1e-3)
 
 
-def test_the_filter_sees_no_truth_only_model_parameters(paper_trace):
-    # Designed from the stream's model: an explicit K_f changes the design, the trace's
-    # noise level does not enter (R is a parameter).
+def test_design_follows_the_model_parameters_and_not_the_scenarios_noise(paper_trace):
+    # Designed from the stream's model: an explicit K_f changes the scores; R is a
+    # parameter, so the same filter runs on data with another noise level.
     a = fdi_bench.get_detector("kalman").run(paper_trace).scores
     b = fdi_bench.get_detector("kalman[K_f=0.2]").run(paper_trace).scores
     assert not np.allclose(a, b)
+    from fdi_bench.detect.measurements import as_measurements
+
+    quiet = fdi_bench.load_scenario("fault-free").with_changes(
+        {"duration": 1.0, "sensors.noise": 1e-6}
+    )
+    gains = []
+    for tr in (paper_trace, fdi_bench.simulate(quiet)):
+        det = fdi_bench.get_detector("kalman")
+        det.reset(as_measurements(tr).info)
+        gains.append(det._design[:2])
+    assert all(np.array_equal(x, y) for x, y in zip(*gains, strict=True))
 
 
 @pytest.mark.parametrize(
