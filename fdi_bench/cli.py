@@ -252,7 +252,10 @@ def _cmd_run(args) -> int:
     if args.sort not in METRICS:
         raise UsageError(f"--sort must be one of {', '.join(METRICS)}, got {args.sort!r}")
     suite = load_suite(args.suite).select(
-        scenarios=args.scenarios, seeds=args.seeds, detectors=args.detectors
+        scenarios=args.scenarios,
+        seeds=args.seeds,
+        detectors=args.detectors,
+        evaluators=args.evaluators,
     )
     out = args.out
     if out is None and args.resume:
@@ -322,6 +325,12 @@ def _add_run(sub, formats) -> None:
     p = sub.add_parser("run", help="run a benchmark suite and print the leaderboard")
     p.add_argument("suite", nargs="?", default="paper", help="suite id or TOML path (paper)")
     p.add_argument("--detectors", type=csv_list, help="comma-separated detector specs")
+    p.add_argument(
+        "--evaluators",
+        type=csv_list,
+        help="comma-separated built-in evaluator specs crossed with every detector, e.g. "
+        "threshold,cusum[k=0.5] (bare threshold: the suite's [decision])",
+    )
     p.add_argument("--scenarios", type=csv_list, help="comma-separated scenario ids or groups")
     p.add_argument("--seeds", type=seed_count, help="number of evaluation seeds")
     p.add_argument("--out", help="results folder (default results/SUITE-TIMESTAMP)")

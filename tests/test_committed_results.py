@@ -21,7 +21,7 @@ def test_a_baseline_is_as_fast_as_a_newcomers_luenberger_observer_and_detects_on
         det
         for (group, det), r in rows.items()
         if group == PAPER_GROUP
-        and det.split("[")[0] not in PAPER_SCHEMES
+        and det.partition(" + ")[0].split("[")[0] not in PAPER_SCHEMES
         and r["median_delay_s"] is not None
         and r["median_delay_s"] <= 0.085
         and r["false_alarms_per_min"] == 0.0
@@ -34,3 +34,9 @@ def test_a_baseline_is_as_fast_as_a_newcomers_luenberger_observer_and_detects_on
 def test_every_shipped_baseline_is_in_the_committed_leaderboard():
     dets = {det.split("[")[0] for _, det in _rows()}
     assert {"kalman", "sto", "pi-observer", "diff-residual", "sm-uio"} <= dets
+
+
+def test_every_detector_is_crossed_with_cusum_in_the_committed_leaderboard():
+    labels = {det for _, det in _rows()}
+    plain = {d for d in labels if " + " not in d}
+    assert {f"{d} + cusum" for d in plain} <= labels

@@ -33,8 +33,10 @@ from fdi_bench.bench.entrants import (
 from fdi_bench.bench.plan import (
     VERSION,
     calibration_scenario,
+    fits_from,
     plan_calibration,
     plan_evaluation,
+    plan_fits,
     scenario_key,
     thresholds_from,
 )
@@ -341,6 +343,7 @@ def _meta(suite: Suite, dets: list) -> dict:
         "transition": suite.transition,
         "decision": dec.__dict__ | {"description": dec.describe()},
         "detectors": [d.display_name for d in dets],
+        "evaluators": list(suite.evaluators),
         "references": [r.name for r in REFERENCES],
     }
 
@@ -376,7 +379,19 @@ def _run(ex, suite, dets, store, *, jobs, dask, timeout, progress, salt, log) ->
     thresholds, thr_rows, broken = thresholds_from(suite, entrants, cal, store)
 
     scored = [broken.get(d.display_name, d) for d in entrants]
-    ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout, salt)
+    fit = plan_fits(suite, scored, cal, store, timeout, salt)
+    counts["cached"] += fit.cached
+    if fit.tasks:
+        bar.total += len(fit.tasks)
+    for i, res in ex.map(fit.tasks):
+        task = fit.tasks[i]
+        for keys, states in zip(task.keys, res["fits"], strict=True):
+            for key, state in zip(keys, states, strict=True):
+                store.put_arrays("fit", key, state)
+                counts["computed"] += 1
+        bar.step(f"fit evaluators on {task.scenario.id}")
+    fits = (fit, fits_from(fit, store)) if fit.rows else None
+    ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout, salt, fits)
     counts["cached"] += ev.cached
     for what in ev.cached_units:
         bar.step(what)

@@ -11,13 +11,15 @@ from dataclasses import dataclass, field
 
 import fdi_bench
 from fdi_bench.bench.decision import calibrate
-from fdi_bench.bench.entrants import Unusable, identity, usable
+from fdi_bench.bench.entrants import Reference, Unusable, identity, usable
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
     CalibrationTask,
     CaseInfo,
     EvaluationTask,
+    EvaluatorJob,
+    FitTask,
     ModeJob,
     ScoreJob,
 )
@@ -33,6 +35,9 @@ __all__ = [
     "CaseRef",
     "plan_calibration",
     "thresholds_from",
+    "FitPlan",
+    "plan_fits",
+    "fits_from",
     "plan_evaluation",
     "calibration_scenario",
     "scenario_key",
@@ -177,6 +182,92 @@ def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: 
     return thresholds, rows, broken
 
 
+# -- evaluators: fitted on every calibration seed of a calibration scenario at once ------
+
+
+def evaluator_rows(suite: Suite) -> list[tuple[str, str, str]]:
+    """``(spec, label, code)`` of each evaluator that adds rows: every listed one but a
+    bare ``threshold`` (the suite's own [decision], whose rows exist anyway)."""
+    import hashlib
+    import inspect
+
+    from fdi_bench.evaluate.registry import get_evaluator
+
+    out = []
+    for spec in suite.evaluators:
+        if spec.strip() == "threshold":
+            continue
+        ev = get_evaluator(spec)
+        src = inspect.getsourcefile(type(ev))
+        code = hashlib.sha256(open(src, "rb").read()).hexdigest()[:16] if src else "?"
+        out.append((spec, ev.display_name, code))
+    return out
+
+
+@dataclass
+class FitPlan:
+    rows: list[tuple[str, str, str]]  # (spec, label, code) per evaluator
+    keys: dict[tuple[str, str, str], str]  # (calibration scenario key, entrant, label) -> key
+    tasks: list[FitTask] = field(default_factory=list)
+    cached: int = 0
+
+
+def plan_fits(
+    suite: Suite, entrants: list, cal: CalibrationPlan, store: RecordStore, timeout,
+    salt: int | None = None,
+) -> FitPlan:  # fmt: skip
+    """One task per calibration scenario that fits the evaluators on all its seeds."""
+    rows = evaluator_rows(suite)
+    plan = FitPlan(rows, {})
+    if not rows:
+        return plan
+    code = [record_fingerprint("fit"), draw_token(salt)]
+    seeds = suite.calibration_seed_list
+    for ck, cs in cal.scenarios.items():
+        content = scenario_content(cs)
+        task = FitTask(cs, seeds, [], [spec for spec, _, _ in rows], suite.settling,
+                       timeout=timeout, salt=salt)  # fmt: skip
+        for d in entrants:
+            if not usable(d) or isinstance(d, Reference):
+                continue  # references bound the decision rule's rows only
+            keys, missing = [], False
+            for spec, label, ecode in rows:
+                key = content_key(
+                    "fit", VERSION, code, content, seeds, identity(d), spec, ecode,
+                    suite.settling,
+                )  # fmt: skip
+                plan.keys[(ck, d.display_name, label)] = key
+                keys.append(key)
+                missing |= not store.has("fit", key)
+            if missing:
+                task.entrants.append(d)
+                task.keys.append(keys)
+            else:
+                plan.cached += len(keys)
+        if task.entrants:
+            plan.tasks.append(task)
+    return plan
+
+
+def fits_from(plan: FitPlan, store: RecordStore) -> dict[tuple[str, str, str], dict | None]:
+    """Fitted states per (calibration scenario key, entrant, label) (None: not fitted)."""
+    return {k: (store.get_arrays("fit", key) if store.has("fit", key) else None)
+            for k, key in plan.keys.items()}  # fmt: skip
+
+
+def _evaluator_jobs(fits, ck: str, d):
+    """``(spec, label, fit key, fitted state)`` of each evaluator row of entrant ``d``
+    (references get none: they bound the decision rule's rows)."""
+    if fits is None or isinstance(d, Reference):
+        return []
+    plan, states = fits
+    out = []
+    for spec, label, _ in plan.rows:
+        k = (ck, d.display_name, label)
+        out.append((spec, label, plan.keys.get(k, "unfitted"), states.get(k)))
+    return out
+
+
 def _stored_ok(store: RecordStore, key: str, with_series: bool) -> dict | None:
     """A stored evaluation record that succeeded (with its series, if it keeps one), or
     None; failures are always tried again."""
@@ -210,6 +301,7 @@ def plan_evaluation(
     store: RecordStore,
     timeout,
     salt: int | None = None,
+    fits: tuple[FitPlan, dict] | None = None,
 ) -> EvaluationPlan:
     """One task per case x seed with the records it still has to compute."""
     dec, settle = suite.decision, suite.settling
@@ -229,7 +321,8 @@ def plan_evaluation(
             for d in entrants:
                 modes = []
                 for mode in case.calibrations:
-                    thr = thresholds[(d.display_name, cal.case_scenario[(case.label, mode)])]
+                    ck = cal.case_scenario[(case.label, mode)]
+                    thr = thresholds[(d.display_name, ck)]
                     key = content_key(
                         "eval", VERSION, code["eval"], content, seed, identity(d), mode,
                         [repr(x) for x in thr], settings, want_series,
@@ -237,11 +330,26 @@ def plan_evaluation(
                     keep = want_series and mode == case.calibrations[0]
                     plan.rows.append(RowRef(key, cl_key, d.display_name if keep else None, stamp))
                     rec = _stored_ok(store, key, keep and usable(d))
+                    own = key
                     if rec is not None:
                         plan.loaded[key] = rec
                         plan.cached += 1
-                    else:
-                        modes.append(ModeJob(mode, thr, key))
+                        own = None
+                    extra = []
+                    for spec, label, state_key, state in _evaluator_jobs(fits, ck, d):
+                        ekey = content_key(
+                            "eval", VERSION, code["eval"], record_fingerprint("fit"),
+                            content, seed, identity(d), mode, spec, state_key, settings,
+                        )  # fmt: skip
+                        plan.rows.append(RowRef(ekey, cl_key, None, stamp))
+                        erec = _stored_ok(store, ekey, False)
+                        if erec is not None:
+                            plan.loaded[ekey] = erec
+                            plan.cached += 1
+                        else:
+                            extra.append(EvaluatorJob(spec, label, state, ekey))
+                    if own is not None or extra:
+                        modes.append(ModeJob(mode, thr, own, tuple(extra)))
                 if modes:
                     jobs.append(ScoreJob(d, tuple(modes)))
             want_cl = not store.has("cl", cl_key)

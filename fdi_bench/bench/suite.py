@@ -9,6 +9,7 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
     settling = 20.0           # s, nothing is scored before
     transition = 5.0          # s skipped after each fault change in per-sample metrics
     detectors = ["diff-residual", "sm-uio"]   # default: every registered detector
+    evaluators = ["threshold", "cusum"]       # default: the [decision] rule only
 
     [decision]                # see fdi_bench.bench.decision.Decision
     rule = "max"
@@ -72,6 +73,9 @@ class Suite:
     decision: Decision = field(default_factory=Decision)
     source: str = "<memory>"
     first_seed: int = 0
+    # Built-in evaluators crossed with every detector besides the [decision] rule (which
+    # a bare "threshold" names); () = that rule only.
+    evaluators: tuple[str, ...] = ()
 
     @property
     def evaluation_seeds(self) -> list[int]:
@@ -87,6 +91,7 @@ class Suite:
         scenarios: list[str] | None = None,
         seeds: int | None = None,
         detectors: list[str] | None = None,
+        evaluators: list[str] | None = None,
     ) -> Suite:
         """A copy restricted to some scenarios (ids, groups or labels) and seeds."""
         cases = self.cases
@@ -118,7 +123,14 @@ class Suite:
             self.decision,
             self.source,
             self.first_seed,
+            self._evaluators(evaluators) if evaluators else self.evaluators,
         )
+
+    def _evaluators(self, specs: list[str]) -> tuple[str, ...]:
+        try:
+            return check_evaluators(specs)
+        except ValueError as exc:
+            raise ScenarioError(self.source, "--evaluators", str(exc)) from None
 
 
 def _fmt(v) -> str:
@@ -227,6 +239,13 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         not isinstance(dets, list) or not all(isinstance(d, str) for d in dets)
     ):
         r.fail("detectors", "must be a list of detector names or specs")
+    evs = r.raw("evaluators", [])
+    if not isinstance(evs, list) or not all(isinstance(e, str) for e in evs):
+        r.fail("evaluators", "must be a list of evaluator names or specs")
+    try:
+        evaluators = check_evaluators(evs)
+    except ValueError as exc:
+        r.fail("evaluators", str(exc))
     rd = TableReader(r.raw("decision", {}), source, "decision")
     try:
         decision = Decision(
@@ -258,6 +277,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
             "settling",
             "transition",
             "detectors",
+            "evaluators",
             "decision",
             "cases",
             "sweeps",
@@ -275,7 +295,39 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         decision,
         source,
         first_seed,
+        evaluators,
     )
+
+
+def check_evaluators(specs: list[str]) -> tuple[str, ...]:
+    """The evaluator specs as given, each a built-in evaluator with valid parameters.
+
+    Plug-in evaluators (entry points, ``module:Class``) are refused: the harness does not
+    yet run evaluators in contestant processes, and plug-in code never runs in its own.
+    """
+    from fdi_bench.detect.registry import DetectorSpecError, parse_spec
+    from fdi_bench.evaluate.registry import get_evaluator, list_evaluators
+
+    builtin = {e.name for e in list_evaluators() if e.ok and e.origin.startswith("builtin")}
+    out = []
+    for spec in specs:
+        try:
+            name, _ = parse_spec(spec)
+        except DetectorSpecError as exc:
+            raise ValueError(str(exc)) from None
+        if name not in builtin:
+            raise ValueError(
+                f"{spec!r} is not a built-in evaluator ({', '.join(sorted(builtin))}); "
+                "plug-in evaluators are not run by the harness yet"
+            )
+        try:
+            get_evaluator(spec)
+        except DetectorSpecError as exc:
+            raise ValueError(str(exc)) from None
+        out.append(spec)
+    if len(set(out)) != len(out):
+        raise ValueError("an evaluator is listed twice")
+    return tuple(out)
 
 
 def list_suites() -> list[str]:

@@ -10,6 +10,7 @@ not depend on where they ran.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -28,6 +29,8 @@ from fdi_bench.sim.simulation import Trace, simulate
 
 __all__ = [
     "CalibrationTask",
+    "FitTask",
+    "EvaluatorJob",
     "EvaluationTask",
     "ModeJob",
     "ScoreJob",
@@ -73,12 +76,25 @@ class CaseInfo:
 
 
 @dataclass(frozen=True)
+class EvaluatorJob:
+    """One evaluator row of an entrant in a mode: the evaluator's spec and row label, its
+    fitted state (from a :class:`FitTask`, or None if the fit failed) and record key."""
+
+    spec: str
+    label: str
+    state: dict | None
+    key: str
+
+
+@dataclass(frozen=True)
 class ModeJob:
-    """One calibration mode to score an entrant in: its thresholds and record key."""
+    """One calibration mode to score an entrant in: its thresholds and record key (None
+    when only evaluator rows are still to compute), and the evaluator rows."""
 
     mode: str
     thresholds: tuple[float, float]
-    key: str
+    key: str | None
+    evaluators: tuple[EvaluatorJob, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -99,6 +115,21 @@ class CalibrationTask:
     rule: str
     settling: float
     keys: list[str] = field(default_factory=list)  # store key per entrant
+    timeout: float | None = None
+    salt: int | None = None  # held-out draws; never leaves the harness's processes
+
+
+@dataclass
+class FitTask:
+    """Fault-free runs of one calibration scenario (every calibration seed): each
+    entrant's settled scores, to calibrate each evaluator on all seeds at once."""
+
+    scenario: Scenario
+    seeds: list[int]
+    entrants: list
+    specs: list[str]
+    settling: float
+    keys: list[list[str]] = field(default_factory=list)  # per entrant, per spec
     timeout: float | None = None
     salt: int | None = None  # held-out draws; never leaves the harness's processes
 
@@ -125,7 +156,71 @@ def run_task(task):
     """Execute a task; picklable entry point for process pools and Dask."""
     if isinstance(task, CalibrationTask):
         return _calibrate(task)
+    if isinstance(task, FitTask):
+        return _fit(task)
     return _evaluate(task)
+
+
+def evaluator_state(ev) -> dict[str, np.ndarray]:
+    """A calibrated evaluator's fitted attributes as arrays (store- and pickle-safe)."""
+    state = {k: np.asarray(v, dtype=np.float64) for k, v in vars(ev).items()
+             if k.endswith("_") and not k.startswith("_") and k != "calibration_"}  # fmt: skip
+    state["calibration_"] = np.array(json.dumps(ev.calibration_, default=float))
+    return state
+
+
+def fitted_evaluator(spec: str, state: dict[str, np.ndarray]):
+    """The evaluator ``spec`` with the fitted ``state`` restored (built-ins only)."""
+    from fdi_bench.evaluate.registry import get_evaluator
+
+    ev = get_evaluator(spec)
+    for k, v in state.items():
+        if k == "calibration_":
+            ev.calibration_ = json.loads(str(v))
+        elif k == "dt_":
+            ev.dt_ = float(v)
+        else:
+            setattr(ev, k, np.asarray(v, dtype=np.float64))
+    ev._state = None
+    return ev
+
+
+def _fit(task: FitTask) -> dict:
+    """Per entrant: each evaluator's fitted state, or the failure."""
+    from fdi_bench.evaluate.registry import get_evaluator
+
+    parts: list[list[np.ndarray]] = [[] for _ in task.entrants]
+    failures: list[str | None] = [None] * len(task.entrants)
+    dt = None
+    for seed in task.seeds:
+        trace = simulate(task.scenario, seed, task.salt)
+        dt = trace.dt
+        w = trace.time >= task.settling
+        with SharedRecord.of_trace(trace) as record:
+            for i, det in enumerate(task.entrants):
+                if failures[i] is not None:
+                    continue
+                try:
+                    sc, _, _ = scores_of(det, trace, record, task.timeout)
+                except DetectorFailure as exc:
+                    failures[i] = str(exc)
+                    continue
+                parts[i].append(np.ascontiguousarray(sc[w]))
+    fits = []
+    for i in range(len(task.entrants)):
+        row = []
+        for spec in task.specs:
+            if failures[i] is not None:
+                row.append({"failure": np.array(failures[i])})
+                continue
+            try:
+                ev = get_evaluator(spec).calibrate(parts[i], dt)
+            except ValueError as exc:  # e.g. no settled samples
+                row.append({"failure": np.array(f"error: {exc}")})
+                continue
+            row.append(evaluator_state(ev))
+        fits.append(row)
+    return {"fits": fits}
 
 
 def _calibrate(task: CalibrationTask) -> dict:
@@ -211,31 +306,75 @@ class _Case:
             "events": np.asarray(ev, dtype=np.float64).reshape(-1, 3),
         }
 
-    def failed(self, name: str, job: ModeJob, exc: DetectorFailure) -> dict:
+    def failed(self, name: str, job: ModeJob, exc: DetectorFailure) -> list[dict]:
+        """The failure records of one entrant in one mode: its own, its evaluator rows'."""
+        out = (
+            [] if job.key is None else [self._failed(name, job.mode, job.key, job.thresholds, exc)]
+        )
+        for e in job.evaluators:
+            out.append(self._failed(f"{name} + {e.label}", job.mode, e.key, (math.nan,) * 2, exc))
+        return out
+
+    def _failed(self, name, mode, key, thr, exc: DetectorFailure) -> dict:
         rec = {
             **self.base,
             "detector": name,
             "reference": False,
-            "calibration": job.mode,
+            "calibration": mode,
             "status": exc.status,
             "reason": exc.reason,
-            "threshold_front": job.thresholds[0],
-            "threshold_back": job.thresholds[1],
+            "threshold_front": thr[0],
+            "threshold_back": thr[1],
         }
-        return {"key": job.key, "run": rec, "events": [], "series": {}}
+        return {"key": key, "run": rec, "events": [], "series": {}}
 
-    def scored(self, det, job: ModeJob, scores, est, us) -> dict:
-        """The run record, event records and series of one entrant in one mode."""
+    def scored(self, det, job: ModeJob, scores, est, us) -> list[dict]:
+        """The records of one entrant in one mode: the suite's decision rule (if still to
+        compute), then each evaluator's row, alarms from the evaluator run after settling."""
+        task, tr = self.task, self.trace
+        out = []
+        if job.key is not None:
+            al = np.column_stack(
+                [
+                    alarms(scores[:, m], job.thresholds[m], tr.dt, task.decision)
+                    for m in range(len(MOTORS))
+                ]
+            )
+            out.append(
+                self._record(det.display_name, det, job.mode, job.key, job.thresholds, al,
+                             scores, est, us, task.want_series)
+            )  # fmt: skip
+        start = int(np.searchsorted(tr.time, task.settling))
+        for e in job.evaluators:
+            name = f"{det.display_name} + {e.label}"
+            if e.state is None or "failure" in e.state:
+                why = "" if e.state is None else str(e.state["failure"])
+                status, _, reason = why.partition(": ")
+                exc = DetectorFailure(status or "error", f"{reason} (in the evaluator's fit)")
+                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc))
+                continue
+            ev = fitted_evaluator(e.spec, e.state)
+            al = np.zeros(scores.shape, dtype=np.bool_)
+            if start < len(scores):
+                al[start:] = ev.run(scores[start:]).alarms
+            rec = self._record(name, det, job.mode, e.key, tuple(ev.thresholds_), al, scores,
+                               est, us, False, evaluator=e.label)  # fmt: skip
+            # How the evaluator's levels were set: read off the data, a Gumbel tail, ...
+            rec["run"]["evaluator_calibration"] = str(ev.calibration_.get("method", ""))
+            rec["run"]["evaluator_calibration_hours"] = float(ev.calibration_.get("hours", 0.0))
+            out.append(rec)
+        return out
+
+    def _record(self, name, det, mode, key, thr, al, scores, est, us, want_series,
+                evaluator=None) -> dict:  # fmt: skip
+        """The run record, event records and series of one entrant, mode and alarm rule."""
         task, tr, sc = self.task, self.trace, self.task.scenario
-        name, thr = det.display_name, job.thresholds
-        al = np.column_stack(
-            [alarms(scores[:, m], thr[m], tr.dt, task.decision) for m in range(len(MOTORS))]
-        )
+        job_mode = mode
         rec = {
             **self.base,
             "detector": name,
             "reference": isinstance(det, Reference),
-            "calibration": job.mode,
+            "calibration": job_mode,
             "status": "ok",
             "reason": "",
             "threshold_front": thr[0],
@@ -245,6 +384,8 @@ class _Case:
             "plant_K_f": sc.plant.K_f,
             "model_tau_g_over_L_a": sc.model.tau_g / sc.model.L_a,
         }
+        if evaluator is not None:
+            rec["evaluator"] = evaluator
         evs = scoring.event_metrics(
             tr.time, al, tr.fault_active, self.events, task.settling, self.t_end, tr.diverged
         )
@@ -266,13 +407,13 @@ class _Case:
                 **self.base,
                 "detector": name,
                 "reference": rec["reference"],
-                "calibration": job.mode,
+                "calibration": job_mode,
                 **e,
             }
             for e in evs
         ]
-        series = self._scored_series(scores, thr) if task.want_series else {}
-        return {"key": job.key, "run": rec, "events": events_out, "series": series}
+        series = self._scored_series(scores, thr) if want_series else {}
+        return {"key": key, "run": rec, "events": events_out, "series": series}
 
     def _per_motor(self, scores, est) -> dict:
         """ROC AUC, fault-free offset and estimate RMSE per motor."""
@@ -321,7 +462,7 @@ def _scored_case(task: EvaluationTask, case: _Case, record: SharedRecord) -> dic
         try:
             scores, est, us = scores_of(det, case.trace, record, task.timeout)
         except DetectorFailure as exc:
-            out["runs"] += [case.failed(det.display_name, m, exc) for m in job.modes]
+            out["runs"] += [r for m in job.modes for r in case.failed(det.display_name, m, exc)]
             continue
-        out["runs"] += [case.scored(det, m, scores, est, us) for m in job.modes]
+        out["runs"] += [r for m in job.modes for r in case.scored(det, m, scores, est, us)]
     return out

@@ -17,14 +17,20 @@ __all__ = ["PAPER_SCHEMES", "baseline_findings"]
 PAPER_SCHEMES = ("diff-residual", "sm-uio")  # Sections 4 and 6 of Perez-Ventura et al.
 
 
-def _base(detector: str) -> str:
-    return detector.split("[", 1)[0]
+def _split(label: str) -> tuple[str, str]:
+    """A row label ``detector[ + evaluator]`` as (detector spec, evaluator or "")."""
+    det, _, ev = label.partition(" + ")
+    return det, ev
+
+
+def _base(label: str) -> str:
+    return _split(label)[0].split("[", 1)[0]
 
 
 def _models_lag(detector: str) -> bool:
     """A baseline that models the motor lag (20): a ``mu`` parameter > 0."""
     try:
-        _, params = parse_spec(detector)
+        _, params = parse_spec(_split(detector)[0])
     except DetectorSpecError:
         return False
     mu = params.get("mu", 0)
@@ -113,4 +119,35 @@ def baseline_findings(records: Iterable[Mapping[str, Any]]) -> str:
         "order is not settled). Per group, the best baseline against the best of the "
         "paper's schemes:"
     )
-    return "\n".join([head, "", *lines]) + "\n"
+    return "\n".join([head, "", *lines, *_evaluator_lines(groups)]) + "\n"
+
+
+def _evaluator_lines(groups: dict[str, list[Mapping[str, Any]]]) -> list[str]:
+    """Per evaluator: the groups where it makes a paper scheme better than the suite's
+    decision rule does (same detector, same group)."""
+    evaluators = sorted(
+        {_split(r["detector"])[1] for rows in groups.values() for r in rows} - {""}
+    )
+    out = []
+    for ev in evaluators:
+        better = []
+        for group, rows in groups.items():
+            by = {r["detector"]: r for r in rows}
+            for label, r in by.items():
+                det, e = _split(label)
+                if e != ev or _base(det) not in PAPER_SCHEMES or det not in by:
+                    continue
+                if _beats(r, by[det]):
+                    better.append(f"*{group}*: {_describe(r)} against {_describe(by[det])}")
+        n = len(groups)
+        if better:
+            out += [
+                "",
+                f"With the evaluator `{ev}` a paper scheme does better than with the suite's "
+                f"decision rule in {len(better)} (scheme, group) pairs of {n} groups:",
+                "",
+                *(f"- {b}." for b in better),
+            ]
+        else:
+            out += ["", f"The evaluator `{ev}` makes no paper scheme better in any group."]
+    return out

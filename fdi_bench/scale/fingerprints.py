@@ -28,11 +28,14 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "tasks": ("bench/tasks.py",),
     # Alarms and metrics from scores and truth.
     "scoring": ("bench/scoring.py", "bench/decision.py", "bench/metrics.py", "bench/entrants.py"),
+    # Residual evaluation (the built-in evaluators are hashed with their spec).
+    "evaluation": ("evaluate/*.py", "parameters.py"),
 }
 
 # Which groups each kind of record depends on.
 RECORD_GROUPS: dict[str, tuple[str, ...]] = {
     "cal": ("simulation", "detection", "tasks"),
+    "fit": ("simulation", "detection", "tasks", "evaluation"),
     "eval": ("simulation", "detection", "tasks", "scoring"),
     "cl": ("simulation", "tasks", "scoring"),
     "series": ("simulation", "tasks"),

@@ -40,7 +40,8 @@ from fdi_bench.storage import atomic_path, write_text
 
 __all__ = ["RecordStore", "content_key"]
 
-KINDS = ("cal", "eval", "cl", "series")
+KINDS = ("cal", "fit", "eval", "cl", "series")
+_ARRAY_KINDS = ("cal", "fit", "series")
 
 
 def _canon(v):
@@ -131,6 +132,24 @@ def _check_cal(arrays: dict[str, np.ndarray]) -> str | None:
     return None
 
 
+def _check_fit(arrays: dict[str, np.ndarray]) -> str | None:
+    """A fitted evaluator: float arrays (thresholds_ of 2 levels) and a calibration_ text,
+    or a failure text."""
+    f = arrays.get("failure")
+    if f is not None:
+        return None if f.shape == () and f.dtype.kind == "U" else "failure: not a text"
+    thr = arrays.get("thresholds_")
+    if thr is None or thr.shape != (2,) or not np.issubdtype(thr.dtype, np.floating):
+        return "thresholds_: missing or not 2 floats"
+    c = arrays.get("calibration_")
+    if c is None or c.shape != () or c.dtype.kind != "U":
+        return "calibration_: missing or not a text"
+    for name, a in arrays.items():
+        if name not in ("calibration_",) and not np.issubdtype(a.dtype, np.floating):
+            return f"{name}: not a float array"
+    return None
+
+
 def _check_series(arrays: dict[str, np.ndarray]) -> str | None:
     for name, a in arrays.items():
         if a.dtype.kind not in "fiub":
@@ -142,6 +161,7 @@ _CHECKS: dict[str, Callable] = {
     "eval": _check_eval,
     "cl": _check_cl,
     "cal": _check_cal,
+    "fit": _check_fit,
     "series": _check_series,
 }
 
@@ -206,7 +226,7 @@ class RecordStore:
                     p.unlink(missing_ok=True)
 
     def path(self, kind: str, key: str) -> Path:
-        ext = "npz" if kind in ("cal", "series") else "json"
+        ext = "npz" if kind in _ARRAY_KINDS else "json"
         return self.root / kind / f"{key}.{ext}"
 
     # reading ------------------------------------------------------------------------
@@ -231,7 +251,7 @@ class RecordStore:
             return fh.read(MAX_RECORD_BYTES + 1)
 
     def _decode(self, kind: str, data: bytes):
-        if kind in ("cal", "series"):
+        if kind in _ARRAY_KINDS:
             try:
                 zf = zipfile.ZipFile(io.BytesIO(data))
                 if sum(i.file_size for i in zf.infolist()) > MAX_RECORD_BYTES:

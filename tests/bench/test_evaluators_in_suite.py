@@ -1,0 +1,105 @@
+"""Evaluators crossed with detectors in a suite run: rows, fitted levels, caching."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import fdi_bench
+from fdi_bench.bench.harness import run_suite
+from fdi_bench.bench.plan import calibration_scenario
+from fdi_bench.bench.suite import suite_from_dict
+from fdi_bench.bench.tasks import TIMING_FIELDS
+from fdi_bench.evaluate.registry import get_evaluator
+
+SHORT = {
+    "id": "short-back",
+    "description": "short back fault",
+    "duration": 12.0,
+    "initial_state_deg": [3.0, 5.0, -2.0, 0.0, 0.0, 0.0],
+    "faults": [{"motor": "back", "kind": "persistent", "gamma": 0.7, "start": 8.0}],
+}
+DET = "kalman[q_fault=0.1,mu=0.2]"
+
+
+def _suite(evaluators):
+    from fdi_bench.sim.scenario import scenario_from_dict
+
+    sc = scenario_from_dict(SHORT, source="<test>")
+    data = {
+        "seeds": 2,
+        "calibration_seeds": 2,
+        "settling": 4.0,
+        "transition": 1.0,
+        "detectors": [DET],
+        "evaluators": evaluators,
+        "cases": [{"scenario": "paper"}],
+    }
+    s = suite_from_dict(data, source="<test>")
+    case = type(s.cases[0])(sc.id, sc, "short")
+    return type(s)(**{**s.__dict__, "cases": (case,)})
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ev")
+    plain = pd.DataFrame(run_suite(_suite([]), progress=False).runs)
+    crossed = run_suite(_suite(["threshold", "cusum"]), out=str(out), progress=False)
+    again = run_suite(_suite(["threshold", "cusum"]), out=str(out), progress=False)
+    return plain, _frames(crossed), _frames(again)
+
+
+class _frames:
+    def __init__(self, res):
+        self.runs, self.events, self.meta = (
+            pd.DataFrame(res.runs),
+            pd.DataFrame(res.events),
+            res.meta,
+        )
+
+
+def _strip(df):
+    return df.drop(columns=[c for c in TIMING_FIELDS if c in df]).reset_index(drop=True)
+
+
+def test_the_decision_rule_rows_are_unchanged_and_each_evaluator_adds_its_own(runs):
+    plain, crossed, _ = runs
+    runs_ = crossed.runs
+    base = runs_[runs_["evaluator"].isna()] if "evaluator" in runs_ else runs_
+    cols = list(plain.columns)
+    a = _strip(plain[cols].sort_values(["detector", "seed"]))
+    b = _strip(base[cols].sort_values(["detector", "seed"]))
+    assert a.astype(str).equals(b.astype(str))
+    cusum = runs_[runs_["evaluator"] == "cusum"]
+    assert sorted(cusum["detector"].unique()) == [f"{DET} + cusum"]  # no reference rows
+    assert (cusum["status"] == "ok").all() and len(cusum) == 2
+
+
+def test_evaluator_levels_are_fitted_on_every_calibration_seeds_settled_scores(runs):
+    _, crossed, _ = runs
+    suite = _suite(["cusum"])
+    cs = calibration_scenario(suite.cases[0].scenario, "recalibrated")
+    det = fdi_bench.get_detector(DET)
+    parts = []
+    for seed in suite.calibration_seed_list:
+        tr = fdi_bench.simulate(cs, seed)
+        parts.append(det.run(tr).scores[tr.time >= suite.settling])
+    ev = get_evaluator("cusum").calibrate(parts, tr.dt)
+    row = crossed.runs[crossed.runs["evaluator"] == "cusum"].iloc[0]
+    assert [row["threshold_front"], row["threshold_back"]] == pytest.approx(ev.thresholds_)
+    assert row["evaluator_calibration"] == ev.calibration_["method"]
+
+
+def test_a_second_run_on_the_same_folder_computes_nothing(runs):
+    _, crossed, again = runs
+    assert again.meta["records_computed"] == 0
+    cols = [c for c in crossed.runs.columns if c not in TIMING_FIELDS]
+    a = crossed.runs[cols].sort_values(["detector", "seed"]).reset_index(drop=True)
+    b = again.runs[cols].sort_values(["detector", "seed"]).reset_index(drop=True)
+    assert a.astype(str).equals(b.astype(str))
+
+
+def test_alarms_start_after_settling_and_the_fault_is_detected(runs):
+    _, crossed, _ = runs
+    ev = crossed.events[crossed.events["detector"] == f"{DET} + cusum"]
+    assert len(ev) == 2 and ev["detected"].all()
+    assert np.all(ev["delay"] < 1.0)
