@@ -8,6 +8,7 @@ still to compute and, for assembling, one :class:`RowRef` per record and one
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import fdi_bench
 from fdi_bench.bench.decision import calibrate
@@ -199,7 +200,7 @@ def evaluator_rows(suite: Suite) -> list[tuple[str, str, str]]:
             continue
         ev = get_evaluator(spec)
         src = inspect.getsourcefile(type(ev))
-        code = hashlib.sha256(open(src, "rb").read()).hexdigest()[:16] if src else "?"
+        code = hashlib.sha256(Path(src).read_bytes()).hexdigest()[:16] if src else "?"
         out.append((spec, ev.display_name, code))
     return out
 

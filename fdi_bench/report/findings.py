@@ -144,7 +144,7 @@ def _evaluator_lines(groups: dict[str, list[Mapping[str, Any]]]) -> list[str]:
             out += [
                 "",
                 f"With the evaluator `{ev}` a paper scheme does better than with the suite's "
-                f"decision rule in {len(better)} (scheme, group) pairs of {n} groups:",
+                f"decision rule in {len(better)} cases (a scheme in one of the {n} groups):",
                 "",
                 *(f"- {b}." for b in better),
             ]
