@@ -78,7 +78,8 @@ class CaseInfo:
 @dataclass(frozen=True)
 class EvaluatorJob:
     """One evaluator row of an entrant in a mode: the evaluator's spec and row label, its
-    fitted state (from a :class:`FitTask`, or None if the fit failed) and record key."""
+    fitted state (from a :class:`FitTask`: arrays, a ``failure`` text if the fit failed,
+    or None if it was never fitted) and record key."""
 
     spec: str
     label: str
