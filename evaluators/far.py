@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fdi_bench.evaluate.calibration import rate_level
+from fdi_bench.evaluate.calibration import rate_levels
 from fdi_bench.evaluate.evaluator import Evaluator
 
 
@@ -44,14 +44,9 @@ class FalseAlarmRate(Evaluator):
         rate = self._check_number("per_hour", strict=True)
         m = self._m(dt)
         inf = np.full(2, np.inf)
-        levels = []
-        for i in range(2):
-            g = [far_run(r, *_fresh(m), inf)[1][:, i] for r in records]
-            lv = rate_level(g, dt, rate)
-            levels.append(lv.level)
-            self.calibration_[f"method_{i}"] = lv.method
-            self.calibration_[f"alarms_{i}"] = lv.alarms
-        self.calibration_["method"] = self.calibration_["method_0"]
+        g = [far_run(r, *_fresh(m), inf)[1] for r in records]
+        levels, info = rate_levels(g, dt, rate)
+        self.calibration_.update(info)
         return levels
 
     def _reset(self):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numba import njit
 
-from fdi_bench.evaluate.calibration import mean_std, rate_level
+from fdi_bench.evaluate.calibration import mean_std, rate_levels
 from fdi_bench.evaluate.evaluator import Evaluator
 
 
@@ -56,14 +56,9 @@ class Glr(Evaluator):
             self.calibration_["method"] = "given"
             return [self._check_number("h", strict=True)] * 2
         inf = np.full(2, math.inf)
-        levels = []
-        for i in range(2):
-            g = [glr_run(r, *_fresh(w), self.mean_, self.std_, inf)[1][:, i] for r in records]
-            lv = rate_level(g, dt, float(self.per_hour))
-            levels.append(lv.level)
-            self.calibration_[f"method_{i}"] = lv.method
-            self.calibration_[f"alarms_{i}"] = lv.alarms
-        self.calibration_["method"] = self.calibration_["method_0"]
+        g = [glr_run(r, *_fresh(w), self.mean_, self.std_, inf)[1] for r in records]
+        levels, info = rate_levels(g, dt, float(self.per_hour))
+        self.calibration_.update(info)
         return levels
 
     def _reset(self):

@@ -21,7 +21,14 @@ import numpy as np
 from numba import njit
 from scipy import stats
 
-__all__ = ["RateLevel", "count_alarms", "rate_level", "poisson_interval", "mean_std"]
+__all__ = [
+    "RateLevel",
+    "count_alarms",
+    "rate_level",
+    "rate_levels",
+    "poisson_interval",
+    "mean_std",
+]
 
 MIN_BLOCKS = 8  # block maxima needed for a Gumbel fit
 
@@ -121,6 +128,22 @@ def rate_level(
     p = min(per_hour * block / 3600.0, 0.5)
     level = float(stats.gumbel_r.isf(p, loc, scale))
     return RateLevel(level, "gumbel", hours, _count(gs, level, c))
+
+
+def rate_levels(
+    stats_: list[np.ndarray], dt: float, per_hour: float, *, clear: float | None = None
+) -> tuple[list[float], dict]:
+    """:func:`rate_level` for each motor of (n, 2) statistic records: the two levels, and
+    what to add to an evaluator's ``calibration_`` (method and alarms per motor; the
+    front motor's method as ``method``)."""
+    levels, info = [], {}
+    for i in range(stats_[0].shape[1]):
+        lv = rate_level([g[:, i] for g in stats_], dt, per_hour, clear=clear)
+        levels.append(lv.level)
+        info[f"method_{i}"] = lv.method
+        info[f"alarms_{i}"] = lv.alarms
+    info["method"] = info["method_0"]
+    return levels, info
 
 
 def poisson_interval(count: int, exposure: float, conf: float = 0.95) -> tuple[float, float]:
