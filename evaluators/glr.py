@@ -99,22 +99,12 @@ def glr_step(state, ring, row, mean, std, h, out):
         state[i, 1] = seen
         n = min(w, seen)
         g = 0.0
-        # L = 1, 2, ... walks the ring backwards from pos: two straight runs, no modulo
-        L = 0
-        for j in range(pos, -1, -1):
-            if L == n:
-                break
+        j = pos  # L = 1, 2, ... walks the ring backwards from pos (a wrap, no modulo)
+        for L in range(n):
             d = s - ring[i, j]
             v = d * d * inv[L]
             g = v if v > g else g
-            L += 1
-        for j in range(w - 1, pos, -1):
-            if L == n:
-                break
-            d = s - ring[i, j]
-            v = d * d * inv[L]
-            g = v if v > g else g
-            L += 1
+            j = j - 1 if j > 0 else w - 1
         state[i, 2] = g
         state[i, 3] = 1.0 if g > h[i] else 0.0
         out[i] = g > h[i]
