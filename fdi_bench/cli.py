@@ -54,8 +54,17 @@ def _cmd_list(args) -> int:
         except ScenarioError as exc:
             desc = f"INVALID: {exc}"
         print(f"  {sid:22s} {desc}")
-    print("detectors:")
-    for e in list_detectors():
+    _print_entries("detectors", list_detectors())
+    from fdi_bench.evaluate.registry import list_evaluators
+
+    _print_entries("evaluators", list_evaluators())
+    return 0
+
+
+def _print_entries(title: str, entries) -> None:
+    """A registry listing: name, origin, the docstring's first line or what went wrong."""
+    print(f"{title}:")
+    for e in entries:
         if e.status == "ok":
             doc = (e.cls.__doc__ or "").strip().splitlines()
             print(f"  {e.name:22s} {e.origin:28s} {doc[0] if doc else ''}")
@@ -65,16 +74,6 @@ def _cmd_list(args) -> int:
             )
         else:
             print(f"  {e.name:22s} {e.origin:28s} FAILED: {e.error}")
-    from fdi_bench.evaluate.registry import list_evaluators
-
-    print("evaluators:")
-    for e in list_evaluators():
-        if e.status == "ok":
-            doc = (e.cls.__doc__ or "").strip().splitlines()
-            print(f"  {e.name:22s} {e.origin:28s} {doc[0] if doc else ''}")
-        else:
-            print(f"  {e.name:22s} {e.origin:28s} {e.status.upper()}: {e.error or e.duplicate_of}")
-    return 0
 
 
 MAX_LOG_BYTES = 4 << 30  # a measurement CSV for ``detect``

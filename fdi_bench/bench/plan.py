@@ -8,7 +8,6 @@ still to compute and, for assembling, one :class:`RowRef` per record and one
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import fdi_bench
 from fdi_bench.bench.decision import calibrate
@@ -189,9 +188,7 @@ def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: 
 def evaluator_rows(suite: Suite) -> list[tuple[str, str, str]]:
     """``(spec, label, code)`` of each evaluator that adds rows: every listed one but a
     bare ``threshold`` (the suite's own [decision], whose rows exist anyway)."""
-    import hashlib
-    import inspect
-
+    from fdi_bench.bench.sandbox import source_hash
     from fdi_bench.evaluate.registry import get_evaluator
 
     out = []
@@ -199,9 +196,7 @@ def evaluator_rows(suite: Suite) -> list[tuple[str, str, str]]:
         if spec.strip() == "threshold":
             continue
         ev = get_evaluator(spec)
-        src = inspect.getsourcefile(type(ev))
-        code = hashlib.sha256(Path(src).read_bytes()).hexdigest()[:16] if src else "?"
-        out.append((spec, ev.display_name, code))
+        out.append((spec, ev.display_name, source_hash(type(ev))))
     return out
 
 

@@ -198,7 +198,8 @@ def _attach(desc: dict):
     )
 
 
-def _source_hash(cls) -> str:
+def source_hash(cls) -> str:
+    """Hash of the source file that defines ``cls`` ("" if there is none)."""
     try:
         path = inspect.getsourcefile(cls)
         data = Path(path).read_bytes() if path else b""
@@ -226,7 +227,7 @@ def _load(state: dict, target: str, params: dict) -> dict:
         "target": f"{cls.__module__}:{cls.__qualname__}",
         "display_name": str(det.display_name),
         "params_repr": repr(sorted(det.get_params().items())),
-        "code": _source_hash(cls),
+        "code": source_hash(cls),
     }
     return reply
 

@@ -370,12 +370,11 @@ class _Case:
                 evaluator=None) -> dict:  # fmt: skip
         """The run record, event records and series of one entrant, mode and alarm rule."""
         task, tr, sc = self.task, self.trace, self.task.scenario
-        job_mode = mode
         rec = {
             **self.base,
             "detector": name,
             "reference": isinstance(det, Reference),
-            "calibration": job_mode,
+            "calibration": mode,
             "status": "ok",
             "reason": "",
             "threshold_front": thr[0],
@@ -408,7 +407,7 @@ class _Case:
                 **self.base,
                 "detector": name,
                 "reference": rec["reference"],
-                "calibration": job_mode,
+                "calibration": mode,
                 **e,
             }
             for e in evs

@@ -18,6 +18,7 @@ import numpy as np
 from fdi_bench.detect.checks import (
     CheckResult,
     check_keyword_only_params,
+    check_params_round_trip,
     check_params_stored_as_given,
     collect,
 )
@@ -40,13 +41,6 @@ def _data() -> tuple[np.ndarray, np.ndarray]:
 
 def _calibrated(ev: Evaluator) -> Evaluator:
     return ev.clone().calibrate([_data()[0]], DT)
-
-
-def check_params_round_trip(ev: Evaluator) -> None:
-    params = ev.get_params()
-    twin = type(ev)(**params)
-    assert twin.get_params() == params, "get_params() does not round-trip through __init__"
-    assert twin.display_name == ev.display_name, "the name depends on more than the params"
 
 
 def check_run_before_calibrate_raises(ev: Evaluator) -> None:
@@ -117,7 +111,7 @@ BASIC = ("check_keyword_only_params", "check_params_stored_as_given")
 CHECKS: tuple[Callable[[Evaluator], None], ...] = (
     lambda ev: check_keyword_only_params(ev, None),
     lambda ev: check_params_stored_as_given(ev, None),
-    check_params_round_trip,
+    lambda ev: check_params_round_trip(ev, None),
     check_run_before_calibrate_raises,
     check_output_shape_and_type,
     check_same_input_same_output,
@@ -126,7 +120,7 @@ CHECKS: tuple[Callable[[Evaluator], None], ...] = (
     check_causal,
     check_pickle,
 )
-NAMES = (*BASIC, *(fn.__name__ for fn in CHECKS[2:]))
+NAMES = (*BASIC, "check_params_round_trip", *(fn.__name__ for fn in CHECKS[3:]))
 
 
 def iter_checks(ev: Evaluator) -> Iterator[tuple[str, Callable[[], None]]]:
