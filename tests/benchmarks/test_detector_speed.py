@@ -9,6 +9,7 @@ from __future__ import annotations
 import pytest
 
 import fdi_bench
+from fdi_bench.bench.suite import load_suite
 
 
 @pytest.fixture(scope="module")
@@ -16,16 +17,7 @@ def trace():
     return fdi_bench.simulate("paper", seed=0)
 
 
-BATCH = [
-    "diff-residual",
-    "sm-uio",
-    "kalman",
-    "kalman[q_fault=0.1,mu=0.2]",
-    "sto",
-    "sto[mu_f=0.2,mu=0.2]",
-    "pi-observer",
-    "pi-observer[omega=10,mu=0.2]",
-]
+BATCH = list(load_suite("paper").detectors)  # every detector of the default suite
 
 
 @pytest.mark.parametrize("spec", BATCH)

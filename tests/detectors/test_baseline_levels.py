@@ -5,17 +5,12 @@ import numpy as np
 import pytest
 
 import fdi_bench
+from fdi_bench.bench.suite import load_suite
 
 from .expected import faulted_level, kf_offset
 
-BASELINES = [
-    "kalman",
-    "kalman[q_fault=0.1,mu=0.2]",
-    "sto",
-    "sto[mu_f=0.2,mu=0.2]",
-    "pi-observer",
-    "pi-observer[omega=10,mu=0.2]",
-]
+PAPER_SCHEMES = ("diff-residual", "sm-uio")
+BASELINES = [d for d in load_suite("paper").detectors if d.split("[")[0] not in PAPER_SCHEMES]
 
 
 @pytest.mark.parametrize("spec", BASELINES)
