@@ -305,6 +305,8 @@ def check_evaluators(specs: list[str]) -> tuple[str, ...]:
     Plug-in evaluators (entry points, ``module:Class``) are refused: the harness does not
     yet run evaluators in contestant processes, and plug-in code never runs in its own.
     """
+    if not specs:
+        return ()  # nothing to check: the evaluator modules need not be imported
     from fdi_bench.detect.registry import DetectorSpecError, parse_spec
     from fdi_bench.evaluate.registry import get_evaluator, list_evaluators
 
