@@ -37,6 +37,7 @@ from fdi_bench.bench.plan import (
     VERSION,
     calibration_scenario,
     fits_from,
+    joint_calibration_tasks,
     plan_calibration,
     plan_evaluation,
     plan_fits,
@@ -51,6 +52,7 @@ from fdi_bench.bench.sandbox import (
     sandbox_for,
 )
 from fdi_bench.bench.suite import Suite
+from fdi_bench.bench.tasks import CalibrationRunsTask
 from fdi_bench.detect.registry import (
     DetectorSpecError,
     Entry,
@@ -466,33 +468,53 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
 
     cal = plan_calibration(suite, entrants, store, timeout, salt)
     counts["cached"] += cal.cached
+    # Fits on the calibration runs themselves are planned with them, so that each run is
+    # simulated and scored once; a long calibration's own runs come after the thresholds.
+    joint = suite.calibration_duration is None
+    fit = plan_fits(suite, entrants, evaluators, cal, store, timeout, salt) if joint else None
+    tasks = joint_calibration_tasks(suite, cal, fit) if joint else cal.tasks
+    if joint:
+        counts["cached"] += fit.cached
     n_eval_units = len(suite.cases) * len(suite.evaluation_seeds)
     bar = _Progress(
-        len(cal.tasks) + n_eval_units, sys.stderr.isatty() if progress is None else progress
+        len(tasks) + n_eval_units, sys.stderr.isatty() if progress is None else progress
     )
-    for i, res in ex.map(cal.tasks):
-        task = cal.tasks[i]
+
+    def store_calibration(task, res) -> None:
         for key, stats in zip(task.keys, res["stats"], strict=True):
             store.put_arrays("cal", key, {**stats, "diverged": np.array(res["diverged"])})
             counts["computed"] += 1
-        bar.step(f"calibrate {task.scenario.id} seed {task.seed}")
-    thresholds, thr_rows, broken = thresholds_from(suite, entrants, cal, store)
-    phase("calibrate thresholds")
 
-    scored = [broken.get(d.display_name, d) for d in entrants]
-    fit = plan_fits(suite, scored, evaluators, cal, store, timeout, salt)
-    counts["cached"] += fit.cached
-    if fit.tasks:
-        bar.total += len(fit.tasks)
-    for i, res in ex.map(fit.tasks):
-        task = fit.tasks[i]
+    def store_fit(task, res) -> None:
         for keys, states in zip(task.keys, res["fits"], strict=True):
             for key, state in zip(keys, states, strict=True):
                 store.put_arrays("fit", key, state)
                 counts["computed"] += 1
-        bar.step(f"fit evaluators on {task.scenario.id}")
+
+    for i, res in ex.map(tasks):
+        task = tasks[i]
+        if isinstance(task, CalibrationRunsTask):
+            for ctask, cres in zip(task.calibrations, res["calibrations"], strict=True):
+                store_calibration(ctask, cres)
+            store_fit(task.fit, res)
+            bar.step(f"calibrate and fit on {task.fit.scenario.id}")
+        else:
+            store_calibration(task, res)
+            bar.step(f"calibrate {task.scenario.id} seed {task.seed}")
+    thresholds, thr_rows, broken = thresholds_from(suite, entrants, cal, store)
+    phase("calibrate and fit" if joint and fit.rows else "calibrate thresholds")
+
+    scored = [broken.get(d.display_name, d) for d in entrants]
+    if not joint:
+        fit = plan_fits(suite, scored, evaluators, cal, store, timeout, salt)
+        counts["cached"] += fit.cached
+        if fit.tasks:
+            bar.total += len(fit.tasks)
+        for i, res in ex.map(fit.tasks):
+            store_fit(fit.tasks[i], res)
+            bar.step(f"fit evaluators on {fit.tasks[i].scenario.id}")
+        phase("fit evaluators")
     fits = (fit, fits_from(fit, store)) if fit.rows else None
-    phase("fit evaluators")
     ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout, salt, fits)
     counts["cached"] += ev.cached
     for what in ev.cached_units:

@@ -183,7 +183,9 @@ def _detected_delays(events: pd.DataFrame) -> list:
 def _estimate_noise(run) -> float | None:
     """Standard deviation of the fault estimates dV over the run's healthy, settled
     samples (no fault, off transitions), mean over the motors; None without estimates."""
-    healthy = run.mask & ~np.any(run.truth, axis=1)
+    healthy = run.healthy
+    if healthy is None:
+        healthy = run.mask & ~np.any(run.truth, axis=1)
     vals = [np.std(run.estimates[f"dV_{m}"][healthy]) for m in ("front", "back")
             if f"dV_{m}" in run.estimates]  # fmt: skip
     if not vals or healthy.sum() < 2:

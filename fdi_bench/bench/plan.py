@@ -15,6 +15,7 @@ from fdi_bench.bench.entrants import EvaluatorEntrant, Reference, Unusable, iden
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
+    CalibrationRunsTask,
     CalibrationTask,
     CaseInfo,
     EvaluationTask,
@@ -37,6 +38,7 @@ __all__ = [
     "thresholds_from",
     "FitPlan",
     "plan_fits",
+    "joint_calibration_tasks",
     "fits_from",
     "plan_evaluation",
     "calibration_scenario",
@@ -230,6 +232,30 @@ def plan_fits(
         if task.entrants:
             plan.tasks.append(task)
     return plan
+
+
+def joint_calibration_tasks(suite: Suite, cal: CalibrationPlan, fit: FitPlan) -> list:
+    """The calibration and fit tasks with each fault-free run simulated and scored once: a
+    :class:`CalibrationRunsTask` per calibration scenario that has a fit to compute (its
+    runs are the calibration runs themselves), the other calibration tasks as they are.
+
+    Only for fits on the calibration scenarios' own runs (no ``calibration_duration``)."""
+    fits = {scenario_key(t.scenario): t for t in fit.tasks}
+    if any(t.duration is not None for t in fits.values()):
+        raise ValueError("a long calibration is simulated by its own fit tasks")
+    by_run = {(scenario_key(t.scenario), t.seed): t for t in cal.tasks}
+    joint, used = [], set()
+    for ck, ft in fits.items():
+        runs = []
+        for seed in ft.seeds:
+            ct = by_run.get((ck, seed))
+            if ct is None:  # its statistics are stored: the run is for the fit only
+                ct = CalibrationTask(ft.scenario, seed, [], suite.decision.rule, ft.settling,
+                                     timeout=ft.timeout, salt=ft.salt)  # fmt: skip
+            used.add(id(ct))
+            runs.append(ct)
+        joint.append(CalibrationRunsTask(runs, ft))
+    return joint + [t for t in cal.tasks if id(t) not in used]
 
 
 def fits_from(plan: FitPlan, store: RecordStore) -> dict[tuple[str, str, str], dict | None]:

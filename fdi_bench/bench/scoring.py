@@ -39,7 +39,8 @@ class RunData:
 
     ``scores`` (n, 2) and ``alarms`` (n, 2, bool) per motor, ``truth`` the true fault
     state (n, 2), ``mask`` the samples per-sample metrics use (after settling, off
-    transitions), ``events`` the per-event records, ``thresholds`` per motor.
+    transitions), ``events`` the per-event records, ``thresholds`` per motor, ``healthy``
+    the samples of ``mask`` where no motor is faulty (None: not given).
     """
 
     t: np.ndarray
@@ -51,16 +52,7 @@ class RunData:
     mask: np.ndarray
     events: list
     thresholds: tuple
-
-
-def _label(flags: np.ndarray) -> np.ndarray:
-    """0 none, 1 front, 2 back, 3 both, per row of a (n, 2) bool array."""
-    return flags[:, 0].astype(np.int8) + 2 * flags[:, 1].astype(np.int8)
-
-
-def _first(mask: np.ndarray) -> int | None:
-    idx = np.flatnonzero(mask)
-    return int(idx[0]) if idx.size else None
+    healthy: np.ndarray | None = None
 
 
 def event_metrics(
@@ -74,6 +66,8 @@ def event_metrics(
     started: scored as missed, since a monitor that lost the plant detected nothing).
     """
     out = []
+    alarm = np.ascontiguousarray(alarm, dtype=np.bool_)
+    truth = np.ascontiguousarray(truth, dtype=np.bool_)
     for ev in events:
         if ev.start < settling:
             continue
@@ -98,30 +92,22 @@ def event_metrics(
         m = HELICOPTER.index(ev.motor)
         end = min(ev.end, t_end)
         i0, i1 = np.searchsorted(t, [ev.start, end], side="left")
-        a = alarm[i0:i1, m]
-        k = _first(a)
+        clears = math.isfinite(ev.end) and ev.end < t_end
+        k, j, c, rises = _event_pass(alarm, truth, m, int(i0), int(i1), clears)
         rec = {
             "motor": ev.motor,
             "kind": ev.kind,
             "start": float(ev.start),
             "end": float(ev.end) if math.isfinite(ev.end) else None,
-            "detected": k is not None,
-            "delay": float(t[i0 + k] - ev.start) if k is not None else None,
+            "detected": k >= 0,
+            "delay": float(t[i0 + k] - ev.start) if k >= 0 else None,
+            # Isolated: the alarm pattern equals the true fault pattern at some sample.
+            "isolated": j >= 0,
+            "isolation_delay": float(t[i0 + j] - ev.start) if j >= 0 else None,
+            # Clearing: after the fault ends, when does this motor's alarm go quiet?
+            "clearing_delay": float(t[i1 + c] - ev.end) if c >= 0 else None,
+            "toggles": int(rises),
         }
-        # Isolated: the alarm pattern equals the true fault pattern at some sample.
-        match = np.all(alarm[i0:i1] == truth[i0:i1], axis=1)
-        j = _first(match & a)
-        rec["isolated"] = j is not None
-        rec["isolation_delay"] = float(t[i0 + j] - ev.start) if j is not None else None
-        # Clearing: after the fault ends, when does this motor's alarm go quiet?
-        rec["clearing_delay"] = None
-        if math.isfinite(ev.end) and ev.end < t_end and k is not None:
-            after = alarm[i1:, m]
-            c = _first(~after)
-            rec["clearing_delay"] = float(t[i1 + c] - ev.end) if c is not None else None
-        seg = alarm[i0:i1, m].astype(np.int8)
-        rises = int(np.count_nonzero(np.diff(seg) == 1)) + int(seg.size > 0 and seg[0] == 1)
-        rec["toggles"] = rises
         rec["lost_to_divergence"] = False
         out.append(rec)
     return out
@@ -137,30 +123,90 @@ def evaluation_mask(t, truth, settling: float, transition: float) -> np.ndarray:
     return mask
 
 
-def sample_metrics(t, alarm, truth, settling: float, transition: float, dt: float) -> dict:
-    """Confusion matrix over {none, front, back, both} and false alarms in fault-free time."""
-    mask = evaluation_mask(t, truth, settling, transition)
-    tl, al = _label(truth[mask]), _label(alarm[mask])
-    conf = np.zeros((4, 4), dtype=np.int64)
-    np.add.at(conf, (tl, al), 1)
+def sample_metrics(
+    t, alarm, truth, settling: float, transition: float, dt: float, mask=None, healthy=None
+) -> dict:
+    """Confusion matrix over {none, front, back, both} and false alarms in fault-free time.
+
+    ``mask`` (:func:`evaluation_mask`) and ``healthy`` (``mask`` where no motor is faulty)
+    are computed from the truth unless given (a caller scoring many alarm sets on one
+    run computes them once).
+    """
+    if mask is None:
+        mask = evaluation_mask(t, truth, settling, transition)
+    if healthy is None:
+        healthy = mask & ~np.any(truth, axis=1)
+    conf, n_fa, n_on, n_healthy = _sample_pass(
+        np.ascontiguousarray(alarm, dtype=np.bool_),
+        np.ascontiguousarray(truth, dtype=np.bool_),
+        np.ascontiguousarray(mask, dtype=np.bool_),
+        np.ascontiguousarray(healthy, dtype=np.bool_),
+    )
     rec = {f"conf_{LABELS[i]}_{LABELS[j]}": int(conf[i, j]) for i in range(4) for j in range(4)}
     correct = np.trace(conf)
     rec["sample_accuracy"] = float(correct / conf.sum()) if conf.sum() else None
-    # False alarms: rising edges while no motor is faulty (after settling, off transitions).
-    healthy = mask & ~np.any(truth, axis=1)
-    minutes = healthy.sum() * dt / 60.0
-    any_alarm = np.any(alarm, axis=1)
-    # One false alarm per stretch of alarm inside healthy time (an alarm already on when
-    # a healthy stretch begins counts too).
-    a = (any_alarm & healthy).astype(np.int8)
-    n_fa = int(np.count_nonzero(np.diff(a) == 1)) + int(a.size > 0 and a[0] == 1)
+    minutes = n_healthy * dt / 60.0
+    n_fa = int(n_fa)
     rec["healthy_minutes"] = float(minutes)
     rec["false_alarms"] = n_fa
     rec["false_alarms_per_min"] = float(n_fa / minutes) if minutes > 0 else None
-    rec["false_alarm_fraction"] = (
-        float(np.count_nonzero(any_alarm & healthy) / healthy.sum()) if healthy.sum() else None
-    )
+    rec["false_alarm_fraction"] = float(n_on / n_healthy) if n_healthy else None
     return rec
+
+
+@njit(cache=True)
+def _sample_pass(alarm, truth, mask, healthy):
+    """One pass over a run: the confusion matrix of the labels (0 none, 1 front, 2 back,
+    3 both) on ``mask``, and in ``healthy`` samples the false alarms (rising edges of
+    either motor's alarm; one already on when a healthy stretch begins counts), the
+    alarmed samples and the healthy samples."""
+    conf = np.zeros((4, 4), dtype=np.int64)
+    n_fa = 0
+    n_on = 0
+    n_healthy = 0
+    prev = False
+    for k in range(alarm.shape[0]):
+        if mask[k]:
+            tl = int(truth[k, 0]) + 2 * int(truth[k, 1])
+            conf[tl, int(alarm[k, 0]) + 2 * int(alarm[k, 1])] += 1
+        on = healthy[k] and (alarm[k, 0] or alarm[k, 1])
+        if healthy[k]:
+            n_healthy += 1
+        if on:
+            n_on += 1
+            if not prev:
+                n_fa += 1
+        prev = on
+    return conf, n_fa, n_on, n_healthy
+
+
+@njit(cache=True)
+def _event_pass(alarm, truth, m, i0, i1, clears):
+    """One fault event of motor ``m`` over samples [i0, i1): offsets (from i0) of the first
+    alarm and of the first alarm with the whole pattern right, the alarm's rises, and
+    (``clears``: the event ends inside the run) the offset from i1 of the first sample
+    the alarm is off again; -1 where there is none."""
+    k = -1
+    j = -1
+    rises = 0
+    prev = False
+    for i in range(i0, i1):
+        a = alarm[i, m]
+        if a:
+            if k < 0:
+                k = i - i0
+            if j < 0 and alarm[i, 0] == truth[i, 0] and alarm[i, 1] == truth[i, 1]:
+                j = i - i0
+            if not prev:
+                rises += 1
+        prev = a
+    c = -1
+    if clears and k >= 0:
+        for i in range(i1, alarm.shape[0]):
+            if not alarm[i, m]:
+                c = i - i1
+                break
+    return k, j, c, rises
 
 
 def roc_auc(score: np.ndarray, label: np.ndarray) -> float | None:
@@ -289,20 +335,17 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
         return None
     latch = clear is not None
     c = float(clear) if latch else 0.0
-    stat = np.asarray(stat, dtype=np.float64)
-    e = np.column_stack(
-        [latched(np.ascontiguousarray(stat[:, m]), c, latch) / thr[m] for m in range(2)]
-    )
     lv = TRADEOFF_FACTORS
     healthy = np.ascontiguousarray(healthy, dtype=np.bool_)
+    e, onsets = _scaled_onsets(np.asarray(stat, dtype=np.float64), thr, c, latch, healthy, lv)
     out: dict = {
         "healthy_hours": float(healthy.sum() * dt / 3600.0),
-        "false_alarms": onsets_at_levels(e.max(axis=1), healthy, lv).tolist(),
+        "false_alarms": onsets[2].tolist(),
     }
     t_end = float(t[-1] + dt) if len(t) else 0.0
     for m, motor in enumerate(HELICOPTER.motors):
-        em = np.ascontiguousarray(e[:, m])
-        out[f"false_alarms_{motor}"] = onsets_at_levels(em, healthy, lv).tolist()
+        em = e[m]
+        out[f"false_alarms_{motor}"] = onsets[m].tolist()
         det = np.zeros(lv.size, dtype=np.int64)
         dsum = np.zeros(lv.size)
         n_ev = 0
@@ -322,3 +365,36 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
         out[f"detected_{motor}"] = det.tolist()
         out[f"delay_sum_{motor}"] = dsum.tolist()
     return out
+
+
+@njit(cache=True)
+def _scaled_onsets(stat, thr, clear, latch, healthy, levels):
+    """:func:`latched` per motor over its threshold, e (2, n), and in one pass the
+    :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2)."""
+    n = stat.shape[0]
+    n_lv = levels.shape[0]
+    e = np.empty((2, n))
+    diff = np.zeros((3, n_lv + 1), dtype=np.int64)
+    run = np.array([-np.inf, -np.inf])  # the running maxima of latched
+    prev = np.array([-np.inf, -np.inf, -np.inf])
+    x = np.empty(3)
+    for k in range(n):
+        for m in range(2):
+            g = stat[k, m]
+            if not latch or g <= clear or g > run[m]:
+                run[m] = g
+            x[m] = run[m] / thr[m]
+            e[m, k] = x[m]
+        x[2] = max(x[0], x[1])
+        if not healthy[k]:
+            prev[:] = -np.inf
+            continue
+        for r in range(3):
+            if x[r] > prev[r]:
+                diff[r, np.searchsorted(levels, prev[r])] += 1
+                diff[r, np.searchsorted(levels, x[r])] -= 1
+            prev[r] = x[r]
+    onsets = np.empty((3, n_lv), dtype=np.int64)
+    for r in range(3):
+        onsets[r] = np.cumsum(diff[r, :n_lv])
+    return e, onsets

@@ -32,6 +32,7 @@ from fdi_bench.sim.simulation import Trace, simulate, simulate_chunks
 
 __all__ = [
     "CalibrationTask",
+    "CalibrationRunsTask",
     "FitTask",
     "EvaluatorJob",
     "EvaluationTask",
@@ -152,6 +153,17 @@ class FitTask:
 
 
 @dataclass
+class CalibrationRunsTask:
+    """The fault-free runs of one calibration scenario, each simulated and scored once for
+    both uses: per seed, the decision rule's |score| statistics (``calibrations``, one
+    :class:`CalibrationTask` per seed of ``fit``, in its order, possibly with no
+    entrants left to compute) and the evaluators' fit on all seeds (``fit``)."""
+
+    calibrations: list[CalibrationTask]
+    fit: FitTask
+
+
+@dataclass
 class EvaluationTask:
     """One case x seed: every listed entrant scored on the same trace."""
 
@@ -175,6 +187,8 @@ def run_task(task):
         return _calibrate(task)
     if isinstance(task, FitTask):
         return _fit(task)
+    if isinstance(task, CalibrationRunsTask):
+        return _calibrate_and_fit(task)
     return _evaluate(task)
 
 
@@ -270,6 +284,12 @@ def _fit_in(task: FitTask, folder: Path) -> dict:
                         failures[i] = str(exc)
                         continue
                     sinks[i].add(sc_[w])
+    return {"fits": _fitted(task, sinks, failures, dt, piece_samples)}
+
+
+def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], dt,
+            piece_samples) -> list[list[dict]]:  # fmt: skip
+    """Per entrant, each evaluator's fitted state (or failure) on the collected scores."""
     fits = []
     for i in range(len(task.entrants)):
         records = None if failures[i] else sinks[i].records()
@@ -299,7 +319,7 @@ def _fit_in(task: FitTask, folder: Path) -> dict:
                 shared.close()
         fits.append(row)
         del records
-    return {"fits": fits}
+    return fits
 
 
 def _builtin_fit(spec: str, records, piece: int | None, dt: float) -> dict:
@@ -316,15 +336,66 @@ def _builtin_fit(spec: str, records, piece: int | None, dt: float) -> dict:
 def _calibrate(task: CalibrationTask) -> dict:
     trace = simulate(task.scenario, task.seed, task.salt)
     with SharedRecord.of_trace(trace) as record:
-        return _calibration_stats(task, trace, record)
+        return _calibration_stats(
+            task, trace, lambda det: scores_of(det, trace, record, task.timeout)[0]
+        )
 
 
-def _calibration_stats(task: CalibrationTask, trace: Trace, record: SharedRecord) -> dict:
+def _calibrate_and_fit(task: CalibrationRunsTask) -> dict:
+    """Each seed's trace simulated once; each entrant scored once on it, for the rule's
+    statistics and for the evaluators' fit."""
+    fit = task.fit
+    sinks = [_ScoreSink(None, str(i)) for i in range(len(fit.entrants))]
+    failures: list[str | None] = [None] * len(fit.entrants)
+    out: dict = {"calibrations": []}
+    dt = piece_samples = None
+    for ctask in task.calibrations:
+        trace = simulate(ctask.scenario, ctask.seed, ctask.salt)
+        dt, piece_samples = trace.dt, piece_samples or len(trace)
+        w = trace.time >= fit.settling
+        with SharedRecord.of_trace(trace) as record:
+            score = _ScoredOnce(trace, record, ctask.timeout)
+            out["calibrations"].append(_calibration_stats(ctask, trace, score))
+            for i, det in enumerate(fit.entrants):
+                sinks[i].new_run()
+                if failures[i] is not None:
+                    continue
+                try:
+                    sinks[i].add(score(det)[w])
+                except DetectorFailure as exc:
+                    failures[i] = str(exc)
+    out["fits"] = _fitted(fit, sinks, failures, dt, piece_samples)
+    return out
+
+
+class _ScoredOnce:
+    """``score(det)``: an entrant's scores (n, 2) on one trace, run once however often
+    asked; raises its DetectorFailure each time if it failed."""
+
+    def __init__(self, trace: Trace, record: SharedRecord, timeout: float | None):
+        self.trace, self.record, self.timeout = trace, record, timeout
+        self.got: dict[str, object] = {}
+
+    def __call__(self, det) -> np.ndarray:
+        name = det.display_name
+        if name not in self.got:
+            try:
+                self.got[name] = scores_of(det, self.trace, self.record, self.timeout)[0]
+            except DetectorFailure as exc:
+                self.got[name] = exc
+        if isinstance(self.got[name], DetectorFailure):
+            raise self.got[name]
+        return self.got[name]
+
+
+def _calibration_stats(task: CalibrationTask, trace: Trace, score) -> dict:
+    """|score| statistics of each entrant; ``score(det)`` gives its scores (n, 2) on
+    ``trace`` or raises DetectorFailure."""
     w = trace.time >= task.settling
     out = {"diverged": bool(trace.diverged), "stats": []}
     for det in task.entrants:
         try:
-            sc, _, _ = scores_of(det, trace, record, task.timeout)
+            sc = score(det)
         except DetectorFailure as exc:
             out["stats"].append(
                 {**{m: np.zeros(0) for m in MOTORS}, "failure": np.array(str(exc))}
@@ -356,6 +427,7 @@ class _Case:
         self.events = sc.fault_events()
         self.mask = scoring.evaluation_mask(t, trace.fault_active, task.settling, task.transition)
         self.healthy = self.mask & ~np.any(trace.fault_active, axis=1)
+        self.truth = np.ascontiguousarray(trace.fault_active, dtype=np.bool_)
         self.auc_idx = np.flatnonzero(self.mask)[::AUC_STRIDE]
         self.dV_true = trace.applied - trace.inputs
         self.base = {
@@ -418,9 +490,10 @@ class _Case:
         }
         return {"key": key, "run": rec, "events": [], "curve": None, "series": {}}
 
-    def scored(self, det, job: ModeJob, scores, est, us) -> list[dict]:
+    def scored(self, det, job: ModeJob, scores, est, us, per_motor: dict) -> list[dict]:
         """The records of one entrant in one mode: the suite's decision rule (if still to
-        compute), then each evaluator's row, alarms from the evaluator run after settling."""
+        compute), then each evaluator's row, alarms from the evaluator run after settling.
+        ``per_motor``: :meth:`per_motor` of these scores (the same for every row)."""
         task, tr = self.task, self.trace
         out = []
         if job.key is not None:
@@ -432,7 +505,8 @@ class _Case:
             )
             out.append(
                 self._record(det.display_name, det, job.mode, job.key, job.thresholds, al,
-                             scores, est, us, task.want_series, (np.abs(scores), None))
+                             scores, est, us, task.want_series, (np.abs(scores), None),
+                             per_motor)
             )  # fmt: skip
         start = int(np.searchsorted(tr.time, task.settling))
         for e in job.evaluators:
@@ -455,7 +529,7 @@ class _Case:
             ev = e.evaluator
             thr = tuple(float(x) for x in e.state["thresholds_"])
             rec = self._record(name, det, job.mode, e.key, thr, al, scores, est, us, False,
-                               (stat, ev.clear), evaluator=e.label)  # fmt: skip
+                               (stat, ev.clear), per_motor, evaluator=e.label)  # fmt: skip
             cal = json.loads(str(e.state["calibration_"]))
             # How the evaluator's levels were set: read off the data, a Gumbel tail, ...
             rec["run"]["evaluator_calibration"] = str(cal.get("method", ""))[:40]
@@ -470,7 +544,7 @@ class _Case:
         return out
 
     def _record(self, name, det, mode, key, thr, al, scores, est, us, want_series,
-                statistic, evaluator=None) -> dict:  # fmt: skip
+                statistic, per_motor, evaluator=None) -> dict:  # fmt: skip
         """The run record, event records, trade-off curve and series of one entrant, mode
         and alarm rule; ``statistic`` is (decision statistic (n, 2), its clear level)."""
         task, tr, sc = self.task, self.trace, self.task.scenario
@@ -491,18 +565,27 @@ class _Case:
         if evaluator is not None:
             rec["evaluator"] = evaluator
         evs = scoring.event_metrics(
-            tr.time, al, tr.fault_active, self.events, task.settling, self.t_end, tr.diverged
+            tr.time, al, self.truth, self.events, task.settling, self.t_end, tr.diverged
         )
         rec["events"] = len(evs)
         rec["detected"] = sum(e["detected"] for e in evs)
         rec["isolated"] = sum(e["isolated"] for e in evs)
         rec.update(
             scoring.sample_metrics(
-                tr.time, al, tr.fault_active, task.settling, task.transition, tr.dt
+                tr.time,
+                al,
+                self.truth,
+                task.settling,
+                task.transition,
+                tr.dt,
+                mask=self.mask,
+                healthy=self.healthy,
             )
         )
-        rec.update(self._per_motor(scores, est))
-        run = RunData(tr.time, tr.dt, scores, est, al, tr.fault_active, self.mask, evs, thr)
+        rec.update(per_motor)
+        run = RunData(
+            tr.time, tr.dt, scores, est, al, tr.fault_active, self.mask, evs, thr, self.healthy
+        )
         for m in METRICS.values():
             if m.compute is not None:
                 rec[m.name] = m.compute(run)
@@ -522,8 +605,9 @@ class _Case:
         )
         return {"key": key, "run": rec, "events": events_out, "curve": curve, "series": series}
 
-    def _per_motor(self, scores, est) -> dict:
-        """ROC AUC, fault-free offset and estimate RMSE per motor."""
+    def per_motor(self, scores, est) -> dict:
+        """ROC AUC, fault-free offset and estimate RMSE per motor (of the scores alone, so
+        computed once for all of an entrant's rows)."""
         rec, truth, mask, idx = {}, self.trace.fault_active, self.mask, self.auc_idx
         for m, motor in enumerate(MOTORS):
             rec[f"auc_{motor}"] = scoring.roc_auc(scores[idx, m], truth[idx, m])
@@ -587,5 +671,8 @@ def _scored_case(task: EvaluationTask, case: _Case, record: SharedRecord) -> dic
         except DetectorFailure as exc:
             out["runs"] += [r for m in job.modes for r in case.failed(det.display_name, m, exc)]
             continue
-        out["runs"] += [r for m in job.modes for r in case.scored(det, m, scores, est, us)]
+        per_motor = case.per_motor(scores, est)
+        out["runs"] += [
+            r for m in job.modes for r in case.scored(det, m, scores, est, us, per_motor)
+        ]
     return out
