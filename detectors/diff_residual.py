@@ -8,8 +8,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
-from fdi_bench.numerics import lowpass_pair
-from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step
+from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
 
 
 class DiffResidual(Detector):
@@ -71,13 +70,16 @@ class DiffResidual(Detector):
         self._design = (diff.coef, self._design_model(info).as_array())
         self._scalars = np.array([diff.h, float(self.mu_F), float(diff.scheme)])
         self._order = diff.order
-        self._row = np.empty(4)
 
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        diff_residual_step(
-            self._st, y[0], y[1], u[0], u[1], self._design, self._order, self._scalars, self._row
-        )
-        return self._row.copy()
+        return diff_residual_run(
+            np.ascontiguousarray(y[None, :3], dtype=np.float64),
+            np.ascontiguousarray(u[None, :2], dtype=np.float64),
+            self._st,
+            self._design,
+            self._order,
+            self._scalars,
+        )[0]
 
     def _run(self, meas: Measurements) -> np.ndarray:
         return diff_residual_run(
@@ -91,50 +93,55 @@ class DiffResidual(Detector):
 
 
 # ---------------------------------------------------------------------------------------
-# Kernels: ``diff_residual_step`` is one sample (state updated in place), used by
-# ``update``; ``diff_residual_run`` loops the same step, so the two agree bit for bit.
-
-
-@njit(cache=True, inline="always")
-def diff_residual_step(st, y_eps, y_rho, V_f, V_b, design, order, scalars, out):
-    """Residuals (17a)-(17b), isolation (18a)-(18b) and filter (31) for one sample.
-
-    ``st`` = (z: differentiators on eps and rho, 2 x order+1; [started, R_f, R_b]; work);
-    ``design`` = (Levant gains per channel, model as ``PlantParams.as_array``);
-    ``scalars`` = [h, mu_F, discretization code]. ``out`` = [R_f, R_b, dV_f, dV_b] with
-    dV = R / 2.
-    """
-    z, state, work = st
-    coef, model = design
-    h, mu_F = scalars[0], scalars[1]
-    J_eps, J_rho, K_f, L_a, L_h, tau_g = model[0], model[1], model[3], model[4], model[5], model[6]
-    if state[0] == 0.0:
-        z[0, 0] = y_eps
-        z[1, 0] = y_rho
-        state[0] = 1.0
-    scheme = int(scalars[2])
-    diff_step(z[0], y_eps, coef[0], order, h, work, scheme)
-    diff_step(z[1], y_rho, coef[1], order, h, work, scheme)
-    R_eps = (J_eps * z[0, 2] - tau_g * math.cos(y_eps)) / (K_f * L_a * math.cos(y_rho)) - (
-        V_f + V_b
-    )  # (17a)
-    R_rho = J_rho * z[1, 2] / (K_f * L_h) - (V_f - V_b)  # (17b)
-    lowpass_pair(state, 1, R_eps + R_rho, R_eps - R_rho, mu_F, h)  # (18a), (18b), (31)
-    out[0] = state[1]
-    out[1] = state[2]
-    out[2] = 0.5 * state[1]  # dV: applied minus commanded volts (Table 3)
-    out[3] = 0.5 * state[2]
+# Kernel: ``update`` runs it on one sample, so that the two agree bit for bit. The loop is
+# written out (no helper that takes arrays): numba compiles such calls to slower code.
 
 
 @njit(cache=True)
 def diff_residual_run(angles, inputs, st, design, order, scalars):
+    """Residuals (17a)-(17b), isolation (18a)-(18b) and filter (31) per sample; returns
+    (n, 4) = [R_f, R_b, dV_f, dV_b] with dV = R / 2.
+
+    ``st`` = (z: differentiators on eps and rho, 2 x order+1; [started, R_f, R_b]; work),
+    updated in place; ``design`` = (Levant gains per channel, model as
+    ``PlantParams.as_array``); ``scalars`` = [h, mu_F, discretization code].
+    """
+    z, state, work = st
+    coef, model = design
+    h, mu_F = scalars[0], scalars[1]
+    scheme = int(scalars[2])
+    J_eps, J_rho, K_f, L_a, L_h, tau_g = model[0], model[1], model[3], model[4], model[5], model[6]
+    fast = scheme == 0 and order == 3  # the paper's differentiator, on floats
     n = angles.shape[0]
     out = np.empty((n, 4))
-    row = np.empty(4)
     for k in range(n):
-        diff_residual_step(
-            st, angles[k, 0], angles[k, 1], inputs[k, 0], inputs[k, 1], design, order, scalars, row
-        )
-        for i in range(4):
-            out[k, i] = row[i]
+        y_eps, y_rho = angles[k, 0], angles[k, 1]
+        if state[0] == 0.0:
+            z[0, 0] = y_eps
+            z[1, 0] = y_rho
+            state[0] = 1.0
+        if fast:
+            for c in range(2):
+                z[c, 0], z[c, 1], z[c, 2], z[c, 3] = levant3_euler(
+                    z[c, 0], z[c, 1], z[c, 2], z[c, 3], y_eps if c == 0 else y_rho,
+                    coef[c, 0], coef[c, 1], coef[c, 2], coef[c, 3], h,
+                )  # fmt: skip
+        else:
+            diff_step(z[0], y_eps, coef[0], order, h, work, scheme)
+            diff_step(z[1], y_rho, coef[1], order, h, work, scheme)
+        V_f, V_b = inputs[k, 0], inputs[k, 1]
+        R_eps = (J_eps * z[0, 2] - tau_g * math.cos(y_eps)) / (K_f * L_a * math.cos(y_rho)) - (
+            V_f + V_b
+        )  # (17a)
+        R_rho = J_rho * z[1, 2] / (K_f * L_h) - (V_f - V_b)  # (17b)
+        R_f, R_b = R_eps + R_rho, R_eps - R_rho  # (18a), (18b)
+        if mu_F > 0.0:  # (31)
+            state[1] += h / mu_F * (R_f - state[1])
+            state[2] += h / mu_F * (R_b - state[2])
+        else:
+            state[1], state[2] = R_f, R_b
+        out[k, 0] = state[1]
+        out[k, 1] = state[2]
+        out[k, 2] = 0.5 * state[1]  # dV: applied minus commanded volts (Table 3)
+        out[k, 3] = 0.5 * state[2]
     return out

@@ -7,8 +7,8 @@ from numba import njit
 
 from fdi_bench.detect.canonical import canonical_form, observer_gains
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
-from fdi_bench.numerics import lowpass_pair, sign
-from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step
+from fdi_bench.numerics import sign
+from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
 from fdi_bench.sim.plant import (
     elevation_subsystem,
     equilibrium_input,
@@ -31,8 +31,8 @@ def design(
 ):
     """Observer matrices for the elevation (8) and pitch-travel (12) subsystems.
 
-    Returns the packed Euler steps ``(M1, K1, M2, K2)`` for the kernels (see
-    ``smo_update``) and the two canonical forms.
+    Returns the packed Euler steps ``(M1, K1, M2, K2)`` for the kernel (see
+    ``sm_uio_run``) and the two canonical forms.
     """
     packed = []
     forms = []
@@ -150,8 +150,8 @@ class SlidingModeUIO(Detector):
         except ValueError as exc:
             raise ValueError(f"{self.display_name}: {exc}") from None
         # Kernel arguments: the state (z, x_hat1, x_hat2, [started, f_s, f_d, R_f, R_b],
-        # work, scratch), the design, and [h, u_seq, mu_f, mu_F, use gyros, scheme].
-        self._st = (diff.z, np.zeros(2), np.zeros(4), np.zeros(5), np.empty(4), np.zeros((8, 4)))
+        # work), the design, and [h, u_seq, mu_f, mu_F, use gyros, scheme].
+        self._st = (diff.z, np.zeros(2), np.zeros(4), np.zeros(5), np.empty(4))
         self._design = (diff.coef, M1, K1, M2, K2)
         self._use_gyros = info.has_rates and self.rates != "differentiator"
         u_seq = equilibrium_input(model)  # operating point, eps_bar = 0
@@ -165,24 +165,17 @@ class SlidingModeUIO(Detector):
                 float(diff.scheme),
             ]
         )
-        self._row = np.empty(4)
 
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        g = self._use_gyros
-        sm_uio_step(
+        rates = y[None, 3:6] if self._use_gyros else np.zeros((0, 3))
+        return sm_uio_run(
+            np.ascontiguousarray(y[None, :3], dtype=np.float64),
+            np.ascontiguousarray(rates, dtype=np.float64),
+            np.ascontiguousarray(u[None, :2], dtype=np.float64),
             self._st,
-            y[0],
-            y[1],
-            y[2],
-            y[3] if g else 0.0,
-            y[4] if g else 0.0,
-            u[0],
-            u[1],
             self._design,
             self._scalars,
-            self._row,
-        )
-        return self._row.copy()
+        )[0]
 
     def _run(self, meas: Measurements) -> np.ndarray:
         rates = meas.rates if self._use_gyros else np.zeros((0, 3))
@@ -202,107 +195,106 @@ class SlidingModeUIO(Detector):
 
 
 # ---------------------------------------------------------------------------------------
-# Kernels: ``sm_uio_step`` is one sample (state updated in place), used by ``update``;
-# ``sm_uio_run`` loops the same step, so the two agree bit for bit.
-
-
-@njit(cache=True, inline="always")
-def smo_update(xh, u, M, K, S, r):
-    """Sliding-mode observer (22)/(26), one explicit-Euler step; returns the fault estimate.
-
-    The step is packed as ``M = [I + h(A - G_l C) | h B | h G_l | h G_n]`` (n rows) and
-    ``K = [C | P | rho | B2_pinv^T]`` (p rows), so that
-    x_hat <- M [x_hat; u; y; nu] with nu = -rho sign(P e_y) (23)/(27), e_y = C x_hat - y.
-    Scratch rows of ``S`` from ``r``: e_y, nu, the new x_hat, and y (the input).
-    """
-    n = M.shape[0]
-    p = K.shape[0]
-    for i in range(p):
-        acc = -S[r + 3, i]
-        for j in range(n):
-            acc += K[i, j] * xh[j]
-        S[r, i] = acc
-    f = 0.0
-    for i in range(p):
-        acc = 0.0
-        for j in range(p):
-            acc += K[i, n + j] * S[r, j]
-        S[r + 1, i] = -K[i, n + p] * sign(acc)
-        f += K[i, n + p + 1] * S[r + 1, i]  # (24)/(28): B2_pinv nu, applied minus commanded
-    for i in range(n):
-        acc = M[i, n] * u
-        for j in range(n):
-            acc += M[i, j] * xh[j]
-        for j in range(p):
-            acc += M[i, n + 1 + j] * S[r + 3, j] + M[i, n + 1 + p + j] * S[r + 1, j]
-        S[r + 2, i] = acc
-    for i in range(n):
-        xh[i] = S[r + 2, i]
-    return f
-
-
-@njit(cache=True, inline="always")
-def sm_uio_step(st, eps, rho, theta, eps_dot_m, rho_dot_m, V_f, V_b, design, scalars, out):
-    """Both observers, fault estimates (24)/(28) through filter (30), isolation (29).
-
-    ``st`` = (z, x_hat1, x_hat2, [started, f_s, f_d, R_f, R_b], work, scratch 8 x 4);
-    ``design`` = (Levant gains, M1, K1, M2, K2); ``scalars`` = [h, u_seq, mu_f, mu_F,
-    use gyros, discretization code]. ``out`` = [R_f, R_b, dV_f, dV_b] with dV = R / 2.
-    """
-    z, xh1, xh2, state, work, S = st
-    coef, M1, K1, M2, K2 = design
-    h, u_seq, mu_f, mu_F = scalars[0], scalars[1], scalars[2], scalars[3]
-    if state[0] == 0.0:
-        z[0, 0] = eps
-        z[1, 0] = rho
-        xh1[0] = eps
-        xh2[0] = rho
-        xh2[1] = theta
-        state[0] = 1.0
-    if scalars[4] != 0.0:
-        eps_dot, rho_dot = eps_dot_m, rho_dot_m
-    else:
-        scheme = int(scalars[5])
-        diff_step(z[0], eps, coef[0], 3, h, work, scheme)
-        diff_step(z[1], rho, coef[1], 3, h, work, scheme)
-        eps_dot, rho_dot = z[0, 1], z[1, 1]
-    S[3, 0] = eps + eps_dot  # C1 = [1 1]  (21)
-    S[7, 0] = rho + rho_dot  # C2 = [[1 0 1 0], [0 1 0 0]]  (25)
-    S[7, 1] = theta
-    f_s = smo_update(xh1, V_f + V_b - u_seq, M1, K1, S, 0)
-    f_d = smo_update(xh2, V_f - V_b, M2, K2, S, 4)
-    lowpass_pair(state, 1, f_s, f_d, mu_f, h)  # (30)
-    R_f = state[1] + state[2]  # (29a)
-    R_b = state[1] - state[2]  # (29b)
-    lowpass_pair(state, 3, R_f, R_b, mu_F, h)  # optional extra smoothing, as (31)
-    out[0] = state[3]
-    out[1] = state[4]
-    out[2] = 0.5 * state[3]  # dV: applied minus commanded volts (Table 3)
-    out[3] = 0.5 * state[4]
+# Kernel: ``update`` runs it on one sample, so that the two agree bit for bit. The loop is
+# written out (no helper that takes arrays): numba compiles such calls to slower code.
 
 
 @njit(cache=True)
 def sm_uio_run(angles, rates, inputs, st, design, scalars):
+    """Both observers, fault estimates (24)/(28) through filter (30), isolation (29), per
+    sample; returns (n, 4) = [R_f, R_b, dV_f, dV_b] with dV = R / 2.
+
+    ``st`` = (z, x_hat1, x_hat2, [started, f_s, f_d, R_f, R_b], work), updated in place;
+    ``design`` = (Levant gains, M1, K1, M2, K2); ``scalars`` = [h, u_seq, mu_f, mu_F,
+    use gyros, discretization code]. Each observer (22)/(26) is one explicit-Euler step
+    packed as ``M = [I + h(A - G_l C) | h B | h G_l | h G_n]`` (n rows) and
+    ``K = [C | P | rho | B2_pinv^T]`` (p rows): x_hat <- M [x_hat; u; y; nu] with
+    nu = -rho sign(P e_y) (23)/(27), e_y = C x_hat - y.
+    """
+    z, xh1, xh2, state, work = st
+    coef, M1, K1, M2, K2 = design
+    h, u_seq, mu_f, mu_F = scalars[0], scalars[1], scalars[2], scalars[3]
+    gyros = scalars[4] != 0.0
+    scheme = int(scalars[5])
+    n1, p1, n2, p2 = M1.shape[0], K1.shape[0], M2.shape[0], K2.shape[0]
+    # per observer: output y, e_y, nu, the new x_hat
+    y1, e1, nu1, xn1 = np.empty(p1), np.empty(p1), np.empty(p1), np.empty(n1)
+    y2, e2, nu2, xn2 = np.empty(p2), np.empty(p2), np.empty(p2), np.empty(n2)
     n = angles.shape[0]
     out = np.empty((n, 4))
-    row = np.empty(4)
-    gyros = scalars[4] != 0.0
     for k in range(n):
-        r_e = rates[k, 0] if gyros else 0.0
-        r_r = rates[k, 1] if gyros else 0.0
-        sm_uio_step(
-            st,
-            angles[k, 0],
-            angles[k, 1],
-            angles[k, 2],
-            r_e,
-            r_r,
-            inputs[k, 0],
-            inputs[k, 1],
-            design,
-            scalars,
-            row,
-        )
-        for i in range(4):
-            out[k, i] = row[i]
+        eps, rho, theta = angles[k, 0], angles[k, 1], angles[k, 2]
+        if state[0] == 0.0:
+            z[0, 0] = eps
+            z[1, 0] = rho
+            xh1[0] = eps
+            xh2[0] = rho
+            xh2[1] = theta
+            state[0] = 1.0
+        if gyros:
+            eps_dot, rho_dot = rates[k, 0], rates[k, 1]
+        else:
+            if scheme == 0:  # the paper's Euler, on floats
+                for c in range(2):
+                    z[c, 0], z[c, 1], z[c, 2], z[c, 3] = levant3_euler(
+                        z[c, 0], z[c, 1], z[c, 2], z[c, 3], eps if c == 0 else rho,
+                        coef[c, 0], coef[c, 1], coef[c, 2], coef[c, 3], h,
+                    )  # fmt: skip
+            else:
+                diff_step(z[0], eps, coef[0], 3, h, work, scheme)
+                diff_step(z[1], rho, coef[1], 3, h, work, scheme)
+            eps_dot, rho_dot = z[0, 1], z[1, 1]
+        y1[0] = eps + eps_dot  # C1 = [1 1]  (21)
+        y2[0] = rho + rho_dot  # C2 = [[1 0 1 0], [0 1 0 0]]  (25)
+        y2[1] = theta
+        f_s = f_d = 0.0
+        for ob in range(2):
+            if ob == 0:  # elevation (22), input u_s (5)
+                u = inputs[k, 0] + inputs[k, 1] - u_seq
+                xh, M, K, yv, e, nu, xn = xh1, M1, K1, y1, e1, nu1, xn1
+            else:  # pitch-travel (26), input u_d (5)
+                u = inputs[k, 0] - inputs[k, 1]
+                xh, M, K, yv, e, nu, xn = xh2, M2, K2, y2, e2, nu2, xn2
+            m, p = M.shape[0], K.shape[0]
+            for i in range(p):
+                acc = -yv[i]
+                for j in range(m):
+                    acc += K[i, j] * xh[j]
+                e[i] = acc
+            f = 0.0
+            for i in range(p):
+                acc = 0.0
+                for j in range(p):
+                    acc += K[i, m + j] * e[j]
+                nu[i] = -K[i, m + p] * sign(acc)
+                f += K[i, m + p + 1] * nu[i]  # (24)/(28): B2_pinv nu, applied - commanded
+            for i in range(m):
+                acc = M[i, m] * u
+                for j in range(m):
+                    acc += M[i, j] * xh[j]
+                for j in range(p):
+                    acc += M[i, m + 1 + j] * yv[j] + M[i, m + 1 + p + j] * nu[j]
+                xn[i] = acc
+            for i in range(m):
+                xh[i] = xn[i]
+            if ob == 0:
+                f_s = f
+            else:
+                f_d = f
+        if mu_f > 0.0:  # (30)
+            state[1] += h / mu_f * (f_s - state[1])
+            state[2] += h / mu_f * (f_d - state[2])
+        else:
+            state[1], state[2] = f_s, f_d
+        R_f = state[1] + state[2]  # (29a)
+        R_b = state[1] - state[2]  # (29b)
+        if mu_F > 0.0:  # optional extra smoothing, as (31)
+            state[3] += h / mu_F * (R_f - state[3])
+            state[4] += h / mu_F * (R_b - state[4])
+        else:
+            state[3], state[4] = R_f, R_b
+        out[k, 0] = state[3]
+        out[k, 1] = state[4]
+        out[k, 2] = 0.5 * state[3]  # dV: applied minus commanded volts (Table 3)
+        out[k, 3] = 0.5 * state[4]
     return out

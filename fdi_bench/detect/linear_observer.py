@@ -184,15 +184,46 @@ def observer_step(st, eps, rho, theta, V_f, V_b, design, out):
 
 @njit(cache=True)
 def observer_run(angles, inputs, st, design):
+    # observer_step written out (each channel as _channel computes it, in the same order):
+    # a loop of calls that pass arrays compiles to code about 4x slower.
+    x1, x2, started, work = st
+    P1, P2, scal = design
+    n1, n2 = P1.shape[1], P2.shape[1]  # outputs: eps; rho and theta
     n = angles.shape[0]
     out = np.empty((n, 4))
-    row = np.empty(4)
     for k in range(n):
-        observer_step(
-            st, angles[k, 0], angles[k, 1], angles[k, 2], inputs[k, 0], inputs[k, 1], design, row
-        )
-        for i in range(4):
-            out[k, i] = row[i]
+        eps, rho, theta = angles[k, 0], angles[k, 1], angles[k, 2]
+        if started[0] == 0.0:
+            x1[0] = eps
+            x2[0] = rho
+            x2[1] = theta
+            started[0] = 1.0
+        u = inputs[k, 0] + inputs[k, 1] - scal[0]  # u_s (5), y = eps
+        for i in range(n1):
+            work[i] = P1[n1, i] * u + P1[n1 + 1, i] * eps
+        for j in range(n1):
+            xj = x1[j]
+            for i in range(n1):
+                work[i] += P1[j, i] * xj
+        for i in range(n1):
+            x1[i] = work[i]
+        f_s = x1[n1 - 1]
+        u = inputs[k, 0] - inputs[k, 1]  # u_d (5), y = [rho, theta]
+        for i in range(n2):
+            work[i] = P2[n2, i] * u + P2[n2 + 1, i] * rho
+        for i in range(n2):
+            work[i] += P2[n2 + 2, i] * theta
+        for j in range(n2):
+            xj = x2[j]
+            for i in range(n2):
+                work[i] += P2[j, i] * xj
+        for i in range(n2):
+            x2[i] = work[i]
+        f_d = x2[n2 - 1]
+        out[k, 0] = f_s + f_d  # (29a)
+        out[k, 1] = f_s - f_d  # (29b)
+        out[k, 2] = 0.5 * out[k, 0]  # dV: applied minus commanded volts (Table 3)
+        out[k, 3] = 0.5 * out[k, 1]
     return out
 
 

@@ -127,24 +127,37 @@ def cta_constants(model, eps_bar):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cta_elevation(eps, eps_dot, v1, gains, k):
     """Elevation CTA: returns u_s (10) and dv1/dt (11b); ``k`` from ``cta_constants``."""
-    u1 = -gains[0] * spow(eps, 1, 3) - gains[1] * spow(eps_dot, 1, 2) + v1  # (11a)
-    v1_dot = -gains[2] * sign(eps) - gains[3] * sign(eps_dot)  # (11b)
-    u_s = k[0] * (u1 + k[1] * eps) + k[2]  # (10)
+    return elevation_law(eps, eps_dot, v1, gains[0], gains[1], gains[2], gains[3],
+                         k[0], k[1], k[2])  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def elevation_law(eps, eps_dot, v1, k11, k12, k13, k14, k0, k1, k2):
+    """:func:`cta_elevation` on plain floats (for the closed loop's inner loop)."""
+    u1 = -k11 * spow(eps, 1, 3) - k12 * spow(eps_dot, 1, 2) + v1  # (11a)
+    v1_dot = -k13 * sign(eps) - k14 * sign(eps_dot)  # (11b)
+    u_s = k0 * (u1 + k1 * eps) + k2  # (10)
     return u_s, v1_dot
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cta_pitch_travel(rho, theta, rho_dot, theta_dot, v2, gains, k):
     """Pitch-travel CTA on s = theta_dot + c theta: returns u_d (14) and dv2/dt (15b)."""
-    c = gains[10]
-    a = k[3]
+    return pitch_travel_law(rho, theta, rho_dot, theta_dot, v2, gains[4], gains[5], gains[6],
+                            gains[7], gains[8], gains[9], gains[10], k[3], k[4])  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def pitch_travel_law(rho, theta, rho_dot, theta_dot, v2, k21, k22, k23, k24, k25, k26, c,
+                     a, k4):  # fmt: skip
+    """:func:`cta_pitch_travel` on plain floats (for the closed loop's inner loop)."""
     s = theta_dot + c * theta
     s1 = c * theta_dot + a * rho  # (13a)
     s2 = c * a * rho + a * rho_dot  # (13b)
-    u2 = -gains[4] * spow(s, 1, 4) - gains[5] * spow(s1, 1, 3) - gains[6] * spow(s2, 1, 2) + v2
-    v2_dot = -gains[7] * sign(s) - gains[8] * sign(s1) - gains[9] * sign(s2)  # (15b)
-    u_d = k[4] * (u2 - c * a * rho_dot)  # (14)
+    u2 = -k21 * spow(s, 1, 4) - k22 * spow(s1, 1, 3) - k23 * spow(s2, 1, 2) + v2
+    v2_dot = -k24 * sign(s) - k25 * sign(s1) - k26 * sign(s2)  # (15b)
+    u_d = k4 * (u2 - c * a * rho_dot)  # (14)
     return u_d, v2_dot

@@ -221,16 +221,24 @@ def levant_update(z, y, coef, n, h, work):
 
 
 @njit(cache=True, inline="always")
+def levant3_euler(z0, z1, z2, z3, y, c0, c1, c2, c3, h):
+    """One Euler step of (19) for order 3 on plain floats: the new (z_0, .., z_3).
+
+    The hot loops keep z in locals or index it directly: inside a loop, numba compiles a
+    call that passes arrays to code several times slower than one on floats."""
+    v0 = -c0 * spow(z0 - y, 3, 4) + z1
+    v1 = -c1 * spow(z1 - v0, 2, 3) + z2
+    v2 = -c2 * spow(z2 - v1, 1, 2) + z3
+    v3 = -c3 * sign(z3 - v2)
+    return z0 + h * v0, z1 + h * v1, z2 + h * v2, z3 + h * v3
+
+
+@njit(cache=True, inline="always")
 def levant3_update(z, y, coef, h):
-    """``levant_update`` for order 3, unrolled: the closed loop's hot path (same result)."""
-    v0 = -coef[0] * spow(z[0] - y, 3, 4) + z[1]
-    v1 = -coef[1] * spow(z[1] - v0, 2, 3) + z[2]
-    v2 = -coef[2] * spow(z[2] - v1, 1, 2) + z[3]
-    v3 = -coef[3] * sign(z[3] - v2)
-    z[0] += h * v0
-    z[1] += h * v1
-    z[2] += h * v2
-    z[3] += h * v3
+    """``levant_update`` for order 3, unrolled (same result)."""
+    z[0], z[1], z[2], z[3] = levant3_euler(
+        z[0], z[1], z[2], z[3], y, coef[0], coef[1], coef[2], coef[3], h
+    )
 
 
 @njit(cache=True, inline="always")

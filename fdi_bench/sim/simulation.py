@@ -12,8 +12,13 @@ from collections.abc import Iterator
 import numpy as np
 from numba import njit
 
-from fdi_bench.sim.controllers import cta_constants, cta_elevation, cta_pitch_travel
-from fdi_bench.sim.differentiator import diff_step, differentiator_coefficients, scheme_code
+from fdi_bench.sim.controllers import cta_constants, elevation_law, pitch_travel_law
+from fdi_bench.sim.differentiator import (
+    diff_step,
+    differentiator_coefficients,
+    levant3_euler,
+    scheme_code,
+)
 from fdi_bench.sim.faults import fault_profiles
 from fdi_bench.sim.plant import WORKSPACE, PlantParams
 from fdi_bench.sim.scenario import Scenario, load_scenario
@@ -266,32 +271,29 @@ def _measure(x, noise, j, quant, y):
 @njit(cache=True, inline="always")
 def _plant_step(x, F_f, F_b, Va_f, Va_b, plant, dt, mu, first):
     """One explicit-Euler step of (1a)-(1c) with the motor lag (20); returns the thrusts."""
-    J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g = (
-        plant[0],
-        plant[1],
-        plant[2],
-        plant[3],
-        plant[4],
-        plant[5],
-        plant[6],
-    )
+    x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b = _euler_step(
+        x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b, Va_f, Va_b,
+        plant[0], plant[1], plant[2], plant[3], plant[4], plant[5], plant[6], dt, mu, first,
+    )  # fmt: skip
+    return F_f, F_b
+
+
+@njit(cache=True, inline="always")
+def _euler_step(x0, x1, x2, x3, x4, x5, F_f, F_b, Va_f, Va_b, J_eps, J_rho, J_theta, K_f,
+                L_a, L_h, tau_g, dt, mu, first):  # fmt: skip
+    """:func:`_plant_step` on plain floats: the new state x0..x5 and thrusts F_f, F_b."""
     if mu <= 0.0 or first:  # ideal motors, or the thrust starting at its commanded value
         F_f = K_f * Va_f
         F_b = K_f * Va_b
     F_sum = F_f + F_b
-    eps_dd = (L_a * math.cos(x[1]) * F_sum + tau_g * math.cos(x[0])) / J_eps  # (1a)
+    eps_dd = (L_a * math.cos(x1) * F_sum + tau_g * math.cos(x0)) / J_eps  # (1a)
     rho_dd = L_h * (F_f - F_b) / J_rho  # (1b)
-    theta_dd = -L_a * math.sin(x[1]) * F_sum / J_theta  # (1c)
+    theta_dd = -L_a * math.sin(x1) * F_sum / J_theta  # (1c)
     if mu > 0.0:  # (20): mu dF/dt + F = K_f V*
         F_f += dt / mu * (K_f * Va_f - F_f)
         F_b += dt / mu * (K_f * Va_b - F_b)
-    x[0] += dt * x[3]
-    x[1] += dt * x[4]
-    x[2] += dt * x[5]
-    x[3] += dt * eps_dd
-    x[4] += dt * rho_dd
-    x[5] += dt * theta_dd
-    return F_f, F_b
+    return (x0 + dt * x3, x1 + dt * x4, x2 + dt * x5, x3 + dt * eps_dd, x4 + dt * rho_dd,
+            x5 + dt * theta_dd, F_f, F_b)  # fmt: skip
 
 
 @njit(cache=True, inline="always")
@@ -418,6 +420,13 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
     out_x, out_y, out_gyro, out_V, out_Va = outs
     h = ratio * dt
     kc = cta_constants(model, eps_bar)
+    J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g = (plant[0], plant[1], plant[2], plant[3],
+                                                   plant[4], plant[5], plant[6])  # fmt: skip
+    # The laws' gains and constants as floats: the loop calls no function on arrays.
+    g11, g12, g13, g14 = gains[0], gains[1], gains[2], gains[3]
+    g21, g22, g23, g24, g25, g26, g_c = (gains[4], gains[5], gains[6], gains[7], gains[8],
+                                         gains[9], gains[10])  # fmt: skip
+    kc0, kc1, kc2, kc3, kc4 = kc[0], kc[1], kc[2], kc[3], kc[4]
     work = np.empty(order + 1)
     y = np.empty(3)
     v1, v2, V_f, V_b, F_f, F_b = carry[0], carry[1], carry[2], carry[3], carry[4], carry[5]
@@ -431,14 +440,23 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
             if kg == 0:
                 for c in range(3):
                     z[c, 0] = y[c]
-            for c in range(3):
-                diff_step(z[c], y[c], coef[c], order, h, work, scheme)
+            if scheme == 0 and order == 3:  # the paper's differentiator, on floats
+                for c in range(3):
+                    z[c, 0], z[c, 1], z[c, 2], z[c, 3] = levant3_euler(
+                        z[c, 0], z[c, 1], z[c, 2], z[c, 3], y[c],
+                        coef[c, 0], coef[c, 1], coef[c, 2], coef[c, 3], h,
+                    )  # fmt: skip
+            else:
+                for c in range(3):
+                    diff_step(z[c], y[c], coef[c], order, h, work, scheme)
             if truth_feedback:
                 e, r, th, ed, rd, thd = x[0], x[1], x[2], x[3], x[4], x[5]
             else:
                 e, r, th, ed, rd, thd = y[0], y[1], y[2], z[0, 1], z[1, 1], z[2, 1]
-            u_s, v1_dot = cta_elevation(e, ed, v1, gains, kc)
-            u_d, v2_dot = cta_pitch_travel(r, th, rd, thd, v2, gains, kc)
+            u_s, v1_dot = elevation_law(e, ed, v1, g11, g12, g13, g14, kc0, kc1, kc2)
+            u_d, v2_dot = pitch_travel_law(
+                r, th, rd, thd, v2, g21, g22, g23, g24, g25, g26, g_c, kc3, kc4
+            )
             v1 += h * v1_dot
             v2 += h * v2_dot
             V_f = min(max(0.5 * (u_s + u_d), -v_max), v_max)
@@ -463,7 +481,10 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
                 x, F_f, F_b, Va_f, Va_b, Va_f, Va_b, Va_f, Va_b, plant, dt, mu, kg == 0, stages
             )
         else:
-            F_f, F_b = _plant_step(x, F_f, F_b, Va_f, Va_b, plant, dt, mu, kg == 0)
+            x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b = _euler_step(
+                x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b, Va_f, Va_b,
+                J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g, dt, mu, kg == 0,
+            )  # fmt: skip
         status = _status(x, eps_max, rho_max)
         if status != OK:
             return j + 1, status, k + 1

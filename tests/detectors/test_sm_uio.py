@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from fdi_bench.detectors.sm_uio import design, smo_update
+from fdi_bench.detectors.sm_uio import design, sm_uio_run
 
 import fdi_bench
 from fdi_bench.sim.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
@@ -9,28 +9,30 @@ from .expected import assert_paper_levels, kf_offset
 
 
 def test_observer_estimates_a_known_additive_input_fault_on_a_linear_plant():
-    p, h = PlantParams(), 1e-4
+    # Both linear subsystems driven by a known input plus a constant input fault, their
+    # outputs fed to the kernel exactly (angles and rates as gyros would give them): the
+    # filtered equivalent injections must converge to the faults.
+    p, h, mu_f, n = PlantParams(), 1e-4, 1e-3, 60000
     M1, K1, M2, K2, _ = design(p, h)
-    for sys, M, K, f_true in (
-        (elevation_subsystem(p, C=[[1.0, 1.0]]), M1, K1, 2.0),
-        (pitch_travel_subsystem(p, C=[[1, 0, 1, 0], [0, 1, 0, 0]]), M2, K2, -1.5),
-    ):
-        A, B, Cm = (np.asarray(m) for m in (sys.A, sys.B, sys.C))
-        n, q = A.shape[0], Cm.shape[0]
-        x = np.zeros(n)
-        x[0] = 0.01
-        xh = np.zeros(n)
-        S = np.zeros((8, 4))
-        fbar, mu_f = 0.0, 1e-3
-        est = []
-        for _ in range(60000):
-            u = -0.5 * x[0]  # any known input
-            S[3, :q] = Cm @ x
-            f = smo_update(xh, u, M, K, S, 0)
-            fbar += h / mu_f * (f - fbar)
-            est.append(fbar)
-            x = x + h * (A @ x + B[:, 0] * (u + f_true))  # the fault enters with the input
-        assert np.mean(est[-20000:]) == pytest.approx(f_true, rel=0.02)
+    angles, rates, inputs = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 2))
+    f_true = (2.0, -1.5)  # f_s, f_d
+    subsystems = (elevation_subsystem(p), pitch_travel_subsystem(p))
+    xs = [np.zeros(2), np.zeros(4)]
+    xs[0][0], xs[1][0] = 0.01, 0.01
+    for k in range(n):
+        u = [-0.5 * xs[0][0], -0.5 * xs[1][0]]  # any known inputs u_s, u_d
+        angles[k] = xs[0][0], xs[1][0], xs[1][1]
+        rates[k, :2] = xs[0][1], xs[1][2]
+        inputs[k] = 0.5 * (u[0] + u[1]), 0.5 * (u[0] - u[1])  # (5) with u_seq = 0
+        for c, sys in enumerate(subsystems):
+            A, B = np.asarray(sys.A), np.asarray(sys.B)
+            xs[c] = xs[c] + h * (A @ xs[c] + B[:, 0] * (u[c] + f_true[c]))
+    st = (np.zeros((2, 4)), np.zeros(2), np.zeros(4), np.zeros(5), np.empty(4))
+    scalars = np.array([h, 0.0, mu_f, 0.0, 1.0, 0.0])  # gyros on, Euler
+    out = sm_uio_run(angles, rates, inputs, st, (np.zeros((2, 4)), M1, K1, M2, K2), scalars)
+    R_f, R_b = out[-20000:, 0], out[-20000:, 1]
+    assert np.mean(R_f + R_b) / 2 == pytest.approx(f_true[0], rel=0.02)  # (29)
+    assert np.mean(R_f - R_b) / 2 == pytest.approx(f_true[1], rel=0.02)
 
 
 def test_paper_levels_follow_table_3(paper_trace):
