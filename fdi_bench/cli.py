@@ -283,21 +283,26 @@ def _cmd_run(args) -> int:
         timeout=args.timeout,
         held_out=args.held_out,
     )
+    from fdi_bench.bench.harness import own_cpu
+
     phases = dict(results.meta.get("phases_s", {}))
-    t0 = time.perf_counter()
+    cpus = dict(results.meta.get("phases_cpu_s", {}))
+    t0, c0 = time.perf_counter(), own_cpu()
     save_results(results, out)
     render(results, out, sort=args.sort, figures=False)
     _emit(format_table(results, args.format, args.sort))  # the table before the figures
     phases["write records and tables"] = time.perf_counter() - t0
+    cpus["write records and tables"] = own_cpu() - c0
     if not args.no_figures:
         from fdi_bench.report.figures import make_figures
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), own_cpu()
         make_figures(results, out, jobs=1 if args.dask else jobs)
         phases["draw figures"] = time.perf_counter() - t0
+        cpus["draw figures"] = own_cpu() - c0  # its worker processes included
     wall = time.perf_counter() - start
     if args.profile:
-        _print_phases(phases, wall)
+        _print_phases(phases, cpus, wall)
     m = results.meta
     where = f"Dask at {args.dask}" if args.dask else f"{jobs} job{'s' * (jobs > 1)}"
     print(
@@ -319,13 +324,17 @@ def _cmd_run(args) -> int:
     return 1 if args.strict and m.get("failures") else 0
 
 
-def _print_phases(phases: dict[str, float], wall: float) -> None:
-    """The run's wall time per phase, on stderr (``--profile``)."""
+def _print_phases(phases: dict[str, float], cpus: dict[str, float], wall: float) -> None:
+    """The run's wall and CPU time per phase, on stderr (``--profile``). CPU counts this
+    process, the workers and the contestant processes (so it can exceed the wall time
+    on several cores); a Dask cluster's workers are not counted."""
     width = max(len(k) for k in [*phases, "total"])
-    lines = [f"{'phase':{width}s}  wall [s]  share"]
+    lines = [f"{'phase':{width}s}  wall [s]  share   CPU [s]"]
     for name, sec in phases.items():
-        lines.append(f"{name:{width}s}  {sec:8.1f}  {sec / wall:5.0%}")
-    lines.append(f"{'total':{width}s}  {wall:8.1f}")
+        cpu = cpus.get(name)
+        c = f"{cpu:9.1f}" if cpu is not None else f"{'-':>9s}"
+        lines.append(f"{name:{width}s}  {sec:8.1f}  {sec / wall:5.0%} {c}")
+    lines.append(f"{'total':{width}s}  {wall:8.1f}        {sum(cpus.values()):9.1f}")
     print("\n".join(lines), file=sys.stderr)
 
 
@@ -363,7 +372,7 @@ def _add_run(sub, formats) -> None:
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument(
-        "--profile", action="store_true", help="print the wall time of each phase on stderr"
+        "--profile", action="store_true", help="print each phase's wall and CPU time on stderr"
     )
     p.add_argument("--jobs", type=job_count, help="worker processes (default: all cores)")
     p.add_argument(

@@ -209,7 +209,9 @@ def test_ctrl_c_during_a_parallel_run_exits_130_without_traceback(tmp_path):
     import psutil
 
     scen = "duration = 20.0\nsample_period = 1e-3\n"
-    suite = 'seeds = 8\nsettling = 5.0\ndetectors = ["diff-residual", "kalman"]\n'
+    # Far more runs than the time to the first calibration record: the interrupt lands
+    # mid-run, not while a finished run is exiting.
+    suite = 'seeds = 60\nsettling = 5.0\ndetectors = ["diff-residual", "kalman"]\n'
     _write(tmp_path, "s.toml", suite + '[[cases]]\nscenario = "q.toml"\n')
     _write(tmp_path, "q.toml", scen)
     cmd = [sys.executable, "-m", "fdi_bench.cli", "run", str(tmp_path / "s.toml")]

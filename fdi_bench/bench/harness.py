@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import secrets
 import sys
 import tempfile
@@ -49,6 +50,7 @@ from fdi_bench.bench.sandbox import (
     Sandbox,
     SharedRecord,
     close_all,
+    contestants_cpu,
     sandbox_for,
 )
 from fdi_bench.bench.suite import Suite
@@ -66,7 +68,13 @@ from fdi_bench.resources import package_folder
 from fdi_bench.scale.executors import Executor
 from fdi_bench.scale.store import RecordStore
 
-__all__ = ["Results", "run_suite", "calibration_scenario", "scenario_key"]
+__all__ = ["Results", "run_suite", "calibration_scenario", "scenario_key", "own_cpu"]
+
+
+def own_cpu() -> float:
+    """CPU seconds of this process, its reaped children and its live contestants."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system + contestants_cpu()
 
 
 class _Progress:
@@ -397,12 +405,12 @@ def run_suite(
     salt = _salt(held_out)
     try:
         with Executor(jobs, dask) as ex:  # a cluster is reached (or refused) before any work
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), own_cpu()
             dets = _resolve(suite, detectors, timeout)
             if checks:
                 dets = _conformance(dets, timeout)
             evaluators = _resolve_evaluators(suite, timeout, checks)
-            loading = time.perf_counter() - t0
+            loading, loading_cpu = time.perf_counter() - t0, own_cpu() - c0
             store = RecordStore(out, enabled=cache)
             results = _run(
                 ex,
@@ -417,7 +425,9 @@ def run_suite(
                 salt=salt,
                 log=log,
             )
-            results.meta["phases_s"] = {"load and check": loading, **results.meta["phases_s"]}
+            m = results.meta
+            m["phases_s"] = {"load and check": loading, **m["phases_s"]}
+            m["phases_cpu_s"] = {"load and check": loading_cpu, **m["phases_cpu_s"]}
             return results
     finally:
         close_all()  # no contestant process (or thread it started) outlives the run
@@ -459,12 +469,20 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
     start = time.perf_counter()
     counts = {"computed": 0, "cached": 0, "failed": 0}
     phases: dict[str, float] = {}
-    mark = [start]
+    cpus: dict[str, float] = {}
+    mark = [start, own_cpu(), 0.0]  # wall, this process's CPU, other workers' CPU
 
-    def phase(name: str) -> None:  # wall time since the last mark
-        now = time.perf_counter()
+    def phase(name: str) -> None:  # wall and CPU time since the last mark
+        now, cpu = time.perf_counter(), own_cpu()
         phases[name] = phases.get(name, 0.0) + now - mark[0]
-        mark[0] = now
+        cpus[name] = cpus.get(name, 0.0) + cpu - mark[1] + mark[2]
+        mark[:] = [now, cpu, 0.0]
+
+    def done(res: dict) -> dict:  # a task's CPU, where another process did it
+        cpu, pid = res.pop("cpu_s", 0.0), res.pop("pid", None)
+        if pid != os.getpid():
+            mark[2] += cpu
+        return res
 
     cal = plan_calibration(suite, entrants, store, timeout, salt)
     counts["cached"] += cal.cached
@@ -492,7 +510,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
                 counts["computed"] += 1
 
     for i, res in ex.map(tasks):
-        task = tasks[i]
+        task, res = tasks[i], done(res)
         if isinstance(task, CalibrationRunsTask):
             for ctask, cres in zip(task.calibrations, res["calibrations"], strict=True):
                 store_calibration(ctask, cres)
@@ -511,7 +529,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
         if fit.tasks:
             bar.total += len(fit.tasks)
         for i, res in ex.map(fit.tasks):
-            store_fit(fit.tasks[i], res)
+            store_fit(fit.tasks[i], done(res))
             bar.step(f"fit evaluators on {fit.tasks[i].scenario.id}")
         phase("fit evaluators")
     fits = (fit, fits_from(fit, store)) if fit.rows else None
@@ -520,7 +538,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
     for what in ev.cached_units:
         bar.step(what)
     for i, res in ex.map(ev.tasks):
-        computed, failed = store_result(store, res, ev.task_keys[i])
+        computed, failed = store_result(store, done(res), ev.task_keys[i])
         counts["computed"] += computed
         counts["failed"] += failed
         bar.step(f"{ev.tasks[i].case.label} seed {ev.tasks[i].seed}")
@@ -544,6 +562,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
             "ranged_scenarios": sorted({c.scenario.id for c in suite.cases if c.scenario.ranges}),
             "records_corrupt": len(store.corrupt),
             "phases_s": phases,
+            "phases_cpu_s": cpus,
         }
     )
     if log:

@@ -43,6 +43,7 @@ __all__ = [
     "SharedScores",
     "Sandbox",
     "sandbox_for",
+    "contestants_cpu",
     "close_all",
     "OPAQUE_SOURCE",
 ]
@@ -766,6 +767,25 @@ def sandbox_for(c: Contestant) -> Sandbox:
             # ignores SIGTERM must not hold the exit up.
             _FINALIZER = util.Finalize(None, close_all, exitpriority=10)
     return box
+
+
+def contestants_cpu() -> float:
+    """CPU seconds used so far by this process's live contestant processes (user + system,
+    read from ``/proc``; 0 where it cannot be read). For ``--profile``."""
+    total = 0.0
+    for (pid, _), box in list(_SANDBOXES.items()):
+        proc = box._proc if pid == os.getpid() else None
+        if proc is None or proc.pid is None:
+            continue
+        try:
+            fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS  # utime, stime
+        except (OSError, IndexError, ValueError):
+            continue
+    return total
+
+
+_CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
 def close_all() -> None:

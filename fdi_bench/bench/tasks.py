@@ -13,7 +13,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +25,7 @@ from fdi_bench.bench import scoring
 from fdi_bench.bench.decision import Decision, alarms
 from fdi_bench.bench.entrants import DetectorFailure, EvaluatorEntrant, Reference, Unusable
 from fdi_bench.bench.metrics import METRICS
-from fdi_bench.bench.sandbox import SharedRecord, SharedScores, sandbox_for
+from fdi_bench.bench.sandbox import SharedRecord, SharedScores, contestants_cpu, sandbox_for
 from fdi_bench.bench.scoring import RunData
 from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
@@ -182,14 +184,22 @@ class EvaluationTask:
 
 
 def run_task(task):
-    """Execute a task; picklable entry point for process pools and Dask."""
+    """Execute a task; picklable entry point for process pools and Dask.
+
+    The result carries ``cpu_s`` (CPU seconds of this process and of its contestant
+    processes on the task) and ``pid`` (where it ran), for ``--profile``."""
+    t0, c0 = time.process_time(), contestants_cpu()
     if isinstance(task, CalibrationTask):
-        return _calibrate(task)
-    if isinstance(task, FitTask):
-        return _fit(task)
-    if isinstance(task, CalibrationRunsTask):
-        return _calibrate_and_fit(task)
-    return _evaluate(task)
+        res = _calibrate(task)
+    elif isinstance(task, FitTask):
+        res = _fit(task)
+    elif isinstance(task, CalibrationRunsTask):
+        res = _calibrate_and_fit(task)
+    else:
+        res = _evaluate(task)
+    res["cpu_s"] = time.process_time() - t0 + contestants_cpu() - c0
+    res["pid"] = os.getpid()
+    return res
 
 
 def evaluator_state(ev) -> dict[str, np.ndarray]:

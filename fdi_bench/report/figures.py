@@ -45,6 +45,15 @@ def shade_faults(ax, events, t_end: float) -> None:
         ax.axvspan(ev.start, end, color=_MOTOR_COLORS[ev.motor], alpha=0.12, lw=0, label=label)
 
 
+def _fixed_layout(fig, *, top: float, bottom: float, left: float = 0.8, right: float = 0.25,
+                  hspace: float = 0.3, wspace: float = 0.25) -> None:  # fmt: skip
+    """Margins in inches, for the figures drawn once per case: ``tight_layout`` measures
+    every label first, which costs as much as drawing the figure."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        hspace=hspace, wspace=wspace)  # fmt: skip
+
+
 def _save(fig, path: str | Path) -> None:
     plt = _pyplot()
     with atomic_path(path) as tmp:
@@ -88,7 +97,7 @@ def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str 
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), fontsize=8, ncol=4)
     if title:
         axes[0].set_title(title)
-    fig.tight_layout()
+    _fixed_layout(fig, top=0.4, bottom=1.0, hspace=0.12)
     _save(fig, path)
 
 
@@ -132,9 +141,7 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
                 ax.xaxis.set_tick_params(labelbottom=True)
     if title:
         fig.suptitle(title)
-        fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / fig.get_figheight()))
-    else:
-        fig.tight_layout()
+    _fixed_layout(fig, top=0.85 if title else 0.45, bottom=0.6, hspace=0.45, wspace=0.3)
     _save(fig, path)
 
 

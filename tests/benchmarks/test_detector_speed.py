@@ -1,6 +1,6 @@
 """Detector throughput on the 10^6-sample ``paper`` trace (JIT warm-up excluded).
 
-Run with ``pytest tests/benchmarks --benchmark-enable``; samples per second and us per
+Run with ``pytest tests/benchmarks --benchmark-enable -n 0``; samples per second and us per
 sample are stored in ``extra_info``.
 """
 

@@ -1,6 +1,6 @@
 """Evaluator throughput on 10^6 samples of two motors (calibration and JIT excluded).
 
-Run with ``pytest tests/benchmarks --benchmark-enable``; ``extra_info`` holds samples
+Run with ``pytest tests/benchmarks --benchmark-enable -n 0``; ``extra_info`` holds samples
 per second (rows of two motors) and per motor-sample.
 """
 

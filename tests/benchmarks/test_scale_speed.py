@@ -1,6 +1,6 @@
 """Scaling: the default suite on 1 and 2 worker processes, and peak memory against runs.
 
-``pytest tests/benchmarks --benchmark-enable`` runs the full default suite twice (about
+``pytest tests/benchmarks --benchmark-enable -n 0`` runs the full default suite twice (about
 3.5 minutes) and a 200-run sweep; with benchmarks disabled (the normal test run) both run
 small smoke versions instead (one case and one detector on two jobs; 2 and 5 runs).
 """

@@ -1,6 +1,6 @@
 """Closed-loop simulation speed: warm kernels, and a cold process with and without cache.
 
-Run with ``pytest tests/benchmarks --benchmark-enable``; the real-time factor is stored in
+Run with ``pytest tests/benchmarks --benchmark-enable -n 0``; the real-time factor is stored in
 each benchmark's ``extra_info``. In the normal test run (benchmarks disabled) every function
 runs once, as a smoke test.
 """

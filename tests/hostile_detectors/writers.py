@@ -38,7 +38,7 @@ class ShiftsTimeInPlace(DiffResidual):
 
 
 class ReopensTheBlock(DiffResidual):
-    """Reopens every shared-memory block it can find for writing, and zeroes its start."""
+    """Reopens the shared-memory blocks it was given for writing, and zeroes their start."""
 
     name = "writes-reopened"
 
@@ -46,7 +46,12 @@ class ReopensTheBlock(DiffResidual):
         import glob
         import os
 
-        for path in glob.glob("/dev/shm/psm_*"):
+        # The blocks it was given (mapped in this process), reopened for writing: a
+        # contestant that scanned all of /dev/shm would hit other runs' blocks too
+        # (a known limit, see the sandbox), which would disturb tests run side by side.
+        with open("/proc/self/maps") as maps:
+            mapped = {ln.split()[-1] for ln in maps if "/dev/shm/psm_" in ln}
+        for path in sorted(set(glob.glob("/dev/shm/psm_*")) & mapped):
             try:
                 fd = os.open(path, os.O_RDWR)
             except OSError:

@@ -31,12 +31,17 @@ class HangsInRun(FalseAlarmRate):
 
 
 class WritesTheScores(FalseAlarmRate):
-    """Reopens every shared-memory block it can find for writing and zeroes its start."""
+    """Reopens the shared-memory blocks it was given for writing and zeroes their start."""
 
     name = "writes-scores"
 
     def _calibrate(self, records, dt):
-        for path in glob.glob("/dev/shm/psm_*"):
+        # The blocks it was given (mapped in this process), reopened for writing: a
+        # contestant that scanned all of /dev/shm would hit other runs' blocks too
+        # (a known limit, see the sandbox), which would disturb tests run side by side.
+        with open("/proc/self/maps") as maps:
+            mapped = {ln.split()[-1] for ln in maps if "/dev/shm/psm_" in ln}
+        for path in sorted(set(glob.glob("/dev/shm/psm_*")) & mapped):
             try:
                 fd = os.open(path, os.O_RDWR)
             except OSError:
