@@ -216,9 +216,12 @@ def test_ctrl_c_during_a_parallel_run_exits_130_without_traceback(tmp_path):
     _write(tmp_path, "q.toml", scen)
     cmd = [sys.executable, "-m", "fdi_bench.cli", "run", str(tmp_path / "s.toml")]
     cmd += ["--out", str(tmp_path / "o"), "--jobs", "2", "--no-figures", "--no-progress"]
+    # SIGINT at its default, as in a terminal, even when pytest itself runs where it is
+    # ignored (a background job of a non-interactive shell): ignored signals are inherited.
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
         if any((tmp_path / "o" / "cache" / "cal").glob("*.npz")):
