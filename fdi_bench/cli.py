@@ -14,7 +14,7 @@ import numpy as np
 
 from fdi_bench.cli_args import Parser, csv_list, job_count, seconds, seed, seed_count
 from fdi_bench.sim.signals import HELICOPTER
-from fdi_bench.validation import cut
+from fdi_bench.validation import cut, did_you_mean
 
 __all__ = ["main"]
 
@@ -244,12 +244,10 @@ def _cmd_run(args) -> int:
     from datetime import datetime
 
     from fdi_bench.bench.harness import run_suite
-    from fdi_bench.bench.metrics import METRICS
     from fdi_bench.bench.suite import load_suite
     from fdi_bench.report import format_table, render, save_results
 
-    if args.sort not in METRICS:
-        raise UsageError(f"--sort must be one of {', '.join(METRICS)}, got {args.sort!r}")
+    _check_sort(args.sort)
     suite = load_suite(args.suite).select(
         scenarios=args.scenarios,
         seeds=args.seeds,
@@ -324,6 +322,16 @@ def _cmd_run(args) -> int:
     return 1 if args.strict and m.get("failures") else 0
 
 
+def _check_sort(sort: str) -> None:
+    from fdi_bench.bench.metrics import METRICS
+
+    if sort not in METRICS:
+        raise UsageError(
+            f"--sort must be one of {', '.join(METRICS)}, got {sort!r}"
+            + did_you_mean(sort, METRICS)
+        )
+
+
 def _print_phases(phases: dict[str, float], cpus: dict[str, float], wall: float) -> None:
     """The run's wall and CPU time per phase, on stderr (``--profile``). CPU counts this
     process, the workers and the contestant processes (so it can exceed the wall time
@@ -339,11 +347,9 @@ def _print_phases(phases: dict[str, float], cpus: dict[str, float], wall: float)
 
 
 def _cmd_report(args) -> int:
-    from fdi_bench.bench.metrics import METRICS
     from fdi_bench.report import format_table, load_results, render
 
-    if args.sort not in METRICS:
-        raise UsageError(f"--sort must be one of {', '.join(METRICS)}, got {args.sort!r}")
+    _check_sort(args.sort)
     results = load_results(args.dir)
     render(results, args.dir, sort=args.sort, figures=False)
     _emit(format_table(results, args.format, args.sort))
@@ -424,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    p = sub.add_parser("list", help="list scenarios")
+    p = sub.add_parser("list", help="list scenarios, suites, detectors and evaluators")
     p.set_defaults(func=_cmd_list)
 
     p = sub.add_parser("simulate", help="simulate one scenario and summarize it")

@@ -102,3 +102,19 @@ def test_run_with_an_unknown_evaluator_is_refused_in_one_line(capsys):
     assert main(["run", "--evaluators", "cusm", "--scenarios", "paper"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--evaluators" in err and "did you mean 'cusum'" in err
+
+
+def test_a_misspelt_sort_key_is_refused_with_the_closest_metric(capsys):
+    assert main(["run", "--sort", "median_delay", "--scenarios", "paper"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "did you mean 'median_delay_s'?" in err[0]
+
+
+def test_python_m_fdi_bench_is_the_command():
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "fdi_bench", "list"], capture_output=True, text=True, check=True
+    )
+    assert "suites:" in out.stdout and "evaluators:" in out.stdout
