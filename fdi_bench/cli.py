@@ -294,10 +294,10 @@ def _cmd_run(args) -> int:
     if not args.no_figures:
         from fdi_bench.report.figures import make_figures
 
-        t0, c0 = time.perf_counter(), own_cpu()
-        make_figures(results, out, jobs=1 if args.dask else jobs)
+        t0, c0, drawing = time.perf_counter(), own_cpu(), {}
+        make_figures(results, out, jobs=1 if args.dask else jobs, stats=drawing)
         phases["draw figures"] = time.perf_counter() - t0
-        cpus["draw figures"] = own_cpu() - c0  # its worker processes included
+        cpus["draw figures"] = own_cpu() - c0 + drawing["cpu_s"]
     wall = time.perf_counter() - start
     if args.profile:
         _print_phases(phases, cpus, wall)

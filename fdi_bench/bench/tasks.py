@@ -210,11 +210,16 @@ def evaluator_state(ev) -> dict[str, np.ndarray]:
     return state
 
 
+_PROTOTYPES: dict[str, object] = {}  # built-in evaluator per spec, looked up once
+
+
 def fitted_evaluator(spec: str, state: dict[str, np.ndarray]):
     """The evaluator ``spec`` with the fitted ``state`` restored (built-ins only)."""
     from fdi_bench.evaluate.registry import get_evaluator
 
-    ev = get_evaluator(spec)
+    if spec not in _PROTOTYPES:
+        _PROTOTYPES[spec] = get_evaluator(spec)
+    ev = _PROTOTYPES[spec].clone()  # unfitted: the parameters only
     for k, v in state.items():
         if k == "calibration_":
             ev.calibration_ = json.loads(str(v))

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -376,11 +378,14 @@ def _case_events(rows: np.ndarray) -> list[FaultEvent]:
     return [FaultEvent(motors[int(m)], "", a, math.inf if b < 0 else b) for a, b, m in rows]
 
 
-def make_figures(results: Results, out: str | Path, jobs: int = 1) -> list[Path]:
+def make_figures(
+    results: Results, out: str | Path, jobs: int = 1, stats: dict | None = None
+) -> list[Path]:
     """Draw every figure of a results folder from its records and series; the paths.
 
     With ``jobs`` > 1 the figures are drawn in that many processes at once (each figure
-    is one job; the files and their order are the same)."""
+    is one job; the files and their order are the same). ``stats``, if given, receives
+    ``cpu_s``: the CPU seconds the drawing took in the worker processes."""
     todo = list(_figure_jobs(results, Path(out)))
     if jobs > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -398,13 +403,18 @@ def make_figures(results: Results, out: str | Path, jobs: int = 1) -> list[Path]
             drawn = list(ex.map(_draw, todo))
     else:
         drawn = [_draw(job) for job in todo]
-    return [path for path, ok in drawn if ok]
+    if stats is not None:  # the workers' CPU (this process's own, the caller measures)
+        stats["cpu_s"] = sum(cpu for _, _, cpu, pid in drawn if pid != os.getpid())
+    return [path for path, ok, _, _ in drawn if ok]
 
 
-def _draw(job) -> tuple[Path, bool]:
-    """One figure job ``(function, args, kwargs, path)``: whether it drew its file."""
+def _draw(job) -> tuple[Path, bool, float, int]:
+    """One figure job ``(function, args, kwargs, path)``: whether it drew its file, the
+    CPU seconds it took and where it ran."""
     fn, args, kwargs, path = job
-    return path, fn(*args, **kwargs) is not False
+    t0 = time.process_time()
+    ok = fn(*args, **kwargs) is not False
+    return path, ok, time.process_time() - t0, os.getpid()
 
 
 def _figure_jobs(results: Results, out: Path):

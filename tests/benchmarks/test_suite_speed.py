@@ -79,7 +79,8 @@ def test_suite_wall_time_warm_on_two_jobs(benchmark, tmp_path):
         assert list(table)[:2] == ["load and check", "calibrate and fit"]
         assert {"simulate and score", "draw figures"} <= set(table)
         assert all(w >= 0 and c >= 0 for w, c in table.values())
-        assert table["simulate and score"][1] > 0  # the workers' CPU is counted
+        # the workers' CPU is counted, the figure workers' too
+        assert table["simulate and score"][1] > 0 and table["draw figures"][1] > 0.1
         meta = json.loads((tmp_path / "out" / "meta.json").read_text())
         assert set(meta["phases_cpu_s"]) == set(meta["phases_s"])
         return
