@@ -444,7 +444,9 @@ class _Case:
         self.healthy = self.mask & ~np.any(trace.fault_active, axis=1)
         self.truth = np.ascontiguousarray(trace.fault_active, dtype=np.bool_)
         self.auc_idx = np.flatnonzero(self.mask)[::AUC_STRIDE]
-        self.dV_true = trace.applied - trace.inputs
+        dV_true = trace.applied - trace.inputs  # per motor, on the scored samples
+        self.dV_true_masked = [np.ascontiguousarray(dV_true[:, m][self.mask]) for m in range(2)]
+        self.auc_truth = [trace.fault_active[:, m][self.auc_idx] for m in range(2)]
         self.base = {
             "suite": task.suite,
             "case": task.case.label,
@@ -623,15 +625,16 @@ class _Case:
     def per_motor(self, scores, est) -> dict:
         """ROC AUC, fault-free offset and estimate RMSE per motor (of the scores alone, so
         computed once for all of an entrant's rows)."""
-        rec, truth, mask, idx = {}, self.trace.fault_active, self.mask, self.auc_idx
+        # Column first, then the mask: the same values in the same order as indexing both
+        # at once (so the same sums), several times faster.
+        rec, mask, idx, any_healthy = {}, self.mask, self.auc_idx, self.healthy.any()
         for m, motor in enumerate(MOTORS):
-            rec[f"auc_{motor}"] = scoring.roc_auc(scores[idx, m], truth[idx, m])
-            rec[f"offset_{motor}"] = (
-                float(np.mean(scores[self.healthy, m])) if self.healthy.any() else None
-            )
+            col = scores[:, m]
+            rec[f"auc_{motor}"] = scoring.roc_auc(col[idx], self.auc_truth[m])
+            rec[f"offset_{motor}"] = float(np.mean(col[self.healthy])) if any_healthy else None
             ek = f"dV_{motor}"
             rec[f"estimate_rmse_{motor}"] = (
-                float(np.sqrt(np.mean((est[ek][mask] - self.dV_true[mask, m]) ** 2)))
+                float(np.sqrt(np.mean((est[ek][mask] - self.dV_true_masked[m]) ** 2)))
                 if ek in est and mask.any()
                 else None
             )

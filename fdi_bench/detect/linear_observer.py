@@ -117,7 +117,13 @@ class ChannelObserver(Detector):
 
     def _reset(self, info: StreamInfo) -> None:
         model = self._design_model(info)
-        P1, P2 = self._observers(model, info)
+        # The gains (python-control designs, up to ~50 ms) depend on the model, the period
+        # and the parameters only: a detector reset for record after record designs once.
+        key = (model, info.dt, repr(sorted(self.get_params().items())))
+        designed = getattr(self, "_designed", None)
+        if designed is None or designed[0] != key:
+            designed = self._designed = (key, self._observers(model, info))
+        P1, P2 = designed[1]
         self._st, self._design = observer_state(model, P1, P2)
         self._row = np.empty(4)
 
