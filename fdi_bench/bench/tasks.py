@@ -213,13 +213,18 @@ def evaluator_state(ev) -> dict[str, np.ndarray]:
 _PROTOTYPES: dict[str, object] = {}  # built-in evaluator per spec, looked up once
 
 
-def fitted_evaluator(spec: str, state: dict[str, np.ndarray]):
-    """The evaluator ``spec`` with the fitted ``state`` restored (built-ins only)."""
+def _prototype(spec: str):
+    """The built-in evaluator ``spec``, unfitted (the registry is read once per spec)."""
     from fdi_bench.evaluate.registry import get_evaluator
 
     if spec not in _PROTOTYPES:
         _PROTOTYPES[spec] = get_evaluator(spec)
-    ev = _PROTOTYPES[spec].clone()  # unfitted: the parameters only
+    return _PROTOTYPES[spec]
+
+
+def fitted_evaluator(spec: str, state: dict[str, np.ndarray]):
+    """The evaluator ``spec`` with the fitted ``state`` restored (built-ins only)."""
+    ev = _prototype(spec).clone()  # unfitted: the parameters only
     for k, v in state.items():
         if k == "calibration_":
             ev.calibration_ = json.loads(str(v))
@@ -339,10 +344,9 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
 
 def _builtin_fit(spec: str, records, piece: int | None, dt: float) -> dict:
     from fdi_bench.evaluate.calibration import CalibrationData
-    from fdi_bench.evaluate.registry import get_evaluator
 
     try:
-        ev = get_evaluator(spec).calibrate(CalibrationData(records, piece), dt)
+        ev = _prototype(spec).clone().calibrate(CalibrationData(records, piece), dt)
     except ValueError as exc:  # e.g. no settled samples
         return {"failure": np.array(f"error: {exc}")}
     return evaluator_state(ev)
