@@ -334,8 +334,8 @@ def _check_sort(sort: str) -> None:
 
 def _print_phases(phases: dict[str, float], cpus: dict[str, float], wall: float) -> None:
     """The run's wall and CPU time per phase, on stderr (``--profile``). CPU counts this
-    process, the workers and the contestant processes (so it can exceed the wall time
-    on several cores); a Dask cluster's workers are not counted."""
+    process, the workers (each task reports its own, on a Dask cluster too) and the
+    contestant processes, so on several cores it can exceed the wall time."""
     width = max(len(k) for k in [*phases, "total"])
     lines = [f"{'phase':{width}s}  wall [s]  share   CPU [s]"]
     for name, sec in phases.items():

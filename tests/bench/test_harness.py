@@ -75,6 +75,33 @@ def test_each_case_and_seed_is_simulated_once_and_shared(suite_file, monkeypatch
     assert len(res.runs) == 2 * 3 * 1 + 2 * 3 * 2  # (back: 3 rows/seed, kf: 3 x 2 cals)
 
 
+def test_with_evaluators_each_calibration_run_is_still_simulated_once(suite_file, monkeypatch):
+    # The rule's thresholds and the evaluators' fit are computed on one simulation of
+    # each fault-free run, not one each.
+    import dataclasses
+
+    calls = []
+    real, real_chunks = tasks.simulate, tasks.simulate_chunks
+
+    def counting(sc, seed, salt=None):
+        calls.append((sc.id, seed))
+        return real(sc, seed, salt)
+
+    def counting_chunks(sc, seed, chunk=60.0, salt=None):
+        calls.append((sc.id, seed))
+        return real_chunks(sc, seed, chunk, salt)
+
+    monkeypatch.setattr(tasks, "simulate", counting)
+    monkeypatch.setattr(tasks, "simulate_chunks", counting_chunks)
+    suite = dataclasses.replace(load_suite(suite_file), evaluators=("threshold", "cusum"))
+    res = harness.run_suite(suite, progress=False)
+    cal = [c for c in calls if "~" in c[0]]
+    assert len(cal) == len(set(cal)) == 3
+    cusum = [r for r in res.runs if r["detector"] == "diff-residual + cusum"]
+    assert cusum and all(r["status"] == "ok" for r in cusum)  # fitted on those runs
+    assert list(res.meta["phases_s"])[1] == "calibrate and fit"
+
+
 def test_references_bound_the_table(results):
     board = leaderboard(results)
     back = board[board["group"] == "back"].set_index("detector")
