@@ -259,16 +259,6 @@ _DIVERGENCE = {
 
 
 @njit(cache=True, inline="always")
-def _measure(x, noise, j, quant, y):
-    """Measured angles y = x + noise, rounded to the encoder quanta where there are any."""
-    for c in range(3):
-        yc = x[c] + noise[j, c]
-        if quant[c] > 0.0:
-            yc = math.floor(yc / quant[c] + 0.5) * quant[c]
-        y[c] = yc
-
-
-@njit(cache=True, inline="always")
 def _plant_step(x, F_f, F_b, Va_f, Va_b, plant, dt, mu, first):
     """One explicit-Euler step of (1a)-(1c) with the motor lag (20); returns the thrusts."""
     x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b = _euler_step(
@@ -436,7 +426,11 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
         sample = kg % ratio == 0
         if sample:
             j += 1
-            _measure(x, noise, j, quant, y)
+            for c in range(3):  # y = x + noise, rounded to the encoder quanta if any
+                yc = x[c] + noise[j, c]
+                if quant[c] > 0.0:
+                    yc = math.floor(yc / quant[c] + 0.5) * quant[c]
+                y[c] = yc
             if kg == 0:
                 for c in range(3):
                     z[c, 0] = y[c]
@@ -485,8 +479,11 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
                 x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b, Va_f, Va_b,
                 J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g, dt, mu, kg == 0,
             )  # fmt: skip
-        status = _status(x, eps_max, rho_max)
-        if status != OK:
-            return j + 1, status, k + 1
+        x0, x1 = x[0], x[1]
+        if abs(x0) > eps_max or abs(x1) > rho_max or not (
+            math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x[2])
+            and math.isfinite(x[3]) and math.isfinite(x[4]) and math.isfinite(x[5])
+        ):  # fmt: skip
+            return j + 1, _status(x, eps_max, rho_max), k + 1
     carry[0], carry[1], carry[2], carry[3], carry[4], carry[5] = v1, v2, V_f, V_b, F_f, F_b
     return j + 1, OK, -1
