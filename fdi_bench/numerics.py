@@ -1,4 +1,4 @@
-"""Numba helpers that several kernels share: signed powers, sign, first-order filters.
+"""Numba helpers that several kernels share: signed powers and sign.
 
 Plain floats and arrays only; ``cache=True`` writes the compiled code beside this file.
 """
@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["spow", "sign", "lowpass_pair"]
+__all__ = ["spow", "sign"]
 
 
 @njit(cache=True, inline="always")
@@ -40,15 +40,3 @@ def spow(x, num, den):
 def sign(x):
     """sign(x) with sign(0) = 0."""
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-
-
-@njit(cache=True, inline="always")
-def lowpass_pair(state, i, a, b, mu, h):
-    """First-order filters mu x' + x = input ((30), (31)) on state[i], state[i + 1], one
-    explicit-Euler step of length h; mu = 0 passes the input through."""
-    if mu > 0.0:
-        state[i] += h / mu * (a - state[i])
-        state[i + 1] += h / mu * (b - state[i + 1])
-    else:
-        state[i] = a
-        state[i + 1] = b
