@@ -354,81 +354,77 @@ def _builtin_fit(spec: str, records, piece: int | None, dt: float) -> dict:
 
 def _calibrate(task: CalibrationTask) -> dict:
     trace = simulate(task.scenario, task.seed, task.salt)
+    w = trace.time >= task.settling
+    stats = []
     with SharedRecord.of_trace(trace) as record:
-        return _calibration_stats(
-            task, trace, lambda det: scores_of(det, trace, record, task.timeout)[0]
-        )
+        for det in task.entrants:
+            try:
+                sc = scores_of(det, trace, record, task.timeout)[0]
+            except DetectorFailure as exc:
+                stats.append(_failed_stats(exc))
+                continue
+            stats.append(_rule_stats(sc, w, task.rule))
+    return {"diverged": bool(trace.diverged), "stats": stats}
 
 
 def _calibrate_and_fit(task: CalibrationRunsTask) -> dict:
-    """Each seed's trace simulated once; each entrant scored once on it, for the rule's
-    statistics and for the evaluators' fit."""
+    """Each seed's trace simulated once, and each entrant scored once on it, for both the
+    rule's statistics and the evaluators' fit (its scores dropped once used)."""
     fit = task.fit
     sinks = [_ScoreSink(None, str(i)) for i in range(len(fit.entrants))]
     failures: list[str | None] = [None] * len(fit.entrants)
+    in_fit = {det.display_name: i for i, det in enumerate(fit.entrants)}
     out: dict = {"calibrations": []}
     dt = piece_samples = None
     for ctask in task.calibrations:
         trace = simulate(ctask.scenario, ctask.seed, ctask.salt)
         dt, piece_samples = trace.dt, piece_samples or len(trace)
         w = trace.time >= fit.settling
+        w_rule = w if ctask.settling == fit.settling else trace.time >= ctask.settling
+        for sink in sinks:
+            sink.new_run()
+        for_rule = {det.display_name for det in ctask.entrants}
+        stats = {}
+        fit_only = [det for det in fit.entrants if det.display_name not in for_rule]
         with SharedRecord.of_trace(trace) as record:
-            score = _ScoredOnce(trace, record, ctask.timeout)
-            out["calibrations"].append(_calibration_stats(ctask, trace, score))
-            for i, det in enumerate(fit.entrants):
-                sinks[i].new_run()
-                if failures[i] is not None:
-                    continue
+            for det in [*ctask.entrants, *fit_only]:
+                name = det.display_name
+                i = in_fit.get(name)
+                fitting = i is not None and failures[i] is None
+                if not fitting and name not in for_rule:
+                    continue  # it failed on an earlier run of the fit
                 try:
-                    sinks[i].add(score(det)[w])
+                    sc = scores_of(det, trace, record, ctask.timeout)[0]
                 except DetectorFailure as exc:
-                    failures[i] = str(exc)
+                    stats[name] = _failed_stats(exc)
+                    if fitting:
+                        failures[i] = str(exc)
+                    continue
+                if name in for_rule:
+                    stats[name] = _rule_stats(sc, w_rule, ctask.rule)
+                if fitting:
+                    sinks[i].add(sc[w])
+        rule_stats = [stats[det.display_name] for det in ctask.entrants]
+        out["calibrations"].append({"diverged": bool(trace.diverged), "stats": rule_stats})
     out["fits"] = _fitted(fit, sinks, failures, dt, piece_samples)
     return out
 
 
-class _ScoredOnce:
-    """``score(det)``: an entrant's scores (n, 2) on one trace, run once however often
-    asked; raises its DetectorFailure each time if it failed."""
-
-    def __init__(self, trace: Trace, record: SharedRecord, timeout: float | None):
-        self.trace, self.record, self.timeout = trace, record, timeout
-        self.got: dict[str, object] = {}
-
-    def __call__(self, det) -> np.ndarray:
-        name = det.display_name
-        if name not in self.got:
-            try:
-                self.got[name] = scores_of(det, self.trace, self.record, self.timeout)[0]
-            except DetectorFailure as exc:
-                self.got[name] = exc
-        if isinstance(self.got[name], DetectorFailure):
-            raise self.got[name]
-        return self.got[name]
+def _failed_stats(exc: DetectorFailure) -> dict:
+    return {**{m: np.zeros(0) for m in MOTORS}, "failure": np.array(str(exc))}
 
 
-def _calibration_stats(task: CalibrationTask, trace: Trace, score) -> dict:
-    """|score| statistics of each entrant; ``score(det)`` gives its scores (n, 2) on
-    ``trace`` or raises DetectorFailure."""
-    w = trace.time >= task.settling
-    out = {"diverged": bool(trace.diverged), "stats": []}
-    for det in task.entrants:
-        try:
-            sc = score(det)
-        except DetectorFailure as exc:
-            out["stats"].append(
-                {**{m: np.zeros(0) for m in MOTORS}, "failure": np.array(str(exc))}
-            )
-            continue
-        stats = {}
-        for m, motor in enumerate(MOTORS):
-            a = np.abs(sc[w, m])
-            if task.rule == "max":
-                stats[motor] = np.array([a.max()]) if a.size else np.zeros(0)
-            else:
-                stats[motor] = a[::QUANTILE_STRIDE].copy()
-        out["stats"].append(stats)
-    return out
+def _rule_stats(sc: np.ndarray, w: np.ndarray, rule: str) -> dict:
+    """|score| statistics of one entrant's scores after settling (``w``), per motor: the
+    maximum (rule ``max``), or every :data:`QUANTILE_STRIDE`-th value."""
+    stats = {}
+    for m, motor in enumerate(MOTORS):
+        a = np.abs(sc[w, m])
+        if rule == "max":
+            stats[motor] = np.array([a.max()]) if a.size else np.zeros(0)
+        else:
+            stats[motor] = a[::QUANTILE_STRIDE].copy()
+    return stats
 
 
 def _decimate(n: int, points: int) -> slice:
