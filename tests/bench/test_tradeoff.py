@@ -146,3 +146,23 @@ def test_the_pooled_rate_interval_is_garwood_without_and_wider_with_clustering()
     assert lo2 < lo and hi2 > hi
     assert rate_ci([0, 0], [1.0, 1.0])[2] == pytest.approx(poisson_interval(0, 2.0)[1])
     assert rate_ci([], [])[0] is None
+
+
+@pytest.mark.parametrize("clear", [None, 0.2])
+def test_the_one_pass_curve_equals_the_separate_kernels(walk, clear):
+    # tradeoff_curve's fused pass against latched + onsets_at_levels, motor by motor and
+    # for either motor, on two different walks and thresholds.
+    g, healthy = walk
+    stat = np.column_stack([g, g[::-1]])
+    thr = tuple(np.quantile(stat, 0.6, axis=0))  # the levels 1/100..100 x cut the walks
+    c = tradeoff_curve(np.arange(g.size) * 0.01, stat, thr, clear, healthy, [], 0.01)
+    latch = clear is not None
+    e = np.column_stack(
+        [latched(np.ascontiguousarray(stat[:, m]), clear or 0.0, latch) / thr[m] for m in (0, 1)]
+    )
+    for m, motor in enumerate(("front", "back")):
+        want = onsets_at_levels(np.ascontiguousarray(e[:, m]), healthy, TRADEOFF_FACTORS)
+        assert c[f"false_alarms_{motor}"] == want.tolist()
+    either = onsets_at_levels(e.max(axis=1), healthy, TRADEOFF_FACTORS)
+    assert c["false_alarms"] == either.tolist()
+    assert max(c["false_alarms_front"]) > 5  # the levels cut the walk many times
