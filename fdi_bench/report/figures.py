@@ -49,8 +49,8 @@ def shade_faults(ax, events, t_end: float) -> None:
 
 def _fixed_layout(fig, *, top: float, bottom: float, left: float = 0.8, right: float = 0.25,
                   hspace: float = 0.3, wspace: float = 0.25) -> None:  # fmt: skip
-    """Margins in inches, for the figures drawn once per case: ``tight_layout`` measures
-    every label first, which costs as much as drawing the figure."""
+    """Margins in inches, for the figures drawn once per case (40 of a default run):
+    ``tight_layout`` renders every label once more to measure it."""
     w, h = fig.get_size_inches()
     fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
                         hspace=hspace, wspace=wspace)  # fmt: skip
