@@ -124,7 +124,9 @@ class _SharedArrays:
         """Whether the shared arrays still equal this side's; if not, they are restored.
 
         The mapping a contestant gets is read-only, but the same user can reopen the block
-        by its name: each request is checked, so that the next contestant reads the data."""
+        by its name: each request is checked, so that the next contestant reads the data.
+        A known limit: a contestant can reopen another run's blocks too (same user), and
+        that run's check then fails the contestant it was checking for."""
         same = all(np.array_equal(view, a) for view, a in self._views())
         if not same:
             self._fill()
