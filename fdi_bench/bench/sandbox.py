@@ -572,8 +572,8 @@ class Sandbox:
         disk cache) here, so that compile time stays out of the timed runs. One that runs
         past the limit or kills its process there is not tried again."""
         if self.kind == "evaluator":
-            try:
-                header = self._ask(("warm",), limit, " (on the check scores)")
+            try:  # its kernels may compile here: the loading allowance, not one trace's
+                header = self._ask(("warm",), limit_for_loading(limit), " (on the check scores)")
             except DetectorFailure as exc:
                 self.failure = exc
                 raise
