@@ -15,7 +15,7 @@ lost per motor (Table 3).
 
 A detector (``kalman``, ``pi-observer``) only chooses the gain; sampled at the record's
 period the observer is the linear recursion x <- Phi x + B u + L y, run by
-:func:`observer_step` on both channels.
+:func:`observer_run` on both channels.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ __all__ = [
     "channel_models",
     "pack_observer",
     "observer_state",
-    "observer_step",
     "observer_run",
     "sensor_variance",
 ]
@@ -125,11 +124,14 @@ class ChannelObserver(Detector):
             designed = self._designed = (key, self._observers(model, info))
         P1, P2 = designed[1]
         self._st, self._design = observer_state(model, P1, P2)
-        self._row = np.empty(4)
 
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
-        observer_step(self._st, y[0], y[1], y[2], u[0], u[1], self._design, self._row)
-        return self._row.copy()
+        return observer_run(
+            np.ascontiguousarray(y[None, :3], dtype=np.float64),
+            np.ascontiguousarray(u[None, :2], dtype=np.float64),
+            self._st,
+            self._design,
+        )[0]
 
     def _run(self, meas: Measurements) -> np.ndarray:
         return observer_run(
@@ -141,57 +143,20 @@ class ChannelObserver(Detector):
 
 
 # ---------------------------------------------------------------------------------------
-# Kernels: ``observer_step`` is one sample (state updated in place); ``observer_run`` loops
-# it, so that ``update`` and ``run`` agree bit for bit.
-
-
-@njit(cache=True, inline="always")
-def _channel(x, PT, u, y0, y1, work):
-    # PT is the packed observer transposed: column-wise accumulation keeps the n sums
-    # independent (and vectorizable), which a row-wise dot product per state does not.
-    n = PT.shape[1]
-    p = PT.shape[0] - n - 1
-    for i in range(n):
-        work[i] = PT[n, i] * u + PT[n + 1, i] * y0
-    if p == 2:
-        for i in range(n):
-            work[i] += PT[n + 2, i] * y1
-    for j in range(n):
-        xj = x[j]
-        for i in range(n):
-            work[i] += PT[j, i] * xj
-    for i in range(n):
-        x[i] = work[i]
-    return x[n - 1]
-
-
-@njit(cache=True, inline="always")
-def observer_step(st, eps, rho, theta, V_f, V_b, design, out):
-    """Both channel observers for one sample; ``out`` = [R_f, R_b, dV_f, dV_b].
-
-    ``st`` = (x_hat elevation, x_hat pitch-travel, [started], work); ``design`` =
-    (packed elevation observer, packed pitch-travel observer, [u_seq]). The positions in
-    x_hat start at the first measurement, every other state at 0 (the operating point).
-    """
-    x1, x2, started, work = st
-    P1, P2, scal = design
-    if started[0] == 0.0:
-        x1[0] = eps
-        x2[0] = rho
-        x2[1] = theta
-        started[0] = 1.0
-    f_s = _channel(x1, P1, V_f + V_b - scal[0], eps, 0.0, work)  # u_s (5), y = eps
-    f_d = _channel(x2, P2, V_f - V_b, rho, theta, work)  # u_d (5), y = [rho, theta]
-    out[0] = f_s + f_d  # (29a)
-    out[1] = f_s - f_d  # (29b)
-    out[2] = 0.5 * out[0]  # dV: applied minus commanded volts (Table 3)
-    out[3] = 0.5 * out[1]
+# Kernel: ``update`` runs it on one sample, so that the two agree bit for bit. The loop is
+# written out (no helper that takes arrays): numba compiles such calls to slower code.
 
 
 @njit(cache=True)
 def observer_run(angles, inputs, st, design):
-    # observer_step written out (each channel as _channel computes it, in the same order):
-    # a loop of calls that pass arrays compiles to code about 4x slower.
+    """Both channel observers per sample; returns (n, 4) = [R_f, R_b, dV_f, dV_b].
+
+    ``st`` = (x_hat elevation, x_hat pitch-travel, [started], work), updated in place;
+    ``design`` = (packed elevation observer, packed pitch-travel observer, [u_seq]). The
+    positions in x_hat start at the first measurement, every other state at 0 (the
+    operating point). Each packed observer is the transpose of [Phi | B | L]: column-wise
+    accumulation keeps the n sums independent (and vectorizable).
+    """
     x1, x2, started, work = st
     P1, P2, scal = design
     n1, n2 = P1.shape[1], P2.shape[1]  # outputs: eps; rho and theta
@@ -204,7 +169,9 @@ def observer_run(angles, inputs, st, design):
             x2[0] = rho
             x2[1] = theta
             started[0] = 1.0
-        u = inputs[k, 0] + inputs[k, 1] - scal[0]  # u_s (5), y = eps
+        # The two channels written out one after the other: a loop over them (arrays
+        # chosen per pass, sizes known only at run time) compiles to code ~3x slower.
+        u = inputs[k, 0] + inputs[k, 1] - scal[0]  # elevation: u_s (5), y = eps
         for i in range(n1):
             work[i] = P1[n1, i] * u + P1[n1 + 1, i] * eps
         for j in range(n1):
@@ -214,7 +181,7 @@ def observer_run(angles, inputs, st, design):
         for i in range(n1):
             x1[i] = work[i]
         f_s = x1[n1 - 1]
-        u = inputs[k, 0] - inputs[k, 1]  # u_d (5), y = [rho, theta]
+        u = inputs[k, 0] - inputs[k, 1]  # pitch-travel: u_d (5), y = [rho, theta]
         for i in range(n2):
             work[i] = P2[n2, i] * u + P2[n2 + 1, i] * rho
         for i in range(n2):

@@ -49,25 +49,34 @@ def test_measurement_noise_default_is_the_papers_sensors():
 
 
 def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_model(channels):
-    # Data from the filter's own (exact, noise-free) sampled model with a constant fault:
-    # the augmented fault state must converge to it.
-    from fdi_bench.detect.linear_observer import _channel
+    # Data from the filter's own (exact, noise-free) sampled models with a constant fault
+    # on each channel, fed to the kernel as angles and voltages: the augmented fault
+    # states must converge to them (R_f = f_s + f_d, R_b = f_s - f_d, (29)).
+    from fdi_bench.detect.linear_observer import observer_run, observer_state
 
-    for ch, f_true in zip(channels, (2.0, -1.5), strict=True):
+    model, n, f_true = PlantParams(), 100_000, (2.0, -1.5)
+    st, des = observer_state(model, channels[0]["packed"], channels[1]["packed"])
+    u_seq = des[2][0]
+    u, ys = np.zeros((n, 2)), []  # u_s, u_d per sample; each channel's outputs
+    for c, (ch, f) in enumerate(zip(channels, f_true, strict=True)):
         A, B, C = (np.asarray(m) for m in (ch["sys"].A, ch["sys"].B, ch["sys"].C))
-        n, p = A.shape[0], C.shape[0]
-        x = np.zeros(n)
-        x[-1] = f_true  # the fault is the last state, constant
+        x = np.zeros(A.shape[0])
+        x[-1] = f  # the fault is the last state, constant
         x[0] = 0.01
-        xh, work = np.zeros(n), np.zeros(n)
-        xh[0] = 0.01
         rate = [i for i, s in enumerate(ch["sys"].state_labels) if s.endswith("_dot")][0]
-        for _ in range(100_000):
-            u = -20.0 * x[0] - 5.0 * x[rate]  # any known input; this one keeps x bounded
-            y = C @ x
-            f_hat = _channel(xh, ch["packed"], u, y[0], y[1] if p == 2 else 0.0, work)
-            x = A @ x + B[:, 0] * u
-        assert f_hat == pytest.approx(f_true, rel=1e-3)
+        y = np.zeros((n, C.shape[0]))
+        for k in range(n):
+            u[k, c] = -20.0 * x[0] - 5.0 * x[rate]  # any known input; it keeps x bounded
+            y[k] = C @ x
+            x = A @ x + B[:, 0] * u[k, c]
+        ys.append(y)
+    angles = np.column_stack([ys[0][:, 0], ys[1][:, 0], ys[1][:, 1]])
+    inputs = np.column_stack([u[:, 0] + u[:, 1], u[:, 0] - u[:, 1]]) / 2.0
+    inputs += u_seq / 2.0  # (5): V_f + V_b - u_seq = u_s, V_f - V_b = u_d
+    out = observer_run(angles, inputs, st, des)
+    f_s, f_d = (out[-1, 0] + out[-1, 1]) / 2, (out[-1, 0] - out[-1, 1]) / 2
+    assert f_s == pytest.approx(f_true[0], rel=1e-3)
+    assert f_d == pytest.approx(f_true[1], rel=1e-3)
 
 
 def test_design_follows_the_model_parameters_and_not_the_scenarios_noise(paper_trace):
