@@ -8,6 +8,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
+from fdi_bench.numerics import lowpass
 from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
 
 
@@ -135,11 +136,8 @@ def diff_residual_run(angles, inputs, st, design, order, scalars):
         )  # (17a)
         R_rho = J_rho * z[1, 2] / (K_f * L_h) - (V_f - V_b)  # (17b)
         R_f, R_b = R_eps + R_rho, R_eps - R_rho  # (18a), (18b)
-        if mu_F > 0.0:  # (31)
-            state[1] += h / mu_F * (R_f - state[1])
-            state[2] += h / mu_F * (R_b - state[2])
-        else:
-            state[1], state[2] = R_f, R_b
+        state[1] = lowpass(state[1], R_f, mu_F, h)  # (31)
+        state[2] = lowpass(state[2], R_b, mu_F, h)
         out[k, 0] = state[1]
         out[k, 1] = state[2]
         out[k, 2] = 0.5 * state[1]  # dV: applied minus commanded volts (Table 3)

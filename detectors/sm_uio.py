@@ -7,7 +7,7 @@ from numba import njit
 
 from fdi_bench.detect.canonical import canonical_form, observer_gains
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
-from fdi_bench.numerics import sign
+from fdi_bench.numerics import lowpass, sign
 from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
 from fdi_bench.sim.plant import (
     elevation_subsystem,
@@ -281,18 +281,12 @@ def sm_uio_run(angles, rates, inputs, st, design, scalars):
                 f_s = f
             else:
                 f_d = f
-        if mu_f > 0.0:  # (30)
-            state[1] += h / mu_f * (f_s - state[1])
-            state[2] += h / mu_f * (f_d - state[2])
-        else:
-            state[1], state[2] = f_s, f_d
+        state[1] = lowpass(state[1], f_s, mu_f, h)  # (30)
+        state[2] = lowpass(state[2], f_d, mu_f, h)
         R_f = state[1] + state[2]  # (29a)
         R_b = state[1] - state[2]  # (29b)
-        if mu_F > 0.0:  # optional extra smoothing, as (31)
-            state[3] += h / mu_F * (R_f - state[3])
-            state[4] += h / mu_F * (R_b - state[4])
-        else:
-            state[3], state[4] = R_f, R_b
+        state[3] = lowpass(state[3], R_f, mu_F, h)  # optional extra smoothing, as (31)
+        state[4] = lowpass(state[4], R_b, mu_F, h)
         out[k, 0] = state[3]
         out[k, 1] = state[4]
         out[k, 2] = 0.5 * state[3]  # dV: applied minus commanded volts (Table 3)

@@ -1,4 +1,4 @@
-"""Numba helpers that several kernels share: signed powers and sign.
+"""Numba helpers that several kernels share: signed powers, sign, first-order filters.
 
 Plain floats and arrays only; ``cache=True`` writes the compiled code beside this file.
 """
@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["spow", "sign"]
+__all__ = ["spow", "sign", "lowpass"]
 
 
 @njit(cache=True, inline="always")
@@ -40,3 +40,10 @@ def spow(x, num, den):
 def sign(x):
     """sign(x) with sign(0) = 0."""
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(cache=True, inline="always")
+def lowpass(x, u, mu, h):
+    """A first-order filter mu x' + x = u ((30), (31)) after one explicit-Euler step of
+    length h from x; mu = 0 passes the input through. On floats, for the hot loops."""
+    return x + h / mu * (u - x) if mu > 0.0 else u
