@@ -10,6 +10,9 @@ import importlib
 from typing import TYPE_CHECKING
 
 from fdi_bench.resources import builtin_package as _builtin_package
+from fdi_bench.resources import use_numba_cache_dir as _use_numba_cache_dir
+
+_use_numba_cache_dir()  # before any kernel is compiled or loaded
 
 __version__ = "0.1.0"
 

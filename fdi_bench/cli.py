@@ -226,13 +226,13 @@ def _cmd_simulate(args) -> int:
     return 1 if trace.diverged and args.strict else 0
 
 
-def _check_out_dir(path: str) -> None:
-    """Create the results folder now, so that a bad --out fails before any work."""
+def _check_out_dir(path: str, flag: str = "--out") -> None:
+    """Create the folder now, so that a bad --out fails before any work."""
     from fdi_bench.storage import check_writable
 
     why = check_writable(path, directory=True)
     if why:
-        raise UsageError(f"--out {cut(path)}: cannot write there ({why})")
+        raise UsageError(f"{flag} {cut(path)}: cannot write there ({why})")
 
 
 def _emit(text: str) -> None:
@@ -258,13 +258,14 @@ def _cmd_run(args) -> int:
     if out is None and args.resume:
         from pathlib import Path
 
-        previous = sorted(Path("results").glob(f"{suite.id}-*/cache"))
+        previous = sorted(p for p in Path("results").glob(f"{suite.id}-*") if p.is_dir())
         if not previous:
             raise UsageError(f"--resume: no earlier results/{suite.id}-*/ folder to resume")
-        out = str(previous[-1].parent)
+        out = str(previous[-1])
     if out is None:
         out = f"results/{suite.id}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
     _check_out_dir(out)
+    cache_dir = _cache_dir(args.cache_dir)
     if args.jobs is not None and args.dask:
         raise UsageError("--jobs and --dask exclude each other: the cluster has its workers")
     from fdi_bench.scale.executors import default_jobs
@@ -277,6 +278,7 @@ def _cmd_run(args) -> int:
         dask=args.dask,
         out=out,
         cache=not args.no_cache,
+        cache_dir=cache_dir,
         progress=args.progress,
         timeout=args.timeout,
         held_out=args.held_out,
@@ -320,6 +322,37 @@ def _cmd_run(args) -> int:
     for f in m.get("failures", []):
         print(f"fdi-bench: detector {f['detector']} {f['status']}: {f['reason']}", file=sys.stderr)
     return 1 if args.strict and m.get("failures") else 0
+
+
+def _cache_dir(given: str | None) -> str:
+    """The record store of a run: ``--cache-dir``, else the shared one in the user cache."""
+    from fdi_bench.resources import records_dir
+
+    path = given if given is not None else str(records_dir())
+    _check_out_dir(path, "--cache-dir" if given is not None else "the record store")
+    return path
+
+
+def _cmd_cache(args) -> int:
+    from fdi_bench.resources import CACHE_ENV, cache_dir, numba_cache_dir, records_dir
+    from fdi_bench.scale.store import clear_folder, folder_usage
+
+    numba = os.environ.get("NUMBA_CACHE_DIR") or str(numba_cache_dir())
+    parts = {"records": records_dir(), "compiled kernels": numba}
+    if args.action == "info":
+        print(f"cache folder: {cache_dir()} (${CACHE_ENV} moves it)")
+        for what, path in parts.items():
+            files, size = folder_usage(path)
+            print(f"  {what:17s} {files:7d} files {size / 2**20:9.1f} MB  {path}")
+        from fdi_bench.scale.store import KINDS
+
+        counts = [f"{k} {folder_usage(records_dir() / k)[0]}" for k in KINDS]
+        print(f"  records by kind: {', '.join(counts)}")
+        return 0
+    for what, path in parts.items():
+        files, size = clear_folder(path)
+        print(f"removed {what}: {files} files, {size / 2**20:.1f} MB ({path})")
+    return 0
 
 
 def _check_sort(sort: str) -> None:
@@ -407,10 +440,15 @@ def _add_run(sub, formats) -> None:
     p.add_argument(
         "--resume",
         action="store_true",
-        help="continue the latest results/SUITE-* folder (same as --out on it)",
+        help="write into the latest results/SUITE-* folder (same as --out on it)",
     )
     p.add_argument(
         "--no-cache", action="store_true", help="recompute every record, even those stored"
+    )
+    p.add_argument(
+        "--cache-dir",
+        metavar="DIR",
+        help="keep the records in DIR (default: the shared store, see 'fdi-bench cache info')",
     )
     p.add_argument(
         "--progress",
@@ -457,6 +495,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser("cache", help="show or clear the shared record store and kernels")
+    p.add_argument("action", choices=("info", "clear"), help="info: where and how big; clear")
+    p.set_defaults(func=_cmd_cache)
 
     p = sub.add_parser("check", help="run the conformance checks on a detector or evaluator")
     p.add_argument(

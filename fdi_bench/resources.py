@@ -1,7 +1,9 @@
-"""Where the user-facing folders are: ``scenarios/`` and ``detectors/``.
+"""Where the user-facing folders are: ``scenarios/``, ``detectors/`` and the user cache.
 
-In a source checkout they sit at the top level of the repository; a wheel maps them into
-the package as ``fdi_bench/scenarios`` and ``fdi_bench/detectors`` (see pyproject.toml).
+In a source checkout the built-in folders sit at the top level of the repository; a wheel
+maps them into the package as ``fdi_bench/scenarios`` and ``fdi_bench/detectors`` (see
+pyproject.toml). What fdi-bench computes and keeps between runs (the record store and
+numba's compiled kernels) lives in one user cache folder, never in the package.
 """
 
 from __future__ import annotations
@@ -12,7 +14,20 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["package_folder", "scenario_dirs", "suite_dirs", "builtin_detectors", "builtin_package"]
+__all__ = [
+    "package_folder",
+    "scenario_dirs",
+    "suite_dirs",
+    "detector_dirs",
+    "builtin_detectors",
+    "builtin_package",
+    "cache_dir",
+    "records_dir",
+    "numba_cache_dir",
+]
+
+CACHE_ENV = "FDI_BENCH_CACHE_DIR"
+DETECTOR_PATH_ENV = "FDI_BENCH_DETECTOR_PATH"
 
 _PKG = Path(__file__).resolve().parent
 
@@ -37,6 +52,46 @@ def scenario_dirs() -> list[Path]:
 
 def suite_dirs() -> list[Path]:
     return [d / "suites" for d in scenario_dirs()]
+
+
+def detector_dirs() -> list[Path]:
+    """Drop-in detector folders from ``$FDI_BENCH_DETECTOR_PATH`` (``os.pathsep``-separated);
+    ``--detector-path`` adds to it."""
+    return _extra_dirs(DETECTOR_PATH_ENV)
+
+
+def cache_dir() -> Path:
+    """The user cache folder: ``$FDI_BENCH_CACHE_DIR``, else the platform's user cache
+    (``~/.cache/fdi-bench`` on Linux, from platformdirs)."""
+    raw = os.environ.get(CACHE_ENV, "")
+    if raw:
+        return Path(raw).expanduser()
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("fdi-bench", appauthor=False))
+
+
+def records_dir() -> Path:
+    """The shared record store that ``fdi-bench run`` reuses by default."""
+    return cache_dir() / "records"
+
+
+def numba_cache_dir() -> Path:
+    """Where numba keeps the compiled kernels (``NUMBA_CACHE_DIR``), out of the package
+    folder so that a reinstall, or a switch to an editable install, leaves nothing behind."""
+    return cache_dir() / "numba"
+
+
+def use_numba_cache_dir() -> None:
+    """Point numba at :func:`numba_cache_dir` unless the user chose a folder: through the
+    environment (which worker and contestant processes inherit), and numba's config if
+    numba is already imported."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    os.environ["NUMBA_CACHE_DIR"] = str(numba_cache_dir())
+    config = getattr(sys.modules.get("numba"), "config", None)
+    if config is not None and not getattr(config, "CACHE_DIR", ""):
+        config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 
 def builtin_package(folder: str = "detectors"):

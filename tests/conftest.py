@@ -7,6 +7,14 @@ import pytest
 import fdi_bench
 
 
+@pytest.fixture(autouse=True)
+def _own_record_store(tmp_path_factory, monkeypatch):
+    """Each test gets an empty shared record store (``fdi-bench run``'s default), so no
+    test reuses another's records; numba's kernel cache (set when fdi_bench was imported)
+    stays shared."""
+    monkeypatch.setenv("FDI_BENCH_CACHE_DIR", str(tmp_path_factory.mktemp("user-cache")))
+
+
 @pytest.fixture(scope="session")
 def paper_trace():
     return fdi_bench.simulate("paper", seed=0)

@@ -215,7 +215,8 @@ def test_ctrl_c_during_a_parallel_run_exits_130_without_traceback(tmp_path):
     _write(tmp_path, "s.toml", suite + '[[cases]]\nscenario = "q.toml"\n')
     _write(tmp_path, "q.toml", scen)
     cmd = [sys.executable, "-m", "fdi_bench.cli", "run", str(tmp_path / "s.toml")]
-    cmd += ["--out", str(tmp_path / "o"), "--jobs", "2", "--no-figures", "--no-progress"]
+    cmd += ["--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "o" / "cache")]
+    cmd += ["--jobs", "2", "--no-figures", "--no-progress"]
     # SIGINT at its default, as in a terminal, even when pytest itself runs where it is
     # ignored (a background job of a non-interactive shell): ignored signals are inherited.
     proc = subprocess.Popen(

@@ -22,6 +22,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -348,6 +349,7 @@ def run_suite(
     dask: str | None = None,
     out: str | None = None,
     cache: bool = True,
+    cache_dir: str | Path | None = None,
     progress: bool | None = None,
     timeout: float | None = None,
     checks: bool = True,
@@ -365,10 +367,13 @@ def run_suite(
     dask : str, optional
         Address of a Dask scheduler to send the tasks to instead.
     out : str, optional
-        Results folder whose ``cache/`` holds the records: what is there already is not
-        computed again. Default: a temporary folder.
+        Results folder; its ``cache/`` holds the records unless ``cache_dir`` is given.
+        Default: a temporary folder.
     cache : bool
         False recomputes everything (and overwrites the stored records).
+    cache_dir : str or Path, optional
+        The record store: what is there already is not computed again. Pass
+        ``fdi_bench.resources.records_dir()`` to share the store ``fdi-bench run`` uses.
     progress : bool, optional
         Progress bar on stderr; default: when stderr is a terminal.
     timeout : float, optional
@@ -396,6 +401,7 @@ def run_suite(
                 dask=dask,
                 out=tmp,
                 cache=cache,
+                cache_dir=cache_dir,
                 progress=progress,
                 timeout=timeout,
                 checks=checks,
@@ -411,7 +417,9 @@ def run_suite(
                 dets = _conformance(dets, timeout)
             evaluators = _resolve_evaluators(suite, timeout, checks)
             loading, loading_cpu = time.perf_counter() - t0, own_cpu() - c0
-            store = RecordStore(out, enabled=cache)
+            store = RecordStore(
+                Path(out) / "cache" if cache_dir is None else cache_dir, enabled=cache
+            )
             results = _run(
                 ex,
                 suite,

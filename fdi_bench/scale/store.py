@@ -13,7 +13,10 @@ An entry that is unreadable, of the wrong shape, fails its checksum, is not a re
 so it is computed again; nothing is loaded with pickle. The checksum guards against
 corruption, not against forgery by code running as the same user.
 
-Layout under ``DIR/cache/``: ``cal/<key>.npz`` (calibration statistics),
+The store is one folder: by default for ``fdi-bench run`` the user cache's ``records/``
+(:func:`fdi_bench.resources.records_dir`, shared by every run and results folder, so a
+plain rerun computes nothing), else ``--cache-dir`` or, from Python, ``DIR/cache/`` of the
+results folder. Its layout: ``cal/<key>.npz`` (calibration statistics),
 ``eval/<key>.json`` (a run record and its events), ``cl/<key>.json`` (closed-loop quality),
 ``series/<key>.npz`` (decimated signals for the figures).
 """
@@ -38,7 +41,7 @@ import numpy as np
 
 from fdi_bench.storage import atomic_path, write_text
 
-__all__ = ["RecordStore", "content_key"]
+__all__ = ["RecordStore", "content_key", "folder_usage", "clear_folder"]
 
 KINDS = ("cal", "fit", "eval", "cl", "series")
 _ARRAY_KINDS = ("cal", "fit", "series")
@@ -202,7 +205,7 @@ def _pid_alive(pid: int) -> bool:
 
 
 class RecordStore:
-    """Records of one results folder. ``enabled=False`` (``--no-cache``) reads nothing.
+    """The records in ``folder``. ``enabled=False`` (``--no-cache``) reads nothing.
 
     Reads are verified (see the module docstring) and remembered; a corrupt entry is
     reported once through ``report`` (default: a line on stderr) and counted in
@@ -211,11 +214,11 @@ class RecordStore:
 
     def __init__(
         self,
-        root: str | Path,
+        folder: str | Path,
         enabled: bool = True,
         report: Callable[[str], None] | None = None,
     ):
-        self.root = Path(root) / "cache"
+        self.root = Path(folder)
         self.enabled = enabled
         self.report = report or (lambda msg: print(msg, file=sys.stderr))
         self.corrupt: list[str] = []
@@ -360,6 +363,33 @@ class RecordStore:
 
     def count(self, kind: str) -> int:
         return sum(1 for _ in (self.root / kind).glob("*.*"))
+
+
+def folder_usage(folder: str | Path) -> tuple[int, int]:
+    """(files, bytes) under ``folder``, symbolic links not followed; (0, 0) if absent."""
+    files = size = 0
+    for dirpath, _, names in os.walk(folder):
+        for name in names:
+            try:
+                st = os.lstat(os.path.join(dirpath, name))
+            except OSError:
+                continue
+            files += 1
+            size += st.st_size if stat.S_ISREG(st.st_mode) else 0
+    return files, size
+
+
+def clear_folder(folder: str | Path) -> tuple[int, int]:
+    """Remove ``folder`` (a store, or numba's cache) and what it holds; what was removed,
+    as :func:`folder_usage`. A symbolic link is removed, never what it points to."""
+    folder = Path(folder)
+    if folder.is_symlink():
+        folder.unlink()
+        return 0, 0
+    usage = folder_usage(folder)
+    if folder.is_dir():
+        shutil.rmtree(folder)
+    return usage
 
 
 def _remove(path: Path) -> None:

@@ -123,6 +123,8 @@ def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path)
         str(path),
         "--out",
         str(out),
+        "--cache-dir",
+        str(out / "cache"),
         "--jobs",
         "1",
         "--no-figures",
@@ -147,7 +149,7 @@ def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path)
     _, alive = psutil.wait_procs(children, timeout=15)
     assert not alive, f"{len(alive)} child processes outlived the killed run"
     done = list(evals.glob("*.json"))
-    store = RecordStore(out)
+    store = RecordStore(out / "cache")
     for f in done:  # every record on disk is complete and passes its checksum
         assert store.load("eval", f.stem) is not None, f
     assert not store.corrupt
@@ -168,7 +170,7 @@ def test_killing_a_parallel_run_ends_its_workers_and_contestants(tmp_path):
     path = _write_suite(tmp_path, seeds=6)
     out = tmp_path / "res"
     cmd = [sys.executable, "-m", "fdi_bench.cli", "run", str(path), "--out", str(out)]
-    cmd += ["--jobs", "2", "--no-figures", "--no-progress", "--format", "csv"]
+    cmd += ["--cache-dir", str(out / "cache"), "--jobs", "2", "--no-figures", "--no-progress", "--format", "csv"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:

@@ -248,7 +248,7 @@ def test_corrupt_entries_are_reported_recomputed_and_the_results_unchanged(
     assert again.meta["records_corrupt"] == len(targets)
     _same(again, clean)
     # Each entry is a sound record again, and a third run computes nothing.
-    store = RecordStore(folder)
+    store = RecordStore(folder / "cache")
     for name, kind, target in targets:
         assert target.is_file() and not target.is_symlink(), name
         assert store.load(kind, target.stem) is not None, name
@@ -299,6 +299,8 @@ def test_two_runs_started_on_one_folder_both_finish_with_the_clean_results(prist
         str(suite_path),
         "--out",
         str(folder),
+        "--cache-dir",
+        str(folder / "cache"),
         "--jobs",
         "1",
         "--no-figures",

@@ -1,0 +1,147 @@
+"""The shared record store: a plain rerun computes nothing; ``fdi-bench cache info|clear``;
+numba's compiled kernels kept in the user cache, never in the package folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import fdi_bench
+from fdi_bench.cli import main
+from fdi_bench.resources import cache_dir, records_dir
+
+SCEN = """
+duration = 6.0
+sample_period = 1e-3
+[[faults]]
+motor = "back"
+gamma = 0.7
+start = 3.0
+"""
+
+SUITE = """
+description = "shared cache test"
+seeds = 2
+calibration_seeds = 1
+settling = 2.0
+transition = 0.5
+detectors = ["diff-residual"]
+
+[[cases]]
+scenario = "short.toml"
+"""
+
+
+@pytest.fixture
+def suite(tmp_path):
+    (tmp_path / "short.toml").write_text(SCEN)
+    (tmp_path / "suite.toml").write_text(SUITE)
+    return tmp_path / "suite.toml"
+
+
+def _run(suite, out, *extra) -> dict:
+    args = ["run", str(suite), "--out", str(out), "--jobs", "1", "--no-figures"]
+    assert main([*args, "--no-progress", "--format", "csv", *extra]) == 0
+    return json.loads((out / "meta.json").read_text())
+
+
+def _clear(monkeypatch, tmp_path) -> int:
+    """``fdi-bench cache clear`` with numba's cache moved to a folder of this test, so that
+    the session's compiled kernels stay."""
+    kernels = tmp_path / "kernels"
+    (kernels / "sub").mkdir(parents=True)
+    (kernels / "sub" / "k.nbi").write_bytes(b"x" * 10)
+    with monkeypatch.context() as m:
+        m.setenv("NUMBA_CACHE_DIR", str(kernels))
+        code = main(["cache", "clear"])
+    assert not kernels.exists()
+    return code
+
+
+def _rows(out: Path) -> list[dict]:
+    drop = ("us_per_sample",)
+    rows = json.loads((out / "runs.json").read_text())
+    return [{k: v for k, v in r.items() if not k.startswith(drop)} for r in rows]
+
+
+def test_a_plain_second_run_computes_nothing_and_gives_the_same_records(suite, tmp_path):
+    first = _run(suite, tmp_path / "a")
+    assert first["records_computed"] > 0 and first["records_cached"] == 0
+    second = _run(suite, tmp_path / "b")  # another results folder, the same shared store
+    assert second["records_computed"] == 0
+    assert second["records_cached"] == first["records_computed"]
+    assert _rows(tmp_path / "b") == _rows(tmp_path / "a")
+    # The store is the user cache's, not a folder inside the results.
+    assert not (tmp_path / "a" / "cache").exists()
+    assert any((records_dir() / "eval").glob("*.json"))
+
+
+def test_cache_dir_keeps_the_records_apart_from_the_shared_store(suite, tmp_path):
+    own = tmp_path / "own-store"
+    meta = _run(suite, tmp_path / "a", "--cache-dir", str(own))
+    assert meta["records_computed"] > 0 and any((own / "eval").glob("*.json"))
+    assert not records_dir().exists()
+    again = _run(suite, tmp_path / "b")  # the shared store is still empty
+    assert again["records_computed"] == meta["records_computed"]
+
+
+def test_cache_info_counts_what_is_stored_and_clear_empties_it(
+    suite, tmp_path, capsys, monkeypatch
+):
+    first = _run(suite, tmp_path / "a")
+    capsys.readouterr()
+    assert main(["cache", "info"]) == 0
+    info = capsys.readouterr().out
+    assert str(cache_dir()) in info
+    evals = len(list((records_dir() / "eval").glob("*.json")))
+    assert evals > 0 and f"eval {evals}," in info
+    records_line = next(ln for ln in info.splitlines() if ln.strip().startswith("records "))
+    assert int(records_line.split()[1]) == sum(
+        1 for p in records_dir().rglob("*") if p.is_file()
+    )
+    assert _clear(monkeypatch, tmp_path) == 0
+    out = capsys.readouterr().out
+    assert "removed records:" in out and "removed compiled kernels: 1 files" in out
+    assert not records_dir().exists()
+    again = _run(suite, tmp_path / "b")
+    assert again["records_computed"] == first["records_computed"]
+
+
+def test_cache_clear_removes_a_linked_store_but_not_what_it_points_to(tmp_path, monkeypatch):
+    outside = tmp_path / "precious"
+    outside.mkdir()
+    (outside / "keep.txt").write_text("mine")
+    cache_dir().mkdir(parents=True, exist_ok=True)
+    records_dir().symlink_to(outside)
+    assert _clear(monkeypatch, tmp_path) == 0
+    assert (outside / "keep.txt").read_text() == "mine"
+    assert not records_dir().exists() and not records_dir().is_symlink()
+
+
+def test_an_unwritable_cache_dir_is_refused_in_one_line(suite, tmp_path, capsys):
+    (tmp_path / "file").write_text("not a folder")
+    args = ["run", str(suite), "--out", str(tmp_path / "a"), "--no-figures", "--no-progress"]
+    assert main([*args, "--cache-dir", str(tmp_path / "file")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--cache-dir" in err and "Traceback" not in err
+
+
+def test_compiled_kernels_go_to_the_user_cache_not_the_package_folder(tmp_path):
+    # A fresh process with no NUMBA_CACHE_DIR of its own: what importing fdi_bench sets.
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["FDI_BENCH_CACHE_DIR"] = str(tmp_path / "user-cache")
+    package = Path(fdi_bench.__file__).resolve().parent
+    before = {p: p.stat().st_mtime for p in package.rglob("*.nb[ic]")}
+    code = "import os, fdi_bench.numerics as n\nn.spow(2.0, 1, 2)\nprint(os.environ['NUMBA_CACHE_DIR'])"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    numba_dir = Path(out.stdout.strip().splitlines()[-1])
+    assert numba_dir == tmp_path / "user-cache" / "numba"
+    assert any(numba_dir.rglob("numerics.spow-*.nbi"))  # the kernel was cached there
+    after = {p: p.stat().st_mtime for p in package.rglob("*.nb[ic]")}
+    assert after == before  # nothing written into the package folder
