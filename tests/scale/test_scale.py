@@ -170,7 +170,8 @@ def test_killing_a_parallel_run_ends_its_workers_and_contestants(tmp_path):
     path = _write_suite(tmp_path, seeds=6)
     out = tmp_path / "res"
     cmd = [sys.executable, "-m", "fdi_bench.cli", "run", str(path), "--out", str(out)]
-    cmd += ["--cache-dir", str(out / "cache"), "--jobs", "2", "--no-figures", "--no-progress", "--format", "csv"]
+    cmd += ["--cache-dir", str(out / "cache"), "--jobs", "2", "--no-figures", "--no-progress"]
+    cmd += ["--format", "csv"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:

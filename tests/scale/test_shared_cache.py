@@ -101,9 +101,7 @@ def test_cache_info_counts_what_is_stored_and_clear_empties_it(
     evals = len(list((records_dir() / "eval").glob("*.json")))
     assert evals > 0 and f"eval {evals}," in info
     records_line = next(ln for ln in info.splitlines() if ln.strip().startswith("records "))
-    assert int(records_line.split()[1]) == sum(
-        1 for p in records_dir().rglob("*") if p.is_file()
-    )
+    assert int(records_line.split()[1]) == sum(1 for p in records_dir().rglob("*") if p.is_file())
     assert _clear(monkeypatch, tmp_path) == 0
     out = capsys.readouterr().out
     assert "removed records:" in out and "removed compiled kernels: 1 files" in out
@@ -137,7 +135,8 @@ def test_compiled_kernels_go_to_the_user_cache_not_the_package_folder(tmp_path):
     env["FDI_BENCH_CACHE_DIR"] = str(tmp_path / "user-cache")
     package = Path(fdi_bench.__file__).resolve().parent
     before = {p: p.stat().st_mtime for p in package.rglob("*.nb[ic]")}
-    code = "import os, fdi_bench.numerics as n\nn.spow(2.0, 1, 2)\nprint(os.environ['NUMBA_CACHE_DIR'])"
+    code = "import os, fdi_bench.numerics as n\nn.spow(2.0, 1, 2)\n"
+    code += "print(os.environ['NUMBA_CACHE_DIR'])"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     numba_dir = Path(out.stdout.strip().splitlines()[-1])
