@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
@@ -456,6 +457,7 @@ def _add_run(sub, formats) -> None:
         default=None,
         help="progress bar on stderr (default: when it is a terminal)",
     )
+    _add_plugin_paths(p)
     p.set_defaults(func=_cmd_run)
 
 
@@ -469,6 +471,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     p = sub.add_parser("list", help="list scenarios, suites, detectors and evaluators")
+    _add_plugin_paths(p)
     p.set_defaults(func=_cmd_list)
 
     p = sub.add_parser("simulate", help="simulate one scenario and summarize it")
@@ -484,6 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("log", help="CSV with columns t, eps_meas, rho_meas, theta_meas, V_f, V_b")
     p.add_argument("--out", metavar="FILE.csv", help="write t, r_front, r_back, estimates")
     p.add_argument("--plot", metavar="FILE.png", help="plot the residuals")
+    _add_plugin_paths(p)
     p.set_defaults(func=_cmd_detect)
 
     formats = ("table", "markdown", "csv", "json")
@@ -505,8 +509,60 @@ def build_parser() -> argparse.ArgumentParser:
         "detector", help="detector or evaluator: name, name[k=v,...] or package.module:Class"
     )
     p.add_argument("--gyros", action="store_true", help="check on data with rate gyros")
+    _add_plugin_paths(p)
     p.set_defaults(func=_cmd_check)
     return parser
+
+
+@contextlib.contextmanager
+def _plugin_paths(args):
+    """``--detector-path``/``--evaluator-path`` put first in ``$FDI_BENCH_DETECTOR_PATH``
+    (``..._EVALUATOR_PATH``) for the command, so that worker and contestant processes,
+    which inherit the environment, find the same drop-ins; restored afterwards."""
+    from fdi_bench.resources import DETECTOR_PATH_ENV, EVALUATOR_PATH_ENV, dropin_package
+
+    given = {
+        (DETECTOR_PATH_ENV, "detectors", "--detector-path"): getattr(args, "detector_path", None),
+        (EVALUATOR_PATH_ENV, "evaluators", "--evaluator-path"): getattr(
+            args, "evaluator_path", None
+        ),
+    }
+    saved = {env: os.environ.get(env) for env, _, _ in given}
+    try:
+        for (env, folder, flag), paths in given.items():
+            if not paths:
+                continue
+            for path in paths:
+                if not os.path.isdir(path):
+                    raise UsageError(f"{flag} {cut(path)}: not a folder")
+            old = [saved[env]] if saved[env] else []
+            os.environ[env] = os.pathsep.join([*map(os.path.abspath, paths), *old])
+            dropin_package(folder, env)
+        yield
+    finally:
+        for (env, folder, _), paths in given.items():
+            if paths:
+                if saved[env] is None:
+                    os.environ.pop(env, None)
+                else:
+                    os.environ[env] = saved[env]
+                dropin_package(folder, env)
+
+
+def _add_plugin_paths(p) -> None:
+    p.add_argument(
+        "--detector-path",
+        action="append",
+        metavar="DIR",
+        help="a folder of drop-in detector modules (*.py), searched before "
+        "$FDI_BENCH_DETECTOR_PATH; may be given more than once",
+    )
+    p.add_argument(
+        "--evaluator-path",
+        action="append",
+        metavar="DIR",
+        help="a folder of drop-in evaluator modules (*.py), as --detector-path",
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -520,7 +576,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         args = build_parser().parse_args(argv)
         try:
-            return int(args.func(args) or 0)
+            with _plugin_paths(args):
+                return int(args.func(args) or 0)
         except (
             UsageError,
             ScenarioError,

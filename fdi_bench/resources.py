@@ -8,10 +8,12 @@ numba's compiled kernels) lives in one user cache folder, never in the package.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import os
 import sys
+import types
 from pathlib import Path
 
 __all__ = [
@@ -21,6 +23,7 @@ __all__ = [
     "detector_dirs",
     "builtin_detectors",
     "builtin_package",
+    "dropin_package",
     "cache_dir",
     "records_dir",
     "numba_cache_dir",
@@ -28,6 +31,7 @@ __all__ = [
 
 CACHE_ENV = "FDI_BENCH_CACHE_DIR"
 DETECTOR_PATH_ENV = "FDI_BENCH_DETECTOR_PATH"
+EVALUATOR_PATH_ENV = "FDI_BENCH_EVALUATOR_PATH"
 
 _PKG = Path(__file__).resolve().parent
 
@@ -40,14 +44,14 @@ def package_folder(name: str) -> Path:
     return _PKG.parent / name
 
 
-def _extra_dirs(var: str) -> list[Path]:
+def extra_dirs(var: str) -> list[Path]:
     raw = os.environ.get(var, "")
     return [Path(p) for p in raw.split(os.pathsep) if p]
 
 
 def scenario_dirs() -> list[Path]:
     """Folders searched for ``<id>.toml``: ``$FDI_BENCH_SCENARIO_PATH`` first, then built-ins."""
-    return [*_extra_dirs("FDI_BENCH_SCENARIO_PATH"), package_folder("scenarios")]
+    return [*extra_dirs("FDI_BENCH_SCENARIO_PATH"), package_folder("scenarios")]
 
 
 def suite_dirs() -> list[Path]:
@@ -57,7 +61,27 @@ def suite_dirs() -> list[Path]:
 def detector_dirs() -> list[Path]:
     """Drop-in detector folders from ``$FDI_BENCH_DETECTOR_PATH`` (``os.pathsep``-separated);
     ``--detector-path`` adds to it."""
-    return _extra_dirs(DETECTOR_PATH_ENV)
+    return extra_dirs(DETECTOR_PATH_ENV)
+
+
+def dropin_package(folder: str, env: str):
+    """``fdi_bench.dropin_<folder>``: a package whose modules are the ``*.py`` files of the
+    folders listed in ``$env``, so a drop-in loads as ``fdi_bench.dropin_detectors.<stem>``
+    in any process that has the same environment (worker and contestant processes inherit
+    it), without putting those folders on ``sys.path`` where they could shadow a library.
+    Its search path is read from the environment again on every call."""
+    name = f"fdi_bench.dropin_{folder}"
+    mod = sys.modules.get(name)
+    if mod is None:
+        mod = types.ModuleType(name, f"Drop-in {folder} from ${env}.")
+        mod.__path__ = []
+        mod.__package__ = name
+        sys.modules[name] = mod
+    paths = [str(d.resolve()) for d in extra_dirs(env) if d.is_dir()]
+    if list(mod.__path__) != paths:
+        mod.__path__[:] = paths
+        importlib.invalidate_caches()
+    return mod
 
 
 def cache_dir() -> Path:
@@ -77,9 +101,22 @@ def records_dir() -> Path:
 
 
 def numba_cache_dir() -> Path:
-    """Where numba keeps the compiled kernels (``NUMBA_CACHE_DIR``), out of the package
-    folder so that a reinstall, or a switch to an editable install, leaves nothing behind."""
-    return cache_dir() / "numba"
+    """Where numba keeps the compiled kernels (``NUMBA_CACHE_DIR``): out of the package
+    folder, so that a reinstall, or a switch to an editable install, leaves nothing behind;
+    and one folder per version of the package's kernel code (:func:`kernel_fingerprint`),
+    because numba checks only a kernel's own file and would otherwise keep serving a
+    kernel that inlined an older helper from another module."""
+    return cache_dir() / "numba" / kernel_fingerprint()
+
+
+def kernel_fingerprint() -> str:
+    """A hash of the package's source files that define numba kernels."""
+    h = hashlib.sha256()
+    for path in sorted(_PKG.rglob("*.py")):
+        data = path.read_bytes()
+        if b"njit" in data:
+            h.update(path.relative_to(_PKG).as_posix().encode() + b"\0" + data + b"\0")
+    return h.hexdigest()[:16]
 
 
 def use_numba_cache_dir() -> None:

@@ -61,6 +61,7 @@ from fdi_bench.detect.registry import (
     Entry,
     PluginLoadError,
     builtin_modules,
+    dropin_modules,
     find_entry,
     merge_entries,
     parse_spec,
@@ -149,6 +150,8 @@ def _registry(limit: float | None) -> list[Entry]:
             if not any(e.error for e in entries):
                 _LISTED[key] = entries
         found += entries
+    for module in dropin_modules():  # drop-ins: listed afresh every run (they are edited)
+        found += _list_module(module, limit)
     found += _list_module(None, limit)
     return merge_entries(found)
 
@@ -215,7 +218,7 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
     (``module:Class`` or an installed entry point) is loaded, warmed up and checked in its
     own process, and one that fails there becomes an entrant whose rows say why."""
     from fdi_bench.bench.sandbox import source_hash
-    from fdi_bench.evaluate.registry import builtin_names, get_evaluator
+    from fdi_bench.evaluate.registry import EVALUATORS, builtin_names, get_evaluator
 
     builtin = builtin_names()
     points = None
@@ -233,7 +236,12 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
         target = name
         if ":" not in name:
             if points is None:
-                points = merge_entries(_list_module(None, limit, "evaluator"))
+                found = [
+                    e
+                    for module in dropin_modules(EVALUATORS)
+                    for e in _list_module(module, limit, "evaluator")
+                ]
+                points = merge_entries([*found, *_list_module(None, limit, "evaluator")])
             try:
                 target = find_entry(name, points, "evaluator").target
             except PluginLoadError as exc:

@@ -394,12 +394,14 @@ def _checks(state: dict) -> dict:
 def _entries(state: dict, module: str | None, kind: str = "detector") -> dict:
     from fdi_bench.detect import registry
 
+    which = registry.DETECTORS
     if kind == "evaluator":
-        from fdi_bench.evaluate.registry import EVALUATORS
-
-        found = registry.entry_point_entries(EVALUATORS)
+        from fdi_bench.evaluate.registry import EVALUATORS as which
+    if module:
+        dropin = module.startswith(which.dropin_package + ".")
+        found = registry.module_entries(module, which, "dropin" if dropin else "builtin")
     else:
-        found = registry.module_entries(module) if module else registry.entry_point_entries()
+        found = registry.entry_point_entries(which)
     return {
         "entries": [
             {"name": e.name, "origin": e.origin, "target": e.target, "error": e.error}

@@ -1,11 +1,16 @@
-"""Finding detectors: the built-in ``detectors/`` folder, entry points, ``module:Class``.
+"""Finding detectors: the built-in ``detectors/`` folder, drop-in folders, entry points,
+``module:Class``.
 
 - Built-ins: every ``detectors/*.py`` (not starting with ``_``) is imported as
   ``fdi_bench.detectors.<module>`` and each ``Detector`` subclass defined there with a
   ``name`` is registered (as benchopt scans ``solvers/``).
+- Drop-ins: the same for every ``*.py`` of the folders in ``$FDI_BENCH_DETECTOR_PATH``
+  (``--detector-path``), imported as ``fdi_bench.dropin_detectors.<module>``; nothing to
+  install, and an edit counts on the next run.
 - Installed packages register classes in the entry-point group ``fdi_bench.detectors``
   (``name = "package.module:Class"``), loaded only when listed or asked for.
-- ``"package.module:Class"`` is accepted anywhere a name is.
+- ``"package.module:Class"`` is accepted anywhere a name is; a module in the current
+  folder is found too (the folder is searched last, so it shadows no library).
 
 A module or entry point that fails to load (raises, or calls ``sys.exit``) becomes a
 ``failed`` entry with its reason; it never breaks the others, and what it prints goes to
@@ -19,13 +24,20 @@ import contextlib
 import importlib
 import importlib.metadata
 import importlib.util
+import os
 import re
 import sys
 import traceback
 from dataclasses import dataclass
 
 from fdi_bench.detect.detector import Detector
-from fdi_bench.resources import builtin_package, package_folder
+from fdi_bench.resources import (
+    DETECTOR_PATH_ENV,
+    builtin_package,
+    dropin_package,
+    extra_dirs,
+    package_folder,
+)
 
 __all__ = [
     "Kind",
@@ -37,6 +49,7 @@ __all__ = [
     "get_detector",
     "parse_spec",
     "builtin_modules",
+    "dropin_modules",
     "module_entries",
     "entry_point_entries",
     "merge_entries",
@@ -54,10 +67,15 @@ class Kind:
     base: type  # the class every entry subclasses
     folder: str  # built-ins: the top-level folder, shipped as fdi_bench.<folder>
     group: str  # entry-point group
+    path_env: str = ""  # drop-in folders, os.pathsep-separated
 
     @property
     def package(self) -> str:
         return f"fdi_bench.{self.folder}"
+
+    @property
+    def dropin_package(self) -> str:
+        return f"fdi_bench.dropin_{self.folder}"
 
     @property
     def base_path(self) -> str:
@@ -94,7 +112,7 @@ class Entry:
         return "duplicate" if self.duplicate_of else "ok"
 
 
-DETECTORS = Kind("detector", Detector, "detectors", ENTRY_POINT_GROUP)
+DETECTORS = Kind("detector", Detector, "detectors", ENTRY_POINT_GROUP, DETECTOR_PATH_ENV)
 
 
 @contextlib.contextmanager
@@ -148,17 +166,20 @@ def builtin_modules(kind: Kind = DETECTORS) -> list[str]:
     ]
 
 
-def module_entries(modname: str, kind: Kind = DETECTORS) -> list[Entry]:
-    """The entries one built-in module defines (a failed entry if it does not import)."""
+def module_entries(modname: str, kind: Kind = DETECTORS, origin: str = "builtin") -> list[Entry]:
+    """The entries one built-in (or drop-in) module defines (a failed entry if it does not
+    import)."""
     stem = modname.rsplit(".", 1)[-1]
     try:
         with _importing():
             builtin_package(kind.folder)
+            if origin == "dropin":
+                dropin_package(kind.folder, kind.path_env)
             module = importlib.import_module(modname)
     except Exception as exc:  # a broken module must not break listing
-        return [Entry(stem, f"builtin:{stem}", modname, error=_short_error(exc))]
+        return [Entry(stem, f"{origin}:{stem}", modname, error=_short_error(exc))]
     return [
-        Entry(cls.name, f"builtin:{stem}", f"{modname}:{cls.__name__}", cls=cls)
+        Entry(cls.name, f"{origin}:{stem}", f"{modname}:{cls.__name__}", cls=cls)
         for cls in _classes_in(module, kind.base)
     ]
 
@@ -167,18 +188,64 @@ def builtin_entries(kind: Kind = DETECTORS) -> list[Entry]:
     return [e for modname in builtin_modules(kind) for e in module_entries(modname, kind)]
 
 
+def dropin_modules(kind: Kind = DETECTORS) -> list[str]:
+    """The module names of the drop-in ``*.py`` files (``$FDI_BENCH_DETECTOR_PATH``),
+    found without importing them; a name in two folders is the first folder's."""
+    if not kind.path_env:
+        return []
+    stems: list[str] = []
+    for folder in extra_dirs(kind.path_env):
+        for path in sorted(folder.glob("*.py")) if folder.is_dir() else ():
+            if not path.name.startswith("_") and path.stem.isidentifier():
+                if path.stem not in stems:
+                    stems.append(path.stem)
+    return [f"{kind.dropin_package}.{stem}" for stem in stems]
+
+
+def dropin_entries(kind: Kind = DETECTORS) -> list[Entry]:
+    return [e for modname in dropin_modules(kind) for e in module_entries(modname, kind, "dropin")]
+
+
 def _load_target(target: str, kind: Kind = DETECTORS) -> type:
     modname, _, attr = target.partition(":")
     if not modname or not attr:
         raise DetectorSpecError(f"{target!r} is not of the form 'package.module:Class'")
+    if modname.startswith(kind.dropin_package + "."):
+        dropin_package(kind.folder, kind.path_env)
     with _importing():
-        module = importlib.import_module(modname)
+        module = _import_module(modname)
     obj = module
     for part in attr.split("."):
         obj = getattr(obj, part)
     if not (isinstance(obj, type) and issubclass(obj, kind.base)):
         raise TypeError(f"{target} is not a subclass of {kind.base_path}")
     return obj
+
+
+def _import_module(modname: str):
+    """``importlib.import_module``; a top-level module not found on the path is looked for
+    in the current folder last (the console script, unlike ``python``, does not search it),
+    and otherwise the error says where modules are looked for."""
+    try:
+        return importlib.import_module(modname)
+    except ModuleNotFoundError as exc:
+        top = modname.partition(".")[0]
+        if exc.name != top:
+            raise
+        cwd = os.getcwd()
+        if cwd not in sys.path and (
+            os.path.isfile(os.path.join(cwd, f"{top}.py"))
+            or os.path.isfile(os.path.join(cwd, top, "__init__.py"))
+        ):
+            sys.path.append(cwd)
+            importlib.invalidate_caches()
+            return importlib.import_module(modname)
+        raise ModuleNotFoundError(
+            f"No module named {top!r} on the import path or in the current folder "
+            f"({cwd}); add its folder to PYTHONPATH, or put the file in a folder given "
+            "to --detector-path (or $FDI_BENCH_DETECTOR_PATH) and use its name",
+            name=exc.name,
+        ) from None
 
 
 def entry_point_entries(kind: Kind = DETECTORS) -> list[Entry]:
@@ -214,7 +281,8 @@ def merge_entries(entries: list[Entry]) -> list[Entry]:
 
 def list_entries(kind: Kind) -> list[Entry]:
     """Every entry of ``kind`` found, built-ins first, failures and duplicates marked."""
-    return merge_entries([*builtin_entries(kind), *entry_point_entries(kind)])
+    found = [*builtin_entries(kind), *dropin_entries(kind), *entry_point_entries(kind)]
+    return merge_entries(found)
 
 
 def list_detectors() -> list[Entry]:

@@ -2,7 +2,7 @@
 
 ``pytest tests/benchmarks --benchmark-enable -n 0`` runs the full default suite twice (about
 3.5 minutes) and a 200-run sweep; with benchmarks disabled (the normal test run) both run
-small smoke versions instead (one case and one detector on two jobs; 2 and 5 runs).
+small smoke versions instead (one short run on two jobs; 2 and 5 runs).
 """
 
 from __future__ import annotations
@@ -35,12 +35,11 @@ def _run(args, cwd) -> dict:
 
 def test_default_suite_two_jobs_against_one(benchmark, tmp_path):
     smoke = benchmark.disabled
-    extra = (
-        ["--scenarios", "paper", "--seeds", "1", "--detectors", "diff-residual",
-         "--evaluators", "threshold"]
-        if smoke
-        else []
-    )  # fmt: skip
+    suite = "paper"
+    if smoke:  # one short run: the two-job path, not the suite's cost
+        (tmp_path / "short.toml").write_text(SHORT)
+        (tmp_path / "s1.toml").write_text(SWEEP.format(seeds=1))
+        suite = str(tmp_path / "s1.toml")
     timings = {}
 
     # Smoke (benchmarks disabled): the two-job path only; one job is every other test's.
@@ -52,8 +51,7 @@ def test_default_suite_two_jobs_against_one(benchmark, tmp_path):
             r = _run(
                 [
                     "run",
-                    "paper",
-                    *extra,
+                    suite,
                     "--jobs",
                     str(jobs),
                     "--no-cache",

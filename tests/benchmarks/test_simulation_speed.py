@@ -61,17 +61,24 @@ def _child_seconds(env) -> float:
 
 
 def test_paper_100s_cold_process(benchmark, tmp_path):
-    """A fresh process: first with an empty JIT cache (compiles), then reusing it."""
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    """A fresh process: first with an empty JIT cache (compiles), then reusing it. The
+    smoke test (benchmarks disabled) runs the second only, on the session's cache: the
+    cold compile alone takes 10-15 s of a CI worker."""
+    cold = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
     timings = {}
 
     def cold_then_cached():
         t = time.perf_counter()
-        timings["compile"] = _child_seconds(env)
-        timings["cached"] = _child_seconds(env)
+        if benchmark.disabled:
+            timings["cached"] = _child_seconds(dict(os.environ))
+        else:
+            timings["compile"] = _child_seconds(cold)
+            timings["cached"] = _child_seconds(cold)
         return time.perf_counter() - t
 
     benchmark.pedantic(cold_then_cached, rounds=1, iterations=1)
-    benchmark.extra_info["first_call_with_compile_s"] = timings["compile"]
-    benchmark.extra_info["first_call_from_disk_cache_s"] = timings["cached"]
-    assert timings["cached"] < timings["compile"]
+    assert timings["cached"] > 0
+    if "compile" in timings:
+        benchmark.extra_info["first_call_with_compile_s"] = timings["compile"]
+        benchmark.extra_info["first_call_from_disk_cache_s"] = timings["cached"]
+        assert timings["cached"] < timings["compile"]

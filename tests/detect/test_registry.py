@@ -172,3 +172,75 @@ def test_what_a_plugin_prints_at_import_goes_to_stderr(monkeypatch, capsys):
     assert {"sys-exit", "prints"} <= names
     out = capsys.readouterr()
     assert "hostile import" not in out.out and "hostile import" in out.err
+
+
+# -- drop-in folders (--detector-path, $FDI_BENCH_DETECTOR_PATH) --------------------------
+
+DROPIN_SUITE = """
+seeds = 1
+calibration_seeds = 1
+settling = 1.0
+transition = 0.5
+detectors = ["voltage-jump", "diff-residual"]
+[[cases]]
+scenario = "short.toml"
+"""
+
+
+def _dropins(folder):
+    folder.mkdir()
+    (folder / "jump.py").write_text(PLUGIN)
+    (folder / "exits.py").write_text("import sys\nsys.exit(3)\n")
+    (folder / "raises.py").write_text("raise RuntimeError('broken on purpose')\n")
+    (folder / "_private.py").write_text("raise RuntimeError('never imported')\n")
+    return folder
+
+
+def test_a_drop_in_folder_is_listed_with_its_failures_and_nothing_leaks(tmp_path, capsys):
+    from fdi_bench.cli import main
+
+    folder = _dropins(tmp_path / "mine")
+    assert main(["list", "--detector-path", str(folder)]) == 0
+    lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines() if "dropin:" in ln}
+    assert "dropin:jump" in lines["voltage-jump"] and "FAILED" not in lines["voltage-jump"]
+    assert "FAILED" in lines["exits"] and "sys.exit(3)" in lines["exits"]
+    assert "FAILED" in lines["raises"] and "broken on purpose" in lines["raises"]
+    assert "_private" not in lines
+    assert "voltage-jump" not in {e.name for e in list_detectors()}  # the path was restored
+
+
+def test_a_drop_in_is_scored_in_a_suite_and_its_broken_neighbours_break_nothing(
+    tmp_path, monkeypatch
+):
+    from fdi_bench.bench.harness import run_suite
+    from fdi_bench.bench.suite import load_suite
+
+    folder = _dropins(tmp_path / "mine")
+    monkeypatch.setenv("FDI_BENCH_DETECTOR_PATH", str(folder))
+    (tmp_path / "short.toml").write_text("duration = 3.0\nsample_period = 1e-3\n")
+    (tmp_path / "suite.toml").write_text(DROPIN_SUITE)
+    res = run_suite(load_suite(tmp_path / "suite.toml"), progress=False)
+    status = {r["detector"]: r["status"] for r in res.runs}
+    assert status["voltage-jump"] == "ok" and status["diff-residual"] == "ok"
+
+
+def test_a_missing_detector_path_is_refused_in_one_line(tmp_path, capsys):
+    from fdi_bench.cli import main
+
+    assert main(["list", "--detector-path", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--detector-path" in err and "not a folder" in err
+
+
+def test_module_colon_class_in_the_current_folder_loads_and_a_miss_says_where(
+    tmp_path, monkeypatch, capsys
+):
+    from fdi_bench.cli import main
+
+    (tmp_path / "here_plugin.py").write_text(PLUGIN)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    assert main(["check", "here_plugin:VoltageJump"]) == 0
+    assert main(["check", "not_here:Thing"]) == 2
+    err = capsys.readouterr().err
+    assert "not_here" in err and "current folder" in err and "--detector-path" in err

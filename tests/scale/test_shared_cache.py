@@ -140,7 +140,23 @@ def test_compiled_kernels_go_to_the_user_cache_not_the_package_folder(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     numba_dir = Path(out.stdout.strip().splitlines()[-1])
-    assert numba_dir == tmp_path / "user-cache" / "numba"
+    assert numba_dir.parent == tmp_path / "user-cache" / "numba"
     assert any(numba_dir.rglob("numerics.spow-*.nbi"))  # the kernel was cached there
     after = {p: p.stat().st_mtime for p in package.rglob("*.nb[ic]")}
     assert after == before  # nothing written into the package folder
+
+
+def test_the_kernel_cache_folder_changes_with_any_kernel_source(tmp_path, monkeypatch):
+    import fdi_bench.resources as res
+
+    pkg = tmp_path / "pkg"
+    (pkg / "sim").mkdir(parents=True)
+    (pkg / "numerics.py").write_text("from numba import njit\n@njit\ndef f(x):\n    return x\n")
+    (pkg / "sim" / "loop.py").write_text("from numba import njit\n")
+    (pkg / "cli.py").write_text("print('no kernels here')\n")
+    monkeypatch.setattr(res, "_PKG", pkg)
+    first = res.kernel_fingerprint()
+    (pkg / "cli.py").write_text("print('still none')\n")
+    assert res.kernel_fingerprint() == first  # editing code without kernels keeps the cache
+    (pkg / "numerics.py").write_text("from numba import njit\n@njit\ndef f(x):\n    return -x\n")
+    assert res.kernel_fingerprint() != first  # an inlined helper changed: a fresh folder
