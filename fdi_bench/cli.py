@@ -51,7 +51,8 @@ def _cmd_list(args) -> int:
     for sid in list_suites():
         try:
             s = load_suite(sid)
-            desc = f"{len(s.cases)} cases x {s.seeds} seeds: {s.description}"
+            version = f"v{s.version}" if s.version is not None else "unversioned"
+            desc = f"{version}, {len(s.cases)} cases x {s.seeds} seeds: {s.description}"
         except ScenarioError as exc:
             desc = f"INVALID: {exc}"
         print(f"  {sid:22s} {desc}")
@@ -307,7 +308,7 @@ def _cmd_run(args) -> int:
     m = results.meta
     where = f"Dask at {args.dask}" if args.dask else f"{jobs} job{'s' * (jobs > 1)}"
     print(
-        f"fdi-bench run {suite.id}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
+        f"fdi-bench run {suite.label}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
         f"x {len(m['detectors'])} detectors; records: {m['records_computed']} computed, "
         f"{m['records_cached']} cached, {m['records_failed']} failed; {wall:.1f} s on "
         f"{where}; wrote {out}",

@@ -453,6 +453,7 @@ def _meta(suite: Suite, dets: list) -> dict:
     dec = suite.decision
     return {
         "suite": suite.id,
+        "suite_version": suite.version,
         "description": suite.description,
         "source": suite.source,
         "version": VERSION,

@@ -82,6 +82,14 @@ class Suite:
     # Simulated seconds of each fault-free run the evaluators are calibrated on (None:
     # the calibration scenario's own duration); long runs go in pieces.
     calibration_duration: float | None = None
+    # Bumped by the suite's authors when its cases change meaning, so that a number in a
+    # paper names exactly what produced it; None: an unversioned suite.
+    version: int | None = None
+
+    @property
+    def label(self) -> str:
+        """``id`` and version, e.g. ``paper v1``."""
+        return self.id if self.version is None else f"{self.id} v{self.version}"
 
     @property
     def evaluation_seeds(self) -> list[int]:
@@ -228,6 +236,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     sid = r.string("id", default_id)
     check_id(r, sid)
     description = r.string("description", "")
+    version = r.number("version", None, low=1, high=10**6, integer=True)
     seeds = r.number("seeds", 3, low=1, high=MAX_SEEDS, integer=True)
     first_seed = r.number("first_seed", 0, low=0, high=MAX_SEEDS, integer=True)
     cal_seeds = r.number("calibration_seeds", 2, low=1, high=MAX_SEEDS, integer=True)
@@ -275,6 +284,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     r.finish(
         (
             "id",
+            "version",
             "description",
             "seeds",
             "first_seed",
@@ -303,6 +313,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         first_seed,
         evaluators,
         cal_duration,
+        version,
     )
 
 

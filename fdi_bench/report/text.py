@@ -109,12 +109,17 @@ def format_table(results: Results, fmt: str = "table", sort: str = "detection_ra
     raise ValueError(f"format must be table, markdown, csv or json, got {fmt!r}")
 
 
+def _version(meta: dict) -> str:
+    v = meta.get("suite_version")
+    return f" version {v}" if v is not None else " (unversioned)"
+
+
 def markdown_report(results: Results, sort: str = "detection_rate") -> str:
     m = results.meta
     board = json.loads(leaderboard(results, sort=sort).to_json(orient="records"))
     findings = baseline_findings(board)
     lines = [
-        f"# fdi-bench leaderboard: suite `{m.get('suite')}`",
+        f"# fdi-bench leaderboard: suite `{m.get('suite')}`{_version(m)}",
         "",
         f"{m.get('description', '')}",
         "",

@@ -121,6 +121,9 @@ def test_select_filters_by_id_or_group_and_names_unknown_ones():
             "calibration_duration",
             "number",
         ),
+        ("version = 0\n[[cases]]\nscenario = 'paper'", "version", ">= 1"),
+        ("version = 1.5\n[[cases]]\nscenario = 'paper'", "version", "integer"),
+        ("version = '2'\n[[cases]]\nscenario = 'paper'", "version", "an integer"),
     ],
 )
 def test_bad_suite_files_name_the_file_and_key(tmp_path, text, key, fragment):
@@ -132,3 +135,28 @@ def test_bad_suite_files_name_the_file_and_key(tmp_path, text, key, fragment):
     assert msg.startswith(str(p)) and fragment in msg
     if key:
         assert f": {key}" in msg
+
+
+def test_every_builtin_suite_carries_a_version_and_select_keeps_it():
+    for sid in list_suites():
+        suite = load_suite(sid)
+        assert isinstance(suite.version, int) and suite.version >= 1, sid
+        assert suite.select(seeds=1).version == suite.version
+        assert suite.label == f"{sid} v{suite.version}"
+
+
+def test_the_suite_version_is_in_the_meta_and_the_report(tmp_path):
+    from fdi_bench.bench.harness import run_suite
+    from fdi_bench.report import markdown_report
+
+    (tmp_path / "short.toml").write_text("duration = 2.0\nsample_period = 1e-3\n")
+    body = 'seeds = 1\ncalibration_seeds = 1\nsettling = 1.0\ndetectors = ["diff-residual"]\n'
+    body += '[[cases]]\nscenario = "short.toml"\n'
+    (tmp_path / "v.toml").write_text("version = 7\n" + body)
+    (tmp_path / "u.toml").write_text(body)
+    versioned = run_suite(load_suite(tmp_path / "v.toml"), progress=False, checks=False)
+    assert versioned.meta["suite_version"] == 7
+    assert markdown_report(versioned).splitlines()[0].endswith("`v` version 7")
+    plain = run_suite(load_suite(tmp_path / "u.toml"), progress=False, checks=False)
+    assert plain.meta["suite_version"] is None
+    assert markdown_report(plain).splitlines()[0].endswith("`u` (unversioned)")
