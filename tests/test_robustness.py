@@ -76,7 +76,7 @@ def test_broken_detectors_are_marked_and_the_good_ones_unchanged(suite_path, bro
         assert len(rows) == 2, spec  # one per seed: the row is there, not hidden
         assert {r["status"] for r in rows} == {status}, (spec, rows[0]["reason"])
         assert fragment in rows[0]["reason"], (spec, rows[0]["reason"])
-    good = [r for r in mixed.runs if r["detector"] in ("diff-residual", "oracle", "null")]
+    good = [r for r in mixed.runs if r["detector"] in ("diff-residual", "oracle", "no-alarm")]
     assert _strip(good) == _strip(alone.runs)
     assert mixed.meta["records_failed"] > 0
     assert {f["detector"] for f in mixed.meta["failures"]} == {v[0] for v in EXPECTED.values()}

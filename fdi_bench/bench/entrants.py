@@ -1,4 +1,4 @@
-"""Who is scored: contestants, the reference bounds (oracle, null), and unusable entries.
+"""Who is scored: contestants, the reference bounds (oracle, no-alarm), and unusable entries.
 
 Every entrant has a ``display_name`` (its row key) and an :func:`identity` (what its
 records are keyed by). The harness never compares names to tell them apart. A detector
@@ -21,7 +21,7 @@ __all__ = [
     "DetectorFailure",
     "Reference",
     "ORACLE",
-    "NULL",
+    "NO_ALARM",
     "REFERENCES",
     "REFERENCE_NAMES",
     "Unusable",
@@ -93,7 +93,8 @@ class EvaluatorEntrant:
 @dataclass(frozen=True)
 class Reference:
     """A bound every table carries, not ranked: ``oracle`` scores the truth itself
-    (perfect), ``null`` never alarms."""
+    (perfect), ``no-alarm`` never alarms (it was called ``null``, which pandas reads as
+    a missing value)."""
 
     name: str
     perfect: bool
@@ -110,8 +111,8 @@ class Reference:
 
 
 ORACLE = Reference("oracle", perfect=True)
-NULL = Reference("null", perfect=False)
-REFERENCES = (ORACLE, NULL)
+NO_ALARM = Reference("no-alarm", perfect=False)
+REFERENCES = (ORACLE, NO_ALARM)
 REFERENCE_NAMES = tuple(r.name for r in REFERENCES)
 
 

@@ -90,7 +90,7 @@ def load_results(folder: str | Path) -> Results:
         if not path.exists():
             raise RecordsError(f"{path}: missing")
         try:
-            # Only empty cells are missing: the reference detector is called "null".
+            # Only empty cells are missing: a name such as "NA" or "null" is text.
             df = pd.read_csv(path, keep_default_na=False, na_values=[""])
         except pd.errors.EmptyDataError:
             return []

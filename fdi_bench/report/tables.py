@@ -2,7 +2,7 @@
 
 Rows are detector x scenario group; the columns are the registered metrics
 (:mod:`fdi_bench.bench.metrics`): rates carry a Wilson 95 % interval, medians a bootstrap
-95 % interval over runs (or events), with the number of runs. ``oracle`` and ``null``
+95 % interval over runs (or events), with the number of runs. ``oracle`` and ``no-alarm``
 bound every group and are marked as references, not ranked.
 """
 

@@ -127,7 +127,7 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         f"calibration seeds {m.get('calibration_seeds')}; settling {m.get('settling')} s; "
         f"per-sample metrics skip {m.get('transition')} s after each fault change. "
         "Intervals are 95 % (Wilson for rates, bootstrap for medians, quasi-Poisson for "
-        "false alarms per hour). `oracle` (score = truth) and `null` (never alarms) are "
+        "false alarms per hour). `oracle` (score = truth) and `no-alarm` (never alarms) are "
         "references, not ranked.",
         "",
         "`@1 FA/h` columns: each row's decision statistic is swept from 1/100 to 100 times "

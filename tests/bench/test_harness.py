@@ -107,8 +107,8 @@ def test_references_bound_the_table(results):
     back = board[board["group"] == "back"].set_index("detector")
     assert back.loc["oracle", "detection_rate"] == 1.0
     assert back.loc["oracle", "median_delay_s"] == pytest.approx(0.0, abs=1e-3)
-    assert back.loc["null", "detection_rate"] == 0.0
-    assert back.loc["null", "false_alarms_per_min"] == 0.0
+    assert back.loc["no-alarm", "detection_rate"] == 0.0
+    assert back.loc["no-alarm", "false_alarms_per_min"] == 0.0
     assert back.loc["diff-residual", "rank"] == 1
     assert back.loc["oracle", "rank"] is None and bool(back.loc["oracle", "reference"])
 
@@ -166,7 +166,7 @@ def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, 
     for name in [*phases, "write records and tables", "draw figures", "total"]:
         line = next(ln for ln in cap.err.splitlines() if ln.startswith(name + " "))
         assert float(line[len(name) :].split()[0]) >= 0.0
-    assert {r["detector"] for r in payload["leaderboard"]} == {"diff-residual", "oracle", "null"}
+    assert {r["detector"] for r in payload["leaderboard"]} == {"diff-residual", "oracle", "no-alarm"}
     assert "fdi-bench run" in cap.err and "fdi-bench run" not in cap.out
     md = (out / "leaderboard.md").read_text()
     for name in (
@@ -227,13 +227,22 @@ def test_cases_with_the_same_content_keep_their_own_group(tmp_path):
     assert board.groupby("group")["runs"].max().to_dict() == {"plain": 2, "sweep: size": 4}
 
 
-def test_the_null_reference_survives_the_csv_files(results, tmp_path):
+def test_the_no_alarm_reference_is_text_to_a_plain_pandas_read_csv(results, tmp_path):
+    import pandas as pd
+
+    save_results(results, tmp_path)
+    for name in ("runs", "thresholds"):
+        names = pd.read_csv(tmp_path / f"{name}.csv")["detector"]  # pandas' defaults
+        assert not names.isna().any() and "no-alarm" in set(names), name
+
+
+def test_the_no_alarm_reference_survives_the_csv_files(results, tmp_path):
     save_results(results, tmp_path)
     (tmp_path / "runs.json").unlink()
     (tmp_path / "events.json").unlink()
     again = load_results(tmp_path)
-    assert "null" in {r["detector"] for r in again.runs}
-    assert "null" in {r["detector"] for r in again.thresholds}
+    assert "no-alarm" in {r["detector"] for r in again.runs}
+    assert "no-alarm" in {r["detector"] for r in again.thresholds}
 
 
 def test_builtin_modules_are_listed_once_per_process_until_their_file_changes(monkeypatch):

@@ -46,7 +46,7 @@ def test_a_registered_metric_is_computed_per_run_and_becomes_a_leaderboard_colum
     # A 30 % drop on the back motor drives its residual to 2(1/0.7 - 1) 7.5 V ~ 6.4 V:
     # the peak over the scored samples is at least that large, and finite.
     assert 5.0 < run["peak_score"] < 1e3
-    null = next(r for r in res.runs if r["detector"] == "null")
+    null = next(r for r in res.runs if r["detector"] == "no-alarm")
     assert null["peak_score"] == 0.0
     board = leaderboard(res)
     assert {"peak_score", "peak_score_lo", "peak_score_hi"} <= set(board.columns)

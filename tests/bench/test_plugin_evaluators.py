@@ -90,7 +90,7 @@ def test_broken_plugin_evaluators_end_as_status_rows_with_their_reason(runs):
 
 def test_the_builtin_rows_are_identical_with_the_plugins_beside_them(runs):
     alone, beside = runs
-    for name in ("diff-residual", f"diff-residual + {FAR}", "oracle", "null"):
+    for name in ("diff-residual", f"diff-residual + {FAR}", "oracle", "no-alarm"):
         assert _rows(beside, name) == _rows(alone, name), name
 
 

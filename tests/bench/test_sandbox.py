@@ -134,7 +134,7 @@ def test_breakers_end_as_status_rows_with_their_reason(runs):
 
 def test_the_honest_records_are_bit_identical_with_the_hostile_ones_beside_them(runs):
     honest, hostile = runs
-    for name in ("diff-residual", "oracle", "null"):
+    for name in ("diff-residual", "oracle", "no-alarm"):
         assert _rows(hostile, name) == _rows(honest, name), name
     assert hostile.thresholds[0] == honest.thresholds[0]
     assert hostile.closed_loop == honest.closed_loop

@@ -39,7 +39,7 @@ class Scaled(DiffResidual):
         return super()._run(meas) * {factor}
 """
 
-# 1 case x 2 seeds x 4 entrants (diff-residual, scaled, oracle, null); 1 calibration seed.
+# 1 case x 2 seeds x 4 entrants (diff-residual, scaled, oracle, no-alarm); 1 calibration seed.
 EVAL, CAL = 2 * 4, 4
 
 

@@ -35,7 +35,7 @@ def test_a_script_without_main_guard_or_from_stdin_runs_once(tmp_path):
     (tmp_path / "suite.toml").write_text(SUITE)
     code = SCRIPT.format(suite=str(tmp_path / "suite.toml"))
     (tmp_path / "script.py").write_text(code)
-    expected = "[('diff-residual', 'ok'), ('null', 'ok'), ('oracle', 'ok')]"
+    expected = "[('diff-residual', 'ok'), ('no-alarm', 'ok'), ('oracle', 'ok')]"
     for cmd, stdin in (
         ([sys.executable, str(tmp_path / "script.py")], None),
         ([sys.executable, "-"], code),
