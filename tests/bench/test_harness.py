@@ -166,7 +166,8 @@ def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, 
     for name in [*phases, "write records and tables", "draw figures", "total"]:
         line = next(ln for ln in cap.err.splitlines() if ln.startswith(name + " "))
         assert float(line[len(name) :].split()[0]) >= 0.0
-    assert {r["detector"] for r in payload["leaderboard"]} == {"diff-residual", "oracle", "no-alarm"}
+    names = {r["detector"] for r in payload["leaderboard"]}
+    assert names == {"diff-residual", "oracle", "no-alarm"}
     assert "fdi-bench run" in cap.err and "fdi-bench run" not in cap.out
     md = (out / "leaderboard.md").read_text()
     for name in (
