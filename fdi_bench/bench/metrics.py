@@ -39,7 +39,10 @@ __all__ = [
     "sort_keys",
     "number_or_none",
     "median_ci",
+    "weighted_medians",
     "wilson_ci",
+    "cluster_wilson_ci",
+    "run_clusters",
     "rate_ci",
     "TRADEOFF_FACTORS",
     "pooled_curve",
@@ -124,9 +127,12 @@ class Metric:
         if self.aggregate == "pooled":
             return self.values(rows)
         vals = list(self.values(rows))
+        clusters = run_clusters(rows) if self.source == "events" else None
+        if clusters is not None and len(clusters) != len(vals):
+            clusters = None  # a plug-in metric that does not return one value per event
         if self.aggregate == "rate":
-            return wilson_ci(int(sum(bool(v) for v in vals)), len(vals))
-        return median_ci(vals)
+            return cluster_wilson_ci([bool(v) for v in vals], clusters)
+        return median_ci(vals, clusters=clusters)
 
 
 METRICS: dict[str, Metric] = {}
@@ -177,7 +183,20 @@ def _column(name: str) -> Callable[[pd.DataFrame], list]:
 
 
 def _detected_delays(events: pd.DataFrame) -> list:
-    return events.loc[events["detected"].astype(bool), "delay"].tolist()
+    """Per event, its delay if detected, else None (one value per event, so that the
+    interval can resample the events' runs)."""
+    detected = events["detected"].astype(bool)
+    return [number_or_none(d) if det else None
+            for det, d in zip(detected, events["delay"], strict=True)]  # fmt: skip
+
+
+def run_clusters(rows: pd.DataFrame) -> np.ndarray | None:
+    """Per record, the index of its run (case and seed): the unit the intervals resample,
+    as the events of one run share its noise and thresholds. None without those columns."""
+    if rows is None or not len(rows) or "case" not in rows or "seed" not in rows:
+        return None
+    keys = rows["case"].astype(str) + "\0" + rows["seed"].astype(str)
+    return pd.factorize(keys)[0]
 
 
 def _estimate_noise(run) -> float | None:
@@ -236,9 +255,16 @@ for _m in (
 # Intervals
 
 
-def median_ci(values, level: float = 0.95, n_boot: int = 2000, seed: int = 0):
-    """Median and a percentile-bootstrap interval; (median, lo, hi, n) ignoring None/NaN."""
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+def median_ci(
+    values, level: float = 0.95, n_boot: int = 2000, seed: int = 0, clusters=None
+):  # fmt: skip
+    """Median and a percentile-bootstrap interval; (median, lo, hi, n) ignoring None/NaN.
+
+    With ``clusters`` (one integer per value: its run), the bootstrap resamples whole
+    clusters, as values of one run are not independent draws.
+    """
+    keep = [i for i, x in enumerate(values) if x is not None and np.isfinite(x)]
+    v = np.asarray([values[i] for i in keep], dtype=float)
     n = v.size
     if n == 0:
         return None, None, None, 0
@@ -246,13 +272,70 @@ def median_ci(values, level: float = 0.95, n_boot: int = 2000, seed: int = 0):
     if n == 1:
         return med, med, med, 1
     rng = np.random.default_rng(seed)
-    boots = np.median(v[rng.integers(0, n, size=(n_boot, n))], axis=1)
     a = (1 - level) / 2
+    if clusters is None:
+        boots = np.median(v[rng.integers(0, n, size=(n_boot, n))], axis=1)
+        return med, float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a)), n
+    _, cl = np.unique(np.asarray(clusters)[keep], return_inverse=True)
+    k = int(cl.max()) + 1
+    weights = rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot)
+    boots = weighted_medians(v, weights[:, cl])
+    boots = boots[np.isfinite(boots)]
     return med, float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a)), n
 
 
-def wilson_ci(successes: int, n: int, level: float = 0.95):
-    """Rate and Wilson score interval; (rate, lo, hi, n)."""
+def weighted_medians(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Per row of ``weights`` (B, n): the median of ``values`` with each value repeated
+    its (integer) weight times; NaN for a row of zero weight."""
+    order = np.argsort(values, kind="stable")
+    v, w = values[order], weights[:, order].astype(float)
+    cum = np.cumsum(w, axis=1)
+    half = cum[:, -1:] / 2.0
+    lo = np.argmax(cum >= half, axis=1)  # the two middle values of the repeated sample
+    hi = np.argmax(cum > half, axis=1)
+    out = 0.5 * (v[lo] + v[hi])
+    out[cum[:, -1] <= 0] = np.nan
+    return out
+
+
+def cluster_wilson_ci(outcomes, clusters=None, level: float = 0.95):
+    """Rate of true ``outcomes`` and a Wilson interval on the effective number of
+    outcomes; (rate, lo, hi, n).
+
+    Outcomes of one cluster (the events of one run) are correlated: the interval uses
+    n_eff = n / deff, Kish's design effect deff = var_cluster / var_binomial from the
+    spread of the clusters' rates (the ratio estimator's cluster-robust variance), kept
+    between 1 and n / (number of clusters). When every outcome is the same there is no
+    spread to measure and n_eff is the number of clusters (the outcomes of a run taken to
+    move together). Without clusters, or one outcome per cluster, it is Wilson's interval.
+    """
+    x = np.asarray(outcomes, dtype=bool)
+    n = x.size
+    if n == 0:
+        return None, None, None, 0
+    p = float(x.mean())
+    if clusters is None:
+        return wilson_ci(int(x.sum()), n, level)
+    _, cl = np.unique(np.asarray(clusters), return_inverse=True)
+    k = int(cl.max()) + 1
+    if k == n or k < 2:
+        return wilson_ci(int(x.sum()), n, level)
+    if 0.0 < p < 1.0:
+        hits = np.bincount(cl, weights=x.astype(float), minlength=k)
+        sizes = np.bincount(cl, minlength=k).astype(float)
+        var_cluster = k / (k - 1) * float(np.sum((hits - p * sizes) ** 2)) / (n * n)
+        deff = var_cluster / (p * (1.0 - p) / n)
+    else:
+        deff = n / k
+    deff = min(max(deff, 1.0), n / k)
+    n_eff = n / deff
+    _, lo, hi, _ = wilson_ci(p * n_eff, n_eff, level)
+    return p, lo, hi, n
+
+
+def wilson_ci(successes: float, n: float, level: float = 0.95):
+    """Rate and Wilson score interval; (rate, lo, hi, n). ``successes`` and ``n`` may be
+    effective (non-integer) counts."""
     from scipy import stats  # here: scipy.stats takes ~0.5 s to import
 
     if n == 0:

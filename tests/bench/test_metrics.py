@@ -88,3 +88,61 @@ def test_wilson_interval_matches_the_formula():
 def test_median_interval_contains_the_median_and_ignores_missing():
     med, lo, hi, n = median_ci([1.0, None, 2.0, 3.0, float("nan"), 10.0])
     assert n == 4 and med == 2.5 and lo <= med <= hi
+
+
+def test_the_clustered_rate_is_wilson_when_each_run_has_one_event():
+    from fdi_bench.bench.metrics import cluster_wilson_ci
+
+    outcomes = [True, True, False, True, True, False, True]
+    assert cluster_wilson_ci(outcomes, list(range(7))) == wilson_ci(5, 7)
+    assert cluster_wilson_ci(outcomes, None) == wilson_ci(5, 7)
+
+
+def test_the_clustered_rate_counts_runs_when_all_events_agree():
+    from fdi_bench.bench.metrics import cluster_wilson_ci
+
+    # 3 runs x 2 events, all detected: no spread to measure, so 3 effective outcomes.
+    p, lo, hi, n = cluster_wilson_ci([True] * 6, [0, 0, 1, 1, 2, 2])
+    assert (p, n) == (1.0, 6)
+    assert (lo, hi) == pytest.approx(wilson_ci(3, 3)[1:3])
+    assert lo < wilson_ci(6, 6)[1]  # wider than pooling the 6 events
+
+
+def test_the_clustered_rate_uses_the_design_effect_by_hand():
+    from fdi_bench.bench.metrics import cluster_wilson_ci
+
+    # 4 runs of 5 events, each run all-or-nothing: hits 5, 0, 5, 5, p = 0.75.
+    # var_cluster = 4/3 * (1.25^2 * 3 + 3.75^2) / 20^2 = 0.0625; var_binomial = 0.009375;
+    # deff = 6.67, capped at 5 events per run: n_eff = 4, so Wilson(3 of 4).
+    outcomes = [True] * 5 + [False] * 5 + [True] * 10
+    clusters = [0] * 5 + [1] * 5 + [2] * 5 + [3] * 5
+    p, lo, hi, n = cluster_wilson_ci(outcomes, clusters)
+    assert (p, n) == (0.75, 20)
+    assert (lo, hi) == pytest.approx(wilson_ci(3, 4)[1:3])
+    # Runs of one hit and one miss each: no spread between runs, deff 1, Wilson(4 of 8).
+    p, lo, hi, n = cluster_wilson_ci([True, False] * 4, [0, 0, 1, 1, 2, 2, 3, 3])
+    assert (lo, hi) == pytest.approx(wilson_ci(4, 8)[1:3])
+
+
+def test_weighted_medians_equal_the_median_of_the_repeated_sample():
+    from fdi_bench.bench.metrics import weighted_medians
+
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=9)
+    weights = rng.integers(0, 4, size=(200, 9))
+    weights[0] = 0
+    got = weighted_medians(values, weights)
+    assert np.isnan(got[0])
+    for w, g in zip(weights[1:], got[1:], strict=True):
+        assert g == pytest.approx(np.median(np.repeat(values, w)))
+
+
+def test_the_median_interval_resamples_runs_not_events():
+    # Three runs of ten equal delays: a resample of the events keeps about ten of each, a
+    # resample of the runs can be mostly the first or the last.
+    values = [1.0] * 10 + [2.0] * 10 + [3.0] * 10
+    runs = [0] * 10 + [1] * 10 + [2] * 10
+    med, lo, hi, n = median_ci(values, clusters=runs)
+    assert (med, n) == (2.0, 30) and (lo, hi) == (1.0, 3.0)
+    _, lo_ev, hi_ev, _ = median_ci(values)
+    assert 1.0 < lo_ev and hi_ev < 3.0
