@@ -90,6 +90,8 @@ class Metric:
     fields : tuple of str
         Run-record fields the metric reads (they may be missing in old records); a computed
         metric reads its own ``name``.
+    description : str
+        What the column means, in one line: printed under the leaderboard.
     """
 
     name: str
@@ -104,6 +106,7 @@ class Metric:
     tiebreak: bool = True
     compute: Callable | None = None
     fields: tuple[str, ...] = ()
+    description: str = ""
 
     def __post_init__(self):
         if self.aggregate not in AGGREGATES:
@@ -221,32 +224,51 @@ def _false_alarms_per_hour(runs: pd.DataFrame):
 
 for _m in (
     Metric("detection_rate", "detection rate", source="events", aggregate="rate",
-           values=_column("detected"), fmt="{:.2f}"),
+           values=_column("detected"), fmt="{:.2f}",
+           description="fault events in which the faulty motor's alarm rose before the event "
+           "ended (95 % Wilson interval on the effective number of events, runs as the unit)"),
     Metric("median_delay_s", "median delay [s]", "s", False, source="events",
-           values=_detected_delays, fmt="{:.3f}"),
+           values=_detected_delays, fmt="{:.3f}",
+           description="median time from fault onset to the faulty motor's first alarm, over "
+           "detected events (bootstrap over runs)"),
     Metric("isolation_accuracy", "isolation", source="events", aggregate="rate",
-           values=_column("isolated"), fmt="{:.2f}"),
+           values=_column("isolated"), fmt="{:.2f}",
+           description="fault events during which the alarm pattern (which motors alarm) was "
+           "exactly the true one at some moment"),
     Metric("false_alarms_per_min", "false alarms/min", "1/min", False,
            values=_column("false_alarms_per_min"), fmt="{:.2f}",
-           fields=("false_alarms_per_min",)),
+           fields=("false_alarms_per_min",),
+           description="per run, onsets of either motor's alarm in fault-free settled time, "
+           "per minute of it; the median over runs"),
     Metric("false_alarms_per_hour", "false alarms/h", "1/h", False,
            values=_false_alarms_per_hour, aggregate="pooled", fmt="{:.3g}", tiebreak=False,
-           fields=("false_alarms", "healthy_minutes")),
+           fields=("false_alarms", "healthy_minutes"),
+           description="the same onsets pooled over the group's healthy time, per hour "
+           "(quasi-Poisson interval)"),
     Metric("auc", "AUC", values=motor_means("auc"), fmt="{:.3f}",
-           fields=("auc_front", "auc_back")),
+           fields=("auc_front", "auc_back"),
+           description="area under the ROC curve of |score| against the motor's fault "
+           "indicator, mean of the motors, median over runs (0.5 is chance, 1 perfect)"),
     Metric("estimate_rmse_V", "dV RMSE [V]", "V", False, values=motor_means("estimate_rmse"),
            interval=False, fmt="{:.2f}", tiebreak=False,
-           fields=("estimate_rmse_front", "estimate_rmse_back")),
+           fields=("estimate_rmse_front", "estimate_rmse_back"),
+           description="RMS error of the estimates dV_front, dV_back against the true "
+           "applied-minus-commanded voltage"),
     Metric("estimate_noise_V", "dV noise [V]", "V", False, compute=_estimate_noise,
-           interval=False, fmt="{:.3f}", tiebreak=False),
+           interval=False, fmt="{:.3f}", tiebreak=False,
+           description="standard deviation of the dV estimates in healthy, settled time"),
     Metric("us_per_sample", "us/sample", "us", False, values=_column("us_per_sample"),
-           interval=False, fmt="{:.3f}", fields=("us_per_sample",)),
+           interval=False, fmt="{:.3f}", fields=("us_per_sample",),
+           description="the detector's median run time per sample, in microseconds"),
     Metric("detection_at_1_per_hour", "detected @1 FA/h", source="curves",
            values=lambda c: delay_at_rate(c, 1.0, "detection"), aggregate="pooled",
-           fmt="{:.2f}", tiebreak=False),
+           fmt="{:.2f}", tiebreak=False,
+           description="detection rate with the row's level moved to where the group has at "
+           "most 1 false alarm per hour"),
     Metric("delay_at_1_per_hour_s", "mean delay @1 FA/h [s]", "s", False, source="curves",
            values=lambda c: delay_at_rate(c, 1.0, "delay"), aggregate="pooled",
-           fmt="{:.3f}", tiebreak=False),
+           fmt="{:.3f}", tiebreak=False,
+           description="mean delay of the detected events at that level"),
 ):  # fmt: skip
     register_metric(_m)
 

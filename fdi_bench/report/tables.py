@@ -89,6 +89,7 @@ def _row(group, det, r_all: pd.DataFrame, events: pd.DataFrame, curves: pd.DataF
     row.update(
         events=len(e),
         runs=len(r_all),
+        ok_runs=len(r),
         diverged_runs=int(r_all["diverged"].astype(bool).sum()),
         status=_status(r_all),
     )
@@ -96,9 +97,12 @@ def _row(group, det, r_all: pd.DataFrame, events: pd.DataFrame, curves: pd.DataF
 
 
 def _ranked(g: pd.DataFrame, sort: str) -> pd.DataFrame:
-    """The group's detectors ranked by ``sort``, ties broken by the other metrics."""
+    """The group's detectors ranked by ``sort``, ties broken by the other metrics; those
+    with no usable run (failed to load, failed every run) after them, not ranked."""
     keys_dir = sort_keys()
-    ranked = g[~g["reference"]].copy()
+    failed = g[~g["reference"] & (g["ok_runs"] == 0)].copy()
+    failed.insert(0, "rank", None)
+    ranked = g[~g["reference"] & (g["ok_runs"] > 0)].copy()
     keys = [sort, *[m.name for m in METRICS.values() if m.tiebreak and m.name != sort]]
     cols = [f"_k{i}" for i in range(len(keys))]
     for c, k in zip(cols, keys, strict=True):
@@ -107,7 +111,7 @@ def _ranked(g: pd.DataFrame, sort: str) -> pd.DataFrame:
     ranked = ranked.sort_values(cols, na_position="last", kind="stable")
     ranked = ranked.drop(columns=cols)
     ranked.insert(0, "rank", range(1, len(ranked) + 1))
-    return ranked
+    return pd.concat([ranked, failed]) if len(failed) else ranked
 
 
 def leaderboard(

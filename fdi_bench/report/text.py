@@ -15,6 +15,7 @@ from fdi_bench.report.findings import (
     discretization_findings,
     target_findings,
 )
+from fdi_bench.report.headline import format_headline, headline
 from fdi_bench.report.tables import (
     closed_loop_table,
     intermittent_table,
@@ -25,7 +26,7 @@ from fdi_bench.report.tables import (
 )
 from fdi_bench.storage import write_text
 
-__all__ = ["display_frame", "format_table", "markdown_report", "render"]
+__all__ = ["board_legend", "display_frame", "format_table", "markdown_report", "render"]
 
 
 def _ci(v, lo, hi, fmt="{:.2f}") -> str:
@@ -45,7 +46,11 @@ def display_frame(board: pd.DataFrame) -> pd.DataFrame:
     for _, r in board.iterrows():
         row = {
             "group": r["group"],
-            "rank": "ref" if r["reference"] else str(int(r["rank"])),
+            "rank": "ref"
+            if r["reference"]
+            else "-"
+            if pd.isna(r["rank"])
+            else str(int(r["rank"])),
             "detector": r["detector"],
         }
         for m in METRICS.values():
@@ -100,13 +105,36 @@ def format_table(results: Results, fmt: str = "table", sort: str = "detection_ra
             "closed_loop": json.loads(closed_loop_table(results).to_json(orient="records")),
             "targets": json.loads(targets_table(results).to_json(orient="records")),
         }
+        head = headline(results, sort)
+        payload["headline"] = json.loads(head.to_json(orient="records")) if len(head) else []
+        payload["headline_rule"] = head.attrs.get("rule", "")
+        payload["not_ranked"] = head.attrs.get("failed", [])
         return json.dumps(payload, indent=1, default=str) + "\n"
     disp = display_frame(board)
     if fmt == "markdown":
-        return _markdown(disp)
+        return _markdown(disp) + "\n" + board_legend(sort, markdown=True)
     if fmt == "table":
-        return _text(disp)
+        head = format_headline(headline(results, sort), sort)
+        return _text(disp) + board_legend(sort) + ("\n" + head if head else "")
     raise ValueError(f"format must be table, markdown, csv or json, got {fmt!r}")
+
+
+def board_legend(sort: str = "detection_rate", markdown: bool = False) -> str:
+    """How the per-group table is ranked, and what each column means."""
+    tie = [m.label for m in METRICS.values() if m.tiebreak and m.name != sort]
+    lines = [
+        f"Rule: within each group, ranked by {METRICS[sort].label} "
+        f"({'higher' if METRICS[sort].higher_is_better else 'lower'} first), ties broken by "
+        f"{', '.join(tie)} in that order; `oracle` (its score is the truth) and `no-alarm` "
+        "(never alarms) are references (ref), and a detector with no usable run is listed "
+        "(-), not ranked.",
+    ]
+    if markdown:
+        lines.append("")
+    bullet = "- " if markdown else "  "
+    lines += [f"{bullet}{m.label}: {m.description}" for m in METRICS.values() if m.description]
+    lines.append(f"{bullet}runs: evaluation runs of the group (and how many diverged)")
+    return "\n".join(lines) + "\n"
 
 
 def _version(meta: dict) -> str:
@@ -137,6 +165,7 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         "runs). With less than an hour of healthy time in a group, that is the lowest level "
         "with no false alarm left. The curves are in `tradeoff.csv` and `tradeoff.png`.",
         "",
+        format_headline(headline(results, sort), sort, markdown=True),
         "## Leaderboard (recalibrated thresholds)",
         "",
         format_table(results, "markdown", sort),
