@@ -14,7 +14,7 @@ import signal
 from collections.abc import Iterator, Sequence
 
 from fdi_bench.bench.tasks import run_task
-from fdi_bench.scale.processes import context, watch_parent
+from fdi_bench.scale.processes import apply_environment, context, environment, watch_parent
 from fdi_bench.validation import cut
 
 __all__ = ["Executor", "execute", "default_jobs", "connect", "worker_start", "ClusterError"]
@@ -46,11 +46,14 @@ def _single_threaded_children():
                 os.environ[k] = v
 
 
-def worker_start() -> None:
+def worker_start(env: dict | None = None) -> None:
     """In each pool worker: Ctrl-C is the parent's to handle (no traceback per worker),
-    and the worker ends when the parent does."""
+    the worker ends when the parent does, and it sees the parent's drop-in folders and
+    caches (``env``, from :func:`fdi_bench.scale.processes.environment`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     watch_parent()
+    if env is not None:
+        apply_environment(env)
 
 
 class Executor:
@@ -103,7 +106,10 @@ class Executor:
             # The kernels load from the on-disk JIT cache written when the contestants
             # were loaded here. Each worker ends when this process does.
             self._pool = ProcessPoolExecutor(
-                max_workers=self.jobs, mp_context=context(), initializer=worker_start
+                max_workers=self.jobs,
+                mp_context=context(),
+                initializer=worker_start,
+                initargs=(environment(),),
             )
         futures = {self._pool.submit(run_task, t): i for i, t in enumerate(tasks)}
         try:

@@ -15,7 +15,15 @@ import sys
 import threading
 from multiprocessing.connection import wait
 
-__all__ = ["context", "watch_parent", "start_process", "without_main", "PRELOAD"]
+__all__ = [
+    "context",
+    "watch_parent",
+    "start_process",
+    "without_main",
+    "environment",
+    "apply_environment",
+    "PRELOAD",
+]
 
 # What the fork server imports once: the task code (simulation, scoring), the contestant
 # sandbox and the detectors shipped with the package (python-control, scipy). Package code
@@ -38,6 +46,44 @@ def context():
         ctx.set_forkserver_preload(PRELOAD)
         return ctx
     return mp.get_context("spawn")  # pragma: no cover - Windows, macOS without forkserver
+
+
+# What a child must see as its parent has it now, not as the fork server had it when it
+# started (a fork server hands its own environment to every child): the drop-in folders,
+# the scenario path and the caches.
+PROPAGATED = (
+    "FDI_BENCH_DETECTOR_PATH",
+    "FDI_BENCH_EVALUATOR_PATH",
+    "FDI_BENCH_SCENARIO_PATH",
+    "FDI_BENCH_CACHE_DIR",
+    "NUMBA_CACHE_DIR",
+)
+
+
+def environment() -> dict[str, str | None]:
+    """This process's values of :data:`PROPAGATED`, for a child."""
+    return {k: os.environ.get(k) for k in PROPAGATED}
+
+
+def apply_environment(env: dict[str, str | None]) -> None:
+    """In a child: take the parent's values of :data:`PROPAGATED`."""
+    for k, v in env.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    numba_config = getattr(sys.modules.get("numba"), "config", None)
+    if numba_config is not None and env.get("NUMBA_CACHE_DIR"):
+        numba_config.CACHE_DIR = env["NUMBA_CACHE_DIR"]
+    from fdi_bench.resources import DETECTOR_PATH_ENV, EVALUATOR_PATH_ENV, dropin_package
+
+    dropin_package("detectors", DETECTOR_PATH_ENV)
+    dropin_package("evaluators", EVALUATOR_PATH_ENV)
+
+
+def _child(env, target, args) -> None:
+    apply_environment(env)
+    target(*args)
 
 
 def _watch(sentinel) -> None:
@@ -80,7 +126,7 @@ def start_process(ctx, target, args: tuple, name: str):
     the child here is daemonic itself and watches its parent, so it cannot outlive it, and
     the refusal is lifted for the one start.
     """
-    proc = ctx.Process(target=target, args=args, name=name, daemon=True)
+    proc = ctx.Process(target=_child, args=(environment(), target, args), name=name, daemon=True)
     me = mp.current_process()
     was = me._config.get("daemon")
     me._config["daemon"] = False
