@@ -454,6 +454,7 @@ def _meta(suite: Suite, dets: list) -> dict:
     return {
         "suite": suite.id,
         "suite_version": suite.version,
+        "notes": dict(suite.notes),
         "description": suite.description,
         "source": suite.source,
         "version": VERSION,

@@ -85,6 +85,9 @@ class Suite:
     # Bumped by the suite's authors when its cases change meaning, so that a number in a
     # paper names exactly what produced it; None: an unversioned suite.
     version: int | None = None
+    # One-line explanations of results that would look like bugs, keyed by a detector's
+    # row name or a group: the report prints them where those rows appear.
+    notes: tuple[tuple[str, str], ...] = ()
 
     @property
     def label(self) -> str:
@@ -237,6 +240,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     check_id(r, sid)
     description = r.string("description", "")
     version = r.number("version", None, low=1, high=10**6, integer=True)
+    notes = _notes(r)
     seeds = r.number("seeds", 3, low=1, high=MAX_SEEDS, integer=True)
     first_seed = r.number("first_seed", 0, low=0, high=MAX_SEEDS, integer=True)
     cal_seeds = r.number("calibration_seeds", 2, low=1, high=MAX_SEEDS, integer=True)
@@ -297,6 +301,7 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
             "decision",
             "cases",
             "sweeps",
+            "notes",
         )
     )
     return Suite(
@@ -314,7 +319,25 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         evaluators,
         cal_duration,
         version,
+        notes,
     )
+
+
+MAX_NOTE_CHARS = 600
+
+
+def _notes(r: TableReader) -> tuple[tuple[str, str], ...]:
+    raw = r.raw("notes", {})
+    if not isinstance(raw, dict):
+        r.fail("notes", "must be a table of detector row names or group names to texts")
+    out = []
+    for key, text in raw.items():
+        if not isinstance(text, str) or not text.strip() or "\n" in text.strip():
+            r.fail(f"notes.{key}", "must be one line of text")
+        if len(text) > MAX_NOTE_CHARS:
+            r.fail(f"notes.{key}", f"must be at most {MAX_NOTE_CHARS} characters")
+        out.append((str(key), " ".join(text.split())))
+    return tuple(out)
 
 
 def check_evaluators(specs: list[str]) -> tuple[str, ...]:

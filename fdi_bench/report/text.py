@@ -16,6 +16,7 @@ from fdi_bench.report.findings import (
     target_findings,
 )
 from fdi_bench.report.headline import format_headline, headline
+from fdi_bench.report.notes import format_notes, result_notes
 from fdi_bench.report.tables import (
     closed_loop_table,
     intermittent_table,
@@ -115,8 +116,14 @@ def format_table(results: Results, fmt: str = "table", sort: str = "detection_ra
         return _markdown(disp) + "\n" + board_legend(sort, markdown=True)
     if fmt == "table":
         head = format_headline(headline(results, sort), sort)
-        return _text(disp) + board_legend(sort) + ("\n" + head if head else "")
+        notes = format_notes(result_notes(results, _records(board)))
+        text = _text(disp) + board_legend(sort)
+        return text + ("\n" + head if head else "") + ("\n" + notes if notes else "")
     raise ValueError(f"format must be table, markdown, csv or json, got {fmt!r}")
+
+
+def _records(board: pd.DataFrame) -> list[dict]:
+    return json.loads(board.to_json(orient="records")) if len(board) else []
 
 
 def board_legend(sort: str = "detection_rate", markdown: bool = False) -> str:
@@ -166,6 +173,7 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         "with no false alarm left. The curves are in `tradeoff.csv` and `tradeoff.png`.",
         "",
         format_headline(headline(results, sort), sort, markdown=True),
+        *([notes, ""] if (notes := format_notes(result_notes(results, board), True)) else []),
         "## Leaderboard (recalibrated thresholds)",
         "",
         format_table(results, "markdown", sort),
