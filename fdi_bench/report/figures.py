@@ -17,6 +17,9 @@ from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.storage import atomic_path
 
 __all__ = [
+    "coinciding",
+    "sweep_label",
+    "plot_roc",
     "plot_trace",
     "plot_residuals",
     "plot_sampling",
@@ -135,7 +138,7 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
             shade_faults(ax, events, t_end)
             ax.grid(alpha=0.3)
             if j == 0:
-                ax.set_ylabel(f"$R_{motor[0]}$")
+                ax.set_ylabel(f"$R_{motor[0]}$, {motor} score [{HELICOPTER.score_unit}]")
             if i == 0 and name:
                 ax.set_title(name, fontsize=9)
             if i == 1:
@@ -143,31 +146,71 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
                 ax.xaxis.set_tick_params(labelbottom=True)
     if title:
         fig.suptitle(title)
-    _fixed_layout(fig, top=0.85 if title else 0.45, bottom=0.6, hspace=0.45, wspace=0.3)
+    _shared_legend(fig, _fault_handles(plt, events) + [_threshold_handle(plt)])
+    _fixed_layout(fig, top=0.85 if title else 0.45, bottom=1.0, hspace=0.45, wspace=0.3)
     _save(fig, path)
 
 
-def plot_roc(rocs: dict, path: str | Path) -> None:
-    """ROC curves, one panel per case and motor, one line per detector."""
+def _fault_handles(plt, events) -> list:
+    """Legend entries for the shaded fault intervals, one per motor that has one."""
+    from matplotlib.patches import Patch
+
+    motors = list(dict.fromkeys(ev.motor for ev in events))
+    return [Patch(color=_MOTOR_COLORS[m], alpha=0.25, label=f"{m} motor faulty")
+            for m in motors]  # fmt: skip
+
+
+def _threshold_handle(plt):
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], color="k", ls="--", lw=0.8, label="±threshold (calibrated)")
+
+
+def _shared_legend(fig, handles: list, ncol: int = 4) -> None:
+    """One legend for the whole figure, under the panels."""
+    if handles:
+        fig.legend(handles=handles, loc="lower center", fontsize=8, frameon=False,
+                   ncol=min(ncol, len(handles)))  # fmt: skip
+
+
+ROC_COLUMNS = 4
+
+
+def plot_roc(rocs: dict, path: str | Path, cases: list[str] | None = None) -> None:
+    """ROC curves: one panel per case (every case that has one, in ``cases`` order), one
+    colour per detector, the front motor solid and the back motor dashed; one legend."""
     plt = _pyplot()
-    keys = sorted({(k.case, k.motor) for k in rocs})
-    keys = keys[:12]
-    cols = min(4, len(keys))
-    rows = -(-len(keys) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.1 * rows), squeeze=False)
-    for ax in axes.flat[len(keys) :]:
+    found = list(dict.fromkeys(k.case for k in rocs))
+    order = [c for c in (cases or []) if c in found] + [c for c in found if c not in (cases or [])]
+    cols = min(ROC_COLUMNS, len(order))
+    rows = -(-len(order) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.1 * rows + 0.9), squeeze=False)
+    for ax in axes.flat[len(order) :]:
         ax.set_visible(False)
-    for ax, (case, motor) in zip(axes.flat, keys, strict=False):
+    dets = list(dict.fromkeys(k.detector for k in rocs))
+    colors = plt.get_cmap("tab10" if len(dets) <= 10 else "tab20")
+    styles = {"front": "-", "back": "--"}
+    for ax, case in zip(axes.flat, order, strict=False):
         for k, v in rocs.items():
-            if k.case == case and k.motor == motor:
-                ax.plot(v[0], v[1], lw=1.0, label=k.detector)
+            if k.case == case:
+                c = colors(dets.index(k.detector) % colors.N)
+                ax.plot(v[0], v[1], styles.get(k.motor, ":"), color=c, lw=1.0)
         ax.plot([0, 1], [0, 1], color="0.7", lw=0.6, ls=":")
-        ax.set_title(f"{case}: {motor}", fontsize=8)
+        ax.set_title(case, fontsize=8)
         ax.set_xlabel("false-positive rate", fontsize=7)
         ax.set_ylabel("true-positive rate", fontsize=7)
         ax.tick_params(labelsize=7)
-    axes.flat[0].legend(fontsize=6, loc="lower right")
-    fig.tight_layout()
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=colors(i % colors.N), lw=1.2, label=d)
+               for i, d in enumerate(dets)]  # fmt: skip
+    handles += [Line2D([], [], color="k", ls=ls, lw=1.0, label=f"{m} motor")
+                for m, ls in styles.items()]  # fmt: skip
+    handles.append(Line2D([], [], color="0.7", ls=":", lw=0.6, label="chance"))
+    fig.legend(handles=handles, loc="lower center", fontsize=7, frameon=False,
+               ncol=min(4, len(handles)))  # fmt: skip
+    legend_in = 0.2 + 0.17 * math.ceil(len(handles) / 4)
+    fig.tight_layout(rect=(0, min(0.5, legend_in / fig.get_size_inches()[1]), 1, 1))
     _save(fig, path)
 
 
@@ -176,9 +219,16 @@ def plot_kf_sweep(kf, path: str | Path) -> None:
     plt = _pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     kf = kf.assign(ratio=kf["model_K_f"] / kf["true_K_f"])
+    drawn: dict[str, np.ndarray] = {}
     for det, g in kf[kf["calibration"] == "recalibrated"].groupby("detector", sort=False):
         g = g.sort_values("ratio")
         a1.plot(g["ratio"], g["offset_V"], "o-", label=det)
+        drawn[det] = g["offset_V"].to_numpy(dtype=float)
+    same = coinciding(drawn)
+    if same:
+        text = "; ".join(" = ".join(group) for group in same)
+        a1.text(0.02, 0.02, f"drawn on top of each other: {text}", transform=a1.transAxes,
+                fontsize=6, va="bottom", wrap=True)  # fmt: skip
     r = np.linspace(kf["ratio"].min(), kf["ratio"].max(), 50)
     k_true = float(kf["true_K_f"].iloc[0])
     tau_over_La = float(kf["tau_g_over_L_a"].iloc[0])
@@ -193,15 +243,64 @@ def plot_kf_sweep(kf, path: str | Path) -> None:
     a1.set_ylabel("fault-free residual offset [V]")
     a1.grid(alpha=0.3)
     a1.legend(fontsize=7)
+    drawn = {}
     for (det, cal), g in kf.groupby(["detector", "calibration"], sort=False):
         g = g.sort_values("ratio")
         a2.plot(g["ratio"], g["false_alarm_fraction"].astype(float), "o-", label=f"{det} ({cal})")
+        drawn[f"{det} ({cal})"] = g["false_alarm_fraction"].to_numpy(dtype=float)
+    same = coinciding(drawn)
+    if same:
+        text = "; ".join(" = ".join(group) for group in same)
+        a2.text(0.02, 0.98, f"drawn on top of each other: {text}", transform=a2.transAxes,
+                fontsize=6, va="top", wrap=True)  # fmt: skip
     a2.set_xlabel("K_f model / K_f true")
     a2.set_ylabel("fraction of fault-free time in alarm")
     a2.grid(alpha=0.3)
     a2.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path)
+
+
+def coinciding(curves: dict[str, np.ndarray], rtol: float = 1e-3) -> list[list[str]]:
+    """Groups of names whose curves lie on top of each other (same length, equal within
+    ``rtol`` of the curves' range), so that a figure can say so."""
+    names = list(curves)
+    groups: list[list[str]] = []
+    for n in names:
+        y = curves[n]
+        for g in groups:
+            ref = curves[g[0]]
+            span = float(np.nanmax(np.abs(ref))) if np.isfinite(ref).any() else 0.0
+            if ref.shape == y.shape and np.allclose(y, ref, rtol=0, atol=rtol * max(span, 1e-12),
+                                                    equal_nan=True):  # fmt: skip
+                g.append(n)
+                break
+        else:
+            groups.append([n])
+    return [g for g in groups if len(g) > 1]
+
+
+# Axis labels for the scenario keys a sweep varies; another key is shown as written.
+SWEEP_LABELS = {
+    "gamma": "fault size: γ, applied over commanded voltage",
+    "plant.K_f": "plant K_f [N/V]",
+    "model.K_f": "design model K_f [N/V]",
+    "sample_period": "sample period [s]",
+    "differentiator.discretization": "loop differentiator",
+    "duration": "duration [s]",
+    "start": "fault onset [s]",
+}
+
+
+def sweep_label(key: str) -> str:
+    """A human label for a swept scenario key such as ``faults[0].gamma``."""
+    import re
+
+    m = re.fullmatch(r"faults\[(\d+)\]\.(\w+)", key)
+    if m:
+        base = SWEEP_LABELS.get(m.group(2), m.group(2))
+        return f"{base} (fault {int(m.group(1)) + 1})"
+    return SWEEP_LABELS.get(key, key)
 
 
 def plot_delay_vs_size(events, path: str | Path) -> bool:
@@ -219,24 +318,46 @@ def plot_delay_vs_size(events, path: str | Path) -> bool:
     try:
         position = {v: float(v) for v in values}
         categorical = False
+        values.sort(key=float)  # numbers in numeric order, never as text
     except (TypeError, ValueError):  # a sweep over text (e.g. feedback): one tick each
         position = {v: float(i) for i, v in enumerate(values)}
         categorical = True
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(9.5, 4.8))
+    missed_any = False
+    dets = list(dict.fromkeys(ev["detector"]))
+    bases = list(dict.fromkeys(d.split(" + ")[0] for d in dets))
+    evaluators = list(dict.fromkeys(d.partition(" + ")[2] for d in dets))
+    colors = plt.get_cmap("tab10" if len(bases) <= 10 else "tab20")
+    styles, marks = ["-", "--", ":", "-."], ["o", "s", "^", "D"]
     for det, g in ev.groupby("detector", sort=False):
         pts = []
         for v, gg in g.groupby(col, sort=False):
             d = gg.loc[gg["detected"].astype(bool), "delay"]
             pts.append((position[v], float(d.median()) if len(d) else np.nan))
         pts.sort()
-        x, y = zip(*pts, strict=True)
-        ax.plot(x, y, "o-", label=det)
+        x, y = (np.array(a, dtype=float) for a in zip(*pts, strict=True))
+        base, _, evaluator = det.partition(" + ")
+        k = evaluators.index(evaluator)
+        (line,) = ax.plot(x, y, styles[k % 4], marker=marks[k % 4], ms=4, label=det,
+                          color=colors(bases.index(base) % colors.N))  # fmt: skip
+        miss = ~np.isfinite(y)
+        if miss.any():  # no event detected at that size: a cross at the top of the axes
+            missed_any = True
+            ax.plot(x[miss], np.full(miss.sum(), 1.02), "x", color=line.get_color(), ms=7,
+                    transform=ax.get_xaxis_transform(), clip_on=False)  # fmt: skip
     if categorical:
         ax.set_xticks([position[v] for v in values], [str(v)[:20] for v in values])
-    ax.set_xlabel(col.removeprefix("sweep:"))
+    ax.set_xlabel(sweep_label(col.removeprefix("sweep:")))
     ax.set_ylabel("median detection delay [s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    handles, labels = ax.get_legend_handles_labels()
+    if missed_any:
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], color="k", marker="x", ls="",
+                              label="no event detected (top edge)"))  # fmt: skip
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     _save(fig, path)
     return True
@@ -421,6 +542,9 @@ def _figure_jobs(results: Results, out: Path):
     """The figures of a results folder as jobs of :func:`_draw`, in a fixed order."""
     s = results.series
     dets = [d for d in results.meta.get("detectors", [])]
+    seed = (results.meta.get("seeds") or [0])[0]
+    version = results.meta.get("suite_version")
+    suite = results.suite + (f" v{version}" if version is not None else "")
     for case in results.cases_with_series():
         t = s[SeriesKey("time", case)]
         evs = _case_events(s[SeriesKey("events", case)])
@@ -431,15 +555,16 @@ def _figure_jobs(results: Results, out: Path):
         ]
         if panels:
             p = out / f"residuals_{_safe(case)}.png"
-            title = f"{results.suite}: {case}"
+            title = f"residuals: {case}, seed {seed} (suite {suite})"
             yield plot_residual_panels, (t, panels, evs, p), {"title": title}, p
         p = out / f"closed_loop_{_safe(case)}.png"
-        title = f"{case} (seed {results.meta.get('seeds', [0])[0]})"
+        title = f"closed loop: {case}, seed {seed} (suite {suite})"
         args = (t, s[SeriesKey("states", case)], s[SeriesKey("inputs", case)], evs, p)
         yield plot_closed_loop, args, {"title": title}, p
     rocs = {k: v for k, v in s.items() if k.kind == "roc"}
     if rocs:
-        yield plot_roc, (rocs, out / "roc.png"), {}, out / "roc.png"
+        cases = list(dict.fromkeys(r["case"] for r in results.runs))
+        yield plot_roc, (rocs, out / "roc.png", cases), {}, out / "roc.png"
     kf = kf_table(results)
     if not kf.empty and kf["model_K_f"].nunique() > 1:
         yield plot_kf_sweep, (kf, out / "kf_sweep.png"), {}, out / "kf_sweep.png"

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from fdi_bench.bench.metrics import TRADEOFF_FACTORS
 from fdi_bench.report.figures import plot_sampling, plot_tradeoff
@@ -39,3 +40,95 @@ def test_the_tradeoff_figure_needs_a_group_with_faults(tmp_path):
     })  # fmt: skip
     assert plot_tradeoff(table, tmp_path / "t.png")
     assert not plot_tradeoff(table.assign(events=0), tmp_path / "u.png")
+
+
+# -- complete figures: every case, legends, units, misses, labels --------------------------
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """The figures a plot function draws, kept open instead of saved."""
+    from fdi_bench.report import figures
+
+    figs = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path: figs.append(fig))
+    yield figs
+    import matplotlib.pyplot as plt
+
+    for f in figs:
+        plt.close(f)
+
+
+def _legend_labels(fig) -> list[str]:
+    return [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+
+
+def test_the_roc_figure_has_one_panel_per_case_in_suite_order_and_one_legend(captured):
+    from fdi_bench.bench.results import SeriesKey
+    from fdi_bench.report.figures import plot_roc
+
+    cases = [f"case-{i:02d}" for i in range(15)][::-1]  # more than a page of 12, reversed
+    curve = np.array([[0.0, 0.1, 1.0], [0.0, 0.9, 1.0]])
+    rocs = {SeriesKey("roc", c, d, m): curve for c in cases for d in ("a", "b")
+            for m in ("front", "back")}  # fmt: skip
+    plot_roc(rocs, "roc.png", cases)
+    (fig,) = captured
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(shown) == len(cases)
+    assert [ax.get_title() for ax in shown] == cases
+    assert len(fig.legends) == 1 and {"a", "b", "front motor", "back motor"} <= set(
+        _legend_labels(fig)
+    )
+
+
+def test_residual_panels_have_units_and_a_legend_for_faults_and_thresholds(captured):
+    from fdi_bench.report.figures import plot_residual_panels
+    from fdi_bench.sim.faults import FaultEvent
+
+    t = np.linspace(0, 10, 200)
+    scores = np.zeros((200, 2))
+    events = [FaultEvent("back", "persistent", 5.0, np.inf)]
+    plot_residual_panels(t, [("d", scores, np.array([1.0, 1.0]))], events, "r.png", title="x")
+    (fig,) = captured
+    labels = [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()]
+    assert labels and all(label.endswith("[V]") for label in labels)
+    assert {"back motor faulty", "±threshold (calibrated)"} <= set(_legend_labels(fig))
+    assert "front motor faulty" not in _legend_labels(fig)  # no front fault to shade
+
+
+def test_delay_vs_size_sorts_numerically_marks_misses_and_labels_the_key(captured):
+    from fdi_bench.report.figures import plot_delay_vs_size, sweep_label
+
+    rows = []
+    for gamma in (0.75, 0.7, 0.65):  # listed out of order, and 0.7 < 0.75 as numbers
+        for det, hit in (("good", True), ("late", gamma < 0.74)):
+            rows.append({"detector": det, "reference": False, "calibration": "recalibrated",
+                         "sweep:faults[0].gamma": gamma, "detected": hit,
+                         "delay": 0.1 + gamma if hit else None})  # fmt: skip
+    assert plot_delay_vs_size(pd.DataFrame(rows), "d.png")
+    (fig,) = captured
+    ax = fig.axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert list(lines["good"].get_xdata()) == [0.65, 0.7, 0.75]
+    crosses = [line for line in ax.get_lines() if line.get_marker() == "x"]
+    assert len(crosses) == 1 and list(crosses[0].get_xdata()) == [0.75]
+    assert ax.get_xlabel() == sweep_label("faults[0].gamma") != "faults[0].gamma"
+    assert "fault 1" in ax.get_xlabel()
+    assert "no event detected (top edge)" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_coinciding_curves_are_grouped_and_the_kf_figure_says_so(captured):
+    from fdi_bench.report.figures import coinciding, plot_kf_sweep
+
+    a = np.array([0.1, 0.5, 2.0])
+    groups = coinciding({"x": a, "y": a + 1e-6, "z": a * 2, "w": a.copy()})
+    assert groups == [["x", "y", "w"]]
+    kf = pd.DataFrame([
+        {"detector": d, "calibration": cal, "model_K_f": k, "true_K_f": 0.1188,
+         "offset_V": 1.0 - k, "tau_g_over_L_a": 3.0, "false_alarm_fraction": 0.0}
+        for d in ("p", "q") for cal in ("recalibrated", "nominal") for k in (0.1, 0.2, 0.3)
+    ])  # fmt: skip
+    plot_kf_sweep(kf, "kf.png")
+    (fig,) = captured
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert any("drawn on top of each other: p = q" in t for t in texts)
