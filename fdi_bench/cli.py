@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import math
 import os
+import shlex
 import sys
 import time
 from collections.abc import Sequence
@@ -248,6 +249,7 @@ def _cmd_run(args) -> int:
     from fdi_bench.bench.harness import run_suite
     from fdi_bench.bench.suite import load_suite
     from fdi_bench.report import format_table, render, save_results
+    from fdi_bench.report.text import finish_page
 
     _check_sort(args.sort)
     suite = load_suite(args.suite).select(
@@ -290,6 +292,7 @@ def _cmd_run(args) -> int:
     phases = dict(results.meta.get("phases_s", {}))
     cpus = dict(results.meta.get("phases_cpu_s", {}))
     t0, c0 = time.perf_counter(), own_cpu()
+    results.meta["command"] = shlex.join(["fdi-bench", *args.argv])
     save_results(results, out)
     render(results, out, sort=args.sort, figures=False)
     _emit(format_table(results, args.format, args.sort))  # the table before the figures
@@ -303,6 +306,8 @@ def _cmd_run(args) -> int:
         phases["draw figures"] = time.perf_counter() - t0
         cpus["draw figures"] = own_cpu() - c0 + drawing["cpu_s"]
     wall = time.perf_counter() - start
+    results.meta["total_wall_s"] = round(wall, 1)
+    finish_page(results, out, args.sort)  # the figures on the page, the time in the footer
     if args.profile:
         _print_phases(phases, cpus, wall)
     m = results.meta
@@ -310,7 +315,8 @@ def _cmd_run(args) -> int:
     print(
         f"fdi-bench run {suite.label}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
         f"x {len(m['detectors'])} detectors; records: {m['records_computed']} computed, "
-        f"{m['records_cached']} cached, {m['records_failed']} failed; {wall:.1f} s on "
+        f"{m['records_cached']} cached, {m['records_failed']} failed; "
+        f"{m['total_wall_s']:.1f} s on "
         f"{where}; wrote {out}",
         file=sys.stderr,
     )
@@ -390,9 +396,11 @@ def _cmd_report(args) -> int:
     _emit(format_table(results, args.format, args.sort))
     if not args.no_figures:
         from fdi_bench.report.figures import make_figures
+        from fdi_bench.report.html import write_html
         from fdi_bench.scale.executors import default_jobs
 
         make_figures(results, args.dir, jobs=default_jobs())
+        write_html(results, args.dir, args.sort)  # the page, with the figures drawn
     return 0
 
 
@@ -576,6 +584,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from fdi_bench.sim.scenario import ScenarioError
 
         args = build_parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)
         try:
             with _plugin_paths(args):
                 return int(args.func(args) or 0)

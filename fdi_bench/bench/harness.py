@@ -467,7 +467,22 @@ def _meta(suite: Suite, dets: list) -> dict:
         "detectors": [d.display_name for d in dets],
         "evaluators": list(suite.evaluators),
         "references": [r.name for r in REFERENCES],
+        "versions": _versions(),
     }
+
+
+def _versions() -> dict[str, str]:
+    """The versions that produced the records: Python and the libraries that compute."""
+    import importlib.metadata
+    import platform
+
+    out = {"python": platform.python_version()}
+    for dist in ("numpy", "scipy", "control", "numba", "pandas", "matplotlib"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
 
 
 def _salt(held_out: bool | int) -> int | None:

@@ -27,7 +27,15 @@ from fdi_bench.bench.metrics import (
 )
 from fdi_bench.bench.results import Results
 
-__all__ = ["headline", "format_headline", "headline_rule", "RANKABLE", "COLUMN_NOTES"]
+__all__ = [
+    "headline",
+    "headline_frame",
+    "headline_title",
+    "format_headline",
+    "headline_rule",
+    "RANKABLE",
+    "COLUMN_NOTES",
+]
 
 # Metrics the headline can rank by, with their direction (True: higher is better).
 RANKABLE = {
@@ -301,11 +309,8 @@ SHORT = {
 }
 
 
-def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bool = False) -> str:
-    """The headline as a text table (or markdown), with its rule, column notes and the
-    failed detectors under it."""
-    if df.empty and not df.attrs.get("failed"):
-        return ""
+def headline_frame(df: pd.DataFrame, sort: str = "detection_rate") -> pd.DataFrame:
+    """The headline as printed: one text cell per column, intervals folded in."""
     primary, secondary = _keys(sort)
     table = []
     for _, row in df.iterrows():
@@ -325,10 +330,23 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
                 "P(rank)": f"{row['rank_p']:.2f}" if ranked else "-",
             }
         )
-    frame = pd.DataFrame(table)
-    runs = df.attrs.get("runs", 0)
+    return pd.DataFrame(table)
+
+
+def headline_title(df: pd.DataFrame) -> str:
+    """What the headline pools: how many fault events of how many runs."""
     events = int(df["events"].max()) if "events" in df and len(df) else 0
-    title = f"Headline: every fault event of the suite ({events} events, {runs} runs)"
+    runs = df.attrs.get("runs", 0)
+    return f"Headline: every fault event of the suite ({events} events, {runs} runs)"
+
+
+def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bool = False) -> str:
+    """The headline as a text table (or markdown), with its rule, column notes and the
+    failed detectors under it."""
+    if df.empty and not df.attrs.get("failed"):
+        return ""
+    frame = headline_frame(df, sort)
+    title = headline_title(df)
     lines = []
     if markdown:
         lines += [f"## {title}", ""]

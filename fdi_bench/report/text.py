@@ -27,7 +27,14 @@ from fdi_bench.report.tables import (
 )
 from fdi_bench.storage import write_text
 
-__all__ = ["board_legend", "display_frame", "format_table", "markdown_report", "render"]
+__all__ = [
+    "board_legend",
+    "display_frame",
+    "finish_page",
+    "format_table",
+    "markdown_report",
+    "render",
+]
 
 
 def _ci(v, lo, hi, fmt="{:.2f}") -> str:
@@ -196,11 +203,19 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         "## Closed-loop quality (after the first fault, medians over seeds)",
         "",
         _markdown(closed_loop_table(results)),
-        f"{m.get('runs')} evaluation runs, {m.get('calibration_runs')} calibration runs, "
-        f"{m.get('wall_time_s', float('nan')):.1f} s.",
+        f"{m.get('runs')} evaluation runs, {m.get('calibration_runs')} calibration runs; "
+        f"{_footer_time(m)}.",
         "",
     ]
     return "\n".join(lines)
+
+
+def _footer_time(m: dict) -> str:
+    computed = f"simulating and scoring took {m.get('wall_time_s', float('nan')):.1f} s"
+    total = m.get("total_wall_s")
+    if isinstance(total, int | float):
+        return f"{computed}, the whole command {total:.1f} s (as it printed)"
+    return computed
 
 
 def _targets_section(results: Results, board: list[dict]) -> list[str]:
@@ -227,7 +242,8 @@ def _targets_section(results: Results, board: list[dict]) -> list[str]:
 def render(
     results: Results, out: str | Path, sort: str = "detection_rate", figures: bool = True
 ) -> list[Path]:
-    """Write leaderboard.{md,csv,json} (and the figures) into ``out``."""
+    """Write leaderboard.{md,csv,json}, tradeoff.csv, the figures (``figures``) and
+    index.html into ``out``."""
     out = Path(out)
     written = []
     for ext, text in (
@@ -245,4 +261,18 @@ def render(
         from fdi_bench.report.figures import make_figures
 
         written += make_figures(results, out)
+    from fdi_bench.report.html import write_html
+
+    written.append(write_html(results, out, sort))
     return written
+
+
+def finish_page(results: Results, out: str | Path, sort: str = "detection_rate") -> None:
+    """After the figures: ``meta.json``, ``leaderboard.md`` and ``index.html`` again, with
+    the figures on the page and the command's whole time in the footer."""
+    from fdi_bench.report.html import write_html
+
+    out = Path(out)
+    write_text(out / "meta.json", json.dumps(results.meta, indent=1, default=str) + "\n")
+    write_text(out / "leaderboard.md", markdown_report(results, sort))
+    write_html(results, out, sort)

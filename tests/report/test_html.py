@@ -1,0 +1,131 @@
+"""index.html: written by run and report, every figure and table on it, every link
+resolving inside the folder, nothing a contestant names rendered as markup; the printed
+time is the footer's."""
+
+from __future__ import annotations
+
+import json
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+
+from fdi_bench.bench.results import Results
+from fdi_bench.cli import main
+from fdi_bench.report.html import write_html
+
+SCEN = """
+duration = 6.0
+sample_period = 1e-3
+[[faults]]
+motor = "back"
+gamma = 0.7
+start = 3.0
+"""
+
+SUITE = """
+version = 3
+seeds = 1
+calibration_seeds = 1
+settling = 2.0
+transition = 0.5
+detectors = ["diff-residual"]
+[[cases]]
+scenario = "short.toml"
+"""
+
+
+class _Page(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.images, self.links, self.tables, self.headings = [], [], 0, []
+        self._in_h2 = False
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.images.append(a.get("src", ""))
+        elif tag in ("a", "link", "script"):
+            self.links.append(a.get("href") or a.get("src") or "")
+        elif tag == "table":
+            self.tables += 1
+        elif tag == "h2":
+            self._in_h2 = True
+
+    def handle_data(self, data):
+        if self._in_h2:
+            self.headings.append(data)
+            self._in_h2 = False
+
+
+def _page(folder: Path) -> _Page:
+    p = _Page()
+    p.feed((folder / "index.html").read_text())
+    return p
+
+
+@pytest.fixture
+def suite(tmp_path):
+    (tmp_path / "short.toml").write_text(SCEN)
+    (tmp_path / "suite.toml").write_text(SUITE)
+    return tmp_path / "suite.toml"
+
+
+def _run(suite, out, *extra):
+    args = ["run", str(suite), "--out", str(out), "--jobs", "1", "--no-progress"]
+    return main([*args, "--format", "csv", *extra])
+
+
+def test_the_page_shows_every_figure_and_table_and_every_link_resolves(suite, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _run(suite, out) == 0
+    err = capsys.readouterr().err
+    page = _page(out)
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs and sorted(page.images) == pngs
+    for ref in page.images + page.links:
+        assert "://" not in ref and (out / ref).is_file(), ref  # nothing from elsewhere
+    assert {"leaderboard.md", "runs.csv", "events.json", "meta.json"} <= set(page.links)
+    titles = " | ".join(page.headings)
+    for part in ("The run", "Headline", "Leaderboard per group", "Figures", "Files"):
+        assert part in titles
+    assert page.tables >= 3  # the run, the headline, the leaderboard at least
+    text = (out / "index.html").read_text()
+    assert "fdi-bench run " + str(suite) in text and "numba " in text and "suite.toml" in text
+    assert "fdi-bench: suite <code>suite v3</code>" in text  # the suite's id and version
+    # The time the command printed is the one in the footer and in meta.json.
+    printed = float(re.search(r"; ([0-9.]+) s on 1 job", err).group(1))
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["total_wall_s"] == printed
+    assert f"the whole command {printed:.1f} s" in (out / "leaderboard.md").read_text()
+
+
+def test_report_completes_the_page_of_a_run_without_figures(suite, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _run(suite, out, "--no-figures") == 0
+    assert (
+        _page(out).images == []
+        and "No figures in this folder yet" in (out / "index.html").read_text()
+    )
+    assert main(["report", str(out), "--format", "csv"]) == 0
+    page = _page(out)
+    assert page.images and sorted(page.images) == sorted(p.name for p in out.glob("*.png"))
+
+
+def test_names_from_contestants_are_escaped_on_the_page(tmp_path):
+    evil = "<img src=x onerror=alert(1)>"
+    run = {"case": "c", "group": "c", "seed": 0, "detector": evil, "reference": False,
+           "calibration": "recalibrated", "status": "ok", "reason": "", "events": 1,
+           "detected": 1, "isolated": 1, "false_alarms": 0, "healthy_minutes": 1.0,
+           "false_alarms_per_min": 0.0, "auc_front": 0.9, "auc_back": 0.9,
+           "us_per_sample": 0.1, "diverged": False}  # fmt: skip
+    event = {"case": "c", "group": "c", "seed": 0, "detector": evil, "calibration":
+             "recalibrated", "motor": "back", "start": 1.0, "end": None, "detected": True,
+             "delay": 0.2, "isolated": True, "toggles": 1, "kind": "persistent",
+             "isolation_delay": 0.2, "clearing_delay": None}  # fmt: skip
+    res = Results("s", {"suite": "s", "notes": {evil: evil}}, runs=[run], events=[event])
+    write_html(res, tmp_path)
+    text = (tmp_path / "index.html").read_text()
+    assert evil not in text and "&lt;img src=x onerror=alert(1)&gt;" in text
+    assert _page(tmp_path).images == []
