@@ -177,12 +177,21 @@ def _phase_label(flags) -> str:
     return "+".join(names) if names else "no fault"
 
 
+BIG_TRACE_MB = 100.0  # a written trace above this gets a hint on making it smaller
+
+
 def _cmd_simulate(args) -> int:
     from fdi_bench.sim.scenario import load_scenario
     from fdi_bench.sim.simulation import simulate
 
     _check_out(args.out, "--out")
     _check_out(args.plot, "--plot")
+    if args.out:
+        from fdi_bench.storage import frame_format
+
+        why = frame_format(args.out)[1]
+        if why:
+            raise UsageError(f"--out {cut(args.out)}: {why}")
     sc = load_scenario(args.scenario)
     start = time.perf_counter()
     trace = simulate(sc, seed=args.seed)
@@ -217,10 +226,17 @@ def _cmd_simulate(args) -> int:
         f"real-time factor {rtf:.0f}x"
     )
     if args.out:
-        from fdi_bench.storage import write_frame_csv
+        from fdi_bench.storage import write_frame
 
-        write_frame_csv(args.out, trace.to_frame())
-        print(f"wrote {args.out}")
+        frame = trace.to_frame().iloc[:: args.every]
+        write_frame(args.out, frame)
+        size = os.path.getsize(args.out) / 2**20
+        print(f"wrote {args.out}: {len(frame)} rows x {frame.shape[1]} columns, {size:.1f} MB")
+        if size > BIG_TRACE_MB and args.every == 1:
+            print(
+                "hint: --every 10 keeps every 10th sample; FILE.csv.gz or FILE.npz is "
+                "compressed", file=sys.stderr,
+            )  # fmt: skip
     if args.plot:
         from fdi_bench.report.figures import plot_trace
 
@@ -486,7 +502,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="simulate one scenario and summarize it")
     p.add_argument("scenario", help="scenario id (see 'fdi-bench list') or path to a TOML file")
     p.add_argument("--seed", type=seed, default=0, help="noise seed (default 0)")
-    p.add_argument("--out", metavar="FILE.csv", help="write the whole trace as CSV")
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="write the trace: .csv, .csv.gz (or .bz2, .xz), .npz, or .parquet (with pyarrow)",
+    )
+    p.add_argument(
+        "--every", type=seed_count, default=1, metavar="N", help="write every N-th sample only"
+    )
     p.add_argument("--plot", metavar="FILE.png", help="plot angles and voltages")
     p.add_argument("--strict", action="store_true", help="exit 1 if the run diverged")
     p.set_defaults(func=_cmd_simulate)

@@ -12,7 +12,14 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_text", "write_frame_csv", "check_writable"]
+__all__ = [
+    "atomic_path",
+    "write_text",
+    "write_frame_csv",
+    "write_frame",
+    "frame_format",
+    "check_writable",
+]
 
 
 @contextlib.contextmanager
@@ -50,6 +57,50 @@ def write_frame_csv(target: str | Path, frame) -> None:
     """Write a pandas DataFrame as CSV (no index), atomically."""
     with atomic_path(target) as tmp:
         frame.to_csv(tmp, index=False)
+
+
+_COMPRESSED = {".csv.gz": "gzip", ".csv.bz2": "bz2", ".csv.xz": "xz"}
+
+
+def frame_format(target: str | Path) -> tuple[str, str | None]:
+    """The table format a file name asks for (``csv``, ``npz``, ``parquet``) and, if it
+    cannot be written here, why not."""
+    name = str(target).lower()
+    if name.endswith(".csv") or name.endswith(tuple(_COMPRESSED)):
+        return "csv", None
+    if name.endswith(".npz"):
+        return "npz", None
+    if name.endswith(".parquet"):
+        import importlib.util
+
+        if not any(importlib.util.find_spec(m) for m in ("pyarrow", "fastparquet")):
+            return (
+                "parquet",
+                "writing .parquet needs pyarrow (pip install pyarrow); or use .csv.gz or .npz",
+            )
+        return "parquet", None
+    return "", "the file name must end in .csv, .csv.gz, .csv.bz2, .csv.xz, .npz or .parquet"
+
+
+def write_frame(target: str | Path, frame) -> None:
+    """Write a pandas DataFrame, atomically, in the format its name asks for: CSV (no
+    index; compressed by pandas for .gz, .bz2, .xz), a NumPy ``.npz`` of one compressed
+    array per column, or Parquet."""
+    kind, why = frame_format(target)
+    if why:
+        raise ValueError(f"{target}: {why}")
+    name = Path(target).name
+    with atomic_path(target) as tmp:
+        if kind == "csv":
+            ext = next((e for e in _COMPRESSED if name.lower().endswith(e)), None)
+            frame.to_csv(tmp, index=False, compression=_COMPRESSED.get(ext))
+        elif kind == "npz":
+            import numpy as np
+
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **{str(c): frame[c].to_numpy() for c in frame.columns})
+        else:
+            frame.to_parquet(tmp, index=False)
 
 
 def check_writable(target: str | Path, *, directory: bool = False) -> str | None:

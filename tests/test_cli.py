@@ -1,4 +1,5 @@
 import pandas as pd
+import pytest
 
 from fdi_bench.cli import main
 from fdi_bench.detect.checks import CHECKS
@@ -118,3 +119,36 @@ def test_python_m_fdi_bench_is_the_command():
         [sys.executable, "-m", "fdi_bench", "list"], capture_output=True, text=True, check=True
     )
     assert "suites:" in out.stdout and "evaluators:" in out.stdout
+
+
+def test_simulate_out_takes_compressed_csv_npz_and_every_nth_sample(tmp_path, capsys):
+    import numpy as np
+
+    sc = tmp_path / "short.toml"
+    sc.write_text(SHORT)
+    gz, npz = tmp_path / "t.csv.gz", tmp_path / "t.npz"
+    assert main(["simulate", str(sc), "--out", str(gz), "--every", "7"]) == 0
+    assert "rows x" in capsys.readouterr().out
+    df = pd.read_csv(gz)
+    assert len(df) == -(-30_000 // 7) and df["t"].iloc[1] == pytest.approx(7e-4)
+    assert main(["simulate", str(sc), "--out", str(npz)]) == 0
+    with np.load(npz) as z:
+        assert len(z["t"]) == 30_000 and {"V_f_applied", "gamma_b"} <= set(z.files)
+
+
+def test_simulate_out_refuses_an_unknown_format_and_parquet_without_its_library(
+    tmp_path, capsys, monkeypatch
+):
+    import importlib.util
+
+    assert main(["simulate", "fault-free", "--out", str(tmp_path / "t.txt")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ".csv.gz" in err and ".npz" in err
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec",
+        lambda name, *a: None if name in ("pyarrow", "fastparquet") else real(name, *a),
+    )  # fmt: skip
+    assert main(["simulate", "fault-free", "--out", str(tmp_path / "t.parquet")]) == 2
+    assert "needs pyarrow" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # refused before simulating or writing

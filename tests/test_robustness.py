@@ -146,7 +146,10 @@ def test_a_diverging_run_is_reported_with_its_time_and_scored_as_missed(tmp_path
         (["run", "paper", "--format", "xml"], "--format: invalid choice"),
         (["run", "paper", "--detectors", "nope"], "unknown detector 'nope'"),
         (["run", "paper", "--detectors", "diff-residual[mu_F=x]"], "literal"),
-        (["run", "paper", "--scenarios", "nothere"], "not in this suite"),
+        (
+            ["run", "paper", "--scenarios", "nothere"],
+            "neither a case of this suite nor a scenario",
+        ),
         (["run", "paper", "--out", "/proc/forbidden/x"], "--out"),
         (["simulate", "paper", "--seed", "-3"], "--seed: must be a non-negative integer"),
         (["simulate", "fault-free", "--out", "/proc/forbidden/t.csv"], "--out"),

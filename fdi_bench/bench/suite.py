@@ -110,7 +110,12 @@ class Suite:
         detectors: list[str] | None = None,
         evaluators: list[str] | None = None,
     ) -> Suite:
-        """A copy restricted to some scenarios (ids, groups or labels) and seeds."""
+        """A copy restricted to some scenarios and seeds.
+
+        ``scenarios`` names the suite's cases by scenario id, group or label; a scenario the
+        suite does not have (an id or a TOML path) becomes a case of its own, in a group of
+        its id, scored like the others.
+        """
         cases = self.cases
         if scenarios:
             known = (
@@ -118,16 +123,9 @@ class Suite:
                 | {c.group for c in cases}
                 | {c.label for c in cases}
             )
-            bad = [s for s in scenarios if s not in known]
-            if bad:
-                raise ScenarioError(
-                    self.source,
-                    "--scenarios",
-                    f"{bad[0]!r} is not in this suite"
-                    + did_you_mean(bad[0], known)
-                    + f"; it has: {', '.join(sorted({c.scenario.id for c in cases}))}",
-                )
+            extra = [self._extra_case(s, known) for s in scenarios if s not in known]
             cases = tuple(c for c in cases if {c.scenario.id, c.group, c.label} & set(scenarios))
+            cases += tuple(c for c in extra if c.label not in {x.label for x in cases})
         return dataclasses.replace(
             self,
             cases=cases,
@@ -135,6 +133,31 @@ class Suite:
             detectors=tuple(detectors) if detectors else self.detectors,
             evaluators=self._evaluators(evaluators) if evaluators else self.evaluators,
         )
+
+    def _extra_case(self, name: str, known: set[str]) -> Case:
+        """``--scenarios NAME`` for a scenario the suite does not list."""
+        try:
+            sc = load_scenario(name)
+        except ScenarioError as exc:
+            if exc.key:  # the scenario exists and is malformed: its own error
+                raise
+            from fdi_bench.sim.scenario import list_scenarios
+
+            raise ScenarioError(
+                self.source,
+                "--scenarios",
+                f"{name!r} is neither a case of this suite nor a scenario"
+                + did_you_mean(name, known | set(list_scenarios()))
+                + f"; the suite has: {', '.join(sorted({c.scenario.id for c in self.cases}))}",
+            ) from None
+        if self.settling >= sc.duration:
+            raise ScenarioError(
+                self.source,
+                "--scenarios",
+                f"{name!r} lasts {sc.duration} s, not past the suite's settling time "
+                f"({self.settling} s)",
+            )
+        return Case(sc.id, sc, sc.id)
 
     def _evaluators(self, specs: list[str]) -> tuple[str, ...]:
         try:

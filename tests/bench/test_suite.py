@@ -160,3 +160,17 @@ def test_the_suite_version_is_in_the_meta_and_the_report(tmp_path):
     plain = run_suite(load_suite(tmp_path / "u.toml"), progress=False, checks=False)
     assert plain.meta["suite_version"] is None
     assert markdown_report(plain).splitlines()[0].endswith("`u` (unversioned)")
+
+
+def test_a_scenario_the_suite_lacks_becomes_a_case_of_its_own(tmp_path):
+    s = load_suite("dev")
+    assert "paper" not in {c.scenario.id for c in s.cases}
+    picked = s.select(scenarios=["persistent", "paper"])
+    assert [c.group for c in picked.cases] == ["persistent", "paper"]
+    extra = picked.cases[-1]
+    assert extra.scenario.id == "paper" and extra.label == "paper"
+    (tmp_path / "short.toml").write_text("duration = 5.0\n")
+    with pytest.raises(ScenarioError, match="not past the suite's settling time"):
+        s.select(scenarios=[str(tmp_path / "short.toml")])
+    (tmp_path / "long.toml").write_text("duration = 40.0\n")
+    assert s.select(scenarios=[str(tmp_path / "long.toml")]).cases[0].scenario.duration == 40.0
