@@ -68,3 +68,22 @@ def test_readme_discretization_paragraph_is_generated_from_the_committed_results
     data = json.loads((ROOT / "results" / "discretization" / "leaderboard.json").read_text())
     generated = discretization_findings(data["leaderboard"])
     assert generated and m.group(1).strip() == generated.strip()
+
+
+def _md_section(title_start: str) -> tuple[str, str]:
+    md = (ROOT / "results" / "paper" / "leaderboard.md").read_text()
+    title = next(ln for ln in md.splitlines() if ln.startswith(f"## {title_start}"))[3:]
+    return title, md.split(f"## {title}\n\n", 1)[1].split("\n## ", 1)[0].strip()
+
+
+def test_readme_headline_and_notes_are_the_committed_report():
+    text = _readme()
+    m = re.search(r"<!-- headline:start -->\n(.*?)<!-- headline:end -->", text, re.S)
+    assert m, "headline markers missing"
+    title, body = _md_section("Headline")
+    assert m.group(1).strip() == f"### {title}\n\n{body}"
+    assert "Rule: ranked by" in body
+    m = re.search(r"<!-- notes:start -->\n(.*?)<!-- notes:end -->", text, re.S)
+    assert m, "notes markers missing"
+    _, notes = _md_section("Notes on the results")
+    assert m.group(1).strip() == notes and "`sm-uio`" in notes
