@@ -196,7 +196,11 @@ def _detected_delays(events: pd.DataFrame) -> list:
 def run_clusters(rows: pd.DataFrame) -> np.ndarray | None:
     """Per record, the index of its run (case and seed): the unit the intervals resample,
     as the events of one run share its noise and thresholds. None without those columns."""
-    if rows is None or not len(rows) or "case" not in rows or "seed" not in rows:
+    if rows is None or not len(rows):
+        return None
+    if "_run" in rows:  # computed once for the whole table
+        return rows["_run"].to_numpy()
+    if "case" not in rows or "seed" not in rows:
         return None
     keys = rows["case"].astype(str) + "\0" + rows["seed"].astype(str)
     return pd.factorize(keys)[0]

@@ -58,6 +58,16 @@ class Results:
     thresholds: list[dict] = field(default_factory=list)
     curves: list[dict] = field(default_factory=list)  # per run: the trade-off sweep
     series: dict[SeriesKey, np.ndarray] = field(default_factory=dict)
+    # Tables the report computed from these records (the leaderboard is drawn into
+    # several files), keyed by what they depend on; not part of the results themselves.
+    memo: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def memoized(self, key: tuple, compute):
+        """``compute()``, once per ``key`` and state of the record lists."""
+        full = (*key, len(self.runs), len(self.events), len(self.curves))
+        if full not in self.memo:
+            self.memo[full] = compute()
+        return self.memo[full]
 
     def cases_with_series(self) -> list[str]:
         """Cases whose signals were kept, in run order."""

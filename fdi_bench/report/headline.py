@@ -101,6 +101,14 @@ def headline(
     usable run, each with its status and reason) and ``runs`` (the number of runs
     resampled).
     """
+    key = ("headline", sort, calibration, n_boot, seed)
+    df = results.memoized(key, lambda: _headline(results, sort, calibration, n_boot, seed))
+    out = df.copy()
+    out.attrs = dict(df.attrs)
+    return out
+
+
+def _headline(results, sort, calibration, n_boot, seed) -> pd.DataFrame:
     runs = pd.DataFrame(results.runs)
     if runs.empty:
         return pd.DataFrame()

@@ -17,6 +17,7 @@ from fdi_bench.bench.metrics import (
     median_ci,
     pooled_curve,
     rate_ci,
+    run_clusters,
     sort_keys,
 )
 from fdi_bench.bench.metrics import number_or_none as _num
@@ -120,12 +121,19 @@ def leaderboard(
     """One row per group x detector, references last in each group."""
     if sort not in METRICS:
         raise ValueError(f"--sort must be one of {', '.join(METRICS)}, got {sort!r}")
+    key = ("leaderboard", calibration, sort, tuple(METRICS))
+    return results.memoized(key, lambda: _leaderboard(results, calibration, sort)).copy()
+
+
+def _leaderboard(results: Results, calibration: str, sort: str) -> pd.DataFrame:
     runs = pd.DataFrame(results.runs)
     if runs.empty:
         return pd.DataFrame()
     runs = _with_status(runs)
     runs = runs[runs["calibration"] == calibration]
     events, curves = _of_mode(results.events, calibration), _of_mode(results.curves, calibration)
+    if not events.empty and {"case", "seed"} <= set(events):  # each event's run, once
+        events = events.assign(_run=run_clusters(events))
     group_order = list(dict.fromkeys(runs["group"]))
     rows = []
     for group in group_order:

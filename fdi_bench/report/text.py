@@ -268,11 +268,12 @@ def render(
 
 
 def finish_page(results: Results, out: str | Path, sort: str = "detection_rate") -> None:
-    """After the figures: ``meta.json``, ``leaderboard.md`` and ``index.html`` again, with
-    the figures on the page and the command's whole time in the footer."""
+    """After the figures: ``meta.json``, ``leaderboard.md``/``.json`` and ``index.html``
+    again, with the figures on the page and the command's whole time in the footer."""
     from fdi_bench.report.html import write_html
 
     out = Path(out)
     write_text(out / "meta.json", json.dumps(results.meta, indent=1, default=str) + "\n")
     write_text(out / "leaderboard.md", markdown_report(results, sort))
+    write_text(out / "leaderboard.json", format_table(results, "json", sort))
     write_html(results, out, sort)

@@ -126,3 +126,17 @@ def test_failed_detectors_get_no_rank_in_the_group_table():
     broken = board[board["detector"] == "broken"]
     assert len(broken) == 2 and broken["rank"].isna().all()
     assert (board.loc[board["detector"] == "good", "rank"] == 1).all()
+
+
+def test_tables_are_computed_once_per_state_of_the_records():
+    from fdi_bench.report.tables import leaderboard
+
+    res = _results({"A": [0.1] * 8})
+    first = leaderboard(res)
+    first.loc[0, "detector"] = "changed by the caller"  # a copy: the memo is untouched
+    assert leaderboard(res).loc[0, "detector"] == "A"
+    assert len(res.memo) == 1
+    res.runs += [_run("B", c, s) for c in "ab" for s in range(4)]
+    res.events += [_event("B", c, s, 0.05) for c in "ab" for s in range(4)]
+    again = leaderboard(res)
+    assert "B" in set(again["detector"]) and len(res.memo) == 2
