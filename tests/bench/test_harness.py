@@ -168,7 +168,9 @@ def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, 
         assert float(line[len(name) :].split()[0]) >= 0.0
     names = {r["detector"] for r in payload["leaderboard"]}
     assert names == {"diff-residual", "oracle", "no-alarm"}
-    assert "fdi-bench run" in cap.err and "fdi-bench run" not in cap.out
+    assert "fdi-bench run" in cap.err  # the summary line: on stderr, never in the JSON
+    assert not any(ln.startswith("fdi-bench run") for ln in cap.out.splitlines())
+    assert payload["meta"]["command"].startswith("fdi-bench run ")
     md = (out / "leaderboard.md").read_text()
     for name in (
         "runs.csv",
