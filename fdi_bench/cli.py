@@ -358,11 +358,14 @@ def _cache_dir(given: str | None) -> str:
 
 
 def _cmd_cache(args) -> int:
+    from pathlib import Path
+
     from fdi_bench.resources import CACHE_ENV, cache_dir, numba_cache_dir, records_dir
     from fdi_bench.scale.store import clear_folder, folder_usage
 
-    numba = os.environ.get("NUMBA_CACHE_DIR") or str(numba_cache_dir())
-    parts = {"records": records_dir(), "compiled kernels": numba}
+    # Ours only: every version's kernels (numba_cache_dir is one of them); a
+    # NUMBA_CACHE_DIR the user chose may hold other projects' kernels and is left alone.
+    parts = {"records": records_dir(), "compiled kernels": numba_cache_dir().parent}
     if args.action == "info":
         print(f"cache folder: {cache_dir()} (${CACHE_ENV} moves it)")
         for what, path in parts.items():
@@ -372,6 +375,9 @@ def _cmd_cache(args) -> int:
 
         counts = [f"{k} {folder_usage(records_dir() / k)[0]}" for k in KINDS]
         print(f"  records by kind: {', '.join(counts)}")
+        numba = os.environ.get("NUMBA_CACHE_DIR", "")
+        if numba and Path(numba) != numba_cache_dir():
+            print(f"  numba compiles into NUMBA_CACHE_DIR={numba} (not cleared by 'cache clear')")
         return 0
     for what, path in parts.items():
         files, size = clear_folder(path)

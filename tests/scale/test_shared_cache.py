@@ -50,16 +50,14 @@ def _run(suite, out, *extra) -> dict:
     return json.loads((out / "meta.json").read_text())
 
 
-def _clear(monkeypatch, tmp_path) -> int:
-    """``fdi-bench cache clear`` with numba's cache moved to a folder of this test, so that
-    the session's compiled kernels stay."""
-    kernels = tmp_path / "kernels"
-    (kernels / "sub").mkdir(parents=True)
-    (kernels / "sub" / "k.nbi").write_bytes(b"x" * 10)
-    with monkeypatch.context() as m:
-        m.setenv("NUMBA_CACHE_DIR", str(kernels))
-        code = main(["cache", "clear"])
-    assert not kernels.exists()
+def _clear() -> int:
+    """``fdi-bench cache clear`` on this test's cache folder, with a compiled kernel of an
+    older package version in it."""
+    old = cache_dir() / "numba" / "0123456789abcdef" / "sub"
+    old.mkdir(parents=True)
+    (old / "k.nbi").write_bytes(b"x" * 10)
+    code = main(["cache", "clear"])
+    assert not (cache_dir() / "numba").exists()
     return code
 
 
@@ -90,9 +88,7 @@ def test_cache_dir_keeps_the_records_apart_from_the_shared_store(suite, tmp_path
     assert again["records_computed"] == meta["records_computed"]
 
 
-def test_cache_info_counts_what_is_stored_and_clear_empties_it(
-    suite, tmp_path, capsys, monkeypatch
-):
+def test_cache_info_counts_what_is_stored_and_clear_empties_it(suite, tmp_path, capsys):
     first = _run(suite, tmp_path / "a")
     capsys.readouterr()
     assert main(["cache", "info"]) == 0
@@ -102,7 +98,7 @@ def test_cache_info_counts_what_is_stored_and_clear_empties_it(
     assert evals > 0 and f"eval {evals}," in info
     records_line = next(ln for ln in info.splitlines() if ln.strip().startswith("records "))
     assert int(records_line.split()[1]) == sum(1 for p in records_dir().rglob("*") if p.is_file())
-    assert _clear(monkeypatch, tmp_path) == 0
+    assert _clear() == 0
     out = capsys.readouterr().out
     assert "removed records:" in out and "removed compiled kernels: 1 files" in out
     assert not records_dir().exists()
@@ -110,13 +106,13 @@ def test_cache_info_counts_what_is_stored_and_clear_empties_it(
     assert again["records_computed"] == first["records_computed"]
 
 
-def test_cache_clear_removes_a_linked_store_but_not_what_it_points_to(tmp_path, monkeypatch):
+def test_cache_clear_removes_a_linked_store_but_not_what_it_points_to(tmp_path):
     outside = tmp_path / "precious"
     outside.mkdir()
     (outside / "keep.txt").write_text("mine")
     cache_dir().mkdir(parents=True, exist_ok=True)
     records_dir().symlink_to(outside)
-    assert _clear(monkeypatch, tmp_path) == 0
+    assert _clear() == 0
     assert (outside / "keep.txt").read_text() == "mine"
     assert not records_dir().exists() and not records_dir().is_symlink()
 
