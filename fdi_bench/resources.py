@@ -20,13 +20,15 @@ __all__ = [
     "package_folder",
     "scenario_dirs",
     "suite_dirs",
-    "detector_dirs",
     "builtin_detectors",
     "builtin_package",
     "dropin_package",
+    "extra_dirs",
     "cache_dir",
     "records_dir",
     "numba_cache_dir",
+    "kernel_fingerprint",
+    "use_numba_cache_dir",
 ]
 
 CACHE_ENV = "FDI_BENCH_CACHE_DIR"
@@ -45,6 +47,7 @@ def package_folder(name: str) -> Path:
 
 
 def extra_dirs(var: str) -> list[Path]:
+    """The folders listed in the environment variable ``var`` (``os.pathsep``-separated)."""
     raw = os.environ.get(var, "")
     return [Path(p) for p in raw.split(os.pathsep) if p]
 
@@ -56,12 +59,6 @@ def scenario_dirs() -> list[Path]:
 
 def suite_dirs() -> list[Path]:
     return [d / "suites" for d in scenario_dirs()]
-
-
-def detector_dirs() -> list[Path]:
-    """Drop-in detector folders from ``$FDI_BENCH_DETECTOR_PATH`` (``os.pathsep``-separated);
-    ``--detector-path`` adds to it."""
-    return extra_dirs(DETECTOR_PATH_ENV)
 
 
 def dropin_package(folder: str, env: str):
