@@ -287,7 +287,8 @@ def median_ci(
     """Median and a percentile-bootstrap interval; (median, lo, hi, n) ignoring None/NaN.
 
     With ``clusters`` (one integer per value: its run), the bootstrap resamples whole
-    clusters, as values of one run are not independent draws.
+    clusters, as values of one run are not independent draws; values that all come from
+    one cluster get no interval (lo and hi None).
     """
     keep = [i for i, x in enumerate(values) if x is not None and np.isfinite(x)]
     v = np.asarray([values[i] for i in keep], dtype=float)
@@ -304,6 +305,8 @@ def median_ci(
         return med, float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a)), n
     _, cl = np.unique(np.asarray(clusters)[keep], return_inverse=True)
     k = int(cl.max()) + 1
+    if k < 2:  # all from one run: resampling runs cannot tell how far the median may be
+        return med, None, None, n
     weights = rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot)
     boots = weighted_medians(v, weights[:, cl])
     boots = boots[np.isfinite(boots)]
@@ -331,9 +334,10 @@ def cluster_wilson_ci(outcomes, clusters=None, level: float = 0.95):
     Outcomes of one cluster (the events of one run) are correlated: the interval uses
     n_eff = n / deff, Kish's design effect deff = var_cluster / var_binomial from the
     spread of the clusters' rates (the ratio estimator's cluster-robust variance), kept
-    between 1 and n / (number of clusters). When every outcome is the same there is no
-    spread to measure and n_eff is the number of clusters (the outcomes of a run taken to
-    move together). Without clusters, or one outcome per cluster, it is Wilson's interval.
+    between 1 and n / (number of clusters). When every outcome is the same, or all come
+    from one cluster, there is no spread to measure and n_eff is the number of clusters
+    (the outcomes of a run taken to move together). Without clusters, or one outcome per
+    cluster, it is Wilson's interval.
     """
     x = np.asarray(outcomes, dtype=bool)
     n = x.size
@@ -344,9 +348,9 @@ def cluster_wilson_ci(outcomes, clusters=None, level: float = 0.95):
         return wilson_ci(int(x.sum()), n, level)
     _, cl = np.unique(np.asarray(clusters), return_inverse=True)
     k = int(cl.max()) + 1
-    if k == n or k < 2:
+    if k == n:
         return wilson_ci(int(x.sum()), n, level)
-    if 0.0 < p < 1.0:
+    if 0.0 < p < 1.0 and k >= 2:
         hits = np.bincount(cl, weights=x.astype(float), minlength=k)
         sizes = np.bincount(cl, minlength=k).astype(float)
         var_cluster = k / (k - 1) * float(np.sum((hits - p * sizes) ** 2)) / (n * n)

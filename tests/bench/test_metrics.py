@@ -146,3 +146,13 @@ def test_the_median_interval_resamples_runs_not_events():
     assert (med, n) == (2.0, 30) and (lo, hi) == (1.0, 3.0)
     _, lo_ev, hi_ev, _ = median_ci(values)
     assert 1.0 < lo_ev and hi_ev < 3.0
+
+
+def test_values_from_one_run_get_no_median_interval_and_one_effective_outcome():
+    from fdi_bench.bench.metrics import cluster_wilson_ci
+
+    med, lo, hi, n = median_ci([23.05, 30.3], clusters=[4, 4])
+    assert (med, lo, hi, n) == (pytest.approx(26.675), None, None, 2)
+    p, lo, hi, n = cluster_wilson_ci([True, False, True], [0, 0, 0])
+    assert (p, n) == (pytest.approx(2 / 3), 3)
+    assert (lo, hi) == pytest.approx(wilson_ci(2 / 3, 1)[1:3])
