@@ -246,3 +246,27 @@ def test_module_colon_class_in_the_current_folder_loads_and_a_miss_says_where(
     assert main(["check", "not_here:Thing"]) == 2
     err = capsys.readouterr().err
     assert "not_here" in err and "current folder" in err and "--detector-path" in err
+
+
+def test_a_drop_in_or_a_current_folder_module_named_like_a_library_shadows_nothing(
+    tmp_path, monkeypatch, capsys
+):
+    import json as real_json
+
+    import numpy as real_numpy
+
+    from fdi_bench.cli import main
+
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "json.py").write_text("raise RuntimeError('I am not the json module')\n")
+    assert main(["list", "--detector-path", str(folder)]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "dropin:json" in ln)
+    assert "FAILED" in line and "not the json module" in line
+    assert sys.modules["json"] is real_json  # imported as fdi_bench.dropin_detectors.json
+    # In the current folder a numpy.py loses to the real numpy: the folder is searched last.
+    (tmp_path / "numpy.py").write_text(PLUGIN.replace("VoltageJump", "Evil"))
+    monkeypatch.chdir(tmp_path)
+    assert main(["check", "numpy:Evil"]) == 2
+    assert "Evil" in capsys.readouterr().err
+    assert sys.modules["numpy"] is real_numpy
