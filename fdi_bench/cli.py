@@ -318,7 +318,9 @@ def _cmd_run(args) -> int:
         from fdi_bench.report.figures import make_figures
 
         t0, c0, drawing = time.perf_counter(), own_cpu(), {}
-        make_figures(results, out, jobs=1 if args.dask else jobs, stats=drawing)
+        make_figures(
+            results, out, jobs=1 if args.dask else jobs, stats=drawing, cache=not args.no_cache
+        )
         phases["draw figures"] = time.perf_counter() - t0
         cpus["draw figures"] = own_cpu() - c0 + drawing["cpu_s"]
     wall = time.perf_counter() - start
@@ -365,7 +367,11 @@ def _cmd_cache(args) -> int:
 
     # Ours only: every version's kernels (numba_cache_dir is one of them); a
     # NUMBA_CACHE_DIR the user chose may hold other projects' kernels and is left alone.
-    parts = {"records": records_dir(), "compiled kernels": numba_cache_dir().parent}
+    parts = {
+        "records": records_dir(),
+        "figures": cache_dir() / "figures",
+        "compiled kernels": numba_cache_dir().parent,
+    }
     if args.action == "info":
         print(f"cache folder: {cache_dir()} (${CACHE_ENV} moves it)")
         for what, path in parts.items():

@@ -500,14 +500,36 @@ def _case_events(rows: np.ndarray) -> list[FaultEvent]:
 
 
 def make_figures(
-    results: Results, out: str | Path, jobs: int = 1, stats: dict | None = None
+    results: Results,
+    out: str | Path,
+    jobs: int = 1,
+    stats: dict | None = None,
+    cache: bool | str | Path = True,
 ) -> list[Path]:
     """Draw every figure of a results folder from its records and series; the paths.
 
     With ``jobs`` > 1 the figures are drawn in that many processes at once (each figure
-    is one job; the files and their order are the same). ``stats``, if given, receives
-    ``cpu_s``: the CPU seconds the drawing took in the worker processes."""
-    todo = list(_figure_jobs(results, Path(out)))
+    is one job; the files and their order are the same). A figure already drawn from the
+    same inputs is copied from the figure store (``cache``: True for the user cache's
+    ``figures/``, a folder, or False to draw everything). ``stats``, if given, receives
+    ``cpu_s`` (the CPU seconds the drawing took in the worker processes), ``drawn`` and
+    ``reused``."""
+    from fdi_bench.report.figure_cache import FigureCache, figure_key
+
+    if cache is True:
+        from fdi_bench.resources import cache_dir
+
+        cache = cache_dir() / "figures"
+    store = FigureCache(cache) if cache else None
+    every = list(_figure_jobs(results, Path(out)))
+    todo, reused = [], []
+    for job in every:
+        key = figure_key(job[0], job[1], job[2]) if store else ""
+        if store and store.fetch(key, job[3]):
+            reused.append(job[3])
+        else:
+            todo.append((job, key))
+    jobs_only = [job for job, _ in todo]
     if jobs > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
@@ -521,12 +543,19 @@ def make_figures(
                 min(jobs, len(todo)), mp_context=context(), initializer=worker_start
             ) as ex,
         ):
-            drawn = list(ex.map(_draw, todo))
+            drawn = list(ex.map(_draw, jobs_only))
     else:
-        drawn = [_draw(job) for job in todo]
+        drawn = [_draw(job) for job in jobs_only]
+    if store:
+        for (_, key), (path, ok, _, _) in zip(todo, drawn, strict=True):
+            if ok and Path(path).is_file():
+                store.store(key, path)
     if stats is not None:  # the workers' CPU (this process's own, the caller measures)
         stats["cpu_s"] = sum(cpu for _, _, cpu, pid in drawn if pid != os.getpid())
-    return [path for path, ok, _, _ in drawn if ok]
+        stats["drawn"] = sum(1 for _, ok, _, _ in drawn if ok)
+        stats["reused"] = len(reused)
+    done = set(reused) | {path for path, ok, _, _ in drawn if ok}
+    return [job[3] for job in every if job[3] in done]  # in the jobs' order
 
 
 def _draw(job) -> tuple[Path, bool, float, int]:

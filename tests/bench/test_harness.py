@@ -282,7 +282,7 @@ def test_the_harness_errors_cross_a_process_boundary_whole():
 def test_figures_drawn_in_two_processes_are_the_ones_drawn_in_one(results, tmp_path):
     from fdi_bench.report.figures import make_figures
 
-    one = make_figures(results, tmp_path / "one", jobs=1)
-    two = make_figures(results, tmp_path / "two", jobs=2)
+    one = make_figures(results, tmp_path / "one", jobs=1, cache=False)
+    two = make_figures(results, tmp_path / "two", jobs=2, cache=False)  # drawn, not copied
     assert len(one) >= 3 and [p.name for p in one] == [p.name for p in two]
     assert all(a.read_bytes() == b.read_bytes() for a, b in zip(one, two, strict=True))

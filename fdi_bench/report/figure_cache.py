@@ -1,0 +1,109 @@
+"""Figures already drawn: a content-addressed store of PNG files in the user cache.
+
+A figure is a pure function of what it is drawn from, so it is keyed by a hash of the
+drawing function's name, its inputs (arrays, tables, labels; never the output path), the
+source of the figure code and the matplotlib version. A rerun whose records are all in the
+store then copies its figures instead of drawing them; a figure whose inputs changed (a
+new detector's residuals) is drawn again. An entry that is not a regular PNG file is
+drawn again and replaced.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fdi_bench.storage import atomic_path
+
+__all__ = ["FigureCache", "figure_key"]
+
+_PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@functools.cache
+def _code() -> bytes:
+    import matplotlib
+
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256(matplotlib.__version__.encode())
+    for name in ("figures.py", "figure_cache.py", "../sim/signals.py", "../sim/faults.py"):
+        h.update((here / name).read_bytes())
+    return h.digest()
+
+
+def _feed(h, value) -> None:
+    """Hash ``value`` (arrays, frames, containers, plain values) into ``h``; paths are the
+    figure's destination, not its content, and are skipped."""
+    if isinstance(value, Path):
+        return
+    if isinstance(value, np.ndarray):
+        a = np.ascontiguousarray(value)
+        h.update(f"a{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    elif isinstance(value, pd.DataFrame):
+        h.update(repr(list(value.columns)).encode())
+        h.update(pd.util.hash_pandas_object(value, index=False).to_numpy().tobytes())
+    elif isinstance(value, dict):
+        h.update(b"{")
+        for k in sorted(value, key=repr):
+            _feed(h, k)
+            _feed(h, value[k])
+        h.update(b"}")
+    elif isinstance(value, list | tuple):
+        h.update(b"[")
+        for v in value:
+            _feed(h, v)
+        h.update(b"]")
+    else:  # numbers, strings, SeriesKey, FaultEvent: their repr is their content
+        h.update(repr(value).encode())
+
+
+def figure_key(fn, args: tuple, kwargs: dict) -> str:
+    """The content key of one figure."""
+    h = hashlib.sha256(_code())
+    h.update(f"{fn.__module__}.{fn.__qualname__}".encode())
+    _feed(h, list(args))
+    _feed(h, kwargs)
+    return h.hexdigest()[:32]
+
+
+class FigureCache:
+    """PNG files under ``folder``, by content key."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+
+    def _path(self, key: str) -> Path:
+        return self.folder / f"{key}.png"
+
+    def fetch(self, key: str, dest: str | Path) -> bool:
+        """Copy the figure ``key`` to ``dest`` if it is stored and sound."""
+        path = self._path(key)
+        try:
+            if path.is_symlink() or not path.is_file():
+                return False
+            with open(path, "rb") as fh:
+                if fh.read(len(_PNG)) != _PNG:
+                    return False
+            with atomic_path(dest) as tmp:
+                shutil.copyfile(path, tmp)
+        except OSError:
+            return False
+        return True
+
+    def store(self, key: str, src: str | Path) -> None:
+        """Keep the figure drawn at ``src`` (a failure to store is not an error)."""
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            dest = self._path(key)
+            if dest.is_symlink():
+                dest.unlink()
+            with atomic_path(dest) as tmp:
+                shutil.copyfile(src, tmp)
+        except OSError:
+            pass
