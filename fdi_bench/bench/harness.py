@@ -118,8 +118,12 @@ def _file_key(module: str) -> tuple:
     return (module, st.st_size, st.st_mtime_ns)
 
 
-def _list_module(module: str | None, limit: float | None, kind: str = "detector") -> list[Entry]:
-    box = Sandbox(kind=kind)
+def _list_module(
+    module: str | None, limit: float | None, kind: str = "detector", box: Sandbox | None = None
+) -> list[Entry]:
+    """The entries of one module (None: the entry points), listed in a process of its own
+    (``box``: one already asked with :meth:`Sandbox.begin_entries`)."""
+    box = box or Sandbox(kind=kind)
     try:
         return [
             Entry(
@@ -141,18 +145,24 @@ def _registry(limit: float | None) -> list[Entry]:
     """The registry, each built-in module imported in a process of its own (so that none
     can patch another), the entry points in one more. A built-in module that listed
     cleanly is remembered until its file changes; the entry points are listed each time."""
+    builtins = builtin_modules()
+    needed = [m for m in builtins if _LISTED.get(_file_key(m)) is None]
+    needed += [*dropin_modules(), None]  # drop-ins are listed afresh every run (edited)
+    boxes = {}
+    for module in needed:  # every listing process imports at once
+        boxes[module] = Sandbox(kind="detector")
+        boxes[module].begin_entries(module)
     found = []
-    for module in builtin_modules():
+    for module in builtins:
         key = _file_key(module)
         entries = _LISTED.get(key)
         if entries is None:
-            entries = _list_module(module, limit)
+            entries = _list_module(module, limit, box=boxes.pop(module))
             if not any(e.error for e in entries):
                 _LISTED[key] = entries
         found += entries
-    for module in dropin_modules():  # drop-ins: listed afresh every run (they are edited)
-        found += _list_module(module, limit)
-    found += _list_module(None, limit)
+    for module, box in boxes.items():
+        found += _list_module(module, limit, box=box)
     return merge_entries(found)
 
 
@@ -182,7 +192,7 @@ def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None) -> 
     ``Unusable`` row. An unknown name or parameter is the user's mistake: it raises."""
     specs = detectors or suite.detectors
     registry = None
-    dets = []
+    todo: list = []  # (spec, target, params), or an Unusable
     if specs:
         for spec in specs:
             name, params = parse_spec(spec)
@@ -192,15 +202,28 @@ def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None) -> 
                 try:
                     target = find_entry(name, registry).target
                 except PluginLoadError as exc:
-                    dets.append(Unusable(spec, "failed-to-load", str(exc)))
+                    todo.append(Unusable(spec, "failed-to-load", str(exc)))
                     continue
-            dets.append(_contestant(spec, target, params, limit))
+            todo.append((spec, target, params))
     else:
         for e in _registry(limit):
             if e.ok:
-                dets.append(_contestant(e.name, e.target, {}, limit))
+                todo.append((e.name, e.target, {}))
             elif e.status == "failed":
-                dets.append(Unusable(e.name, "failed-to-load", e.error))
+                todo.append(Unusable(e.name, "failed-to-load", e.error))
+    from fdi_bench.detect.checks import check_trace
+
+    dets = []
+    with SharedRecord.of_trace(check_trace(False)) as record:
+        # Every contestant process loads and warms up at once; then the answers are read.
+        for item in todo:
+            if not isinstance(item, Unusable):
+                spec, target, params = item
+                sandbox_for(Contestant(spec, target, tuple(sorted(params.items())))).begin_load(
+                    record
+                )
+        for item in todo:
+            dets.append(item if isinstance(item, Unusable) else _contestant(*item, limit))
     names = [d.display_name for d in dets]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -309,7 +332,8 @@ def _conformance(dets: list, timeout: float | None) -> list:
     """
     from fdi_bench.detect.checks import check_trace
 
-    out = []
+    out: list = []
+    asked = []
     with SharedRecord.of_trace(check_trace(False)) as record:
         for d in dets:
             if not isinstance(d, Contestant):
@@ -326,26 +350,26 @@ def _conformance(dets: list, timeout: float | None) -> list:
                 )
                 out.append(Unusable(d.display_name, exc.status, f"{exc.reason}{where}"))
                 continue
-            try:  # the checks run the detector ~10 times
-                failed = box.checks(timeout * 20 if timeout else None)
-            except DetectorFailure as exc:
-                reason = (
-                    f"the conformance checks ran past {20 * timeout:g} s"
-                    if exc.status == "timeout"
-                    else exc.reason
-                )
-                out.append(Unusable(d.display_name, exc.status, reason))
-                continue
-            if failed:
-                out.append(
-                    Unusable(
-                        d.display_name,
-                        "non-conformant",
-                        "; ".join(f"{name}: {msg}" for name, msg in failed),
-                    )
-                )
-            else:
-                out.append(d)
+            box.begin_checks()  # it checks itself while the next one runs
+            asked.append((len(out), d, box))
+            out.append(d)
+    for i, d, box in asked:
+        try:  # the checks run the detector ~10 times
+            failed = box.checks(timeout * 20 if timeout else None)
+        except DetectorFailure as exc:
+            reason = (
+                f"the conformance checks ran past {20 * timeout:g} s"
+                if exc.status == "timeout"
+                else exc.reason
+            )
+            out[i] = Unusable(d.display_name, exc.status, reason)
+            continue
+        if failed:
+            out[i] = Unusable(
+                d.display_name,
+                "non-conformant",
+                "; ".join(f"{name}: {msg}" for name, msg in failed),
+            )
     return out
 
 

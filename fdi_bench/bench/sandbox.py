@@ -463,6 +463,9 @@ def _ended(code) -> str:
     return f"its process ended with exit code {code}"
 
 
+_NOTHING = object()  # no entries request in flight
+
+
 class Sandbox:
     """A contestant process for one detector (or, with ``target=None``, for listing)."""
 
@@ -475,30 +478,40 @@ class Sandbox:
         self.description: dict | None = None
         self.failure: DetectorFailure | None = None  # its warm-up already failed
         self._out: shared_memory.SharedMemory | None = None  # where it writes its scores
+        self._begun = False  # load (and warm-up) requests sent, answers not read yet
+        self._begun_warm = False
+        self._checks_sent = False
+        self._entries_sent = _NOTHING
 
     # process life ------------------------------------------------------------------
 
-    def _start(self, limit: float | None) -> None:
+    def _spawn(self) -> None:
         ctx = context()
         mine, theirs = ctx.Pipe(duplex=True)
         self._proc = start_process(ctx, _serve, (theirs,), "fdi-bench-contestant")
         theirs.close()
         self._conn = mine
+
+    def _start(self, limit: float | None) -> None:
+        self._spawn()
         if self.target is not None:
             header = self._ask(
                 ("load", self.target, self.params, self.kind), limit, " while loading"
             )
-            if "spec_error" not in header and not header.get("status"):
-                self.description = header
-            else:
-                self.discard()
-                if "spec_error" in header:
-                    from fdi_bench.detect.registry import DetectorSpecError
+            self._loaded(header)
 
-                    raise DetectorSpecError(str(header["spec_error"])[:_REASON_CHARS])
-                raise DetectorFailure(
-                    "failed-to-load", str(header.get("reason", ""))[:_REASON_CHARS]
-                )
+    def _loaded(self, header: dict) -> None:
+        """The answer to the load request: what the contestant says about itself, or the
+        process is discarded and the failure raised."""
+        if "spec_error" not in header and not header.get("status"):
+            self.description = header
+            return
+        self.discard()
+        if "spec_error" in header:
+            from fdi_bench.detect.registry import DetectorSpecError
+
+            raise DetectorSpecError(str(header["spec_error"])[:_REASON_CHARS])
+        raise DetectorFailure("failed-to-load", str(header.get("reason", ""))[:_REASON_CHARS])
 
     def _alive(self) -> bool:
         return self._proc is not None and self._proc.is_alive()
@@ -507,6 +520,8 @@ class Sandbox:
         """Kill the contestant process and everything it started."""
         proc, conn = self._proc, self._conn
         self._proc = self._conn = None
+        self._begun = self._begun_warm = self._checks_sent = False
+        self._entries_sent = _NOTHING
         self._drop_block()
         if proc is None:
             return
@@ -561,7 +576,42 @@ class Sandbox:
             raise self._crashed(what) from None
         return self._header(limit, what)
 
+    def begin_load(self, record: SharedRecord | None = None) -> bool:
+        """Start the process and send it the load request, and with ``record`` (the public
+        check record, kept mapped until :meth:`load` returns) the warm-up run, without
+        waiting: contestants begun one after the other load at the same time, and
+        :meth:`load` reads the answers. False (nothing sent) if it is up or has failed."""
+        if self.target is None or self.failure is not None or self._alive():
+            return False
+        self.discard()
+        self._spawn()
+        warm = record is not None and self.kind != "evaluator"
+        try:
+            self._conn.send(("load", self.target, self.params, self.kind))
+            if warm:
+                self._conn.send(("run", record.descriptor))
+        except OSError:
+            pass  # a process gone already: reading the answer says so
+        self._begun, self._begun_warm = True, warm
+        return True
+
+    def _finish_load(self, limit: float | None) -> None:
+        warm = self._begun_warm
+        self._begun = self._begun_warm = False
+        self._loaded(self._header(limit_for_loading(limit), " while loading"))
+        if not warm:
+            self._warm_up(limit)
+            return
+        try:  # the warm-up run's answer, as _warm_up reads it
+            self._header(limit, " (on the check record)")
+        except DetectorFailure as exc:
+            self.failure = exc
+            raise
+
     def _ready(self, limit: float | None) -> None:
+        if self._begun:
+            self._finish_load(limit)
+            return
         if self.failure is not None:
             raise self.failure
         if not self._alive():
@@ -731,22 +781,51 @@ class Sandbox:
             _release(self._out)
             self._out = None
 
+    def begin_checks(self) -> None:
+        """Ask for the conformance checks without waiting (:meth:`checks` reads the
+        answer), so that several contestants run theirs at once."""
+        if self._alive() and not self._begun:
+            try:
+                self._conn.send(("checks",))
+                self._checks_sent = True
+            except OSError:
+                pass
+
     def checks(self, limit: float | None = None) -> list[tuple[str, str]]:
         """The conformance checks that fail, as (name, message)."""
-        self._ready(limit)
-        header = self._ask(("checks",), limit, " in the conformance checks")
+        if self._checks_sent:
+            self._checks_sent = False
+            header = self._header(limit, " in the conformance checks")
+        else:
+            self._ready(limit)
+            header = self._ask(("checks",), limit, " in the conformance checks")
         failed = header.get("failed")
         if not isinstance(failed, list):
             raise self._failed(header, " in the conformance checks")
         return [(str(f[0]), str(f[1])) for f in failed if isinstance(f, list) and len(f) == 2]
 
+    def begin_entries(self, module: str | None) -> None:
+        """Start the process and ask for ``module``'s entries without waiting
+        (:meth:`entries` with the same module reads them)."""
+        self.discard()
+        self._spawn()
+        try:
+            self._conn.send(("entries", module, self.kind))
+        except OSError:
+            pass
+        self._entries_sent = module
+
     def entries(self, module: str | None, limit: float | None = None) -> list[dict]:
         """Registry entries of one built-in module (or of the entry points; for an
         evaluator sandbox, those of the evaluators)."""
-        if not self._alive():
-            self.discard()
-            self._start(limit)
-        header = self._ask(("entries", module, self.kind), limit, " while importing")
+        sent, self._entries_sent = self._entries_sent, _NOTHING
+        if sent is not _NOTHING and sent == module and self._alive():
+            header = self._header(limit, " while importing")
+        else:
+            if not self._alive():
+                self.discard()
+                self._start(limit)
+            header = self._ask(("entries", module, self.kind), limit, " while importing")
         found = header.get("entries")
         if not isinstance(found, list):
             raise self._failed(header, " while importing")

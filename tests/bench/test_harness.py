@@ -254,7 +254,9 @@ def test_builtin_modules_are_listed_once_per_process_until_their_file_changes(mo
     calls = []
     real = harness._list_module
     monkeypatch.setattr(harness, "_LISTED", {})
-    monkeypatch.setattr(harness, "_list_module", lambda m, lim: calls.append(m) or real(m, lim))
+    monkeypatch.setattr(
+        harness, "_list_module", lambda m, lim, box=None: calls.append(m) or real(m, lim, box=box)
+    )
     first = harness._registry(None)
     n_builtin = len(harness.builtin_modules())
     assert len(calls) == n_builtin + 1  # each built-in module, then the entry points
