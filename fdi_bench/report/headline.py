@@ -115,6 +115,8 @@ def _headline(results, sort, calibration, n_boot, seed) -> pd.DataFrame:
     if "status" not in runs:
         runs["status"] = "ok"
     runs["status"] = runs["status"].fillna("ok")
+    if "reason" not in runs:  # records from before statuses had reasons
+        runs["reason"] = ""
     runs = runs[runs["calibration"] == calibration]
     events = pd.DataFrame(results.events)
     if not events.empty:
