@@ -56,8 +56,10 @@ def _clear() -> int:
     old = cache_dir() / "numba" / "0123456789abcdef" / "sub"
     old.mkdir(parents=True)
     (old / "k.nbi").write_bytes(b"x" * 10)
+    (cache_dir() / "figures").mkdir(exist_ok=True)
+    (cache_dir() / "figures" / "f.png").write_bytes(b"\x89PNG\r\n\x1a\n")
     code = main(["cache", "clear"])
-    assert not (cache_dir() / "numba").exists()
+    assert not (cache_dir() / "numba").exists() and not (cache_dir() / "figures").exists()
     return code
 
 
@@ -101,6 +103,7 @@ def test_cache_info_counts_what_is_stored_and_clear_empties_it(suite, tmp_path, 
     assert _clear() == 0
     out = capsys.readouterr().out
     assert "removed records:" in out and "removed compiled kernels: 1 files" in out
+    assert "removed figures:" in out
     assert not records_dir().exists()
     again = _run(suite, tmp_path / "b")
     assert again["records_computed"] == first["records_computed"]
