@@ -10,7 +10,7 @@ import importlib
 from typing import TYPE_CHECKING
 
 from fdi_bench.resources import builtin_package as _builtin_package
-from fdi_bench.resources import dropin_package as _dropin_package
+from fdi_bench.resources import refresh_dropins as _refresh_dropins
 from fdi_bench.resources import use_numba_cache_dir as _use_numba_cache_dir
 
 _use_numba_cache_dir()  # before any kernel is compiled or loaded
@@ -100,5 +100,4 @@ def __dir__():
 # checkout too, so that pickled built-ins load in a fresh process.
 _builtin_package("detectors")
 _builtin_package("evaluators")
-_dropin_package("detectors", "FDI_BENCH_DETECTOR_PATH")  # so pickled drop-ins load anywhere
-_dropin_package("evaluators", "FDI_BENCH_EVALUATOR_PATH")
+_refresh_dropins()  # so that pickled drop-ins load in any process

@@ -563,34 +563,30 @@ def _plugin_paths(args):
     """``--detector-path``/``--evaluator-path`` put first in ``$FDI_BENCH_DETECTOR_PATH``
     (``..._EVALUATOR_PATH``) for the command, so that worker and contestant processes,
     which inherit the environment, find the same drop-ins; restored afterwards."""
-    from fdi_bench.resources import DETECTOR_PATH_ENV, EVALUATOR_PATH_ENV, dropin_package
+    from fdi_bench.resources import DETECTOR_PATH_ENV, EVALUATOR_PATH_ENV, refresh_dropins
 
     given = {
-        (DETECTOR_PATH_ENV, "detectors", "--detector-path"): getattr(args, "detector_path", None),
-        (EVALUATOR_PATH_ENV, "evaluators", "--evaluator-path"): getattr(
-            args, "evaluator_path", None
-        ),
+        (DETECTOR_PATH_ENV, "--detector-path"): getattr(args, "detector_path", None) or [],
+        (EVALUATOR_PATH_ENV, "--evaluator-path"): getattr(args, "evaluator_path", None) or [],
     }
-    saved = {env: os.environ.get(env) for env, _, _ in given}
+    saved = {env: os.environ.get(env) for env, _ in given}
     try:
-        for (env, folder, flag), paths in given.items():
-            if not paths:
-                continue
+        for (env, flag), paths in given.items():
             for path in paths:
                 if not os.path.isdir(path):
                     raise UsageError(f"{flag} {cut(path)}: not a folder")
-            old = [saved[env]] if saved[env] else []
-            os.environ[env] = os.pathsep.join([*map(os.path.abspath, paths), *old])
-            dropin_package(folder, env)
+            if paths:
+                old = [saved[env]] if saved[env] else []
+                os.environ[env] = os.pathsep.join([*map(os.path.abspath, paths), *old])
+        refresh_dropins()
         yield
     finally:
-        for (env, folder, _), paths in given.items():
-            if paths:
-                if saved[env] is None:
-                    os.environ.pop(env, None)
-                else:
-                    os.environ[env] = saved[env]
-                dropin_package(folder, env)
+        for env, value in saved.items():
+            if value is None:
+                os.environ.pop(env, None)
+            else:
+                os.environ[env] = value
+        refresh_dropins()
 
 
 def _add_plugin_paths(p) -> None:

@@ -23,6 +23,7 @@ __all__ = [
     "builtin_detectors",
     "builtin_package",
     "dropin_package",
+    "refresh_dropins",
     "extra_dirs",
     "cache_dir",
     "records_dir",
@@ -79,6 +80,12 @@ def dropin_package(folder: str, env: str):
         mod.__path__[:] = paths
         importlib.invalidate_caches()
     return mod
+
+
+def refresh_dropins() -> None:
+    """Both drop-in packages (detectors, evaluators) on this environment's folders."""
+    dropin_package("detectors", DETECTOR_PATH_ENV)
+    dropin_package("evaluators", EVALUATOR_PATH_ENV)
 
 
 def cache_dir() -> Path:

@@ -463,9 +463,6 @@ def _ended(code) -> str:
     return f"its process ended with exit code {code}"
 
 
-_NOTHING = object()  # no entries request in flight
-
-
 class Sandbox:
     """A contestant process for one detector (or, with ``target=None``, for listing)."""
 
@@ -478,10 +475,9 @@ class Sandbox:
         self.description: dict | None = None
         self.failure: DetectorFailure | None = None  # its warm-up already failed
         self._out: shared_memory.SharedMemory | None = None  # where it writes its scores
-        self._begun = False  # load (and warm-up) requests sent, answers not read yet
-        self._begun_warm = False
-        self._checks_sent = False
-        self._entries_sent = _NOTHING
+        # A request sent without waiting, whose answer is still to be read: ("load", warm)
+        # (with the warm-up run after it, or not), ("checks",) or ("entries", module).
+        self._pending: tuple | None = None
 
     # process life ------------------------------------------------------------------
 
@@ -520,8 +516,7 @@ class Sandbox:
         """Kill the contestant process and everything it started."""
         proc, conn = self._proc, self._conn
         self._proc = self._conn = None
-        self._begun = self._begun_warm = self._checks_sent = False
-        self._entries_sent = _NOTHING
+        self._pending = None
         self._drop_block()
         if proc is None:
             return
@@ -592,12 +587,12 @@ class Sandbox:
                 self._conn.send(("run", record.descriptor))
         except OSError:
             pass  # a process gone already: reading the answer says so
-        self._begun, self._begun_warm = True, warm
+        self._pending = ("load", warm)
         return True
 
     def _finish_load(self, limit: float | None) -> None:
-        warm = self._begun_warm
-        self._begun = self._begun_warm = False
+        warm = self._pending[1]
+        self._pending = None
         self._loaded(self._header(limit_for_loading(limit), " while loading"))
         if not warm:
             self._warm_up(limit)
@@ -609,7 +604,7 @@ class Sandbox:
             raise
 
     def _ready(self, limit: float | None) -> None:
-        if self._begun:
+        if self._pending and self._pending[0] == "load":
             self._finish_load(limit)
             return
         if self.failure is not None:
@@ -784,17 +779,17 @@ class Sandbox:
     def begin_checks(self) -> None:
         """Ask for the conformance checks without waiting (:meth:`checks` reads the
         answer), so that several contestants run theirs at once."""
-        if self._alive() and not self._begun:
+        if self._alive() and self._pending is None:
             try:
                 self._conn.send(("checks",))
-                self._checks_sent = True
+                self._pending = ("checks",)
             except OSError:
                 pass
 
     def checks(self, limit: float | None = None) -> list[tuple[str, str]]:
         """The conformance checks that fail, as (name, message)."""
-        if self._checks_sent:
-            self._checks_sent = False
+        if self._pending == ("checks",):
+            self._pending = None
             header = self._header(limit, " in the conformance checks")
         else:
             self._ready(limit)
@@ -813,13 +808,13 @@ class Sandbox:
             self._conn.send(("entries", module, self.kind))
         except OSError:
             pass
-        self._entries_sent = module
+        self._pending = ("entries", module)
 
     def entries(self, module: str | None, limit: float | None = None) -> list[dict]:
         """Registry entries of one built-in module (or of the entry points; for an
         evaluator sandbox, those of the evaluators)."""
-        sent, self._entries_sent = self._entries_sent, _NOTHING
-        if sent is not _NOTHING and sent == module and self._alive():
+        sent, self._pending = self._pending, None
+        if sent == ("entries", module) and self._alive():
             header = self._header(limit, " while importing")
         else:
             if not self._alive():

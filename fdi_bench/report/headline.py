@@ -23,6 +23,7 @@ from fdi_bench.bench.metrics import (
     median_ci,
     number_or_none,
     rate_ci,
+    run_clusters,
     weighted_medians,
 )
 from fdi_bench.bench.results import Results
@@ -121,7 +122,7 @@ def _headline(results, sort, calibration, n_boot, seed) -> pd.DataFrame:
     events = pd.DataFrame(results.events)
     if not events.empty:
         events = events[events["calibration"] == calibration]
-    clusters = pd.factorize(runs["case"].astype(str) + "\0" + runs["seed"].astype(str))[0]
+    clusters = run_clusters(runs)
     runs = runs.assign(_cluster=clusters)
     lookup = dict(zip(zip(runs["case"], runs["seed"], strict=True), clusters, strict=True))
     n_cl = int(clusters.max()) + 1 if len(clusters) else 0

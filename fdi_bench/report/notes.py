@@ -9,10 +9,10 @@ scores do not respond at all, and alarms that chatter during a fault.
 
 from __future__ import annotations
 
-import math
 import statistics
 from collections import defaultdict
 
+from fdi_bench.bench.metrics import number_or_none
 from fdi_bench.bench.results import Results
 
 __all__ = ["result_notes", "format_notes", "CHATTER_TOGGLES", "SEPARATING_AUC"]
@@ -21,12 +21,6 @@ __all__ = ["result_notes", "format_notes", "CHATTER_TOGGLES", "SEPARATING_AUC"]
 CHATTER_TOGGLES = 5
 # With no detection, an AUC from here up means the scores do separate the fault.
 SEPARATING_AUC = 0.75
-
-
-def _num(v) -> float | None:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return None
-    return float(v)
 
 
 def _groups(names: list[str]) -> str:
@@ -50,8 +44,8 @@ def result_notes(results: Results, board: list[dict]) -> list[str]:
         if noted(r["detector"]) or r["group"] in explained:
             continue
         if (r.get("events") or 0) > 0 and (r.get("ok_runs") or r.get("runs") or 0) > 0:
-            if _num(r.get("detection_rate")) == 0.0:
-                silent[r["detector"]].append((r["group"], _num(r.get("auc"))))
+            if number_or_none(r.get("detection_rate")) == 0.0:
+                silent[r["detector"]].append((r["group"], number_or_none(r.get("auc"))))
     for det, found in silent.items():
         separating = [(g, a) for g, a in found if a is not None and a >= SEPARATING_AUC]
         flat = [(g, a) for g, a in found if (g, a) not in separating]

@@ -26,7 +26,7 @@ import pandas as pd
 from fdi_bench.bench.results import Results, SeriesKey
 from fdi_bench.storage import atomic_path, write_text
 
-__all__ = ["save_results", "load_results", "RecordsError"]
+__all__ = ["save_results", "save_meta", "load_results", "RecordsError"]
 
 
 class RecordsError(ValueError):
@@ -45,10 +45,15 @@ def _json(rows) -> str:
     return json.dumps([{k: _clean(v) for k, v in r.items()} for r in rows], indent=1) + "\n"
 
 
+def save_meta(results: Results, out: str | Path) -> None:
+    """``meta.json`` alone (the run's settings, versions and timing)."""
+    write_text(Path(out) / "meta.json", json.dumps(results.meta, indent=1, default=str) + "\n")
+
+
 def save_results(results: Results, out: str | Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "meta.json", json.dumps(results.meta, indent=1, default=str) + "\n")
+    save_meta(results, out)
     for name, rows in (
         ("runs", results.runs),
         ("events", results.events),

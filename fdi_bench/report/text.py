@@ -17,6 +17,7 @@ from fdi_bench.report.findings import (
 )
 from fdi_bench.report.headline import format_headline, headline
 from fdi_bench.report.notes import format_notes, result_notes
+from fdi_bench.report.records import save_meta
 from fdi_bench.report.tables import (
     closed_loop_table,
     intermittent_table,
@@ -273,7 +274,7 @@ def finish_page(results: Results, out: str | Path, sort: str = "detection_rate")
     from fdi_bench.report.html import write_html
 
     out = Path(out)
-    write_text(out / "meta.json", json.dumps(results.meta, indent=1, default=str) + "\n")
+    save_meta(results, out)
     write_text(out / "leaderboard.md", markdown_report(results, sort))
     write_text(out / "leaderboard.json", format_table(results, "json", sort))
     write_html(results, out, sort)

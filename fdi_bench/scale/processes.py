@@ -75,10 +75,9 @@ def apply_environment(env: dict[str, str | None]) -> None:
     numba_config = getattr(sys.modules.get("numba"), "config", None)
     if numba_config is not None and env.get("NUMBA_CACHE_DIR"):
         numba_config.CACHE_DIR = env["NUMBA_CACHE_DIR"]
-    from fdi_bench.resources import DETECTOR_PATH_ENV, EVALUATOR_PATH_ENV, dropin_package
+    from fdi_bench.resources import refresh_dropins
 
-    dropin_package("detectors", DETECTOR_PATH_ENV)
-    dropin_package("evaluators", EVALUATOR_PATH_ENV)
+    refresh_dropins()
 
 
 def _child(env, target, args) -> None:
