@@ -236,15 +236,17 @@ def closed_loop_quality(trace, after: float, v_eq: float) -> dict:
     ``after`` is the first fault onset (or the settling time if there is none). Chattering
     is the RMS of the voltage minus its 0.5 s moving average.
     """
-    w = trace.time >= after
+    # The samples from ``after`` on, as views (time ascends): the same values in the same
+    # order as a boolean mask would copy out, so the same sums.
+    i0 = int(np.searchsorted(trace.time, after, side="left"))
     rec = {"cl_after": float(after)}
-    if not np.any(w):
+    if i0 >= len(trace.time):
         return rec
-    ang = np.degrees(trace.states[w, :3])
+    ang = np.degrees(trace.states[i0:, :3])
     for i, n in enumerate(s.name for s in HELICOPTER.outputs):
         rec[f"rms_{n}_deg"] = float(np.sqrt(np.mean(ang[:, i] ** 2)))
         rec[f"peak_{n}_deg"] = float(np.max(np.abs(ang[:, i])))
-    V = trace.inputs[w]
+    V = trace.inputs[i0:]
     rec["effort_rms_V"] = float(np.sqrt(np.mean(V**2)))
     rec["effort_dev_rms_V"] = float(np.sqrt(np.mean((V - v_eq) ** 2)))
     k = max(1, int(round(0.5 / trace.dt)))

@@ -14,7 +14,13 @@ import signal
 from collections.abc import Iterator, Sequence
 
 from fdi_bench.bench.tasks import run_task
-from fdi_bench.scale.processes import apply_environment, context, environment, watch_parent
+from fdi_bench.scale.processes import (
+    apply_environment,
+    context,
+    environment,
+    keep_freed_memory,
+    watch_parent,
+)
 from fdi_bench.validation import cut
 
 __all__ = ["Executor", "execute", "default_jobs", "connect", "worker_start", "ClusterError"]
@@ -52,6 +58,7 @@ def worker_start(env: dict | None = None) -> None:
     caches (``env``, from :func:`fdi_bench.scale.processes.environment`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     watch_parent()
+    keep_freed_memory()
     if env is not None:
         apply_environment(env)
 

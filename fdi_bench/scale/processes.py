@@ -23,6 +23,7 @@ __all__ = [
     "environment",
     "apply_environment",
     "PRELOAD",
+    "keep_freed_memory",
 ]
 
 # What the fork server imports once: the task code (simulation, scoring), the contestant
@@ -80,8 +81,30 @@ def apply_environment(env: dict[str, str | None]) -> None:
     refresh_dropins()
 
 
+# glibc's malloc: blocks up to 32 MiB (its ceiling) come from the heap, and freed heap
+# stays with the process up to 1 GiB. A run allocates and frees arrays of one trace's size
+# over and over (8-32 MB per column block); kept, they are reused instead of being mapped
+# and faulted in afresh each time, which costs several times the copy itself here.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def keep_freed_memory() -> None:
+    """Let this process reuse the large arrays it frees (glibc only; elsewhere nothing)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt)
+        return
+    mallopt(_M_MMAP_THRESHOLD, 32 << 20)
+    mallopt(_M_TRIM_THRESHOLD, 1 << 30)
+
+
 def _child(env, target, args) -> None:
     apply_environment(env)
+    keep_freed_memory()
     target(*args)
 
 
