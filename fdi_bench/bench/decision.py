@@ -90,9 +90,8 @@ def alarms(score: np.ndarray, threshold: float, dt: float, decision: Decision) -
     """Boolean alarm per sample for one motor."""
     confirm_n = max(1, int(round(decision.confirm / dt)))
     hold_n = int(round(decision.hold / dt))
-    return alarm_logic(
-        np.ascontiguousarray(score, dtype=np.float64), float(threshold), confirm_n, hold_n
-    )
+    # A column of an (n, 2) array is read in place (no copy): the kernel takes strides.
+    return alarm_logic(np.asarray(score, dtype=np.float64), float(threshold), confirm_n, hold_n)
 
 
 @njit(cache=True)

@@ -684,16 +684,18 @@ class Sandbox:
             raise DetectorFailure(
                 "wrong-shape", f"returned {tuple(shape or ())}, expected ({n}, >=2)"
             )
-        values = self._collect(n, shape[1], limit)
-        bad = ~np.isfinite(values[:, :2])
+        names = [x for x in names if isinstance(x, str)] if isinstance(names, list) else []
+        names = names[2 : shape[1]]
+        scores, *columns = self._collect(
+            n, shape[1], limit, [slice(0, 2), *range(2, 2 + len(names))]
+        )
+        bad = ~np.isfinite(scores)
         if bad.any():
             k = int(np.flatnonzero(bad.any(axis=1))[0])
             raise DetectorFailure(
                 "non-finite", f"NaN or inf in the scores, first at t = {record.time[k]:.4f} s"
             )
-        names = [x for x in names if isinstance(x, str)] if isinstance(names, list) else []
-        est = {nm: values[:, 2 + i] for i, nm in enumerate(names[2 : shape[1]])}
-        return values[:, :2], est, wall / max(n, 1) * 1e6
+        return scores, dict(zip(names, columns, strict=True)), wall / max(n, 1) * 1e6
 
     def calibrate(
         self, block: SharedScores, dt: float, piece: int | None, limit: float | None = None
@@ -746,17 +748,17 @@ class Sandbox:
                     "wrong-shape", f"returned {header.get('shape')!s:.40}, expected [{n}, 4]"
                 )
             )
-        values = self._collect(n, 4, limit)
-        alarms, stat = values[:, :2], values[:, 2:]
+        alarms, stat = self._collect(n, 4, limit, [slice(0, 2), slice(2, 4)])
         if not np.all((alarms == 0.0) | (alarms == 1.0)):
             raise DetectorFailure("wrong-type", "alarms that are not booleans")
         if not np.all(np.isfinite(stat)):
             raise DetectorFailure("non-finite", "NaN or inf in the statistic")
         return alarms.astype(np.bool_), stat
 
-    def _collect(self, n: int, k: int, limit: float | None) -> np.ndarray:
-        """The scores just computed, copied out of a block made here (never a pickle);
-        the block is kept for the next record while it is large enough."""
+    def _collect(self, n: int, k: int, limit: float | None, parts: list) -> list[np.ndarray]:
+        """The (n, k) values just computed, copied out of a block made here (never a
+        pickle), one C-contiguous array per column index or slice of ``parts``; the block
+        is kept for the next record while it is large enough."""
         if self._out is None or self._out.size < n * k * 8:
             self._drop_block()
             self._out = _block(n * k * 8)
@@ -767,7 +769,7 @@ class Sandbox:
         if header.get("ok") is not True:
             raise self._failed(header)
         view = np.ndarray((n, k), np.float64, buffer=block.buf)
-        values = view.copy()
+        values = [view[:, part].copy() for part in parts]
         del view
         return values
 

@@ -225,8 +225,10 @@ def roc_curve(score: np.ndarray, label: np.ndarray, points: int = 200):
     label = np.asarray(label, dtype=bool)
     thr = np.unique(np.quantile(s, np.linspace(0, 1, points)))[::-1]
     pos, neg = max(label.sum(), 1), max((~label).sum(), 1)
-    tpr = np.array([np.count_nonzero(label & (s > th)) / pos for th in thr])
-    fpr = np.array([np.count_nonzero(~label & (s > th)) / neg for th in thr])
+    # How many of each class lie above each threshold, by bisection of the sorted scores.
+    sp, sn = np.sort(s[label]), np.sort(s[~label])
+    tpr = (sp.size - np.searchsorted(sp, thr, side="right")) / pos
+    fpr = (sn.size - np.searchsorted(sn, thr, side="right")) / neg
     return np.concatenate([[0.0], fpr, [1.0]]), np.concatenate([[0.0], tpr, [1.0]])
 
 

@@ -419,7 +419,37 @@ def poisson_interval(count: int, exposure: float, conf: float = 0.95) -> tuple[f
 
 def mean_std(records: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Per-motor mean and standard deviation of fault-free score records (n, 2); a zero
-    deviation becomes 1 so that normalizing never divides by zero."""
-    allv = np.concatenate(records)
-    m, s = allv.mean(axis=0), allv.std(axis=0)
+    deviation becomes 1 so that normalizing never divides by zero.
+
+    The values of ``mean(axis=0)`` and ``std(axis=0)`` of the records joined: numpy
+    reduces an (n, 2) array over its rows in row order, and so do the two passes here,
+    record after record, without joining them (several times faster)."""
+    recs = [np.asarray(r, dtype=np.float64) for r in records]
+    k = recs[0].shape[1] if recs and recs[0].ndim == 2 else -1
+    if k < 0 or any(r.ndim != 2 or r.shape[1] != k for r in recs):
+        raise ValueError("mean_std: records must be 2-D arrays with the same columns")
+    n = sum(r.shape[0] for r in recs)
+    total = np.zeros(k)
+    for r in recs:
+        _add_rows(r, total)
+    m = total / n
+    squares = np.zeros(k)
+    for r in recs:
+        _add_square_deviations(r, m, squares)
+    s = np.sqrt(squares / n)
     return m, np.where(s > 0, s, 1.0)
+
+
+@njit(cache=True)
+def _add_rows(a, acc):
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            acc[j] += a[i, j]
+
+
+@njit(cache=True)
+def _add_square_deviations(a, mean, acc):
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            d = a[i, j] - mean[j]
+            acc[j] += d * d
