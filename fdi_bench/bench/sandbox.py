@@ -33,6 +33,7 @@ from multiprocessing import shared_memory, util
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from fdi_bench.bench.entrants import Contestant, DetectorFailure
 from fdi_bench.detect.measurements import OPAQUE_SOURCE
@@ -684,18 +685,14 @@ class Sandbox:
             raise DetectorFailure(
                 "wrong-shape", f"returned {tuple(shape or ())}, expected ({n}, >=2)"
             )
-        names = [x for x in names if isinstance(x, str)] if isinstance(names, list) else []
-        names = names[2 : shape[1]]
-        scores, *columns = self._collect(
-            n, shape[1], limit, [slice(0, 2), *range(2, 2 + len(names))]
-        )
-        bad = ~np.isfinite(scores)
-        if bad.any():
-            k = int(np.flatnonzero(bad.any(axis=1))[0])
+        scores, columns, bad = self._collect(n, shape[1], limit)
+        if bad >= 0:
             raise DetectorFailure(
-                "non-finite", f"NaN or inf in the scores, first at t = {record.time[k]:.4f} s"
+                "non-finite", f"NaN or inf in the scores, first at t = {record.time[bad]:.4f} s"
             )
-        return scores, dict(zip(names, columns, strict=True)), wall / max(n, 1) * 1e6
+        names = [x for x in names if isinstance(x, str)] if isinstance(names, list) else []
+        est = {nm: columns[i] for i, nm in enumerate(names[2 : shape[1]])}
+        return scores, est, wall / max(n, 1) * 1e6
 
     def calibrate(
         self, block: SharedScores, dt: float, piece: int | None, limit: float | None = None
@@ -748,16 +745,18 @@ class Sandbox:
                     "wrong-shape", f"returned {header.get('shape')!s:.40}, expected [{n}, 4]"
                 )
             )
-        alarms, stat = self._collect(n, 4, limit, [slice(0, 2), slice(2, 4)])
+        alarms, stat, _ = self._collect(n, 4, limit)
+        stat = stat.T
         if not np.all((alarms == 0.0) | (alarms == 1.0)):
             raise DetectorFailure("wrong-type", "alarms that are not booleans")
         if not np.all(np.isfinite(stat)):
             raise DetectorFailure("non-finite", "NaN or inf in the statistic")
         return alarms.astype(np.bool_), stat
 
-    def _collect(self, n: int, k: int, limit: float | None, parts: list) -> list[np.ndarray]:
+    def _collect(self, n: int, k: int, limit: float | None):
         """The (n, k) values just computed, copied out of a block made here (never a
-        pickle), one C-contiguous array per column index or slice of ``parts``; the block
+        pickle): the first two columns as an (n, 2) array, the others as the rows of a
+        (k - 2, n) array, and the first row whose two are not finite (-1: none). The block
         is kept for the next record while it is large enough."""
         if self._out is None or self._out.size < n * k * 8:
             self._drop_block()
@@ -769,9 +768,10 @@ class Sandbox:
         if header.get("ok") is not True:
             raise self._failed(header)
         view = np.ndarray((n, k), np.float64, buffer=block.buf)
-        values = [view[:, part].copy() for part in parts]
+        first, rest = np.empty((n, 2)), np.empty((k - 2, n))
+        bad = _unpack(view, first, rest)
         del view
-        return values
+        return first, rest, bad
 
     def _drop_block(self) -> None:
         if self._out is not None:
@@ -827,6 +827,23 @@ class Sandbox:
         if not isinstance(found, list):
             raise self._failed(header, " while importing")
         return [e for e in found if isinstance(e, dict)]
+
+
+@njit(cache=True)
+def _unpack(values, first, rest):
+    """Copy (n, k) ``values`` into ``first`` (n, 2) and the rows of ``rest`` (k - 2, n) in
+    one pass over the block (three strided copies cost three); the first row whose first
+    two values are not finite, or -1."""
+    bad = -1
+    for i in range(values.shape[0]):
+        a, b = values[i, 0], values[i, 1]
+        first[i, 0] = a
+        first[i, 1] = b
+        if bad < 0 and not (math.isfinite(a) and math.isfinite(b)):
+            bad = i
+        for j in range(rest.shape[0]):
+            rest[j, i] = values[i, 2 + j]
+    return bad
 
 
 # -- one process per contestant, per harness process -------------------------------------
