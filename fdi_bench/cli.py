@@ -311,20 +311,28 @@ def _cmd_run(args) -> int:
     cpus = dict(results.meta.get("phases_cpu_s", {}))
     t0, c0 = time.perf_counter(), own_cpu()
     results.meta["command"] = shlex.join(["fdi-bench", *args.argv])
-    save_results(results, out)
-    render(results, out, sort=args.sort, figures=False)
-    _emit(format_table(results, args.format, args.sort))  # the table before the figures
-    phases["write records and tables"] = time.perf_counter() - t0
-    cpus["write records and tables"] = own_cpu() - c0
-    if not args.no_figures:
-        from fdi_bench.report.figures import make_figures
+    figures = None
+    if not args.no_figures:  # drawn by worker processes while this one writes the tables
+        from fdi_bench.report.figures import start_figures
 
-        t0, c0, drawing = time.perf_counter(), own_cpu(), {}
-        make_figures(
-            results, out, jobs=1 if args.dask else jobs, stats=drawing, cache=not args.no_cache
-        )
-        phases["draw figures"] = time.perf_counter() - t0
-        cpus["draw figures"] = own_cpu() - c0 + drawing["cpu_s"]
+        figures = start_figures(results, out, jobs=1 if args.dask else jobs,
+                                cache=not args.no_cache)  # fmt: skip
+    try:
+        save_results(results, out)
+        render(results, out, sort=args.sort, figures=False)
+        _emit(format_table(results, args.format, args.sort))  # the table before the figures
+        phases["write records and tables"] = time.perf_counter() - t0
+        cpus["write records and tables"] = own_cpu() - c0
+        if figures is not None:
+            t0, c0, drawing = time.perf_counter(), own_cpu(), {}
+            figures.result(drawing)
+            # The wall time the figures add after the tables (they began beside them).
+            phases["draw figures"] = time.perf_counter() - t0
+            cpus["draw figures"] = own_cpu() - c0 + drawing["cpu_s"]
+    except BaseException:
+        if figures is not None:
+            figures.cancel()
+        raise
     wall = time.perf_counter() - start
     results.meta["total_wall_s"] = round(wall, 1)
     finish_page(results, out, args.sort)  # the figures on the page, the time in the footer

@@ -26,6 +26,8 @@ __all__ = [
     "plot_tradeoff",
     "shade_faults",
     "make_figures",
+    "start_figures",
+    "FigureDrawing",
 ]
 
 _MOTOR_COLORS = {"front": "tab:red", "back": "tab:blue"}
@@ -514,56 +516,97 @@ def make_figures(
     ``figures/``, a folder, or False to draw everything). ``stats``, if given, receives
     ``cpu_s`` (the CPU seconds the drawing took in the worker processes), ``drawn`` and
     ``reused``."""
-    from fdi_bench.report.figure_cache import FigureCache, figure_key
+    return start_figures(results, out, jobs, cache).result(stats)
 
-    if cache is True:
-        from fdi_bench.resources import cache_dir
 
-        cache = cache_dir() / "figures"
-    store = FigureCache(cache) if cache else None
-    every = list(_figure_jobs(results, Path(out)))
-    todo, reused = [], []
-    for job in every:
-        key = figure_key(job[0], job[1], job[2]) if store else ""
-        if store and store.fetch(key, job[3]):
-            reused.append(job[3])
-        else:
-            todo.append((job, key))
-    jobs_only = [job for job, _ in todo]
-    if jobs > 1 and len(todo) > 1:
-        from concurrent.futures import ProcessPoolExecutor
+def start_figures(
+    results: Results, out: str | Path, jobs: int = 1, cache: bool | str | Path = True
+) -> FigureDrawing:
+    """:func:`make_figures` begun: with ``jobs`` > 1 the worker processes draw while the
+    caller goes on (writing the tables, say); :meth:`FigureDrawing.result` waits for them.
+    With one job the figures are drawn in :meth:`~FigureDrawing.result`."""
+    return FigureDrawing(results, Path(out), jobs, cache)
 
-        from fdi_bench.scale.executors import worker_start
-        from fdi_bench.scale.processes import context, without_main
 
-        # The workers start (and learn what __main__ is) while the jobs are submitted.
-        with (
-            without_main(),
-            ProcessPoolExecutor(
-                min(jobs, len(todo)), mp_context=context(), initializer=worker_start
-            ) as ex,
-        ):
-            drawn = list(ex.map(_draw, jobs_only))
-    else:
-        drawn = [_draw(job) for job in jobs_only]
-    if store:
-        for (_, key), (path, ok, _, _) in zip(todo, drawn, strict=True):
-            if ok and Path(path).is_file():
-                store.store(key, path)
-    if stats is not None:  # the workers' CPU (this process's own, the caller measures)
-        stats["cpu_s"] = sum(cpu for _, _, cpu, pid in drawn if pid != os.getpid())
-        stats["drawn"] = sum(1 for _, ok, _, _ in drawn if ok)
-        stats["reused"] = len(reused)
-    done = set(reused) | {path for path, ok, _, _ in drawn if ok}
-    return [job[3] for job in every if job[3] in done]  # in the jobs' order
+class FigureDrawing:
+    """Figures being drawn (see :func:`start_figures`)."""
+
+    def __init__(self, results: Results, out: Path, jobs: int, cache: bool | str | Path):
+        from fdi_bench.report.figure_cache import FigureCache, figure_key
+
+        if cache is True:
+            from fdi_bench.resources import cache_dir
+
+            cache = cache_dir() / "figures"
+        self._store = FigureCache(cache) if cache else None
+        self._every = list(_figure_jobs(results, out))
+        self._todo, self._reused = [], []
+        for job in self._every:
+            key = figure_key(job[0], job[1], job[2]) if self._store else ""
+            if self._store and self._store.fetch(key, job[3]):
+                self._reused.append(job[3])
+            else:
+                self._todo.append((job, key))
+        self._pool, self._futures = None, None
+        if jobs > 1 and len(self._todo) > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            from fdi_bench.scale.executors import worker_start
+            from fdi_bench.scale.processes import context, without_main
+
+            # The workers start (and learn what __main__ is) while the jobs are submitted.
+            with without_main():
+                self._pool = ProcessPoolExecutor(
+                    min(jobs, len(self._todo)), mp_context=context(), initializer=worker_start
+                )
+                try:
+                    self._futures = [self._pool.submit(_draw, job) for job, _ in self._todo]
+                except BaseException:
+                    self.cancel()
+                    raise
+
+    def result(self, stats: dict | None = None) -> list[Path]:
+        """Wait for the figures (or draw them, with one job); the paths, in a fixed order."""
+        try:
+            if self._futures is not None:
+                drawn = [f.result() for f in self._futures]
+            else:
+                drawn = [_draw(job) for job, _ in self._todo]
+        except BaseException:
+            self.cancel()
+            raise
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+        if self._store:
+            for (_, key), (path, ok, _, _) in zip(self._todo, drawn, strict=True):
+                if ok and Path(path).is_file():
+                    self._store.store(key, path)
+        if stats is not None:  # the workers' CPU (this process's own, the caller measures)
+            stats["cpu_s"] = sum(cpu for _, _, cpu, pid in drawn if pid != os.getpid())
+            stats["drawn"] = sum(1 for _, ok, _, _ in drawn if ok)
+            stats["reused"] = len(self._reused)
+        done = set(self._reused) | {path for path, ok, _, _ in drawn if ok}
+        return [job[3] for job in self._every if job[3] in done]  # in the jobs' order
+
+    def cancel(self) -> None:
+        """Stop drawing: the figures not yet begun are dropped (interrupted runs)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
 
 def _draw(job) -> tuple[Path, bool, float, int]:
     """One figure job ``(function, args, kwargs, path)``: whether it drew its file, the
     CPU seconds it took and where it ran."""
+    import matplotlib
+
     fn, args, kwargs, path = job
     t0 = time.process_time()
-    ok = fn(*args, **kwargs) is not False
+    # Titles at a fixed height: no figure here has labels above its axes to avoid, and
+    # placing them automatically measures every axis's labels once more (the same pixels).
+    with matplotlib.rc_context({"axes.titley": 1.0}):
+        ok = fn(*args, **kwargs) is not False
     return path, ok, time.process_time() - t0, os.getpid()
 
 

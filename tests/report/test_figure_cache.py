@@ -64,3 +64,30 @@ def test_without_the_store_everything_is_drawn(tmp_path):
     make_figures(_results(), tmp_path / "one", stats=stats, cache=False)
     make_figures(_results(), tmp_path / "two", stats=stats, cache=False)
     assert (stats["drawn"], stats["reused"]) == (4, 0)
+
+
+def test_figures_begun_in_workers_while_the_caller_works_are_the_files_drawn_in_process(
+    tmp_path,
+):
+    from fdi_bench.report.figures import start_figures
+
+    drawing = start_figures(_results(), tmp_path / "pool", jobs=2, cache=False)
+    (tmp_path / "meanwhile.txt").write_text("the tables")  # the caller goes on
+    stats: dict = {}
+    pooled = drawing.result(stats)
+    alone = make_figures(_results(), tmp_path / "alone", jobs=1, cache=False)
+    assert stats["drawn"] == len(pooled) == len(alone) == 4 and stats["cpu_s"] > 0
+    assert [p.name for p in pooled] == [p.name for p in alone]
+
+
+def test_cancelled_figures_leave_no_worker_process_behind(tmp_path):
+    import multiprocessing
+
+    from fdi_bench.report.figures import start_figures
+
+    drawing = start_figures(_results(), tmp_path / "x", jobs=2, cache=False)
+    drawing.cancel()
+    drawing.cancel()  # twice is harmless (an interrupt after an error, say)
+    for child in multiprocessing.active_children():
+        child.join(10)
+    assert not [c for c in multiprocessing.active_children() if c.is_alive()]
