@@ -30,6 +30,7 @@ __all__ = [
 # sandbox and the detectors shipped with the package (python-control, scipy). Package code
 # only, holding no data at import: never a plug-in, which would then run in every child.
 PRELOAD = [
+    "fdi_bench.scale.numba_ready",
     "fdi_bench.bench.tasks",
     "fdi_bench.bench.sandbox",
     "fdi_bench.detectors.diff_residual",

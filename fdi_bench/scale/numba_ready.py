@@ -1,0 +1,19 @@
+"""Imported once by the fork server (:data:`fdi_bench.scale.processes.PRELOAD`): numba's
+compiler is set up there, so that every process forked from it (pool workers, contestant
+processes) starts with it ready instead of setting it up again (about 0.25 s each on the
+reference machine, some 30 processes in a default run). Kernels still load from the disk
+cache in each process; only the compiler's one-time setup is shared."""
+
+from __future__ import annotations
+
+
+def _set_up() -> None:
+    try:
+        from numba import njit
+
+        njit(cache=False)(lambda x: x + 1.0)(1.0)
+    except Exception:  # a fork server must start whatever happens here
+        pass
+
+
+_set_up()
