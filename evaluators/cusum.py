@@ -73,32 +73,47 @@ def _fresh() -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
+def _page(x, mean, std, k, sp, sm, on, level):
+    """One sample of one motor: the new S+, S-, alarm and g."""
+    z = (x - mean) / std
+    sp = max(0.0, sp + z - k)
+    sm = max(0.0, sm - z - k)
+    g = max(sp, sm)
+    if on:
+        if g <= 0.0:
+            on = False
+    elif g > level:
+        on = True
+    return sp, sm, on, g
+
+
+@njit(cache=True, inline="always")
 def cusum_step(state, row, mean, std, k, h, out):
     for i in range(2):
-        z = (row[i] - mean[i]) / std[i]
-        sp = max(0.0, state[i, 0] + z - k)
-        sm = max(0.0, state[i, 1] - z - k)
-        g = max(sp, sm)
-        state[i, 0] = sp
-        state[i, 1] = sm
-        state[i, 3] = g
-        if state[i, 2] != 0.0:
-            if g <= 0.0:
-                state[i, 2] = 0.0
-        elif g > h[i]:
-            state[i, 2] = 1.0
-        out[i] = state[i, 2] != 0.0
+        sp, sm, on, g = _page(
+            row[i], mean[i], std[i], k, state[i, 0], state[i, 1], state[i, 2] != 0.0, h[i]
+        )
+        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = sp, sm, 1.0 if on else 0.0, g
+        out[i] = on
 
 
 @njit(cache=True)
 def cusum_run(scores, state, mean, std, k, h):
+    """:func:`cusum_step` over a record, the state in scalars (registers, not the state
+    array): the same operations in the same order, a few times faster."""
     n = scores.shape[0]
     alarms = np.zeros((n, 2), dtype=np.bool_)
     stat = np.empty((n, 2))
-    out = np.zeros(2, dtype=np.bool_)
+    p0, q0, on0, g0 = state[0, 0], state[0, 1], state[0, 2] != 0.0, state[0, 3]
+    p1, q1, on1, g1 = state[1, 0], state[1, 1], state[1, 2] != 0.0, state[1, 3]
+    m0, m1, s0, s1, h0, h1 = mean[0], mean[1], std[0], std[1], h[0], h[1]
     for t in range(n):
-        cusum_step(state, scores[t], mean, std, k, h, out)
-        for i in range(2):
-            alarms[t, i] = out[i]
-            stat[t, i] = state[i, 3]
+        p0, q0, on0, g0 = _page(scores[t, 0], m0, s0, k, p0, q0, on0, h0)
+        p1, q1, on1, g1 = _page(scores[t, 1], m1, s1, k, p1, q1, on1, h1)
+        alarms[t, 0] = on0
+        alarms[t, 1] = on1
+        stat[t, 0] = g0
+        stat[t, 1] = g1
+    state[0, 0], state[0, 1], state[0, 2], state[0, 3] = p0, q0, 1.0 if on0 else 0.0, g0
+    state[1, 0], state[1, 1], state[1, 2], state[1, 3] = p1, q1, 1.0 if on1 else 0.0, g1
     return alarms, stat

@@ -374,30 +374,42 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
 @njit(cache=True)
 def _scaled_onsets(stat, thr, clear, latch, healthy, levels):
     """:func:`latched` per motor over its threshold, e (2, n), and in one pass the
-    :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2)."""
+    :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2).
+
+    The loop state is kept in scalars, not small arrays, so that it stays in registers
+    (about twice as fast; the same operations in the same order)."""
     n = stat.shape[0]
     n_lv = levels.shape[0]
     e = np.empty((2, n))
     diff = np.zeros((3, n_lv + 1), dtype=np.int64)
-    run = np.array([-np.inf, -np.inf])  # the running maxima of latched
-    prev = np.array([-np.inf, -np.inf, -np.inf])
-    x = np.empty(3)
+    run0 = run1 = -np.inf  # the running maxima of latched
+    p0 = p1 = p2 = -np.inf  # the last healthy sample's e (front, back, their maximum)
+    thr0, thr1 = thr[0], thr[1]
     for k in range(n):
-        for m in range(2):
-            g = stat[k, m]
-            if not latch or g <= clear or g > run[m]:
-                run[m] = g
-            x[m] = run[m] / thr[m]
-            e[m, k] = x[m]
-        x[2] = max(x[0], x[1])
+        g = stat[k, 0]
+        if not latch or g <= clear or g > run0:
+            run0 = g
+        g = stat[k, 1]
+        if not latch or g <= clear or g > run1:
+            run1 = g
+        x0 = run0 / thr0
+        x1 = run1 / thr1
+        e[0, k] = x0
+        e[1, k] = x1
         if not healthy[k]:
-            prev[:] = -np.inf
+            p0 = p1 = p2 = -np.inf
             continue
-        for r in range(3):
-            if x[r] > prev[r]:
-                diff[r, np.searchsorted(levels, prev[r])] += 1
-                diff[r, np.searchsorted(levels, x[r])] -= 1
-            prev[r] = x[r]
+        x2 = max(x0, x1)
+        if x0 > p0:
+            diff[0, np.searchsorted(levels, p0)] += 1
+            diff[0, np.searchsorted(levels, x0)] -= 1
+        if x1 > p1:
+            diff[1, np.searchsorted(levels, p1)] += 1
+            diff[1, np.searchsorted(levels, x1)] -= 1
+        if x2 > p2:
+            diff[2, np.searchsorted(levels, p2)] += 1
+            diff[2, np.searchsorted(levels, x2)] -= 1
+        p0, p1, p2 = x0, x1, x2
     onsets = np.empty((3, n_lv), dtype=np.int64)
     for r in range(3):
         onsets[r] = np.cumsum(diff[r, :n_lv])
