@@ -156,3 +156,32 @@ def test_values_from_one_run_get_no_median_interval_and_one_effective_outcome():
     p, lo, hi, n = cluster_wilson_ci([True, False, True], [0, 0, 0])
     assert (p, n) == (pytest.approx(2 / 3), 3)
     assert (lo, hi) == pytest.approx(wilson_ci(2 / 3, 1)[1:3])
+
+
+def test_the_roc_curve_counts_each_class_above_each_threshold():
+    from fdi_bench.bench.scoring import roc_curve
+
+    rng = np.random.default_rng(3)
+    score = np.round(rng.normal(size=2000), 1)  # many ties
+    label = rng.random(2000) < 0.3
+    fpr, tpr = roc_curve(score, label, points=50)
+    s = np.abs(score)
+    thr = np.unique(np.quantile(s, np.linspace(0, 1, 50)))[::-1]
+    want_tpr = [np.count_nonzero(label & (s > th)) / label.sum() for th in thr]
+    want_fpr = [np.count_nonzero(~label & (s > th)) / (~label).sum() for th in thr]
+    assert np.array_equal(tpr, [0.0, *want_tpr, 1.0])
+    assert np.array_equal(fpr, [0.0, *want_fpr, 1.0])
+
+
+def test_closed_loop_quality_is_taken_over_the_samples_from_the_first_fault_on(paper_trace):
+    from fdi_bench.bench.scoring import closed_loop_quality
+
+    tr, after = paper_trace, 30.0
+    q = closed_loop_quality(tr, after, 7.5)
+    w = tr.time >= after  # the definition: every sample at or after ``after``
+    ang = np.degrees(tr.states[w, :3])
+    V = tr.inputs[w]
+    assert q["rms_eps_deg"] == float(np.sqrt(np.mean(ang[:, 0] ** 2)))
+    assert q["peak_theta_deg"] == float(np.max(np.abs(ang[:, 2])))
+    assert q["effort_dev_rms_V"] == float(np.sqrt(np.mean((V - 7.5) ** 2)))
+    assert closed_loop_quality(tr, tr.time[-1] + 1.0, 7.5) == {"cl_after": tr.time[-1] + 1.0}

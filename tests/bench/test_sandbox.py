@@ -206,3 +206,18 @@ def test_a_contestant_that_dies_mid_record_fails_its_fit_and_is_not_restarted_fr
     honest = rows["diff-residual + far[per_hour=100]"]
     assert honest["status"] == "ok"
     assert honest["evaluator_calibration_hours"] == pytest.approx((30.0 - 8.0) / 3600)
+
+
+def test_a_contestants_values_leave_the_block_whole_with_the_first_non_finite_row():
+    from fdi_bench.bench.sandbox import _unpack
+
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(50, 5))
+    v[9, 0], v[7, 1], v[3, 4] = np.inf, np.nan, np.nan  # an estimate may be NaN
+    first, rest = np.empty((50, 2)), np.empty((3, 50))
+    assert _unpack(v, first, rest) == 7
+    np.testing.assert_array_equal(first, v[:, :2])
+    np.testing.assert_array_equal(rest, v[:, 2:].T)
+    assert first.flags.c_contiguous and rest[0].flags.c_contiguous
+    only, none = np.empty((4, 2)), np.empty((0, 4))
+    assert _unpack(np.ones((4, 2)), only, none) == -1 and np.array_equal(only, np.ones((4, 2)))

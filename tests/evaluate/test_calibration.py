@@ -101,3 +101,18 @@ def test_an_evaluator_calibrated_in_pieces_equals_one_calibrated_on_whole_record
     b = get_evaluator(spec).calibrate(CalibrationData(recs, piece=777), 0.03)
     assert np.allclose(a.thresholds_, b.thresholds_, rtol=1e-9, atol=0)
     assert a.calibration_["method"] == b.calibration_["method"]
+
+
+def test_mean_std_equals_numpys_on_the_joined_records_bit_for_bit():
+    from fdi_bench.evaluate.calibration import mean_std
+
+    rng = np.random.default_rng(8)
+    recs = [rng.normal(3.0, 7.0, size=(n, 2)) for n in (70_001, 1, 33_333)]
+    recs.append(np.ascontiguousarray(rng.normal(size=(5000, 4))[:, 1:3]))
+    joined = np.concatenate(recs)
+    m, s = mean_std(recs)
+    assert np.array_equal(m, joined.mean(axis=0)) and np.array_equal(s, joined.std(axis=0))
+    m0, s0 = mean_std([np.zeros((10, 2))])  # no spread: a deviation of 1 to divide by
+    assert np.array_equal(m0, [0.0, 0.0]) and np.array_equal(s0, [1.0, 1.0])
+    with pytest.raises(ValueError, match="same columns"):
+        mean_std([np.zeros((3, 2)), np.zeros((3, 3))])

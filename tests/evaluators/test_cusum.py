@@ -50,3 +50,23 @@ def test_alarm_clears_only_when_the_statistic_returns_to_zero(noise_cal):
     assert g[first] > 4.0 >= g[first - 1]
     off = first + np.argmax(~on[first:])
     assert g[off] == 0.0 and np.all(g[first:off] > 0.0)
+
+
+def test_the_batch_run_equals_the_streaming_update_sample_by_sample():
+    # The compiled batch path keeps its state in scalars; the streaming path steps the
+    # state array: both must give the same alarms, statistic and final state, bit for bit.
+    rng = np.random.default_rng(4)
+    scores = rng.standard_normal((3000, 2)) + 1.2 * (np.arange(3000)[:, None] > 1800)
+    cal = [rng.standard_normal((20_000, 2))]
+    ev = get_evaluator("cusum[per_hour=30]").calibrate(cal, DT)
+    batch = ev.run(scores)
+    ev.reset()
+    alarms = np.array([ev.update(row) for row in scores])
+    assert np.array_equal(batch.alarms, alarms)
+    ev.reset()
+    stats = []
+    for row in scores:
+        ev.update(row)
+        stats.append(ev.last_statistic())
+    assert np.array_equal(batch.statistic, np.array(stats))
+    assert batch.alarms.any() and not batch.alarms[:1800].all()
