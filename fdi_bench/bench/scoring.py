@@ -377,7 +377,8 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels):
     :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2).
 
     The loop state is kept in scalars, not small arrays, so that it stays in registers
-    (about twice as fast; the same operations in the same order)."""
+    (1.3 to 2 times faster on a 10^6-sample record; the same operations in the same
+    order)."""
     n = stat.shape[0]
     n_lv = levels.shape[0]
     e = np.empty((2, n))
