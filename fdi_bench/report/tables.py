@@ -71,16 +71,20 @@ def _status(r_all: pd.DataFrame) -> str:
     return status + (f" ({len(bad)} of {len(r_all)} runs)" if n_ok else "")
 
 
-def _of(rows: pd.DataFrame, group, det) -> pd.DataFrame:
+def _split(rows: pd.DataFrame):
+    """``(group, detector) -> `` the rows of a table with that group and detector, in
+    their order (an empty table where there are none)."""
     if rows.empty:
-        return pd.DataFrame()
-    return rows[(rows["group"] == group) & (rows["detector"] == det)]
+        return lambda group, det: pd.DataFrame()
+    parts = dict(tuple(rows.groupby(["group", "detector"], sort=False, dropna=False)))
+    none = rows.iloc[0:0]
+    return lambda group, det: parts.get((group, det), none)
 
 
-def _row(group, det, r_all: pd.DataFrame, events: pd.DataFrame, curves: pd.DataFrame) -> dict:
-    """One leaderboard row: every registered metric with its interval."""
+def _row(group, det, r_all: pd.DataFrame, e: pd.DataFrame, c: pd.DataFrame) -> dict:
+    """One leaderboard row (its runs, events and curves): every registered metric with
+    its interval."""
     r = r_all[r_all["status"] == "ok"]
-    e, c = _of(events, group, det), _of(curves, group, det)
     row = {"group": group, "detector": det, "reference": bool(r_all["reference"].iloc[0])}
     for m in METRICS.values():
         v, lo, hi, _ = m.summarize(r, e, c)
@@ -135,11 +139,15 @@ def _leaderboard(results: Results, calibration: str, sort: str) -> pd.DataFrame:
     if not events.empty and {"case", "seed"} <= set(events):  # each event's run, once
         events = events.assign(_run=run_clusters(events))
     group_order = list(dict.fromkeys(runs["group"]))
+    # Each row's events and curves, split once (the same rows in the same order as a
+    # filter per row would give, without scanning every table for each of the rows).
+    ev_of, cu_of = _split(events), _split(curves)
     rows = []
     for group in group_order:
         g_runs = runs[runs["group"] == group]
         for det in dict.fromkeys(g_runs["detector"]):
-            rows.append(_row(group, det, g_runs[g_runs["detector"] == det], events, curves))
+            rows.append(_row(group, det, g_runs[g_runs["detector"] == det],
+                             ev_of(group, det), cu_of(group, det)))  # fmt: skip
     df = pd.DataFrame(rows)
     out = []
     for group in group_order:
