@@ -27,6 +27,7 @@ __all__ = [
     "roc_auc",
     "roc_curve",
     "closed_loop_quality",
+    "from_time",
     "tradeoff_curve",
 ]
 
@@ -232,23 +233,28 @@ def roc_curve(score: np.ndarray, label: np.ndarray, points: int = 200):
     return np.concatenate([[0.0], fpr, [1.0]]), np.concatenate([[0.0], tpr, [1.0]])
 
 
+def from_time(t: np.ndarray, t0: float) -> slice:
+    """The samples at or after ``t0`` of ascending times ``t``, as a slice: a view that
+    holds the same values in the same order as the mask ``t >= t0`` would copy out (so
+    the same sums)."""
+    return slice(int(np.searchsorted(t, t0, side="left")), None)
+
+
 def closed_loop_quality(trace, after: float, v_eq: float) -> dict:
     """Fault-tolerant-control side: angle deviations, control effort and chattering.
 
     ``after`` is the first fault onset (or the settling time if there is none). Chattering
     is the RMS of the voltage minus its 0.5 s moving average.
     """
-    # The samples from ``after`` on, as views (time ascends): the same values in the same
-    # order as a boolean mask would copy out, so the same sums.
-    i0 = int(np.searchsorted(trace.time, after, side="left"))
+    w = from_time(trace.time, after)
     rec = {"cl_after": float(after)}
-    if i0 >= len(trace.time):
+    if w.start >= len(trace.time):
         return rec
-    ang = np.degrees(trace.states[i0:, :3])
+    ang = np.degrees(trace.states[w, :3])
     for i, n in enumerate(s.name for s in HELICOPTER.outputs):
         rec[f"rms_{n}_deg"] = float(np.sqrt(np.mean(ang[:, i] ** 2)))
         rec[f"peak_{n}_deg"] = float(np.max(np.abs(ang[:, i])))
-    V = trace.inputs[i0:]
+    V = trace.inputs[w]
     rec["effort_rms_V"] = float(np.sqrt(np.mean(V**2)))
     rec["effort_dev_rms_V"] = float(np.sqrt(np.mean((V - v_eq) ** 2)))
     k = max(1, int(round(0.5 / trace.dt)))

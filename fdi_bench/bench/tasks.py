@@ -293,7 +293,7 @@ def _fit_in(task: FitTask, folder: Path) -> dict:
         for k, trace in enumerate(simulate_chunks(sc, seed, chunk, task.salt)):
             dt = trace.dt
             piece_samples = piece_samples or len(trace)
-            w = _settled(trace.time, task.settling)
+            w = scoring.from_time(trace.time, task.settling)
             with SharedRecord.of_trace(trace) as record:
                 for i, det in enumerate(task.entrants):
                     if failures[i] is not None:
@@ -354,7 +354,7 @@ def _builtin_fit(spec: str, records, piece: int | None, dt: float) -> dict:
 
 def _calibrate(task: CalibrationTask) -> dict:
     trace = simulate(task.scenario, task.seed, task.salt)
-    w = _settled(trace.time, task.settling)
+    w = scoring.from_time(trace.time, task.settling)
     stats = []
     with SharedRecord.of_trace(trace) as record:
         for det in task.entrants:
@@ -379,8 +379,8 @@ def _calibrate_and_fit(task: CalibrationRunsTask) -> dict:
     for ctask in task.calibrations:
         trace = simulate(ctask.scenario, ctask.seed, ctask.salt)
         dt, piece_samples = trace.dt, piece_samples or len(trace)
-        w = _settled(trace.time, fit.settling)
-        w_rule = _settled(trace.time, ctask.settling)
+        w = scoring.from_time(trace.time, fit.settling)
+        w_rule = scoring.from_time(trace.time, ctask.settling)
         for sink in sinks:
             sink.new_run()
         for_rule = {det.display_name for det in ctask.entrants}
@@ -412,12 +412,6 @@ def _calibrate_and_fit(task: CalibrationRunsTask) -> dict:
 
 def _failed_stats(exc: DetectorFailure) -> dict:
     return {**{m: np.zeros(0) for m in MOTORS}, "failure": np.array(str(exc))}
-
-
-def _settled(t: np.ndarray, settling: float) -> slice:
-    """The samples at or after ``settling`` (``t`` ascends): a slice, so that what it
-    selects is a view in the same order as the mask ``t >= settling`` would copy."""
-    return slice(int(np.searchsorted(t, settling, side="left")), None)
 
 
 def _rule_stats(sc: np.ndarray, w: slice, rule: str) -> dict:
@@ -531,7 +525,7 @@ class _Case:
                              scores, est, us, task.want_series, (np.abs(scores), None),
                              per_motor)
             )  # fmt: skip
-        start = int(np.searchsorted(tr.time, task.settling))
+        start = scoring.from_time(tr.time, task.settling).start
         for e in job.evaluators:
             name = f"{det.display_name} + {e.label}"
             if e.state is None or "failure" in e.state:
