@@ -7,6 +7,7 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fdi_bench.sim.faults import FAULT_KINDS
 from fdi_bench.sim.plant import PlantParams
 from fdi_bench.sim.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 
@@ -117,24 +118,9 @@ def invalid_scenarios(draw):
         d[sec][key] = 1.0
         return d, f"{sec}.{key}"
     if kind == "unknown_fault":
-        key = draw(
-            identifier.filter(
-                lambda k: (
-                    k
-                    not in (
-                        "motor",
-                        "kind",
-                        "gamma",
-                        "start",
-                        "end",
-                        "intervals",
-                        "ramp",
-                        "frequency",
-                        "bias",
-                    )
-                )
-            )
-        )
+        # faults[1] is persistent: any key but its own is unknown to it
+        own = ("motor", "kind", *FAULT_KINDS["persistent"].keys)
+        key = draw(identifier.filter(lambda k: k not in own))
         d["faults"][1][key] = 1.0
         return d, f"faults[1].{key}"
     if kind == "gain_set":
