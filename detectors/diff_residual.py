@@ -98,7 +98,7 @@ class DiffResidual(Detector):
 # written out (no helper that takes arrays): numba compiles such calls to slower code.
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def diff_residual_run(angles, inputs, st, design, order, scalars):
     """Residuals (17a)-(17b), isolation (18a)-(18b) and filter (31) per sample; returns
     (n, 4) = [R_f, R_b, dV_f, dV_b] with dV = R / 2.

@@ -199,7 +199,7 @@ class SlidingModeUIO(Detector):
 # written out (no helper that takes arrays): numba compiles such calls to slower code.
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sm_uio_run(angles, rates, inputs, st, design, scalars):
     """Both observers, fault estimates (24)/(28) through filter (30), isolation (29), per
     sample; returns (n, 4) = [R_f, R_b, dV_f, dV_b] with dV = R / 2.

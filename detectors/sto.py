@@ -175,7 +175,7 @@ def sto_step(st, eps, rho, V_f, V_b, model, scalars, out):
     out[3] = 0.5 * out[1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sto_run(angles, inputs, st, model, scalars):
     n = angles.shape[0]
     out = np.empty((n, 4))

@@ -8,9 +8,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core.extending import intrinsic
 
-__all__ = ["spow", "sign", "lowpass"]
+__all__ = ["spow", "cbrt", "sign", "lowpass"]
 
 
 @njit(cache=True, inline="always")
@@ -26,7 +28,7 @@ def spow(x, num, den):
     elif den == 2:  # 1/2
         r = math.sqrt(a)
     elif den == 3:
-        c = np.cbrt(a)
+        c = cbrt(a)
         r = c if num == 1 else c * c
     elif den == 4:
         s = math.sqrt(math.sqrt(a))
@@ -47,3 +49,60 @@ def lowpass(x, u, mu, h):
     """A first-order filter mu x' + x = u ((30), (31)) after one explicit-Euler step of
     length h from x; mu = 0 passes the input through. On floats, for the hot loops."""
     return x + h / mu * (u - x) if mu > 0.0 else u
+
+
+# glibc's cbrt (sysdeps/ieee754/dbl-64/s_cbrt.c), written out so that numba inlines it: the
+# libm call it replaces spills every live float register at each of the closed loop's five
+# cube roots per step. Same operations in the same order, so the same bits as np.cbrt on
+# glibc (tests/test_numerics.py); the exponent split and scaling are exact bit operations.
+_CBRT2 = 1.2599210498948731648  # 2^(1/3)
+_SQR_CBRT2 = 1.5874010519681994748  # 2^(2/3)
+_FACTOR = np.array([1.0 / _SQR_CBRT2, 1.0 / _CBRT2, 1.0, _CBRT2, _SQR_CBRT2])
+_ABS = 0x7FFFFFFFFFFFFFFF
+_MANTISSA = 0x000FFFFFFFFFFFFF
+_HALF = 0x3FE0000000000000  # the exponent bits of [0.5, 1)
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The IEEE-754 bits of a float64, as an int64."""
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _from_bits(typingctx, b):
+    """The float64 whose IEEE-754 bits are the int64 ``b``."""
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+@njit(cache=True, inline="always")
+def cbrt(x):
+    """The real cube root of ``x``, bit for bit glibc's ``cbrt`` (hence ``np.cbrt`` there)."""
+    b = _bits(x) & _ABS
+    biased = b >> 52
+    if biased == 0 or biased == 0x7FF:  # zero, subnormal, inf or nan: the rare path
+        if x == 0.0 or not math.isfinite(x):
+            return x + x
+        xm, xe = math.frexp(abs(x))
+    else:  # frexp on the bits: |x| = xm 2^xe with xm in [0.5, 1)
+        xe = biased - 1022
+        xm = _from_bits((b & _MANTISSA) | _HALF)
+    u = 0.784932344976639262 - 0.145263899385486377 * xm
+    u = -1.83469277483613086 + u * xm
+    u = 2.44693122563534430 + u * xm
+    u = -2.11499494167371287 + u * xm
+    u = 1.50819193781584896 + u * xm
+    u = 0.354895765043919860 + u * xm
+    t2 = u * u * u
+    q = xe // 3 if xe >= 0 else -((-xe) // 3)  # C's division and remainder: toward zero
+    ym = u * (t2 + 2.0 * xm) / (2.0 * t2 + xm) * _FACTOR[2 + xe - 3 * q]
+    ym *= _from_bits((q + 1023) << 52)  # ldexp(ym, q): exact, as 2^q is a normal number
+    return ym if x > 0.0 else -ym

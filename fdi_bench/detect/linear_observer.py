@@ -147,7 +147,7 @@ class ChannelObserver(Detector):
 # written out (no helper that takes arrays): numba compiles such calls to slower code.
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def observer_run(angles, inputs, st, design):
     """Both channel observers per sample; returns (n, 4) = [R_f, R_b, dV_f, dV_b].
 

@@ -353,7 +353,7 @@ def _status(x, eps_max, rho_max):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs):
     """Fixed-step closed loop: plant (1)+(20) at ``dt``, controller every ``ratio`` steps,
     with the paper's discretizations (explicit Euler, ODE1, for the plant and the
