@@ -164,22 +164,25 @@ class _Run:
         wall = time.perf_counter() - start
         del noise, gyro_noise
         self.k = k0 + n if status == OK else sc.n_steps
-        idx = np.arange(n_rec) * ratio  # sample instants, in this piece's plant steps
         # Truth at the sample instants, as (n, 2) views of the (2, n) profiles.
         if ratio == 1 and n_rec == n:
             truth = gamma.T, bias.T, active.T
         else:
+            idx = np.arange(n_rec) * ratio  # sample instants, in this piece's plant steps
             truth = gamma[:, idx].T, bias[:, idx].T, active[:, idx].T
 
         def trim(arr):
             return arr if n_rec == arr.shape[0] else arr[:n_rec].copy()
+
+        # The sample instants: the steps themselves when the controller samples every step.
+        times = trim(steps_t) if ratio == 1 else ((j0 + np.arange(n_rec)) * ratio) * sc.dt
 
         out_x, out_y, out_gyro, out_V, out_Va = (trim(o) for o in outs)
         diverged = status != OK
         return Trace(
             scenario=sc,
             seed=self.seed,
-            time=((j0 + np.arange(n_rec)) * ratio) * sc.dt,
+            time=times,
             states=out_x,
             measurements=out_y,
             gyros=out_gyro if sc.sensors.gyros else None,
@@ -344,6 +347,15 @@ def _plant_rk4_step(x, F_f, F_b, Va0, Va1, Vh0, Vh1, Ve0, Ve1, plant, dt, mu, fi
 
 
 @njit(cache=True, inline="always")
+def _measured(x, noise, quantum):
+    """An angle as measured: ``x`` plus noise, rounded to the encoder quantum if any."""
+    y = x + noise
+    if quantum > 0.0:
+        y = math.floor(y / quantum + 0.5) * quantum
+    return y
+
+
+@njit(cache=True, inline="always")
 def _status(x, eps_max, rho_max):
     for c in range(6):
         if not math.isfinite(x[c]):
@@ -417,36 +429,53 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
     g21, g22, g23, g24, g25, g26, g_c = (gains[4], gains[5], gains[6], gains[7], gains[8],
                                          gains[9], gains[10])  # fmt: skip
     kc0, kc1, kc2, kc3, kc4 = kc[0], kc[1], kc[2], kc[3], kc[4]
+    q0, q1, q2 = quant[0], quant[1], quant[2]
     work = np.empty(order + 1)
     y = np.empty(3)
     v1, v2, V_f, V_b, F_f, F_b = carry[0], carry[1], carry[2], carry[3], carry[4], carry[5]
+    # The loop's state lives in floats, not in x and z: the compiler cannot tell the arrays
+    # from the outputs, so it would store and reload them at every step. Written back at
+    # the end; the other differentiators (diff_step) keep z in place.
+    x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
+    paper_diff = scheme == 0 and order == 3  # the paper's differentiator, on floats
+    a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = c0 = c1 = c2 = c3 = 0.0  # z rows: eps, rho, theta
+    ca0 = ca1 = ca2 = ca3 = cb0 = cb1 = cb2 = cb3 = cc0 = cc1 = cc2 = cc3 = 0.0  # their gains
+    if paper_diff:
+        a0, a1, a2, a3 = z[0, 0], z[0, 1], z[0, 2], z[0, 3]
+        b0, b1, b2, b3 = z[1, 0], z[1, 1], z[1, 2], z[1, 3]
+        c0, c1, c2, c3 = z[2, 0], z[2, 1], z[2, 2], z[2, 3]
+        ca0, ca1, ca2, ca3 = coef[0, 0], coef[0, 1], coef[0, 2], coef[0, 3]
+        cb0, cb1, cb2, cb3 = coef[1, 0], coef[1, 1], coef[1, 2], coef[1, 3]
+        cc0, cc1, cc2, cc3 = coef[2, 0], coef[2, 1], coef[2, 2], coef[2, 3]
     j = -1
+    stop = -1
     for k in range(n_steps):
         kg = k0 + k
         sample = kg % ratio == 0
         if sample:
             j += 1
-            for c in range(3):  # y = x + noise, rounded to the encoder quanta if any
-                yc = x[c] + noise[j, c]
-                if quant[c] > 0.0:
-                    yc = math.floor(yc / quant[c] + 0.5) * quant[c]
-                y[c] = yc
-            if kg == 0:
-                for c in range(3):
-                    z[c, 0] = y[c]
-            if scheme == 0 and order == 3:  # the paper's differentiator, on floats
-                for c in range(3):
-                    z[c, 0], z[c, 1], z[c, 2], z[c, 3] = levant3_euler(
-                        z[c, 0], z[c, 1], z[c, 2], z[c, 3], y[c],
-                        coef[c, 0], coef[c, 1], coef[c, 2], coef[c, 3], h,
-                    )  # fmt: skip
+            y0 = _measured(x0, noise[j, 0], q0)
+            y1 = _measured(x1, noise[j, 1], q1)
+            y2 = _measured(x2, noise[j, 2], q2)
+            if paper_diff:
+                if kg == 0:
+                    a0, b0, c0 = y0, y1, y2
+                a0, a1, a2, a3 = levant3_euler(a0, a1, a2, a3, y0, ca0, ca1, ca2, ca3, h)
+                b0, b1, b2, b3 = levant3_euler(b0, b1, b2, b3, y1, cb0, cb1, cb2, cb3, h)
+                c0, c1, c2, c3 = levant3_euler(c0, c1, c2, c3, y2, cc0, cc1, cc2, cc3, h)
+                ed, rd, thd = a1, b1, c1
             else:
+                y[0], y[1], y[2] = y0, y1, y2
+                if kg == 0:
+                    for c in range(3):
+                        z[c, 0] = y[c]
                 for c in range(3):
                     diff_step(z[c], y[c], coef[c], order, h, work, scheme)
+                ed, rd, thd = z[0, 1], z[1, 1], z[2, 1]
             if truth_feedback:
-                e, r, th, ed, rd, thd = x[0], x[1], x[2], x[3], x[4], x[5]
+                e, r, th, ed, rd, thd = x0, x1, x2, x3, x4, x5
             else:
-                e, r, th, ed, rd, thd = y[0], y[1], y[2], z[0, 1], z[1, 1], z[2, 1]
+                e, r, th = y0, y1, y2
             u_s, v1_dot = elevation_law(e, ed, v1, g11, g12, g13, g14, kc0, kc1, kc2)
             u_d, v2_dot = pitch_travel_law(
                 r, th, rd, thd, v2, g21, g22, g23, g24, g25, g26, g_c, kc3, kc4
@@ -455,13 +484,13 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
             v2 += h * v2_dot
             V_f = min(max(0.5 * (u_s + u_d), -v_max), v_max)
             V_b = min(max(0.5 * (u_s - u_d), -v_max), v_max)
-            for c in range(6):
-                out_x[j, c] = x[c]
-            for c in range(3):
-                out_y[j, c] = y[c]
+            out_x[j, 0], out_x[j, 1], out_x[j, 2] = x0, x1, x2
+            out_x[j, 3], out_x[j, 4], out_x[j, 5] = x3, x4, x5
+            out_y[j, 0], out_y[j, 1], out_y[j, 2] = y0, y1, y2
             if gyro_noise.shape[0] > 0:
-                for c in range(3):
-                    out_gyro[j, c] = x[3 + c] + gyro_noise[j, c]
+                out_gyro[j, 0] = x3 + gyro_noise[j, 0]
+                out_gyro[j, 1] = x4 + gyro_noise[j, 1]
+                out_gyro[j, 2] = x5 + gyro_noise[j, 2]
             out_V[j, 0] = V_f
             out_V[j, 1] = V_b
         # (2)-(3) and the additive fault; the motor cannot exceed its supply either.
@@ -471,19 +500,28 @@ def _closed_loop(x, z, carry, steps, params, coef, faults, noise_in, outs, schem
             out_Va[j, 0] = Va_f
             out_Va[j, 1] = Va_b
         if rk4:  # the voltages are held over the step (zero-order hold)
+            x[0], x[1], x[2], x[3], x[4], x[5] = x0, x1, x2, x3, x4, x5
             F_f, F_b = _plant_rk4_step(
                 x, F_f, F_b, Va_f, Va_b, Va_f, Va_b, Va_f, Va_b, plant, dt, mu, kg == 0, stages
             )
+            x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
         else:
-            x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b = _euler_step(
-                x[0], x[1], x[2], x[3], x[4], x[5], F_f, F_b, Va_f, Va_b,
+            x0, x1, x2, x3, x4, x5, F_f, F_b = _euler_step(
+                x0, x1, x2, x3, x4, x5, F_f, F_b, Va_f, Va_b,
                 J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g, dt, mu, kg == 0,
             )  # fmt: skip
-        x0, x1 = x[0], x[1]
         if abs(x0) > eps_max or abs(x1) > rho_max or not (
-            math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x[2])
-            and math.isfinite(x[3]) and math.isfinite(x[4]) and math.isfinite(x[5])
+            math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)
+            and math.isfinite(x3) and math.isfinite(x4) and math.isfinite(x5)
         ):  # fmt: skip
-            return j + 1, _status(x, eps_max, rho_max), k + 1
+            stop = k + 1
+            break
+    x[0], x[1], x[2], x[3], x[4], x[5] = x0, x1, x2, x3, x4, x5
+    if paper_diff:
+        z[0, 0], z[0, 1], z[0, 2], z[0, 3] = a0, a1, a2, a3
+        z[1, 0], z[1, 1], z[1, 2], z[1, 3] = b0, b1, b2, b3
+        z[2, 0], z[2, 1], z[2, 2], z[2, 3] = c0, c1, c2, c3
+    if stop >= 0:
+        return j + 1, _status(x, eps_max, rho_max), stop
     carry[0], carry[1], carry[2], carry[3], carry[4], carry[5] = v1, v2, V_f, V_b, F_f, F_b
     return j + 1, OK, -1

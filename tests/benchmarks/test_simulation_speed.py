@@ -34,6 +34,40 @@ def test_paper_100s_warm(benchmark):
         benchmark.extra_info["real_time_factor_best"] = sc.duration / benchmark.stats["min"]
 
 
+_WORKER = """
+import time, numpy as np, fdi_bench
+from fdi_bench.scale.processes import keep_freed_memory
+keep_freed_memory()  # as every pool worker does
+sc = fdi_bench.load_scenario("paper")
+fdi_bench.simulate(sc, seed=0)
+for seed in range({rounds}):
+    t = time.perf_counter()
+    fdi_bench.simulate(sc, seed=seed)
+    print(time.perf_counter() - t)
+"""
+
+
+def test_paper_100s_warm_in_a_worker(benchmark):
+    """As a run's worker simulates: a process that keeps the large arrays it frees, so a
+    trace reuses the last one's pages (the plain benchmark above faults them in afresh)."""
+    rounds = 5 if not benchmark.disabled else 1
+    walls: list[float] = []
+
+    def child():
+        out = subprocess.run(
+            [sys.executable, "-c", _WORKER.format(rounds=rounds)],
+            capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        walls.extend(float(line) for line in out.stdout.split())
+
+    benchmark.pedantic(child, rounds=1, iterations=1)
+    assert len(walls) == rounds and min(walls) > 0
+    if benchmark.stats:
+        walls.sort()
+        benchmark.extra_info["real_time_factor_median"] = 100.0 / walls[len(walls) // 2]
+        benchmark.extra_info["real_time_factor_best"] = 100.0 / walls[0]
+
+
 @pytest.mark.parametrize(
     "changes",
     [{"plant_integrator": "rk4"}, {"differentiator.discretization": "livne-levant"},
