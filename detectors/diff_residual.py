@@ -113,33 +113,46 @@ def diff_residual_run(angles, inputs, st, design, order, scalars):
     scheme = int(scalars[2])
     J_eps, J_rho, K_f, L_a, L_h, tau_g = model[0], model[1], model[3], model[4], model[5], model[6]
     fast = scheme == 0 and order == 3  # the paper's differentiator, on floats
+    # The state in floats while the loop runs (the compiler would store and reload arrays
+    # beside the outputs at every sample); written back at the end.
+    started, F_f, F_b = state[0], state[1], state[2]
+    a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = 0.0  # z rows: eps, rho
+    ca0 = ca1 = ca2 = ca3 = cb0 = cb1 = cb2 = cb3 = 0.0  # their gains
+    if fast:
+        a0, a1, a2, a3 = z[0, 0], z[0, 1], z[0, 2], z[0, 3]
+        b0, b1, b2, b3 = z[1, 0], z[1, 1], z[1, 2], z[1, 3]
+        ca0, ca1, ca2, ca3 = coef[0, 0], coef[0, 1], coef[0, 2], coef[0, 3]
+        cb0, cb1, cb2, cb3 = coef[1, 0], coef[1, 1], coef[1, 2], coef[1, 3]
     n = angles.shape[0]
     out = np.empty((n, 4))
     for k in range(n):
         y_eps, y_rho = angles[k, 0], angles[k, 1]
-        if state[0] == 0.0:
-            z[0, 0] = y_eps
-            z[1, 0] = y_rho
-            state[0] = 1.0
+        if started == 0.0:
+            a0, b0 = y_eps, y_rho
+            z[0, 0], z[1, 0] = y_eps, y_rho
+            started = 1.0
         if fast:
-            for c in range(2):
-                z[c, 0], z[c, 1], z[c, 2], z[c, 3] = levant3_euler(
-                    z[c, 0], z[c, 1], z[c, 2], z[c, 3], y_eps if c == 0 else y_rho,
-                    coef[c, 0], coef[c, 1], coef[c, 2], coef[c, 3], h,
-                )  # fmt: skip
+            a0, a1, a2, a3 = levant3_euler(a0, a1, a2, a3, y_eps, ca0, ca1, ca2, ca3, h)
+            b0, b1, b2, b3 = levant3_euler(b0, b1, b2, b3, y_rho, cb0, cb1, cb2, cb3, h)
+            eps_dd, rho_dd = a2, b2
         else:
             diff_step(z[0], y_eps, coef[0], order, h, work, scheme)
             diff_step(z[1], y_rho, coef[1], order, h, work, scheme)
+            eps_dd, rho_dd = z[0, 2], z[1, 2]
         V_f, V_b = inputs[k, 0], inputs[k, 1]
-        R_eps = (J_eps * z[0, 2] - tau_g * math.cos(y_eps)) / (K_f * L_a * math.cos(y_rho)) - (
+        R_eps = (J_eps * eps_dd - tau_g * math.cos(y_eps)) / (K_f * L_a * math.cos(y_rho)) - (
             V_f + V_b
         )  # (17a)
-        R_rho = J_rho * z[1, 2] / (K_f * L_h) - (V_f - V_b)  # (17b)
+        R_rho = J_rho * rho_dd / (K_f * L_h) - (V_f - V_b)  # (17b)
         R_f, R_b = R_eps + R_rho, R_eps - R_rho  # (18a), (18b)
-        state[1] = lowpass(state[1], R_f, mu_F, h)  # (31)
-        state[2] = lowpass(state[2], R_b, mu_F, h)
-        out[k, 0] = state[1]
-        out[k, 1] = state[2]
-        out[k, 2] = 0.5 * state[1]  # dV: applied minus commanded volts (Table 3)
-        out[k, 3] = 0.5 * state[2]
+        F_f = lowpass(F_f, R_f, mu_F, h)  # (31)
+        F_b = lowpass(F_b, R_b, mu_F, h)
+        out[k, 0] = F_f
+        out[k, 1] = F_b
+        out[k, 2] = 0.5 * F_f  # dV: applied minus commanded volts (Table 3)
+        out[k, 3] = 0.5 * F_b
+    state[0], state[1], state[2] = started, F_f, F_b
+    if fast:
+        z[0, 0], z[0, 1], z[0, 2], z[0, 3] = a0, a1, a2, a3
+        z[1, 0], z[1, 1], z[1, 2], z[1, 3] = b0, b1, b2, b3
     return out

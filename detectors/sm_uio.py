@@ -17,6 +17,9 @@ from fdi_bench.sim.plant import (
 
 C1 = np.array([[1.0, 1.0]])  # (21): eps + eps_dot
 C2 = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # (25): rho + rho_dot, theta
+# The observers' sizes (outputs, states), constants in the kernel so that its loops unroll.
+_P1, _N1 = C1.shape
+_P2, _N2 = C2.shape
 
 
 def design(
@@ -216,33 +219,37 @@ def sm_uio_run(angles, rates, inputs, st, design, scalars):
     h, u_seq, mu_f, mu_F = scalars[0], scalars[1], scalars[2], scalars[3]
     gyros = scalars[4] != 0.0
     scheme = int(scalars[5])
-    n1, p1, n2, p2 = M1.shape[0], K1.shape[0], M2.shape[0], K2.shape[0]
+    fast = scheme == 0  # the paper's differentiator, on floats
     # per observer: output y, e_y, nu, the new x_hat
-    y1, e1, nu1, xn1 = np.empty(p1), np.empty(p1), np.empty(p1), np.empty(n1)
-    y2, e2, nu2, xn2 = np.empty(p2), np.empty(p2), np.empty(p2), np.empty(n2)
+    y1, e1, nu1, xn1 = np.empty(_P1), np.empty(_P1), np.empty(_P1), np.empty(_N1)
+    y2, e2, nu2, xn2 = np.empty(_P2), np.empty(_P2), np.empty(_P2), np.empty(_N2)
+    # The scalar state in floats while the loop runs (the compiler would store and reload
+    # arrays beside the outputs at every sample); written back at the end.
+    started, f_s_filt, f_d_filt, R_f, R_b = state[0], state[1], state[2], state[3], state[4]
+    a0, a1, a2, a3 = z[0, 0], z[0, 1], z[0, 2], z[0, 3]  # differentiator rows: eps, rho
+    b0, b1, b2, b3 = z[1, 0], z[1, 1], z[1, 2], z[1, 3]
+    ca0, ca1, ca2, ca3 = coef[0, 0], coef[0, 1], coef[0, 2], coef[0, 3]
+    cb0, cb1, cb2, cb3 = coef[1, 0], coef[1, 1], coef[1, 2], coef[1, 3]
     n = angles.shape[0]
     out = np.empty((n, 4))
     for k in range(n):
         eps, rho, theta = angles[k, 0], angles[k, 1], angles[k, 2]
-        if state[0] == 0.0:
-            z[0, 0] = eps
-            z[1, 0] = rho
+        if started == 0.0:
+            a0, b0 = eps, rho
+            z[0, 0], z[1, 0] = eps, rho
             xh1[0] = eps
             xh2[0] = rho
             xh2[1] = theta
-            state[0] = 1.0
+            started = 1.0
         if gyros:
             eps_dot, rho_dot = rates[k, 0], rates[k, 1]
+        elif fast:
+            a0, a1, a2, a3 = levant3_euler(a0, a1, a2, a3, eps, ca0, ca1, ca2, ca3, h)
+            b0, b1, b2, b3 = levant3_euler(b0, b1, b2, b3, rho, cb0, cb1, cb2, cb3, h)
+            eps_dot, rho_dot = a1, b1
         else:
-            if scheme == 0:  # the paper's Euler, on floats
-                for c in range(2):
-                    z[c, 0], z[c, 1], z[c, 2], z[c, 3] = levant3_euler(
-                        z[c, 0], z[c, 1], z[c, 2], z[c, 3], eps if c == 0 else rho,
-                        coef[c, 0], coef[c, 1], coef[c, 2], coef[c, 3], h,
-                    )  # fmt: skip
-            else:
-                diff_step(z[0], eps, coef[0], 3, h, work, scheme)
-                diff_step(z[1], rho, coef[1], 3, h, work, scheme)
+            diff_step(z[0], eps, coef[0], 3, h, work, scheme)
+            diff_step(z[1], rho, coef[1], 3, h, work, scheme)
             eps_dot, rho_dot = z[0, 1], z[1, 1]
         y1[0] = eps + eps_dot  # C1 = [1 1]  (21)
         y2[0] = rho + rho_dot  # C2 = [[1 0 1 0], [0 1 0 0]]  (25)
@@ -252,10 +259,11 @@ def sm_uio_run(angles, rates, inputs, st, design, scalars):
             if ob == 0:  # elevation (22), input u_s (5)
                 u = inputs[k, 0] + inputs[k, 1] - u_seq
                 xh, M, K, yv, e, nu, xn = xh1, M1, K1, y1, e1, nu1, xn1
+                m, p = _N1, _P1
             else:  # pitch-travel (26), input u_d (5)
                 u = inputs[k, 0] - inputs[k, 1]
                 xh, M, K, yv, e, nu, xn = xh2, M2, K2, y2, e2, nu2, xn2
-            m, p = M.shape[0], K.shape[0]
+                m, p = _N2, _P2
             for i in range(p):
                 acc = -yv[i]
                 for j in range(m):
@@ -281,14 +289,16 @@ def sm_uio_run(angles, rates, inputs, st, design, scalars):
                 f_s = f
             else:
                 f_d = f
-        state[1] = lowpass(state[1], f_s, mu_f, h)  # (30)
-        state[2] = lowpass(state[2], f_d, mu_f, h)
-        R_f = state[1] + state[2]  # (29a)
-        R_b = state[1] - state[2]  # (29b)
-        state[3] = lowpass(state[3], R_f, mu_F, h)  # optional extra smoothing, as (31)
-        state[4] = lowpass(state[4], R_b, mu_F, h)
-        out[k, 0] = state[3]
-        out[k, 1] = state[4]
-        out[k, 2] = 0.5 * state[3]  # dV: applied minus commanded volts (Table 3)
-        out[k, 3] = 0.5 * state[4]
+        f_s_filt = lowpass(f_s_filt, f_s, mu_f, h)  # (30)
+        f_d_filt = lowpass(f_d_filt, f_d, mu_f, h)
+        R_f = lowpass(R_f, f_s_filt + f_d_filt, mu_F, h)  # (29a), optionally smoothed as (31)
+        R_b = lowpass(R_b, f_s_filt - f_d_filt, mu_F, h)  # (29b)
+        out[k, 0] = R_f
+        out[k, 1] = R_b
+        out[k, 2] = 0.5 * R_f  # dV: applied minus commanded volts (Table 3)
+        out[k, 3] = 0.5 * R_b
+    state[0], state[1], state[2], state[3], state[4] = started, f_s_filt, f_d_filt, R_f, R_b
+    if fast and not gyros:
+        z[0, 0], z[0, 1], z[0, 2], z[0, 3] = a0, a1, a2, a3
+        z[1, 0], z[1, 1], z[1, 2], z[1, 3] = b0, b1, b2, b3
     return out
