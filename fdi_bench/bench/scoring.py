@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy import stats
 
 from fdi_bench.bench.metrics import TRADEOFF_FACTORS
 from fdi_bench.sim.signals import HELICOPTER
@@ -216,8 +215,14 @@ def roc_auc(score: np.ndarray, label: np.ndarray) -> float | None:
     n_pos, n_neg = int(label.sum()), int((~label).sum())
     if n_pos == 0 or n_neg == 0:
         return None
-    ranks = stats.rankdata(np.abs(score))
-    return float((ranks[label].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+    s = np.abs(score)
+    # U = #(negative < positive) + #(ties) / 2, counted by bisection of the sorted classes:
+    # an exact half-integer, so the same number as the rank sum minus n_pos (n_pos + 1) / 2.
+    sp, sn = np.sort(s[label]), np.sort(s[~label])
+    below = np.searchsorted(sn, sp, side="left")
+    ties = np.searchsorted(sn, sp, side="right") - below
+    u = float(below.sum()) + 0.5 * float(ties.sum())
+    return float(u / (n_pos * n_neg))
 
 
 def roc_curve(score: np.ndarray, label: np.ndarray, points: int = 200):
@@ -377,20 +382,33 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _bin(levels, n_lv, i, x):
+    """``np.searchsorted(levels, x)`` (the first level >= x) found by walking from ``i``,
+    the answer for a nearby value: a sample's e is mostly in the last sample's bin."""
+    while i < n_lv and levels[i] < x:
+        i += 1
+    while i > 0 and levels[i - 1] >= x:
+        i -= 1
+    return i
+
+
+@njit(cache=True, error_model="numpy")
 def _scaled_onsets(stat, thr, clear, latch, healthy, levels):
     """:func:`latched` per motor over its threshold, e (2, n), and in one pass the
     :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2).
 
     The loop state is kept in scalars, not small arrays, so that it stays in registers
     (1.3 to 2 times faster on a 10^6-sample record; the same operations in the same
-    order)."""
+    order), and each row's bin of the last healthy sample is kept, so that a sample's bin
+    is a step or two of walking rather than two bisections (the same bins)."""
     n = stat.shape[0]
     n_lv = levels.shape[0]
     e = np.empty((2, n))
     diff = np.zeros((3, n_lv + 1), dtype=np.int64)
     run0 = run1 = -np.inf  # the running maxima of latched
     p0 = p1 = p2 = -np.inf  # the last healthy sample's e (front, back, their maximum)
+    b0 = b1 = b2 = 0  # their bins: searchsorted(levels, p), 0 for -inf
     thr0, thr1 = thr[0], thr[1]
     for k in range(n):
         g = stat[k, 0]
@@ -405,18 +423,23 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels):
         e[1, k] = x1
         if not healthy[k]:
             p0 = p1 = p2 = -np.inf
+            b0 = b1 = b2 = 0
             continue
         x2 = max(x0, x1)
+        c0 = _bin(levels, n_lv, b0, x0)
+        c1 = _bin(levels, n_lv, b1, x1)
+        c2 = _bin(levels, n_lv, b2, x2)
         if x0 > p0:
-            diff[0, np.searchsorted(levels, p0)] += 1
-            diff[0, np.searchsorted(levels, x0)] -= 1
+            diff[0, b0] += 1
+            diff[0, c0] -= 1
         if x1 > p1:
-            diff[1, np.searchsorted(levels, p1)] += 1
-            diff[1, np.searchsorted(levels, x1)] -= 1
+            diff[1, b1] += 1
+            diff[1, c1] -= 1
         if x2 > p2:
-            diff[2, np.searchsorted(levels, p2)] += 1
-            diff[2, np.searchsorted(levels, x2)] -= 1
+            diff[2, b2] += 1
+            diff[2, c2] -= 1
         p0, p1, p2 = x0, x1, x2
+        b0, b1, b2 = c0, c1, c2
     onsets = np.empty((3, n_lv), dtype=np.int64)
     for r in range(3):
         onsets[r] = np.cumsum(diff[r, :n_lv])

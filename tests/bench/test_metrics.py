@@ -77,6 +77,20 @@ def test_auc_is_the_mann_whitney_probability():
     assert roc_auc(score, np.zeros(4, bool)) is None
 
 
+def test_auc_equals_the_rank_sum_formula_bit_for_bit_with_ties():
+    """The counted U is the rank sum (average ranks of ties) minus n_pos (n_pos + 1) / 2."""
+    from scipy.stats import rankdata
+
+    rng = np.random.default_rng(11)
+    for n, levels in ((50, 5), (5_000, 40), (100_000, 10**9)):
+        score = rng.integers(-levels, levels, n) * 0.25  # signs fold together under |.|
+        label = rng.random(n) < 0.3
+        n_pos, n_neg = int(label.sum()), int((~label).sum())
+        ranks = rankdata(np.abs(score))
+        want = (ranks[label].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)
+        assert roc_auc(score, label) == want
+
+
 def test_wilson_interval_matches_the_formula():
     p, lo, hi, n = wilson_ci(8, 10)
     z = 1.959963984540054

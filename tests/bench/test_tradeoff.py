@@ -166,3 +166,20 @@ def test_the_one_pass_curve_equals_the_separate_kernels(walk, clear):
     either = onsets_at_levels(e.max(axis=1), healthy, TRADEOFF_FACTORS)
     assert c["false_alarms"] == either.tolist()
     assert max(c["false_alarms_front"]) > 5  # the levels cut the walk many times
+
+
+def test_the_one_pass_curve_equals_the_separate_kernels_on_jumps_and_exact_levels():
+    # Samples that jump across many levels at once and sit exactly on levels: the bins
+    # the pass walks to from the last sample's must be the bisection's.
+    rng = np.random.default_rng(9)
+    n = 4000
+    on_level = TRADEOFF_FACTORS[rng.integers(0, TRADEOFF_FACTORS.size, n)]
+    jumps = 10.0 ** rng.uniform(-3, 3, n)
+    stat = np.column_stack([np.where(rng.random(n) < 0.5, on_level, jumps), jumps[::-1]])
+    healthy = rng.random(n) < 0.9
+    c = tradeoff_curve(np.arange(n) * 0.01, stat, (1.0, 1.0), None, healthy, [], 0.01)
+    for m, motor in enumerate(("front", "back")):
+        want = onsets_at_levels(np.ascontiguousarray(stat[:, m]), healthy, TRADEOFF_FACTORS)
+        assert c[f"false_alarms_{motor}"] == want.tolist()
+    either = onsets_at_levels(stat.max(axis=1), healthy, TRADEOFF_FACTORS)
+    assert c["false_alarms"] == either.tolist()
