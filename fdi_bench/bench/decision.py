@@ -103,6 +103,10 @@ def alarm_logic(score, threshold, confirm_n, hold_n):
     """
     n = score.shape[0]
     out = np.zeros(n, dtype=np.bool_)
+    if confirm_n <= 1 and hold_n <= 0:  # the alarm is the exceedance itself: no state
+        for k in range(n):
+            out[k] = abs(score[k]) > threshold
+        return out
     run = 0
     since = hold_n + 1
     on = False

@@ -27,6 +27,32 @@ def test_confirmation_delays_and_hold_extends_the_alarm():
     assert got == [False, False, True, True, True, True, False, False, False, False]
 
 
+def _rule(score, threshold, confirm_n, hold_n):
+    """The rule written out plainly: rise after confirm_n exceedances in a row, fall
+    hold_n samples after the last."""
+    out, run, since, on = [], 0, hold_n + 1, False
+    for x in score:
+        run = run + 1 if abs(x) > threshold else 0
+        if run >= confirm_n:
+            on, since = True, 0
+        elif on:
+            since += 1
+            on = since <= hold_n
+        out.append(on)
+    return out
+
+
+@pytest.mark.parametrize("confirm, hold", [(0.0, 0.0), (0.01, 0.0), (0.0, 0.03), (0.05, 0.02)])
+def test_alarms_follow_the_rule_on_noise_and_strided_columns(confirm, hold):
+    rng = np.random.default_rng(4)
+    scores = rng.normal(0, 1, (5000, 2))
+    d = Decision(confirm=confirm, hold=hold)
+    dt = 0.01
+    got = alarms(scores[:, 1], 1.2, dt, d)  # a column read in place
+    want = _rule(scores[:, 1], 1.2, max(1, round(confirm / dt)), round(hold / dt))
+    assert got.tolist() == want
+
+
 @pytest.mark.parametrize(
     "kw, fragment",
     [
