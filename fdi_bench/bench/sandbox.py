@@ -128,7 +128,7 @@ class _SharedArrays:
         by its name: each request is checked, so that the next contestant reads the data.
         A known limit: a contestant can reopen another run's blocks too (same user), and
         that run's check then fails the contestant it was checking for."""
-        same = all(np.array_equal(view, a) for view, a in self._views())
+        same = all(_same_bits(view.reshape(-1), a.reshape(-1)) for view, a in self._views())
         if not same:
             self._fill()
         return same
@@ -827,6 +827,17 @@ class Sandbox:
         if not isinstance(found, list):
             raise self._failed(header, " while importing")
         return [e for e in found if isinstance(e, dict)]
+
+
+@njit(cache=True)
+def _same_bits(a, b):
+    """Whether two float64 arrays of one size hold the same bits (one pass, no temporary;
+    unlike ==, a NaN equals itself and -0.0 differs from 0.0)."""
+    x, y = a.view(np.int64), b.view(np.int64)
+    acc = 0
+    for i in range(x.shape[0]):  # no early exit: the loop vectorizes
+        acc |= x[i] ^ y[i]
+    return acc == 0
 
 
 @njit(cache=True)

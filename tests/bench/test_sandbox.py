@@ -221,3 +221,23 @@ def test_a_contestants_values_leave_the_block_whole_with_the_first_non_finite_ro
     assert first.flags.c_contiguous and rest[0].flags.c_contiguous
     only, none = np.empty((4, 2)), np.empty((0, 4))
     assert _unpack(np.ones((4, 2)), only, none) == -1 and np.array_equal(only, np.ones((4, 2)))
+
+
+def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change():
+    from fdi_bench.bench.sandbox import SharedRecord
+    from fdi_bench.sim.plant import PlantParams
+
+    n = 1000
+    angles = np.zeros((n, 3))
+    angles[5, 1] = np.nan  # a NaN equals itself here (np.array_equal would say tampered)
+    with SharedRecord(np.arange(n) * 0.01, angles, np.ones((n, 2)), None, 0.01,
+                      PlantParams()) as rec:  # fmt: skip
+        assert rec.intact()
+        for name, i, value in (("angles", 3 * n - 1, 1e-300), ("angles", 0, -0.0),
+                               ("inputs", 2 * n - 1, np.nextafter(1.0, 2.0))):  # fmt: skip
+            names = [nm for nm, _, _ in rec._layout]
+            view = dict(zip(names, (v for v, _ in rec._views()), strict=True))[name]
+            view.reshape(-1)[i] = value  # one value, the last or the sign of a zero
+            del view
+            assert not rec.intact()  # found, and put back
+            assert rec.intact()
