@@ -97,7 +97,7 @@ def cusum_step(state, row, mean, std, k, h, out):
         out[i] = on
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cusum_run(scores, state, mean, std, k, h):
     """:func:`cusum_step` over a record, the state in scalars (registers, not the state
     array): the same operations in the same order, the loop about 2.5 times faster."""

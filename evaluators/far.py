@@ -96,7 +96,7 @@ def far_step(state, ring, row, theta, out):
         out[i] = g[i] > theta[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def far_run(scores, state, ring, theta):
     n = scores.shape[0]
     alarms = np.zeros((n, 2), dtype=np.bool_)

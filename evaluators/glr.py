@@ -104,7 +104,7 @@ def glr_step(state, ring, row, mean, std, h, out):
         out[i] = g > h[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def glr_run(scores, state, ring, mean, std, h):
     n = scores.shape[0]
     alarms = np.zeros((n, 2), dtype=np.bool_)

@@ -93,7 +93,7 @@ def threshold_step(state, row, thresholds, counts, out):
         out[i] = state[i, 2] != 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def threshold_run(scores, state, thresholds, counts):
     n = scores.shape[0]
     alarms = np.zeros((n, 2), dtype=np.bool_)
