@@ -12,7 +12,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.core.extending import intrinsic
 
-__all__ = ["spow", "cbrt", "sign", "lowpass"]
+__all__ = ["spow", "spow3", "cbrt", "sign", "lowpass"]
 
 
 @njit(cache=True, inline="always")
@@ -28,7 +28,7 @@ def spow(x, num, den):
     elif den == 2:  # 1/2
         r = math.sqrt(a)
     elif den == 3:
-        c = cbrt(a)
+        c = _cbrt(a)
         r = c if num == 1 else c * c
     elif den == 4:
         s = math.sqrt(math.sqrt(a))
@@ -55,6 +55,9 @@ def lowpass(x, u, mu, h):
 # libm call it replaces spills every live float register at each of the closed loop's five
 # cube roots per step. Same operations in the same order, so the same bits as np.cbrt on
 # glibc (tests/test_numerics.py); the exponent split and scaling are exact bit operations.
+# Inlined only where the exponent is a constant (spow3, in the paper's differentiator and
+# control laws): spow, inlined everywhere with exponents known at run time, calls it, as
+# each inlined copy costs seconds of compiling (a cold kernel cache: 70 s instead of 46 s).
 _CBRT2 = 1.2599210498948731648  # 2^(1/3)
 _SQR_CBRT2 = 1.5874010519681994748  # 2^(2/3)
 _FACTOR = np.array([1.0 / _SQR_CBRT2, 1.0 / _CBRT2, 1.0, _CBRT2, _SQR_CBRT2])
@@ -106,3 +109,20 @@ def cbrt(x):
     ym = u * (t2 + 2.0 * xm) / (2.0 * t2 + xm) * _FACTOR[2 + xe - 3 * q]
     ym *= _from_bits((q + 1023) << 52)  # ldexp(ym, q): exact, as 2^q is a normal number
     return ym if x > 0.0 else -ym
+
+
+@njit(cache=True)
+def _cbrt(x):
+    """:func:`cbrt` as a call, for :func:`spow`."""
+    return cbrt(x)
+
+
+@njit(cache=True, inline="always")
+def spow3(x, num):
+    """``spow(x, num, 3)`` (the same bits) with the cube root inlined: for the hot loops,
+    whose exponents are constants."""
+    if x == 0.0:
+        return 0.0
+    c = cbrt(abs(x))
+    r = c if num == 1 else c * c
+    return r if x > 0.0 else -r

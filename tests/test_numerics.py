@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from fdi_bench.numerics import cbrt, spow
+from fdi_bench.numerics import cbrt, spow, spow3
 
 GLIBC = platform.libc_ver()[0] == "glibc"
 
@@ -60,7 +60,8 @@ def test_cbrt_keeps_zeros_signs_and_non_finite_values():
     assert got[2] == np.inf and got[3] == -np.inf and np.isnan(got[4])
 
 
-def test_spow_one_third_and_two_thirds_use_the_cube_root():
-    for x in (-27.0, -0.3, 1e-9, 8.0, 123.456):
-        assert spow(x, 1, 3) == math.copysign(cbrt(abs(x)), x)
-        assert spow(x, 2, 3) == math.copysign(cbrt(abs(x)) ** 2, x)
+def test_spow_one_third_and_two_thirds_use_the_cube_root_and_spow3_equals_them():
+    for x in (-27.0, -0.3, 1e-9, 8.0, 123.456, 0.0, -5e-320):
+        c = cbrt(abs(x))
+        assert spow(x, 1, 3) == spow3(x, 1) == math.copysign(c, x)
+        assert spow(x, 2, 3) == spow3(x, 2) == math.copysign(c * c, x)

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 from numba import njit
 
-from fdi_bench.numerics import sign, spow
+from fdi_bench.numerics import sign, spow, spow3
 from fdi_bench.sim.plant import PlantParams
 
 __all__ = ["CTAGains", "GAIN_SETS", "get_gains", "control_law", "mix"]
@@ -137,7 +137,7 @@ def cta_elevation(eps, eps_dot, v1, gains, k):
 @njit(cache=True, inline="always")
 def elevation_law(eps, eps_dot, v1, k11, k12, k13, k14, k0, k1, k2):
     """:func:`cta_elevation` on plain floats (for the closed loop's inner loop)."""
-    u1 = -k11 * spow(eps, 1, 3) - k12 * spow(eps_dot, 1, 2) + v1  # (11a)
+    u1 = -k11 * spow3(eps, 1) - k12 * spow(eps_dot, 1, 2) + v1  # (11a)
     v1_dot = -k13 * sign(eps) - k14 * sign(eps_dot)  # (11b)
     u_s = k0 * (u1 + k1 * eps) + k2  # (10)
     return u_s, v1_dot
@@ -157,7 +157,7 @@ def pitch_travel_law(rho, theta, rho_dot, theta_dot, v2, k21, k22, k23, k24, k25
     s = theta_dot + c * theta
     s1 = c * theta_dot + a * rho  # (13a)
     s2 = c * a * rho + a * rho_dot  # (13b)
-    u2 = -k21 * spow(s, 1, 4) - k22 * spow(s1, 1, 3) - k23 * spow(s2, 1, 2) + v2
+    u2 = -k21 * spow(s, 1, 4) - k22 * spow3(s1, 1) - k23 * spow(s2, 1, 2) + v2
     v2_dot = -k24 * sign(s) - k25 * sign(s1) - k26 * sign(s2)  # (15b)
     u_d = k4 * (u2 - c * a * rho_dot)  # (14)
     return u_d, v2_dot

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fdi_bench.numerics import sign, spow
+from fdi_bench.numerics import sign, spow, spow3
 from fdi_bench.validation import check_number
 
 __all__ = [
@@ -227,7 +227,7 @@ def levant3_euler(z0, z1, z2, z3, y, c0, c1, c2, c3, h):
     The hot loops keep z in locals or index it directly: inside a loop, numba compiles a
     call that passes arrays to code several times slower than one on floats."""
     v0 = -c0 * spow(z0 - y, 3, 4) + z1
-    v1 = -c1 * spow(z1 - v0, 2, 3) + z2
+    v1 = -c1 * spow3(z1 - v0, 2) + z2
     v2 = -c2 * spow(z2 - v1, 1, 2) + z3
     v3 = -c3 * sign(z3 - v2)
     return z0 + h * v0, z1 + h * v1, z2 + h * v2, z3 + h * v3
