@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.core.extending import intrinsic
@@ -60,7 +59,7 @@ def lowpass(x, u, mu, h):
 # each inlined copy costs seconds of compiling (a cold kernel cache: 70 s instead of 46 s).
 _CBRT2 = 1.2599210498948731648  # 2^(1/3)
 _SQR_CBRT2 = 1.5874010519681994748  # 2^(2/3)
-_FACTOR = np.array([1.0 / _SQR_CBRT2, 1.0 / _CBRT2, 1.0, _CBRT2, _SQR_CBRT2])
+_FACTOR = (1.0 / _SQR_CBRT2, 1.0 / _CBRT2, 1.0, _CBRT2, _SQR_CBRT2)  # a constant tuple
 _ABS = 0x7FFFFFFFFFFFFFFF
 _MANTISSA = 0x000FFFFFFFFFFFFF
 _HALF = 0x3FE0000000000000  # the exponent bits of [0.5, 1)
