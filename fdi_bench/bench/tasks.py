@@ -534,8 +534,9 @@ class _Case:
                 exc = DetectorFailure(status or "error", f"{reason} (in the evaluator's fit)")
                 out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc))
                 continue
-            al = np.zeros(scores.shape, dtype=np.bool_)
-            stat = np.zeros(scores.shape)
+            al = np.empty(scores.shape, dtype=np.bool_)
+            stat = np.empty(scores.shape)
+            al[:start], stat[:start] = False, 0.0  # before settling: no alarm, statistic 0
             try:
                 if start < len(scores):
                     al[start:], stat[start:] = _evaluated(e, scores[start:], task.timeout)
