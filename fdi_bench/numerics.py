@@ -52,8 +52,9 @@ def lowpass(x, u, mu, h):
 
 # glibc's cbrt (sysdeps/ieee754/dbl-64/s_cbrt.c), written out so that numba inlines it: the
 # libm call it replaces spills every live float register at each of the closed loop's five
-# cube roots per step. Same operations in the same order, so the same bits as np.cbrt on
-# glibc (tests/test_numerics.py); the exponent split and scaling are exact bit operations.
+# cube roots per step. Same operations in the same order, so the same bits as libm's cbrt
+# on glibc, which numba's np.cbrt calls (numpy's own np.cbrt is a SIMD one; see
+# tests/test_numerics.py); the exponent split and the scaling are exact bit operations.
 # Inlined only where the exponent is a constant (spow3, in the paper's differentiator and
 # control laws): spow, inlined everywhere with exponents known at run time, calls it, as
 # each inlined copy costs seconds of compiling (a cold kernel cache: 70 s instead of 46 s).
@@ -87,7 +88,7 @@ def _from_bits(typingctx, b):
 
 @njit(cache=True, inline="always")
 def cbrt(x):
-    """The real cube root of ``x``, bit for bit glibc's ``cbrt`` (hence ``np.cbrt`` there)."""
+    """The real cube root of ``x``, bit for bit glibc's ``cbrt``."""
     b = _bits(x) & _ABS
     biased = b >> 52
     if biased == 0 or biased == 0x7FF:  # zero, subnormal, inf or nan: the rare path
