@@ -220,6 +220,8 @@ def sm_uio_run(angles, rates, inputs, st, design, scalars):
     gyros = scalars[4] != 0.0
     scheme = int(scalars[5])
     fast = scheme == 0  # the paper's differentiator, on floats
+    if (M1.shape[0], K1.shape[0], M2.shape[0], K2.shape[0]) != (_N1, _P1, _N2, _P2):
+        raise ValueError("sm_uio_run: the design's sizes are not those of C1 and C2")
     # per observer: output y, e_y, nu, the new x_hat
     y1, e1, nu1, xn1 = np.empty(_P1), np.empty(_P1), np.empty(_P1), np.empty(_N1)
     y2, e2, nu2, xn2 = np.empty(_P2), np.empty(_P2), np.empty(_P2), np.empty(_N2)

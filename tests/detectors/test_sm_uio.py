@@ -35,6 +35,17 @@ def test_observer_estimates_a_known_additive_input_fault_on_a_linear_plant():
     assert np.mean(R_f - R_b) / 2 == pytest.approx(f_true[1], rel=0.02)
 
 
+def test_the_kernel_refuses_a_design_of_other_sizes_than_c1_and_c2():
+    # The kernel's loops run over the sizes of (21) and (25) as constants.
+    M1, K1, M2, K2, _ = design(PlantParams(), 1e-4)
+    st = (np.zeros((2, 4)), np.zeros(2), np.zeros(4), np.zeros(5), np.empty(4))
+    scalars = np.array([1e-4, 0.0, 1e-3, 0.0, 0.0, 0.0])
+    y, u = np.zeros((3, 3)), np.zeros((3, 2))
+    wide = (np.zeros((2, 4)), M2, K2, M2, K2)  # the pitch-travel design in the elevation's place
+    with pytest.raises(ValueError, match="sizes"):
+        sm_uio_run(y, np.zeros((0, 3)), u, st, wide, scalars)
+
+
 def test_paper_levels_follow_table_3(paper_trace):
     res = fdi_bench.get_detector("sm-uio[mu_F=0.2]").run(paper_trace)
     assert_paper_levels(paper_trace, res.scores)
