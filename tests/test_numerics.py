@@ -4,7 +4,7 @@ import ctypes
 import ctypes.util
 import math
 import platform
-from decimal import Decimal, getcontext
+from decimal import Decimal, localcontext
 
 import numpy as np
 import pytest
@@ -44,11 +44,11 @@ def test_cbrt_equals_glibcs_bit_for_bit():
 
 
 def test_cbrt_is_within_four_ulp_of_the_exact_cube_root():
-    getcontext().prec = 40
     rng = np.random.default_rng(3)
     for x in np.concatenate([rng.uniform(-1e3, 1e3, 300), 10.0 ** rng.uniform(-300, 300, 300)]):
-        exact = Decimal(abs(float(x))) ** (Decimal(1) / 3)
-        exact = math.copysign(float(exact), x)
+        with localcontext() as ctx:
+            ctx.prec = 40
+            exact = math.copysign(float(Decimal(abs(float(x))) ** (Decimal(1) / 3)), x)
         # glibc's algorithm: a polynomial guess and one Halley step (3 ulp seen here)
         assert abs(_cbrt_all(np.array([x]))[0] - exact) <= 4 * math.ulp(exact)
 
