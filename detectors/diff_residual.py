@@ -115,7 +115,7 @@ def diff_residual_run(angles, inputs, st, design, order, scalars):
     fast = scheme == 0 and order == 3  # the paper's differentiator, on floats
     # The state in floats while the loop runs (the compiler would store and reload arrays
     # beside the outputs at every sample); written back at the end.
-    started, F_f, F_b = state[0], state[1], state[2]
+    started, rf, rb = state[0], state[1], state[2]  # rf, rb: R_f, R_b filtered by (31)
     a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = 0.0  # z rows: eps, rho
     ca0 = ca1 = ca2 = ca3 = cb0 = cb1 = cb2 = cb3 = 0.0  # their gains
     if fast:
@@ -145,13 +145,13 @@ def diff_residual_run(angles, inputs, st, design, order, scalars):
         )  # (17a)
         R_rho = J_rho * rho_dd / (K_f * L_h) - (V_f - V_b)  # (17b)
         R_f, R_b = R_eps + R_rho, R_eps - R_rho  # (18a), (18b)
-        F_f = lowpass(F_f, R_f, mu_F, h)  # (31)
-        F_b = lowpass(F_b, R_b, mu_F, h)
-        out[k, 0] = F_f
-        out[k, 1] = F_b
-        out[k, 2] = 0.5 * F_f  # dV: applied minus commanded volts (Table 3)
-        out[k, 3] = 0.5 * F_b
-    state[0], state[1], state[2] = started, F_f, F_b
+        rf = lowpass(rf, R_f, mu_F, h)  # (31)
+        rb = lowpass(rb, R_b, mu_F, h)
+        out[k, 0] = rf
+        out[k, 1] = rb
+        out[k, 2] = 0.5 * rf  # dV: applied minus commanded volts (Table 3)
+        out[k, 3] = 0.5 * rb
+    state[0], state[1], state[2] = started, rf, rb
     if fast:
         z[0, 0], z[0, 1], z[0, 2], z[0, 3] = a0, a1, a2, a3
         z[1, 0], z[1, 1], z[1, 2], z[1, 3] = b0, b1, b2, b3
