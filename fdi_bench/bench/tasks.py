@@ -648,7 +648,7 @@ class _Case:
             "thr": np.asarray(thr, dtype=np.float64),
         }
         for m, motor in enumerate(MOTORS):
-            lab = self.trace.fault_active[self.auc_idx, m]
+            lab = self.auc_truth[m]  # the truth at the AUC's samples
             if lab.any() and (~lab).any():
                 fpr, tpr = scoring.roc_curve(scores[self.auc_idx, m], lab)
                 series[f"roc_{motor}"] = np.vstack([fpr, tpr])
