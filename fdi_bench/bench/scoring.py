@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.bench.metrics import TRADEOFF_FACTORS
+from fdi_bench.numerics import _bits
 from fdi_bench.sim.signals import HELICOPTER
 
 __all__ = [
@@ -352,7 +353,10 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
     c = float(clear) if latch else 0.0
     lv = TRADEOFF_FACTORS
     healthy = np.ascontiguousarray(healthy, dtype=np.bool_)
-    e, onsets = _scaled_onsets(np.asarray(stat, dtype=np.float64), thr, c, latch, healthy, lv)
+    tab, k0 = _level_table(lv)
+    e, onsets = _scaled_onsets(
+        np.asarray(stat, dtype=np.float64), thr, c, latch, healthy, lv, tab, k0
+    )
     out: dict = {
         "healthy_hours": float(healthy.sum() * dt / 3600.0),
         "false_alarms": onsets[2].tolist(),
@@ -382,10 +386,34 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
     return out
 
 
+# A float's bits above this one (sign, exponent, 7 bits of mantissa) name its bucket: 128
+# per octave, each spanning a ratio of 2^(1/128), less than the levels' 10^(1/20).
+_BUCKET_SHIFT = 45
+_TABLES: dict[bytes, tuple[np.ndarray, int]] = {}
+
+
+def _level_table(levels: np.ndarray) -> tuple[np.ndarray, int]:
+    """For :func:`_bin`: per bucket of positive floats from that of ``levels[0]`` to just
+    past that of ``levels[-1]``, ``searchsorted(levels, its lowest float)``, and the first
+    bucket's number (levels not all positive: an empty range, every bin walked from 0)."""
+    key = levels.tobytes()
+    if key not in _TABLES:
+        if levels.size == 0 or not levels[0] > 0:
+            _TABLES[key] = (np.zeros(1, dtype=np.int64), np.iinfo(np.int64).max >> 1)
+        else:
+            k0, k1 = (int(b) >> _BUCKET_SHIFT for b in levels[[0, -1]].view(np.int64))
+            lows = (np.arange(k0, k1 + 2, dtype=np.int64) << _BUCKET_SHIFT).view(np.float64)
+            _TABLES[key] = (np.searchsorted(levels, lows).astype(np.int64), k0)
+    return _TABLES[key]
+
+
 @njit(cache=True, inline="always")
-def _bin(levels, n_lv, i, x):
-    """``np.searchsorted(levels, x)`` (the first level >= x) found by walking from ``i``,
-    the answer for a nearby value: a sample's e is mostly in the last sample's bin."""
+def _bin(levels, n_lv, tab, k0, x):
+    """``np.searchsorted(levels, x)`` (the first level >= x), walked from the bin of the
+    lowest float in x's bucket: a bucket holds at most one level, so at most a step. The
+    walk goes both ways, so the answer is the bisection's for any x and any start."""
+    k = (_bits(x) >> _BUCKET_SHIFT) - k0  # negative for x below the first bucket (or < 0)
+    i = 0 if k < 0 else tab[min(k, tab.shape[0] - 1)]
     while i < n_lv and levels[i] < x:
         i += 1
     while i > 0 and levels[i - 1] >= x:
@@ -394,14 +422,15 @@ def _bin(levels, n_lv, i, x):
 
 
 @njit(cache=True, error_model="numpy")
-def _scaled_onsets(stat, thr, clear, latch, healthy, levels):
+def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
     """:func:`latched` per motor over its threshold, e (2, n), and in one pass the
-    :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2).
+    :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2);
+    ``tab``, ``k0``: :func:`_level_table` of ``levels``.
 
     The loop state is kept in scalars, not small arrays, so that it stays in registers
     (1.3 to 2 times faster on a 10^6-sample record; the same operations in the same
-    order), and each row's bin of the last healthy sample is kept, so that a sample's bin
-    is a step or two of walking rather than two bisections (the same bins)."""
+    order). A sample's bin is looked up by its bits rather than bisected, and kept for the
+    next sample (the same bins); the maximum's bin is the larger motor's."""
     n = stat.shape[0]
     n_lv = levels.shape[0]
     e = np.empty((2, n))
@@ -426,9 +455,9 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels):
             b0 = b1 = b2 = 0
             continue
         x2 = max(x0, x1)
-        c0 = _bin(levels, n_lv, b0, x0)
-        c1 = _bin(levels, n_lv, b1, x1)
-        c2 = _bin(levels, n_lv, b2, x2)
+        c0 = _bin(levels, n_lv, tab, k0, x0)
+        c1 = _bin(levels, n_lv, tab, k0, x1)
+        c2 = c0 if x0 >= x1 else c1  # searchsorted is monotone
         if x0 > p0:
             diff[0, b0] += 1
             diff[0, c0] -= 1

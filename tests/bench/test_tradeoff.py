@@ -183,3 +183,58 @@ def test_the_one_pass_curve_equals_the_separate_kernels_on_jumps_and_exact_level
         assert c[f"false_alarms_{motor}"] == want.tolist()
     either = onsets_at_levels(stat.max(axis=1), healthy, TRADEOFF_FACTORS)
     assert c["false_alarms"] == either.tolist()
+
+
+def _edge_values(levels):
+    """Levels, their neighbouring floats, bucket edges of _level_table, zeros, negatives,
+    values outside the levels' range and infinities."""
+    from fdi_bench.bench.scoring import _BUCKET_SHIFT
+
+    lv = np.asarray(levels, dtype=np.float64)
+    near = np.concatenate([lv, np.nextafter(lv, 0.0), np.nextafter(lv, np.inf)])
+    pos = lv[lv > 0]
+    k = np.arange(*(pos[[0, -1]].view(np.int64) >> _BUCKET_SHIFT) + [-3, 4])
+    edges = (k << _BUCKET_SHIFT).view(np.float64)  # positive floats: no NaN among them
+    edges = np.concatenate([edges, np.nextafter(edges, 0.0)])
+    rng = np.random.default_rng(3)
+    spread = 10.0 ** rng.uniform(-6, 6, 3000)
+    other = [0.0, -0.0, -1.0, -1e-300, 5e-324, 1e-300, 1e300, np.inf, -np.inf]
+    return np.concatenate([near, edges, spread, other])
+
+
+@pytest.mark.parametrize(
+    "levels",
+    [
+        TRADEOFF_FACTORS,
+        np.array([0.5]),
+        np.array([1e-3, 1.0, 1.001, 7.0]),
+        np.array([-2.0, 0.0, 3.0]),
+    ],
+    ids=["sweep", "one", "uneven", "not-positive"],
+)
+def test_the_bin_looked_up_by_bits_is_the_bisection_for_every_kind_of_value(levels):
+    # Whatever the levels (a bucket holding two, none positive), the walk from the table's
+    # start must land on np.searchsorted's bin (the first level >= x).
+    from fdi_bench.bench.scoring import _bin, _level_table
+
+    levels = np.asarray(levels, dtype=np.float64)
+    tab, k0 = _level_table(levels)
+    xs = _edge_values(levels)
+    got = [_bin(levels, levels.size, tab, k0, float(x)) for x in xs]
+    assert got == np.searchsorted(levels, xs).tolist()
+
+
+def test_the_one_pass_curve_equals_the_separate_kernels_on_bucket_edges_and_signs():
+    # The trade-off pass on samples at bucket edges, next to levels, zero and negative
+    # (a plug-in evaluator's statistic may be below zero): the bisection's onsets.
+    xs = _edge_values(TRADEOFF_FACTORS)
+    xs = xs[np.isfinite(xs)]
+    rng = np.random.default_rng(11)
+    stat = np.column_stack([rng.permutation(xs), rng.permutation(xs)])
+    healthy = rng.random(len(xs)) < 0.95
+    c = tradeoff_curve(np.arange(len(xs)) * 0.01, stat, (1.0, 1.0), None, healthy, [], 0.01)
+    for m, motor in enumerate(("front", "back")):
+        want = onsets_at_levels(np.ascontiguousarray(stat[:, m]), healthy, TRADEOFF_FACTORS)
+        assert c[f"false_alarms_{motor}"] == want.tolist()
+    either = onsets_at_levels(stat.max(axis=1), healthy, TRADEOFF_FACTORS)
+    assert c["false_alarms"] == either.tolist()
