@@ -87,6 +87,11 @@ class Metric:
     compute : callable, optional
         ``compute(run)`` -> a float or None, evaluated per scored run in the worker and
         stored in the run record under ``name``.
+    scores_only : bool
+        ``compute`` reads only the run's time, scores, estimates, truth, mask and healthy
+        samples (``run.alarms`` is None, ``run.events`` empty, ``run.thresholds`` None):
+        evaluated once per detector and run, and its value put in every row the detector
+        has there (calibration modes, evaluators).
     fields : tuple of str
         Run-record fields the metric reads (they may be missing in old records); a computed
         metric reads its own ``name``.
@@ -105,6 +110,7 @@ class Metric:
     fmt: str = "{:.3g}"
     tiebreak: bool = True
     compute: Callable | None = None
+    scores_only: bool = False
     fields: tuple[str, ...] = ()
     description: str = ""
 
@@ -259,7 +265,7 @@ for _m in (
            description="RMS error of the estimates dV_front, dV_back against the true "
            "applied-minus-commanded voltage"),
     Metric("estimate_noise_V", "dV noise [V]", "V", False, compute=_estimate_noise,
-           interval=False, fmt="{:.3f}", tiebreak=False,
+           scores_only=True, interval=False, fmt="{:.3f}", tiebreak=False,
            description="standard deviation of the dV estimates in healthy, settled time"),
     Metric("us_per_sample", "us/sample", "us", False, values=_column("us_per_sample"),
            interval=False, fmt="{:.3f}", fields=("us_per_sample",),

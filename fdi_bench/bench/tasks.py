@@ -507,10 +507,10 @@ class _Case:
         }
         return {"key": key, "run": rec, "events": [], "curve": None, "series": {}}
 
-    def scored(self, det, job: ModeJob, scores, est, us, per_motor: dict) -> list[dict]:
+    def scored(self, det, job: ModeJob, scores, est, us, shared: tuple) -> list[dict]:
         """The records of one entrant in one mode: the suite's decision rule (if still to
         compute), then each evaluator's row, alarms from the evaluator run after settling.
-        ``per_motor``: :meth:`per_motor` of these scores (the same for every row)."""
+        ``shared``: :meth:`of_scores` of these scores (the same for every row)."""
         task, tr = self.task, self.trace
         out = []
         if job.key is not None:
@@ -523,7 +523,7 @@ class _Case:
             out.append(
                 self._record(det.display_name, det, job.mode, job.key, job.thresholds, al,
                              scores, est, us, task.want_series, (np.abs(scores), None),
-                             per_motor)
+                             shared)
             )  # fmt: skip
         start = scoring.from_time(tr.time, task.settling).start
         for e in job.evaluators:
@@ -547,7 +547,7 @@ class _Case:
             ev = e.evaluator
             thr = tuple(float(x) for x in e.state["thresholds_"])
             rec = self._record(name, det, job.mode, e.key, thr, al, scores, est, us, False,
-                               (stat, ev.clear), per_motor, evaluator=e.label)  # fmt: skip
+                               (stat, ev.clear), shared, evaluator=e.label)  # fmt: skip
             cal = json.loads(str(e.state["calibration_"]))
             # How the evaluator's levels were set: read off the data, a Gumbel tail, ...
             rec["run"]["evaluator_calibration"] = str(cal.get("method", ""))[:40]
@@ -562,7 +562,7 @@ class _Case:
         return out
 
     def _record(self, name, det, mode, key, thr, al, scores, est, us, want_series,
-                statistic, per_motor, evaluator=None) -> dict:  # fmt: skip
+                statistic, shared, evaluator=None) -> dict:  # fmt: skip
         """The run record, event records, trade-off curve and series of one entrant, mode
         and alarm rule; ``statistic`` is (decision statistic (n, 2), its clear level)."""
         task, tr, sc = self.task, self.trace, self.task.scenario
@@ -600,13 +600,14 @@ class _Case:
                 healthy=self.healthy,
             )
         )
+        per_motor, of_scores = shared
         rec.update(per_motor)
         run = RunData(
             tr.time, tr.dt, scores, est, al, tr.fault_active, self.mask, evs, thr, self.healthy
         )
         for m in METRICS.values():
             if m.compute is not None:
-                rec[m.name] = m.compute(run)
+                rec[m.name] = of_scores[m.name] if m.name in of_scores else m.compute(run)
         events_out = [
             {
                 **self.base,
@@ -622,6 +623,16 @@ class _Case:
             tr.time, statistic[0], thr, statistic[1], self.healthy, evs, tr.dt
         )
         return {"key": key, "run": rec, "events": events_out, "curve": curve, "series": series}
+
+    def of_scores(self, scores, est) -> tuple[dict, dict]:
+        """What an entrant's rows share, as it depends on its scores alone: the
+        :meth:`per_motor` fields, and the values of the ``scores_only`` metrics."""
+        tr = self.trace
+        run = RunData(tr.time, tr.dt, scores, est, None, tr.fault_active, self.mask, [],
+                      None, self.healthy)  # fmt: skip
+        shared = {m.name: m.compute(run) for m in METRICS.values()
+                  if m.compute is not None and m.scores_only}  # fmt: skip
+        return self.per_motor(scores, est), shared
 
     def per_motor(self, scores, est) -> dict:
         """ROC AUC, fault-free offset and estimate RMSE per motor (of the scores alone, so
@@ -690,8 +701,6 @@ def _scored_case(task: EvaluationTask, case: _Case, record: SharedRecord) -> dic
         except DetectorFailure as exc:
             out["runs"] += [r for m in job.modes for r in case.failed(det.display_name, m, exc)]
             continue
-        per_motor = case.per_motor(scores, est)
-        out["runs"] += [
-            r for m in job.modes for r in case.scored(det, m, scores, est, us, per_motor)
-        ]
+        shared = case.of_scores(scores, est)
+        out["runs"] += [r for m in job.modes for r in case.scored(det, m, scores, est, us, shared)]
     return out

@@ -74,3 +74,57 @@ def test_the_builtin_metrics_define_the_sort_keys_in_order():
     assert ties == ["detection_rate", "median_delay_s", "isolation_accuracy",
                     "false_alarms_per_min", "auc", "us_per_sample"]  # fmt: skip
     assert sort_keys()["delay_at_1_per_hour_s"] is False
+
+
+def test_a_scores_only_metric_is_computed_once_per_detector_and_run_for_all_its_rows(
+    tmp_path,
+):
+    # Two calibration modes and an evaluator give each detector several rows per run: a
+    # scores-only metric runs once per detector and run (without alarms), an ordinary one
+    # once per row (with them), and every row carries the value.
+    calls = {"scores": 0, "rows": 0}
+
+    @register_metric("score_spread", label="spread", scores_only=True)
+    def spread(run):
+        assert run.alarms is None and run.events == [] and run.thresholds is None
+        calls["scores"] += 1
+        return float(np.std(run.scores[run.mask]))
+
+    @register_metric("alarm_share", label="alarm share")
+    def alarm_share(run):
+        assert run.alarms is not None and run.alarms.shape == run.scores.shape
+        calls["rows"] += 1
+        return float(run.alarms[run.mask].mean())
+
+    try:
+        (tmp_path / "short.toml").write_text(
+            'duration = 12.0\nsample_period = 1e-3\n[[faults]]\nmotor = "back"\n'
+            "gamma = 0.7\nstart = 8.0\n"
+        )
+        suite = suite_from_dict(
+            {
+                **SUITE,
+                "seeds": 2,
+                "evaluators": ["threshold"],
+                "cases": [
+                    {
+                        "scenario": str(tmp_path / "short.toml"),
+                        "calibration": ["recalibrated", "nominal"],
+                    }
+                ],
+            },
+            source="<t>",
+        )
+        res = run_suite(suite, progress=False, cache=False)
+    finally:
+        unregister_metric("score_spread")
+        unregister_metric("alarm_share")
+    ok = [r for r in res.runs if r["status"] == "ok"]
+    per_run: dict = {}
+    for r in ok:
+        per_run.setdefault((r["detector"].split(" + ")[0], r["seed"]), []).append(r)
+    assert calls["rows"] == len(ok)
+    assert calls["scores"] == len(per_run) < len(ok)
+    for rows in per_run.values():
+        assert len({r["score_spread"] for r in rows}) == 1
+        assert rows[0]["score_spread"] >= 0.0
