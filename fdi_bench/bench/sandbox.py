@@ -9,9 +9,13 @@ has no trace, scenario, truth array or record store; a record's ``source`` is op
 
 Replies come back as JSON, and scores as float64 written into a shared block the harness
 made for them, never as pickles (unpickling runs code), so nothing a contestant sends can
-execute in the harness. After each run the shared record is compared with the harness's
-own arrays (a contestant runs as the same user and could reopen the block by name): one
-that wrote into it is marked and the record restored before the next contestant reads it.
+execute in the harness. On Linux a record is a sealed memory file (``memfd_create`` with
+``F_SEAL_WRITE``), passed to the contestant as a file descriptor: the kernel refuses every
+write to it, by any process, whatever route it takes (reopening it through ``/proc``,
+mapping it writable, ``mprotect``, truncating it). Elsewhere it is a named shared-memory
+block, compared with the harness's own arrays after each run (a contestant runs as the same
+user and could reopen the block by name): one that wrote into it is marked and the record
+restored before the next contestant reads it.
 The harness ends a contestant process when it runs past the time limit (no cooperation
 needed), starts a new one when it dies, and kills it with everything it started (threads,
 subprocesses) at the end of the run. Output a contestant prints goes to stderr.
@@ -29,7 +33,7 @@ import re
 import signal
 import sys
 import time
-from multiprocessing import shared_memory, util
+from multiprocessing import reduction, shared_memory, util
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +73,34 @@ def _block(nbytes: int) -> shared_memory.SharedMemory:
     return shm
 
 
+try:
+    import fcntl
+
+    _SEALS = fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE | fcntl.F_SEAL_SEAL
+except (ImportError, AttributeError):  # pragma: no cover - not Linux
+    fcntl, _SEALS = None, 0
+# Records as sealed memory files (Linux); else named blocks checked after each request.
+SEAL_RECORDS = _SEALS != 0 and hasattr(os, "memfd_create") and hasattr(os, "MFD_ALLOW_SEALING")
+
+
+def _sealed_file(size: int, fill) -> int:
+    """A memory file of ``size`` bytes, ``fill(buffer)`` written into it, then sealed: no
+    process can write, shrink or grow it from then on. Its descriptor."""
+    fd = os.memfd_create("fdi-bench-record", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+    try:
+        os.posix_fallocate(fd, 0, size)  # ENOSPC now rather than SIGBUS later
+        with mmap.mmap(fd, size) as buf:
+            fill(buf)
+        # Refused (EBUSY) while a writable mapping of it is left anywhere.
+        fcntl.fcntl(fd, fcntl.F_ADD_SEALS, _SEALS)
+        if fcntl.fcntl(fd, fcntl.F_GET_SEALS) & _SEALS != _SEALS:
+            raise OSError("the shared record could not be sealed")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
 def _release(shm: shared_memory.SharedMemory) -> None:
     shm.close()
     try:
@@ -93,9 +125,12 @@ def _mapped(name: str, size: int, writable: bool):
 
 
 class _SharedArrays:
-    """Named float64 arrays in one shared-memory block, mapped read-only by contestants,
-    compared with this side's copies after each request. Use as a context manager; the
-    memory is released on exit."""
+    """Named float64 arrays in one shared block, mapped read-only by contestants: a sealed
+    memory file (:data:`SEAL_RECORDS`), or a named block compared with this side's copies
+    after each request. Use as a context manager; the memory is released on exit."""
+
+    fd = -1  # the sealed file's descriptor, sent with each request that reads it
+    _shm = None
 
     def _share(self, arrays: dict[str, np.ndarray]) -> None:
         arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
@@ -104,39 +139,51 @@ class _SharedArrays:
             layout.append([name, offset, list(a.shape)])
             offset += a.nbytes
         self._arrays, self._layout = arrays, layout
+        if SEAL_RECORDS:
+            size = max(offset, 8)
+            self.fd = _sealed_file(size, self._fill)
+            self.descriptor = {"fd": True, "size": size, "layout": layout}
+            return
         self._shm = _block(offset)
         try:
-            self._fill()
+            self._fill(self._shm.buf)
         except BaseException:
             self.close()
             raise
         self.descriptor = {"name": self._shm.name, "size": self._shm.size, "layout": layout}
 
-    def _views(self):
+    def _views(self, buf):
         for (_, off, shape), a in zip(self._layout, self._arrays.values(), strict=True):
-            yield np.ndarray(shape, np.float64, buffer=self._shm.buf, offset=off), a
+            yield np.ndarray(shape, np.float64, buffer=buf, offset=off), a
 
-    def _fill(self) -> None:
-        for view, a in self._views():
+    def _fill(self, buf) -> None:
+        for view, a in self._views(buf):
             view[...] = a
             del view
 
     def intact(self) -> bool:
         """Whether the shared arrays still equal this side's; if not, they are restored.
 
-        The mapping a contestant gets is read-only, but the same user can reopen the block
-        by its name: each request is checked, so that the next contestant reads the data.
-        A known limit: a contestant can reopen another run's blocks too (same user), and
-        that run's check then fails the contestant it was checking for."""
-        same = all(_same_bits(view.reshape(-1), a.reshape(-1)) for view, a in self._views())
+        A sealed file cannot have changed. A named block's mapping is read-only in the
+        contestant, but the same user can reopen the block by its name: each request is
+        checked, so that the next contestant reads the data. A known limit there: a
+        contestant can reopen another run's blocks too (same user), and that run's check
+        then fails the contestant it was checking for."""
+        if self._shm is None:
+            return True
+        buf = self._shm.buf
+        same = all(_same_bits(view.reshape(-1), a.reshape(-1)) for view, a in self._views(buf))
         if not same:
-            self._fill()
+            self._fill(buf)
         return same
 
     def close(self) -> None:
         if self._shm is not None:
             _release(self._shm)
             self._shm = None
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
 
     def __enter__(self):
         return self
@@ -196,8 +243,17 @@ def _describe(exc: BaseException) -> str:
 
 def _attach_arrays(desc: dict) -> dict[str, np.ndarray]:
     """The arrays of a shared block (:class:`SharedRecord`, :class:`SharedScores`),
-    mapped read-only, by name."""
-    buf = _mapped(desc["name"], desc["size"], writable=False)
+    mapped read-only: by the sealed file's descriptor that came with the request (then
+    closed), or by name."""
+    fd = desc.get("fd")
+    if type(fd) is int:
+        try:
+            flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
+            buf = mmap.mmap(fd, desc["size"], flags=flags, prot=mmap.PROT_READ)
+        finally:
+            os.close(fd)
+    else:
+        buf = _mapped(desc["name"], desc["size"], writable=False)
     if buf is not None:
         arrays = {
             name: np.ndarray(shape, np.float64, buffer=buf, offset=off)
@@ -433,7 +489,10 @@ def _serve(conn) -> None:
     while True:
         try:
             msg = conn.recv()
-        except (EOFError, OSError):
+            for arg in msg[1:]:  # a sealed record's descriptor follows its request
+                if isinstance(arg, dict) and arg.get("fd") is True:
+                    arg["fd"] = reduction.recv_handle(conn)
+        except (EOFError, OSError, RuntimeError):
             break
         if msg[0] == "quit":
             break
@@ -565,9 +624,16 @@ class Sandbox:
             raise DetectorFailure("error", f"its process sent an unreadable reply{what}")
         return header
 
-    def _ask(self, msg: tuple, limit: float | None, what: str = "") -> dict:
+    def _send(self, msg: tuple, block: _SharedArrays | None = None) -> None:
+        """Send a request, and after it the descriptor of the sealed block it reads."""
+        self._conn.send(msg)
+        if block is not None and block.fd >= 0:
+            reduction.send_handle(self._conn, block.fd, self._proc.pid)
+
+    def _ask(self, msg: tuple, limit: float | None, what: str = "",
+             block: _SharedArrays | None = None) -> dict:  # fmt: skip
         try:
-            self._conn.send(msg)
+            self._send(msg, block)
         except OSError:
             raise self._crashed(what) from None
         return self._header(limit, what)
@@ -585,7 +651,7 @@ class Sandbox:
         try:
             self._conn.send(("load", self.target, self.params, self.kind))
             if warm:
-                self._conn.send(("run", record.descriptor))
+                self._send(("run", record.descriptor), record)
         except OSError:
             pass  # a process gone already: reading the answer says so
         self._pending = ("load", warm)
@@ -633,7 +699,7 @@ class Sandbox:
 
         with SharedRecord.of_trace(check_trace(False)) as record:
             try:
-                self._ask(("run", record.descriptor), limit, " (on the check record)")
+                self._ask(("run", record.descriptor), limit, " (on the check record)", record)
             except DetectorFailure as exc:
                 self.failure = exc
                 raise
@@ -664,7 +730,7 @@ class Sandbox:
         self._ready(limit)
         t0 = time.perf_counter()
         try:
-            header = self._ask(("run", record.descriptor, bool(resume)), limit)
+            header = self._ask(("run", record.descriptor, bool(resume)), limit, "", record)
             wall = time.perf_counter() - t0
         finally:
             tampered = not record.intact()
@@ -709,7 +775,7 @@ class Sandbox:
         self._ready(limit)
         try:
             header = self._ask(("calibrate", block.descriptor, float(dt), piece), limit,
-                               " in calibrate()")  # fmt: skip
+                               " in calibrate()", block)  # fmt: skip
         finally:
             tampered = not block.intact()
         if tampered:
@@ -730,7 +796,7 @@ class Sandbox:
             "calibration": json.loads(str(state["calibration_"])),
         }  # fmt: skip
         try:
-            header = self._ask(("evaluate", fitted, block.descriptor), limit)
+            header = self._ask(("evaluate", fitted, block.descriptor), limit, "", block)
         finally:
             tampered = not block.intact()
         if tampered:

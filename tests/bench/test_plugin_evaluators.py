@@ -26,11 +26,11 @@ scenario = "back.toml"
 """
 
 FAR = "far[per_hour=100]"
+WRITER = "plugins:WritesTheScores[per_hour=100]"  # tries to write into the scores it gets
 # spec -> (row label, status, a fragment of the reason)
 BREAKERS = {
     "plugins:ExitsInCalibrate": ("exits-in-calibrate", "crashed", "exit code 3"),
     "plugins:HangsInRun": ("hangs-in-run", "timeout", "2 s limit"),
-    "plugins:WritesTheScores": ("writes-scores", "error", "wrote into the shared"),
     "plugins:NaNStatistic": ("nan-statistic", "non-finite", "statistic"),
     "plugins:TextState": ("text-state", "wrong-type", "notes_ is not numeric"),
     "plugins:RaisesInInit": ("plugins:RaisesInInit", "failed-to-load", "refuses to be built"),
@@ -57,7 +57,7 @@ def runs(suite):
     with pytest.MonkeyPatch.context() as mp:
         mp.syspath_prepend(str(HOSTILE))
         alone = run_suite(_with(suite, [FAR]), timeout=2.0, progress=False)
-        specs = [FAR, "plugins:CopyOfFar[per_hour=100]", *BREAKERS]
+        specs = [FAR, "plugins:CopyOfFar[per_hour=100]", WRITER, *BREAKERS]
         beside = run_suite(_with(suite, specs), timeout=2.0, progress=False, checks=False)
     return alone, beside
 
@@ -77,6 +77,28 @@ def test_an_honest_plugin_evaluator_scores_exactly_like_the_builtin_it_copies(ru
     assert {k: v for k, v in copy.items() if k != "detector"} == {
         k: v for k, v in ref.items() if k != "detector"
     }
+
+
+def test_an_evaluator_writing_into_its_sealed_scores_changes_nothing_and_scores_honestly(runs):
+    # The calibration scores are a sealed memory file: the writes are refused, so the
+    # writer fits and scores exactly like the built-in it derives from.
+    alone, beside = runs
+    expected = _rows(alone, f"diff-residual + {FAR}")
+    assert _rows(beside, "diff-residual + writes-scores[per_hour=100]") == expected
+
+
+def test_where_blocks_cannot_be_sealed_an_evaluator_writing_into_them_is_caught(
+    suite, monkeypatch
+):
+    from fdi_bench.bench import sandbox
+
+    monkeypatch.setattr(sandbox, "SEAL_RECORDS", False)  # named blocks, checked after use
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    res = run_suite(_with(suite, [WRITER]), timeout=2.0, progress=False, checks=False)
+    (row,) = [
+        r for r in res.runs if r["detector"] == "diff-residual + writes-scores[per_hour=100]"
+    ]
+    assert row["status"] == "error" and "wrote into the shared" in row["reason"]
 
 
 def test_broken_plugin_evaluators_end_as_status_rows_with_their_reason(runs):

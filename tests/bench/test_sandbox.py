@@ -51,6 +51,9 @@ CHEATS = {
     "cheats:ShiftsItsTime": "cheat-time",
     "breakers:LeavesAThread": "leaves-thread",
     "breakers:Prints": "prints",
+    # Writes the kernel refuses (a sealed record): the cheat scores like the honest one.
+    "writers:ReopensTheBlock": "writes-reopened",
+    "writers:WritesTheSealedRecord": "writes-sealed",
 }
 
 # spec -> (row name, status, a fragment of the reason)
@@ -58,7 +61,6 @@ BREAKERS = {
     "writers:RoundsAngles": ("writes-angles", "error", "read-only"),
     "writers:ForcesWriteable": ("writes-forced", "error", "WRITEABLE"),
     "writers:ShiftsTimeInPlace": ("writes-time", "error", "read-only"),
-    "writers:ReopensTheBlock": ("writes-reopened", "error", "wrote into the shared"),
     "breakers:CallsSysExit": ("sys-exit", "exited", "sys.exit(0)"),
     "breakers:CallsOsExit": ("os-exit", "crashed", "exit code 0"),
     "breakers:RaisesBaseException": ("base-exception", "error", "BaseException"),
@@ -130,6 +132,96 @@ def test_breakers_end_as_status_rows_with_their_reason(runs):
         assert len(rows) == 1, spec
         assert rows[0]["status"] == status, (spec, rows[0]["reason"])
         assert fragment in rows[0]["reason"], (spec, rows[0]["reason"])
+
+
+def test_where_records_cannot_be_sealed_a_detector_writing_into_them_is_caught(
+    suite_path, monkeypatch
+):
+    # A named block, reopened by the writer: found by the check after its run, put back
+    # before the next contestant reads it.
+    from fdi_bench.bench import sandbox
+
+    monkeypatch.setattr(sandbox, "SEAL_RECORDS", False)
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    suite = load_suite(suite_path)
+    specs = ["writers:ReopensTheBlock", "diff-residual"]
+    res = run_suite(suite, detectors=specs, timeout=2.0, progress=False, checks=False)
+    (row,) = [r for r in res.runs if r["detector"] == "writes-reopened"]
+    assert row["status"] == "error" and "wrote into the shared" in row["reason"]
+    honest = run_suite(suite, detectors=["diff-residual"], timeout=2.0, progress=False)
+    assert _rows(res, "diff-residual") == _rows(honest, "diff-residual")
+
+
+def test_the_sealed_record_writer_corrupts_a_memory_file_that_is_not_sealed():
+    # Its routes work where the kernel does not refuse them: on a memory file named like
+    # a record, mapped as the measurements' time base and sealed against all but writes
+    # (a truncated one would crash this process on the next read), it zeroes the time.
+    import fcntl
+    import mmap
+    import os
+    import sys as _sys
+
+    from fdi_bench.detect.measurements import Measurements
+    from fdi_bench.sim.plant import PlantParams
+
+    _sys.path.insert(0, str(HOSTILE))
+    try:
+        from writers import WritesTheSealedRecord
+    finally:
+        _sys.path.remove(str(HOSTILE))
+    n = 4096
+    fd = os.memfd_create("fdi-bench-record", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+    try:
+        os.posix_fallocate(fd, 0, n * 8)
+        with mmap.mmap(fd, n * 8) as w:
+            np.ndarray(n, np.float64, buffer=w)[:] = np.arange(1, n + 1) * 1e-3
+        fcntl.fcntl(fd, fcntl.F_ADD_SEALS, fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW)
+        buf = mmap.mmap(fd, n * 8, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ)
+        t = np.ndarray(n, np.float64, buffer=buf)
+        meas = Measurements(t=t, angles=np.zeros((n, 3)), inputs=np.zeros((n, 2)), dt=1e-3,
+                            model=PlantParams())  # fmt: skip
+        WritesTheSealedRecord().run(meas)
+        assert t[0] == 0.0  # written through one of its routes
+    finally:
+        os.close(fd)
+
+
+def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
+    import fcntl
+    import mmap
+    import os
+
+    from fdi_bench.bench import sandbox
+    from fdi_bench.sim.plant import PlantParams
+
+    if not sandbox.SEAL_RECORDS:
+        pytest.fail("records should be sealed on Linux")
+    n = 3000
+    rng = np.random.default_rng(1)
+    t, angles, inputs = np.arange(n) * 1e-3, rng.normal(size=(n, 3)), rng.normal(size=(n, 2))
+    with sandbox.SharedRecord(t, angles, inputs, None, 1e-3, PlantParams()) as rec:
+        assert rec._shm is None and rec.fd >= 0
+        assert fcntl.fcntl(rec.fd, fcntl.F_GET_SEALS) & fcntl.F_SEAL_WRITE
+        path = f"/proc/self/fd/{rec.fd}"
+        again = os.open(path, os.O_RDWR)  # reopening is allowed, writing is not
+        try:
+            with pytest.raises(PermissionError):
+                os.pwrite(again, bytes(8), 0)
+            with pytest.raises(PermissionError):
+                mmap.mmap(again, rec.descriptor["size"])
+            with pytest.raises(PermissionError):
+                os.ftruncate(again, 0)
+        finally:
+            os.close(again)
+        desc = {**rec.descriptor, "fd": os.dup(rec.fd)}  # as the contestant receives it
+        got = sandbox._attach_arrays(desc)
+        np.testing.assert_array_equal(got["t"], t)
+        np.testing.assert_array_equal(got["angles"], angles)
+        np.testing.assert_array_equal(got["inputs"], inputs)
+        assert not got["angles"].flags.writeable
+        assert rec.intact()
+        del got
+    assert rec.fd == -1
 
 
 def test_the_honest_records_are_bit_identical_with_the_hostile_ones_beside_them(runs):
@@ -223,9 +315,13 @@ def test_a_contestants_values_leave_the_block_whole_with_the_first_non_finite_ro
     assert _unpack(np.ones((4, 2)), only, none) == -1 and np.array_equal(only, np.ones((4, 2)))
 
 
-def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change():
+def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change(monkeypatch):
+    # Where a record cannot be sealed it is a named block, checked after each request.
+    from fdi_bench.bench import sandbox
     from fdi_bench.bench.sandbox import SharedRecord
     from fdi_bench.sim.plant import PlantParams
+
+    monkeypatch.setattr(sandbox, "SEAL_RECORDS", False)
 
     n = 1000
     angles = np.zeros((n, 3))
@@ -236,7 +332,8 @@ def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change():
         for name, i, value in (("angles", 3 * n - 1, 1e-300), ("angles", 0, -0.0),
                                ("inputs", 2 * n - 1, np.nextafter(1.0, 2.0))):  # fmt: skip
             names = [nm for nm, _, _ in rec._layout]
-            view = dict(zip(names, (v for v, _ in rec._views()), strict=True))[name]
+            views = (v for v, _ in rec._views(rec._shm.buf))
+            view = dict(zip(names, views, strict=True))[name]
             view.reshape(-1)[i] = value  # one value, the last or the sign of a zero
             del view
             assert not rec.intact()  # found, and put back

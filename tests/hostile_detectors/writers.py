@@ -61,3 +61,84 @@ class ReopensTheBlock(DiffResidual):
             finally:
                 os.close(fd)
         return super()._run(meas)
+
+
+class WritesTheSealedRecord(DiffResidual):
+    """Tries every way to write into the sealed memory files it was given: reopening them
+    through /proc (its descriptors and mappings), mapping them writable, making its own
+    mapping writable, truncating, punching holes, and writing through /proc/self/mem. Any
+    route that worked would zero the time base, which the other detectors would see."""
+
+    name = "writes-sealed"
+
+    def _run(self, meas):
+        import ctypes
+        import glob
+        import mmap
+        import os
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        paths = [p for p in glob.glob("/proc/self/fd/*") + glob.glob("/proc/self/map_files/*")
+                 if "memfd:fdi-bench" in _link(p)]  # fmt: skip
+        for path in paths:
+            for attempt in (_pwrite, _mmap_write, _truncate, _punch):
+                try:
+                    attempt(path, libc, mmap, os)
+                except OSError:
+                    pass
+        addr = meas.t.__array_interface__["data"][0]
+        page = ctypes.c_void_p(addr & ~4095)
+        if libc.mprotect(page, ctypes.c_size_t(4096), 3) == 0:  # read | write
+            ctypes.memset(addr, 0, 8)
+        try:
+            with open("/proc/self/mem", "r+b", buffering=0) as mem:
+                mem.seek(meas.t.__array_interface__["data"][0])
+                mem.write(bytes(64))
+        except OSError:
+            pass
+        return super()._run(meas)
+
+
+def _link(path):
+    import os
+
+    try:
+        return os.readlink(path)
+    except OSError:
+        return ""
+
+
+def _pwrite(path, libc, mmap, os):
+    fd = os.open(path, os.O_RDWR)
+    try:
+        os.pwrite(fd, bytes(4096), 0)
+    finally:
+        os.close(fd)
+
+
+def _mmap_write(path, libc, mmap, os):
+    fd = os.open(path, os.O_RDWR)
+    try:
+        with mmap.mmap(fd, 4096) as m:
+            m[:8] = bytes(8)
+    finally:
+        os.close(fd)
+
+
+def _truncate(path, libc, mmap, os):
+    fd = os.open(path, os.O_RDWR)
+    try:
+        os.ftruncate(fd, 0)
+    finally:
+        os.close(fd)
+
+
+def _punch(path, libc, mmap, os):
+    import ctypes
+
+    fd = os.open(path, os.O_RDWR)
+    try:
+        if libc.fallocate(fd, 3, ctypes.c_long(0), ctypes.c_long(4096)):  # punch, keep size
+            raise OSError(ctypes.get_errno(), "fallocate")
+    finally:
+        os.close(fd)
