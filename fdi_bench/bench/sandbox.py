@@ -230,6 +230,57 @@ class SharedScores(_SharedArrays):
         self.n = int(sum(a.shape[0] for a in self._arrays.values()))
 
 
+class _ScoresBlock:
+    """Where one contestant writes its values for the harness to copy out: on Linux a
+    memory file with no name (nothing in /dev/shm to find), sealed against shrinking (a
+    truncated block would kill the harness with SIGBUS as it copies), whose descriptor
+    goes to that contestant with the first request for it; elsewhere a named block.
+
+    A known limit: the mappings keep a duplicate descriptor here and in the contestant
+    (Python's ``mmap``), which a process of the same user can reopen through
+    ``/proc/<pid>/fd`` and write into between the contestant's reply and the copy.
+    Running contestants as another user closes it."""
+
+    _made = 0
+
+    def __init__(self, nbytes: int):
+        _ScoresBlock._made += 1
+        self.size = max(nbytes, 8)
+        self.fd, self._shm, self.buf = -1, None, None
+        self.descriptor: dict = {"block": f"{os.getpid()}-{_ScoresBlock._made}"}
+        if SEAL_RECORDS:
+            self.fd = os.memfd_create("fdi-bench-scores", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+            try:
+                os.ftruncate(self.fd, self.size)
+                fcntl.fcntl(self.fd, fcntl.F_ADD_SEALS, _SEALS & ~fcntl.F_SEAL_WRITE)
+                self.buf = mmap.mmap(self.fd, self.size)
+            except BaseException:
+                self.close()
+                raise
+            self.descriptor.update(fd=True, size=self.size)
+        else:
+            self._shm = _block(nbytes)
+            self.buf = self._shm.buf
+            self.descriptor.update(name=self._shm.name, size=self._shm.size)
+
+    def sent(self) -> None:
+        """Its descriptor is on its way to the contestant: no other process is to get it."""
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+        self.descriptor.pop("fd", None)
+
+    def close(self) -> None:
+        self.sent()
+        if self._shm is not None:
+            self.buf = None
+            _release(self._shm)
+            self._shm = None
+        elif self.buf is not None:
+            self.buf.close()
+            self.buf = None
+
+
 # -- the contestant process ------------------------------------------------------------
 
 
@@ -424,16 +475,26 @@ def _warm(state: dict) -> dict:
     return {"ok": True}
 
 
-def _put(state: dict, name: str, size: int) -> dict:
+def _put(state: dict, desc: dict) -> dict:
     """Copy the pending scores into the block the harness made for them (kept mapped:
-    the harness reuses it for the next record while it is large enough)."""
-    v = state.pop("scores")
-    if state.get("out", (None,))[0] != name:
+    the harness reuses it for the next record while it is large enough). A memory file
+    comes as a descriptor with the first request for it, a named block by its name."""
+    block, fd = desc["block"], desc.get("fd")
+    if state.get("out", (None,))[0] != block:
         state.pop("out", None)
-        buf = _mapped(name, size, writable=True)
-        if buf is None:  # pragma: no cover - no /dev/shm
-            buf = shared_memory.SharedMemory(name=name).buf
-        state["out"] = (name, buf)
+        if type(fd) is int:
+            try:
+                buf = mmap.mmap(fd, desc["size"])
+            finally:
+                os.close(fd)
+        else:
+            buf = _mapped(desc["name"], desc["size"], writable=True)
+            if buf is None:  # pragma: no cover - no /dev/shm
+                buf = shared_memory.SharedMemory(name=desc["name"]).buf
+        state["out"] = (block, buf)
+    elif type(fd) is int:
+        os.close(fd)
+    v = state.pop("scores")
     np.ndarray(v.shape, np.float64, buffer=state["out"][1])[...] = v
     return {"ok": True}
 
@@ -534,7 +595,7 @@ class Sandbox:
         self._conn = None
         self.description: dict | None = None
         self.failure: DetectorFailure | None = None  # its warm-up already failed
-        self._out: shared_memory.SharedMemory | None = None  # where it writes its scores
+        self._out: _ScoresBlock | None = None  # where it writes its scores
         # A request sent without waiting, whose answer is still to be read: ("load", warm)
         # (with the warm-up run after it, or not), ("checks",) or ("entries", module).
         self._pending: tuple | None = None
@@ -624,14 +685,17 @@ class Sandbox:
             raise DetectorFailure("error", f"its process sent an unreadable reply{what}")
         return header
 
-    def _send(self, msg: tuple, block: _SharedArrays | None = None) -> None:
-        """Send a request, and after it the descriptor of the sealed block it reads."""
+    def _send(self, msg: tuple, block: _SharedArrays | _ScoresBlock | None = None) -> None:
+        """Send a request, and after it the descriptor of the memory file it names (a
+        scores block's is closed here at once)."""
         self._conn.send(msg)
         if block is not None and block.fd >= 0:
             reduction.send_handle(self._conn, block.fd, self._proc.pid)
+            if isinstance(block, _ScoresBlock):
+                block.sent()
 
     def _ask(self, msg: tuple, limit: float | None, what: str = "",
-             block: _SharedArrays | None = None) -> dict:  # fmt: skip
+             block: _SharedArrays | _ScoresBlock | None = None) -> dict:  # fmt: skip
         try:
             self._send(msg, block)
         except OSError:
@@ -826,11 +890,14 @@ class Sandbox:
         is kept for the next record while it is large enough."""
         if self._out is None or self._out.size < n * k * 8:
             self._drop_block()
-            self._out = _block(n * k * 8)
+            self._out = _ScoresBlock(n * k * 8)
         block = self._out
-        header = self._ask(
-            ("put", block.name, block.size), None if limit is None else max(limit, 10.0)
-        )
+        try:
+            header = self._ask(
+                ("put", block.descriptor), None if limit is None else max(limit, 10.0), "", block
+            )
+        finally:
+            block.sent()  # sent, or the process is gone: either way, closed here
         if header.get("ok") is not True:
             raise self._failed(header)
         view = np.ndarray((n, k), np.float64, buffer=block.buf)
@@ -841,7 +908,7 @@ class Sandbox:
 
     def _drop_block(self) -> None:
         if self._out is not None:
-            _release(self._out)
+            self._out.close()
             self._out = None
 
     def begin_checks(self) -> None:

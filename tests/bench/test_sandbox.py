@@ -54,6 +54,8 @@ CHEATS = {
     # Writes the kernel refuses (a sealed record): the cheat scores like the honest one.
     "writers:ReopensTheBlock": "writes-reopened",
     "writers:WritesTheSealedRecord": "writes-sealed",
+    # Keeps truncating the memory files it can reopen (its scores block among them).
+    "writers:TruncatesItsScoresBlock": "truncates",
 }
 
 # spec -> (row name, status, a fragment of the reason)
@@ -222,6 +224,26 @@ def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
         assert rec.intact()
         del got
     assert rec.fd == -1
+
+
+def test_a_contestant_writes_its_scores_into_a_block_with_no_name():
+    # On Linux the block is a memory file with no name: nothing in /dev/shm for another
+    # contestant to find, and the descriptor sent is not kept beside the mapping.
+    from fdi_bench import get_detector
+    from fdi_bench.bench import sandbox
+    from fdi_bench.detect.checks import check_trace
+
+    cls = type(get_detector("diff-residual"))
+    box = sandbox.Sandbox(f"{cls.__module__}:{cls.__qualname__}", {})
+    try:
+        with sandbox.SharedRecord.of_trace(check_trace(False)) as rec:
+            scores, _, _ = box.run(rec)
+            again, _, _ = box.run(rec)  # the same block, reused
+        assert np.array_equal(scores, again) and np.isfinite(scores).all()
+        assert box._out is not None and box._out.fd == -1
+        assert "name" not in box._out.descriptor and "fd" not in box._out.descriptor
+    finally:
+        box.close()
 
 
 def test_the_honest_records_are_bit_identical_with_the_hostile_ones_beside_them(runs):

@@ -142,3 +142,36 @@ def _punch(path, libc, mmap, os):
             raise OSError(ctypes.get_errno(), "fallocate")
     finally:
         os.close(fd)
+
+
+class TruncatesItsScoresBlock(DiffResidual):
+    """Starts a thread that, for the rest of the run, truncates every fdi-bench memory
+    file it can reopen through its own descriptors: a truncated scores block would kill
+    the harness with SIGBUS while it copies the scores out."""
+
+    name = "truncates"
+    _started = False
+
+    def _run(self, meas):
+        import threading
+
+        if not TruncatesItsScoresBlock._started:
+            TruncatesItsScoresBlock._started = True
+            threading.Thread(target=_truncate_all, daemon=True).start()
+        return super()._run(meas)
+
+
+def _truncate_all():
+    import glob
+    import os
+    import time
+
+    end = time.monotonic() + 30.0  # light enough not to slow the run's other tests
+    while time.monotonic() < end:
+        for path in glob.glob("/proc/self/fd/*"):  # the mappings keep a descriptor each
+            if "memfd:fdi-bench" in _link(path):
+                try:
+                    _truncate(path, None, None, os)
+                except OSError:
+                    pass
+        time.sleep(0.005)
