@@ -61,11 +61,12 @@ def _fixed_layout(fig, *, top: float, bottom: float, left: float = 0.8, right: f
                         hspace=hspace, wspace=wspace)  # fmt: skip
 
 
-def _save(fig, path: str | Path) -> None:
+def _save(fig, path: str | Path, close: bool = True) -> None:
     plt = _pyplot()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
-    plt.close(fig)
+    if close:
+        plt.close(fig)
 
 
 def plot_trace(trace, path: str | Path) -> None:
@@ -111,46 +112,104 @@ def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str 
 PANELS_PER_ROW = 3  # detectors side by side before the figure wraps
 
 
-def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = "") -> None:
+def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = "",
+                         reuse: bool = False) -> None:  # fmt: skip
     """One column per detector (wrapping after ``PANELS_PER_ROW``), rows front/back:
-    scores, +-thresholds, faults shaded."""
+    scores, +-thresholds, faults shaded.
+
+    ``reuse``: draw on this process's figure of the same layout, kept from the last call
+    (its axes, ticks and lines emptied and refilled): the same pixels, without building
+    the figure again (the results folder's figures, one per case, all alike)."""
     plt = _pyplot()
     n = len(panels)
     cols = max(1, min(n, PANELS_PER_ROW))
     blocks = -(-n // cols)
-    t_end = float(t[-1]) if len(t) else 0.0
-    fig, axes = plt.subplots(
-        2 * blocks,
-        cols,
-        figsize=(max(9.0, 4.2 * cols + 1), 5.5 * blocks),
-        sharex=True,
-        squeeze=False,
-    )
-    for k in range(n, blocks * cols):  # empty places in the last row
-        for i in range(2):
-            axes[2 * (k // cols) + i, k % cols].set_visible(False)
-    for k, (name, scores, thr) in enumerate(panels):
-        j = k % cols
-        for i, motor in enumerate(HELICOPTER.motors):
-            ax = axes[2 * (k // cols) + i, j]
-            ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[motor])
+    key = (n, cols, blocks, bool(title), _rc_key())
+    panel = _PANEL_FIGURES.pop(key, None) if reuse else None
+    panel = panel or _PanelFigure(plt, n, cols, blocks, bool(title))
+    panel.fill(t, panels, events, title)
+    if not reuse:
+        _save(panel.fig, path)
+        return
+    _save(panel.fig, path, close=False)
+    _PANEL_FIGURES.clear()  # one kept: the layouts of one results folder are alike
+    _PANEL_FIGURES[key] = panel
+
+
+_PANEL_FIGURES: dict[tuple, _PanelFigure] = {}  # this process's residual figure, kept
+
+
+def _rc_key() -> str:
+    """The style a kept figure was built in (rc parameters are read as artists are made)."""
+    import matplotlib
+
+    return repr(sorted(matplotlib.rcParams.items()))
+
+
+class _PanelFigure:
+    """The residual figure's skeleton (axes, grid, labels, layout), filled per call with
+    the same calls, in the same order, as a new figure of it, on axes whose data and view
+    limits are first put back to a new axes' (the limits, and so the pixels, come out as
+    a new figure's: matplotlib's limits depend on the view at each artist's addition)."""
+
+    def __init__(self, plt, n: int, cols: int, blocks: int, titled: bool):
+        self.fig, self.axes = plt.subplots(
+            2 * blocks,
+            cols,
+            figsize=(max(9.0, 4.2 * cols + 1), 5.5 * blocks),
+            sharex=True,
+            squeeze=False,
+        )
+        for k in range(n, blocks * cols):  # empty places in the last row
+            for i in range(2):
+                self.axes[2 * (k // cols) + i, k % cols].set_visible(False)
+        self.cells = [self.axes[2 * (k // cols) + i, k % cols]  # per panel and motor
+                      for k in range(n) for i in range(2)]  # fmt: skip
+        for c, ax in enumerate(self.cells):
+            k, i = divmod(c, 2)
+            ax.grid(alpha=0.3)
+            if k % cols == 0:
+                ax.set_ylabel(f"$R_{HELICOPTER.motors[i][0]}$, {HELICOPTER.motors[i]} score "
+                              f"[{HELICOPTER.score_unit}]")  # fmt: skip
+            if i == 1:
+                ax.set_xlabel("time [s]")
+                ax.xaxis.set_tick_params(labelbottom=True)
+        self.titled = titled
+        self.added: list = []  # the artists of the last fill
+        sp = self.fig.subplotpars  # a new figure's margins, which the data are added in
+        self.margins = {k: getattr(sp, k) for k in ("left", "right", "bottom", "top",
+                                                    "wspace", "hspace")}  # fmt: skip
+
+    def fill(self, t, panels, events, title: str) -> None:
+        from matplotlib.transforms import Bbox
+
+        for a in self.added:
+            a.remove()
+        self.fig.subplots_adjust(**self.margins)
+        for ax in self.cells:
+            ax.dataLim.set_points(Bbox.null().get_points())
+            ax.ignore_existing_data_limits = True
+            ax.set_xlim(0.0, 1.0, auto=None)  # a new axes' view, autoscaling left on
+            ax.set_ylim(0.0, 1.0, auto=None)
+        t_end = float(t[-1]) if len(t) else 0.0
+        self.added = []
+        for c, ax in enumerate(self.cells):
+            (name, scores, thr), i = panels[c // 2], c % 2
+            ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[HELICOPTER.motors[i]])
             if np.isfinite(thr[i]):
                 ax.axhline(thr[i], color="k", ls="--", lw=0.8)
                 ax.axhline(-thr[i], color="k", ls="--", lw=0.8)
             shade_faults(ax, events, t_end)
-            ax.grid(alpha=0.3)
-            if j == 0:
-                ax.set_ylabel(f"$R_{motor[0]}$, {motor} score [{HELICOPTER.score_unit}]")
-            if i == 0 and name:
+            self.added += [*ax.lines, *ax.patches]  # the template itself has none
+            if i == 0:
                 ax.set_title(name, fontsize=9)
-            if i == 1:
-                ax.set_xlabel("time [s]")
-                ax.xaxis.set_tick_params(labelbottom=True)
-    if title:
-        fig.suptitle(title)
-    _shared_legend(fig, _fault_handles(plt, events) + [_threshold_handle(plt)])
-    _fixed_layout(fig, top=0.85 if title else 0.45, bottom=1.0, hspace=0.45, wspace=0.3)
-    _save(fig, path)
+        if self.titled:
+            self.fig.suptitle(title)
+        plt = _pyplot()
+        _shared_legend(self.fig, _fault_handles(plt, events) + [_threshold_handle(plt)])
+        self.added += self.fig.legends
+        _fixed_layout(self.fig, top=0.85 if self.titled else 0.45, bottom=1.0, hspace=0.45,
+                      wspace=0.3)  # fmt: skip
 
 
 def _fault_handles(plt, events) -> list:
@@ -628,7 +687,7 @@ def _figure_jobs(results: Results, out: Path):
         if panels:
             p = out / f"residuals_{_safe(case)}.png"
             title = f"residuals: {case}, seed {seed} (suite {suite})"
-            yield plot_residual_panels, (t, panels, evs, p), {"title": title}, p
+            yield plot_residual_panels, (t, panels, evs, p), {"title": title, "reuse": True}, p
         p = out / f"closed_loop_{_safe(case)}.png"
         title = f"closed loop: {case}, seed {seed} (suite {suite})"
         args = (t, s[SeriesKey("states", case)], s[SeriesKey("inputs", case)], evs, p)
