@@ -166,6 +166,11 @@ def _of_mode(rows: list[dict], calibration: str) -> pd.DataFrame:
 def tradeoff_table(results: Results, calibration: str = "recalibrated") -> pd.DataFrame:
     """Per group and detector row, the pooled trade-off curve over the sweep's factors:
     false alarms per hour of healthy time, detection rate and mean delay (seconds)."""
+    key = ("tradeoff", calibration)
+    return results.memoized(key, lambda: _tradeoff_table(results, calibration)).copy()
+
+
+def _tradeoff_table(results: Results, calibration: str) -> pd.DataFrame:
     curves = _of_mode(results.curves, calibration)
     if curves.empty:
         return pd.DataFrame()
@@ -245,6 +250,10 @@ def kf_table(results: Results) -> pd.DataFrame:
     The offset of R_eps = (r_front + r_back) / 2 implies the true K_f through
     offset = (tau_g / L_a)(1/K_f - 1/K_f_model) (Section 5.1: the scheme identifies K_f).
     """
+    return results.memoized(("kf",), lambda: _kf_table(results)).copy()
+
+
+def _kf_table(results: Results) -> pd.DataFrame:
     runs = pd.DataFrame(results.runs)
     if runs.empty:
         return pd.DataFrame()
@@ -286,6 +295,11 @@ def kf_table(results: Results) -> pd.DataFrame:
 
 def intermittent_table(results: Results, calibration: str = "recalibrated") -> pd.DataFrame:
     """Events that end during the run: clearing delay after the fault ends, alarm toggles."""
+    key = ("intermittent", calibration)
+    return results.memoized(key, lambda: _intermittent_table(results, calibration)).copy()
+
+
+def _intermittent_table(results: Results, calibration: str) -> pd.DataFrame:
     ev = pd.DataFrame(results.events)
     if ev.empty:
         return ev

@@ -140,3 +140,27 @@ def test_tables_are_computed_once_per_state_of_the_records():
     res.events += [_event("B", c, s, 0.05) for c in "ab" for s in range(4)]
     again = leaderboard(res)
     assert "B" in set(again["detector"]) and len(res.memo) == 2
+
+
+def test_the_kf_intermittent_and_tradeoff_tables_are_computed_once_and_handed_out_as_copies(
+    monkeypatch,
+):
+    # The report draws them into several files (markdown, JSON, HTML, figures): computed
+    # once per state of the records, each caller getting its own copy.
+    from fdi_bench.report import tables
+
+    res = _results({"A": [0.1] * 8})
+    calls = []
+    for name in ("_kf_table", "_intermittent_table", "_tradeoff_table"):
+        real = getattr(tables, name)
+        monkeypatch.setattr(tables, name, lambda *a, _r=real, _n=name: calls.append(_n) or _r(*a))
+    for _ in range(3):
+        for table in (tables.kf_table(res), tables.intermittent_table(res),
+                      tables.tradeoff_table(res)):  # fmt: skip
+            if len(table.columns):
+                table.iloc[:, 0] = "changed by the caller"
+    assert sorted(calls) == ["_intermittent_table", "_kf_table", "_tradeoff_table"]
+    res.runs += [_run("B", c, s) for c in "ab" for s in range(4)]
+    tables.kf_table(res)
+    assert calls.count("_kf_table") == 2  # the records changed: computed again
+    assert "changed by the caller" not in tables.kf_table(res).to_string()
