@@ -14,7 +14,7 @@ from numba import njit
 
 from fdi_bench.validation import check_number
 
-__all__ = ["Decision", "calibrate", "alarms"]
+__all__ = ["Decision", "calibrate", "alarms", "motor_alarms"]
 
 RULES = ("max", "quantile")
 MAX_WINDOW = 1e6  # seconds: confirm and hold, kept far from overflowing a sample count
@@ -92,6 +92,45 @@ def alarms(score: np.ndarray, threshold: float, dt: float, decision: Decision) -
     hold_n = int(round(decision.hold / dt))
     # A column of an (n, 2) array is read in place (no copy): the kernel takes strides.
     return alarm_logic(np.asarray(score, dtype=np.float64), float(threshold), confirm_n, hold_n)
+
+
+def motor_alarms(scores: np.ndarray, thresholds, dt: float, decision: Decision) -> np.ndarray:
+    """Boolean alarms (n, m) for scores (n, m), one threshold per column: :func:`alarms`
+    of each column, in one pass over the rows."""
+    confirm_n = max(1, int(round(decision.confirm / dt)))
+    hold_n = int(round(decision.hold / dt))
+    thr = np.asarray(thresholds, dtype=np.float64)
+    return alarm_logic_rows(np.asarray(scores, dtype=np.float64), thr, confirm_n, hold_n)
+
+
+@njit(cache=True, error_model="numpy")
+def alarm_logic_rows(scores, thresholds, confirm_n, hold_n):
+    """:func:`alarm_logic` of each column of ``scores`` (n, m) over ``thresholds[j]``."""
+    n, m = scores.shape
+    out = np.empty((n, m), dtype=np.bool_)
+    if confirm_n <= 1 and hold_n <= 0:  # the alarm is the exceedance itself: no state
+        for k in range(n):
+            for j in range(m):
+                out[k, j] = abs(scores[k, j]) > thresholds[j]
+        return out
+    run = np.zeros(m, dtype=np.int64)
+    since = np.full(m, hold_n + 1, dtype=np.int64)
+    on = np.zeros(m, dtype=np.bool_)
+    for k in range(n):
+        for j in range(m):
+            if abs(scores[k, j]) > thresholds[j]:
+                run[j] += 1
+            else:
+                run[j] = 0
+            if run[j] >= confirm_n:
+                on[j] = True
+                since[j] = 0
+            elif on[j]:
+                since[j] += 1
+                if since[j] > hold_n:
+                    on[j] = False
+            out[k, j] = on[j]
+    return out
 
 
 @njit(cache=True)

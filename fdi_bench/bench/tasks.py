@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fdi_bench.bench import scoring
-from fdi_bench.bench.decision import Decision, alarms
+from fdi_bench.bench.decision import Decision, motor_alarms
 from fdi_bench.bench.entrants import DetectorFailure, EvaluatorEntrant, Reference, Unusable
 from fdi_bench.bench.metrics import METRICS
 from fdi_bench.bench.sandbox import SharedRecord, SharedScores, contestants_cpu, sandbox_for
@@ -514,12 +514,7 @@ class _Case:
         task, tr = self.task, self.trace
         out = []
         if job.key is not None:
-            al = np.column_stack(
-                [
-                    alarms(scores[:, m], job.thresholds[m], tr.dt, task.decision)
-                    for m in range(len(MOTORS))
-                ]
-            )
+            al = motor_alarms(scores, job.thresholds, tr.dt, task.decision)
             out.append(
                 self._record(det.display_name, det, job.mode, job.key, job.thresholds, al,
                              scores, est, us, task.want_series, (np.abs(scores), None),
