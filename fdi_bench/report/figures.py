@@ -85,28 +85,35 @@ def plot_trace(trace, path: str | Path) -> None:
     )
 
 
-def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str = "") -> None:
-    """Angles (rad in, deg shown) and voltages over time, faults shaded."""
-    plt = _pyplot()
-    t_end = float(t[-1]) if len(t) else 0.0
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
-    for i, (ax, sig) in enumerate(zip(axes[:3], HELICOPTER.outputs, strict=True)):
-        ax.plot(t, np.degrees(angles[:, i]), lw=0.8, color="k")  # rad in, deg shown
-        ax.set_ylabel(sig.axis_label())
+def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str = "",
+                     reuse: bool = False) -> None:  # fmt: skip
+    """Angles (rad in, deg shown) and voltages over time, faults shaded. ``reuse``: on
+    this process's kept figure of it (see :class:`_KeptFigure`), the same pixels."""
+
+    def build(plt):
+        fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+        for ax, sig in zip(axes[:3], HELICOPTER.outputs, strict=True):
+            ax.set_ylabel(sig.axis_label())
+            ax.grid(alpha=0.3)
+        axes[3].set_ylabel(f"voltage [{HELICOPTER.input_unit}]")
+        axes[3].set_xlabel("time [s]")
+        axes[3].grid(alpha=0.3)
+        return _KeptFigure(fig, list(axes), {"top": 0.4, "bottom": 1.0, "hspace": 0.12})
+
+    def draw(axes):
+        t_end = float(t[-1]) if len(t) else 0.0
+        for i, ax in enumerate(axes[:3]):
+            ax.plot(t, np.degrees(angles[:, i]), lw=0.8, color="k")  # rad in, deg shown
+            shade_faults(ax, events, t_end)
+        ax = axes[3]
+        ax.plot(t, inputs[:, 0], lw=0.7, color=_MOTOR_COLORS["front"], label="$V_f$")
+        ax.plot(t, inputs[:, 1], lw=0.7, color=_MOTOR_COLORS["back"], label="$V_b$")
         shade_faults(ax, events, t_end)
-        ax.grid(alpha=0.3)
-    ax = axes[3]
-    ax.plot(t, inputs[:, 0], lw=0.7, color=_MOTOR_COLORS["front"], label="$V_f$")
-    ax.plot(t, inputs[:, 1], lw=0.7, color=_MOTOR_COLORS["back"], label="$V_b$")
-    shade_faults(ax, events, t_end)
-    ax.set_ylabel(f"voltage [{HELICOPTER.input_unit}]")
-    ax.set_xlabel("time [s]")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), fontsize=8, ncol=4)
-    if title:
-        axes[0].set_title(title)
-    _fixed_layout(fig, top=0.4, bottom=1.0, hspace=0.12)
-    _save(fig, path)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), fontsize=8, ncol=4)
+        if title:
+            axes[0].set_title(title)
+
+    _draw_kept("closed_loop", (bool(title),), build, draw, path, reuse)
 
 
 PANELS_PER_ROW = 3  # detectors side by side before the figure wraps
@@ -115,45 +122,14 @@ PANELS_PER_ROW = 3  # detectors side by side before the figure wraps
 def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = "",
                          reuse: bool = False) -> None:  # fmt: skip
     """One column per detector (wrapping after ``PANELS_PER_ROW``), rows front/back:
-    scores, +-thresholds, faults shaded.
-
-    ``reuse``: draw on this process's figure of the same layout, kept from the last call
-    (its axes, ticks and lines emptied and refilled): the same pixels, without building
-    the figure again (the results folder's figures, one per case, all alike)."""
-    plt = _pyplot()
+    scores, +-thresholds, faults shaded. ``reuse``: on this process's kept figure of the
+    same layout (see :class:`_KeptFigure`), the same pixels."""
     n = len(panels)
     cols = max(1, min(n, PANELS_PER_ROW))
     blocks = -(-n // cols)
-    key = (n, cols, blocks, bool(title), _rc_key())
-    panel = _PANEL_FIGURES.pop(key, None) if reuse else None
-    panel = panel or _PanelFigure(plt, n, cols, blocks, bool(title))
-    panel.fill(t, panels, events, title)
-    if not reuse:
-        _save(panel.fig, path)
-        return
-    _save(panel.fig, path, close=False)
-    _PANEL_FIGURES.clear()  # one kept: the layouts of one results folder are alike
-    _PANEL_FIGURES[key] = panel
 
-
-_PANEL_FIGURES: dict[tuple, _PanelFigure] = {}  # this process's residual figure, kept
-
-
-def _rc_key() -> str:
-    """The style a kept figure was built in (rc parameters are read as artists are made)."""
-    import matplotlib
-
-    return repr(sorted(matplotlib.rcParams.items()))
-
-
-class _PanelFigure:
-    """The residual figure's skeleton (axes, grid, labels, layout), filled per call with
-    the same calls, in the same order, as a new figure of it, on axes whose data and view
-    limits are first put back to a new axes' (the limits, and so the pixels, come out as
-    a new figure's: matplotlib's limits depend on the view at each artist's addition)."""
-
-    def __init__(self, plt, n: int, cols: int, blocks: int, titled: bool):
-        self.fig, self.axes = plt.subplots(
+    def build(plt):
+        fig, grid = plt.subplots(
             2 * blocks,
             cols,
             figsize=(max(9.0, 4.2 * cols + 1), 5.5 * blocks),
@@ -162,54 +138,106 @@ class _PanelFigure:
         )
         for k in range(n, blocks * cols):  # empty places in the last row
             for i in range(2):
-                self.axes[2 * (k // cols) + i, k % cols].set_visible(False)
-        self.cells = [self.axes[2 * (k // cols) + i, k % cols]  # per panel and motor
-                      for k in range(n) for i in range(2)]  # fmt: skip
-        for c, ax in enumerate(self.cells):
+                grid[2 * (k // cols) + i, k % cols].set_visible(False)
+        cells = [grid[2 * (k // cols) + i, k % cols] for k in range(n) for i in range(2)]
+        for c, ax in enumerate(cells):  # per panel, front then back
             k, i = divmod(c, 2)
+            motor = HELICOPTER.motors[i]
             ax.grid(alpha=0.3)
             if k % cols == 0:
-                ax.set_ylabel(f"$R_{HELICOPTER.motors[i][0]}$, {HELICOPTER.motors[i]} score "
-                              f"[{HELICOPTER.score_unit}]")  # fmt: skip
+                ax.set_ylabel(f"$R_{motor[0]}$, {motor} score [{HELICOPTER.score_unit}]")
             if i == 1:
                 ax.set_xlabel("time [s]")
                 ax.xaxis.set_tick_params(labelbottom=True)
-        self.titled = titled
-        self.added: list = []  # the artists of the last fill
-        sp = self.fig.subplotpars  # a new figure's margins, which the data are added in
-        self.margins = {k: getattr(sp, k) for k in ("left", "right", "bottom", "top",
-                                                    "wspace", "hspace")}  # fmt: skip
+        layout = {"top": 0.85 if title else 0.45, "bottom": 1.0, "hspace": 0.45,
+                  "wspace": 0.3}  # fmt: skip
+        return _KeptFigure(fig, cells, layout)
 
-    def fill(self, t, panels, events, title: str) -> None:
-        from matplotlib.transforms import Bbox
-
-        for a in self.added:
-            a.remove()
-        self.fig.subplots_adjust(**self.margins)
-        for ax in self.cells:
-            ax.dataLim.set_points(Bbox.null().get_points())
-            ax.ignore_existing_data_limits = True
-            ax.set_xlim(0.0, 1.0, auto=None)  # a new axes' view, autoscaling left on
-            ax.set_ylim(0.0, 1.0, auto=None)
+    def draw(cells):
         t_end = float(t[-1]) if len(t) else 0.0
-        self.added = []
-        for c, ax in enumerate(self.cells):
+        for c, ax in enumerate(cells):
             (name, scores, thr), i = panels[c // 2], c % 2
             ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[HELICOPTER.motors[i]])
             if np.isfinite(thr[i]):
                 ax.axhline(thr[i], color="k", ls="--", lw=0.8)
                 ax.axhline(-thr[i], color="k", ls="--", lw=0.8)
             shade_faults(ax, events, t_end)
-            self.added += [*ax.lines, *ax.patches]  # the template itself has none
             if i == 0:
                 ax.set_title(name, fontsize=9)
-        if self.titled:
-            self.fig.suptitle(title)
+        fig = cells[0].figure
+        if title:
+            fig.suptitle(title)
         plt = _pyplot()
-        _shared_legend(self.fig, _fault_handles(plt, events) + [_threshold_handle(plt)])
+        _shared_legend(fig, _fault_handles(plt, events) + [_threshold_handle(plt)])
+
+    _draw_kept("residuals", (n, cols, blocks, bool(title)), build, draw, path, reuse)
+
+
+class _KeptFigure:
+    """A figure's skeleton (axes, grid, labels), kept between calls and refilled with the
+    calls that draw the data on a new figure of it, in the same order, on axes whose data
+    and view limits and whose figure's margins are first put back to a new figure's: the
+    limits, and so the pixels, come out as a new figure's (matplotlib's limits depend on
+    the view and the axes' place at each artist's addition). The results folder's
+    figures, one residual and one closed-loop figure per case, are all alike."""
+
+    def __init__(self, fig, axes: list, layout: dict):
+        self.fig, self.axes, self.layout = fig, axes, layout
+        sp = fig.subplotpars  # a new figure's margins, which the data are added in
+        self.margins = {k: getattr(sp, k) for k in ("left", "right", "bottom", "top",
+                                                    "wspace", "hspace")}  # fmt: skip
+        self.added: list = []  # the artists of the last fill
+
+    def refill(self, draw) -> None:
+        """Empty the axes, then ``draw(axes)`` as on a new figure, then lay it out."""
+        from matplotlib.transforms import Bbox
+
+        for a in self.added:
+            a.remove()
+        self.added = []
+        self.fig.subplots_adjust(**self.margins)
+        for ax in self.axes:
+            ax.dataLim.set_points(Bbox.null().get_points())
+            ax.ignore_existing_data_limits = True
+            ax.set_xlim(0.0, 1.0, auto=None)  # a new axes' view, autoscaling left on
+            ax.set_ylim(0.0, 1.0, auto=None)
+        draw(self.axes)
+        for ax in self.axes:  # the skeleton itself has none of these
+            self.added += [*ax.lines, *ax.patches]
+            if ax.legend_ is not None:
+                self.added.append(ax.legend_)
         self.added += self.fig.legends
-        _fixed_layout(self.fig, top=0.85 if self.titled else 0.45, bottom=1.0, hspace=0.45,
-                      wspace=0.3)  # fmt: skip
+        _fixed_layout(self.fig, **self.layout)
+
+
+_KEPT: dict[str, tuple[tuple, _KeptFigure]] = {}  # this process's kept figure per kind
+
+
+def _draw_kept(kind: str, key: tuple, build, draw, path, reuse: bool) -> None:
+    """Draw a figure of ``kind`` into ``path``: on the kept one when ``reuse`` and it has
+    the layout ``key`` and the style of now, else on one ``build(plt)`` makes."""
+    plt = _pyplot()
+    key = (*key, _rc_key())
+    held = _KEPT.pop(kind, None) if reuse else None
+    if held is not None and held[0] != key:
+        plt.close(held[1].fig)
+        held = None
+    kept = held[1] if held is not None else build(plt)
+    try:
+        kept.refill(draw)
+        _save(kept.fig, path, close=not reuse)
+    except BaseException:
+        plt.close(kept.fig)
+        raise
+    if reuse:
+        _KEPT[kind] = (key, kept)
+
+
+def _rc_key() -> str:
+    """The style a kept figure was built in (rc parameters are read as artists are made)."""
+    import matplotlib
+
+    return repr(sorted(matplotlib.rcParams.items()))
 
 
 def _fault_handles(plt, events) -> list:
@@ -691,7 +719,7 @@ def _figure_jobs(results: Results, out: Path):
         p = out / f"closed_loop_{_safe(case)}.png"
         title = f"closed loop: {case}, seed {seed} (suite {suite})"
         args = (t, s[SeriesKey("states", case)], s[SeriesKey("inputs", case)], evs, p)
-        yield plot_closed_loop, args, {"title": title}, p
+        yield plot_closed_loop, args, {"title": title, "reuse": True}, p
     rocs = {k: v for k, v in s.items() if k.kind == "roc"}
     if rocs:
         cases = list(dict.fromkeys(r["case"] for r in results.runs))

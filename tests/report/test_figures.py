@@ -51,7 +51,7 @@ def captured(monkeypatch):
     from fdi_bench.report import figures
 
     figs = []
-    monkeypatch.setattr(figures, "_save", lambda fig, path: figs.append(fig))
+    monkeypatch.setattr(figures, "_save", lambda fig, path, close=True: figs.append(fig))
     yield figs
     import matplotlib.pyplot as plt
 
@@ -134,45 +134,38 @@ def test_coinciding_curves_are_grouped_and_the_kf_figure_says_so(captured):
     assert any("drawn on top of each other: p = q" in t for t in texts)
 
 
-def test_a_kept_residual_figure_draws_the_pixels_of_a_new_one_whatever_came_before(tmp_path):
-    # The results folder's residual figures are drawn on one kept figure per process:
-    # after other cases (other limits, faults, a missing threshold), each PNG must be
-    # byte for byte the one a new figure gives.
+def test_kept_figures_draw_the_pixels_of_new_ones_whatever_came_before(tmp_path):
+    # The results folder's residual and closed-loop figures are drawn on one kept figure
+    # of each per process: after other cases (other limits, faults, a missing threshold),
+    # each PNG must be byte for byte the one a new figure gives.
+    import matplotlib.pyplot as plt
+
     from fdi_bench.report import figures
     from fdi_bench.sim.faults import FaultEvent
 
     rng = np.random.default_rng(4)
     t = np.linspace(0, 30, 3000)
-
-    def case(scale, thr, events):
-        panels = [(f"d{k}", rng.normal(size=(3000, 2)) * scale * (k + 1), np.array(thr))
-                  for k in range(4)]  # fmt: skip
-        return t, panels, events
-
-    cases = [
-        case(1.0, [2.0, 2.5], [FaultEvent("back", "persistent", 12.0, np.inf)]),
-        case(40.0, [np.nan, 3.0], []),  # wider limits, no faults, one threshold missing
-        case(
-            0.2,
-            [5.0, 0.1],
-            [
-                FaultEvent("front", "intermittent", 3.0, 9.0),
-                FaultEvent("back", "persistent", 20.0, np.inf),
-            ],
-        ),  # fmt: skip
-        case(1.0, [2.0, 2.5], [FaultEvent("back", "persistent", 12.0, np.inf)]),
-    ]
-    figures._PANEL_FIGURES.clear()
+    back = [FaultEvent("back", "persistent", 12.0, np.inf)]
+    both = [FaultEvent("front", "intermittent", 3.0, 9.0),
+            FaultEvent("back", "persistent", 20.0, np.inf)]  # fmt: skip
+    cases = [(1.0, [2.0, 2.5], back), (40.0, [np.nan, 3.0], []), (0.2, [5.0, 0.1], both),
+             (1.0, [2.0, 2.5], back)]  # fmt: skip
+    figures._KEPT.clear()
     try:
-        for k, (tt, panels, events) in enumerate(cases):
-            kept, new = tmp_path / f"kept{k}.png", tmp_path / f"new{k}.png"
-            figures.plot_residual_panels(tt, panels, events, kept, title=f"c{k}", reuse=True)
-            figures.plot_residual_panels(tt, panels, events, new, title=f"c{k}")
-            assert kept.read_bytes() == new.read_bytes(), k
-        assert len(figures._PANEL_FIGURES) == 1
+        for k, (scale, thr, events) in enumerate(cases):
+            panels = [(f"d{j}", rng.normal(size=(3000, 2)) * scale * (j + 1), np.array(thr))
+                      for j in range(4)]  # fmt: skip
+            angles = rng.normal(size=(3000, 3)) * scale * 0.1
+            inputs = rng.normal(size=(3000, 2)) * scale + 2.0
+            jobs = (("r", figures.plot_residual_panels, (t, panels, events)),
+                    ("c", figures.plot_closed_loop, (t, angles, inputs, events)))  # fmt: skip
+            for kind, plot, args in jobs:
+                kept, new = tmp_path / f"{kind}kept{k}.png", tmp_path / f"{kind}new{k}.png"
+                plot(*args, kept, title=f"case {k}", reuse=True)
+                plot(*args, new, title=f"case {k}")
+                assert kept.read_bytes() == new.read_bytes(), (kind, k)
+        assert sorted(figures._KEPT) == ["closed_loop", "residuals"]
     finally:
-        for panel in figures._PANEL_FIGURES.values():
-            import matplotlib.pyplot as plt
-
-            plt.close(panel.fig)
-        figures._PANEL_FIGURES.clear()
+        for _, kept in figures._KEPT.values():
+            plt.close(kept.fig)
+        figures._KEPT.clear()
