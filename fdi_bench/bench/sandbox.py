@@ -476,11 +476,9 @@ def _warm(state: dict) -> dict:
 
 
 def _put(state: dict, desc: dict) -> dict:
-    """Copy the pending values (n, k) into the block the harness made for them, laid out
-    as the harness keeps them (:func:`_layout`), so that it copies them out whole. The
-    block stays mapped: the harness reuses it for the next record while it is large
-    enough. A memory file comes as a descriptor with the first request for it, a named
-    block by its name."""
+    """Copy the pending scores into the block the harness made for them (kept mapped:
+    the harness reuses it for the next record while it is large enough). A memory file
+    comes as a descriptor with the first request for it, a named block by its name."""
     block, fd = desc["block"], desc.get("fd")
     if state.get("out", (None,))[0] != block:
         state.pop("out", None)
@@ -496,16 +494,9 @@ def _put(state: dict, desc: dict) -> dict:
         state["out"] = (block, buf)
     elif type(fd) is int:
         os.close(fd)
-    v = np.ascontiguousarray(state.pop("scores"), dtype=np.float64)
-    first, rest = _layout(state["out"][1], *v.shape)
-    _unpack(v, first, rest)  # the harness checks the values itself
+    v = state.pop("scores")
+    np.ndarray(v.shape, np.float64, buffer=state["out"][1])[...] = v
     return {"ok": True}
-
-
-def _layout(buf, n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Views of a scores block: the (n, 2) scores, then the (k - 2, n) other columns."""
-    first = np.ndarray((n, 2), np.float64, buffer=buf)
-    return first, np.ndarray((k - 2, n), np.float64, buffer=buf, offset=n * 16)
 
 
 def _checks(state: dict) -> dict:
@@ -895,9 +886,8 @@ class Sandbox:
     def _collect(self, n: int, k: int, limit: float | None):
         """The (n, k) values just computed, copied out of a block made here (never a
         pickle): the first two columns as an (n, 2) array, the others as the rows of a
-        (k - 2, n) array (the block's own layout: whole copies), and the first row whose
-        two are not finite (-1: none). The block is kept for the next record while it is
-        large enough."""
+        (k - 2, n) array, and the first row whose two are not finite (-1: none). The block
+        is kept for the next record while it is large enough."""
         if self._out is None or self._out.size < n * k * 8:
             self._drop_block()
             self._out = _ScoresBlock(n * k * 8)
@@ -910,11 +900,10 @@ class Sandbox:
             block.sent()  # sent, or the process is gone: either way, closed here
         if header.get("ok") is not True:
             raise self._failed(header)
-        shared_first, shared_rest = _layout(block.buf, n, k)
+        view = np.ndarray((n, k), np.float64, buffer=block.buf)
         first, rest = np.empty((n, 2)), np.empty((k - 2, n))
-        bad = _copy_checked(shared_first, first)
-        rest[...] = shared_rest
-        del shared_first, shared_rest
+        bad = _unpack(view, first, rest)
+        del view
         return first, rest, bad
 
     def _drop_block(self) -> None:
@@ -982,20 +971,6 @@ def _same_bits(a, b):
     for i in range(x.shape[0]):  # no early exit: the loop vectorizes
         acc |= x[i] ^ y[i]
     return acc == 0
-
-
-@njit(cache=True)
-def _copy_checked(src, dst):
-    """Copy (n, 2) ``src`` into ``dst``; the first row whose copied values are not both
-    finite, or -1 (the values checked are the ones copied, whatever ``src`` does next)."""
-    bad = -1
-    for i in range(src.shape[0]):
-        a, b = src[i, 0], src[i, 1]
-        dst[i, 0] = a
-        dst[i, 1] = b
-        if bad < 0 and not (math.isfinite(a) and math.isfinite(b)):
-            bad = i
-    return bad
 
 
 @njit(cache=True)

@@ -337,24 +337,6 @@ def test_a_contestants_values_leave_the_block_whole_with_the_first_non_finite_ro
     assert _unpack(np.ones((4, 2)), only, none) == -1 and np.array_equal(only, np.ones((4, 2)))
 
 
-def test_the_harness_copies_the_scores_out_whole_with_the_first_non_finite_row():
-    from fdi_bench.bench.sandbox import _copy_checked, _layout
-
-    rng = np.random.default_rng(2)
-    n, k = 40, 5
-    buf = bytearray(n * k * 8)
-    first, rest = _layout(buf, n, k)
-    first[...], rest[...] = rng.normal(size=(n, 2)), rng.normal(size=(k - 2, n))
-    first[11, 1], first[30, 0], rest[0, 2] = -np.inf, np.nan, np.nan
-    out = np.empty((n, 2))
-    assert _copy_checked(first, out) == 11
-    np.testing.assert_array_equal(out, first)
-    assert _copy_checked(np.zeros((3, 2)), np.empty((3, 2))) == -1
-    # The block's layout: the scores, then each other column as a row.
-    assert np.shares_memory(first, np.frombuffer(buf)[: 2 * n])
-    assert np.shares_memory(rest[0], np.frombuffer(buf)[2 * n : 3 * n])
-
-
 def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change(monkeypatch):
     # Where a record cannot be sealed it is a named block, checked after each request.
     from fdi_bench.bench import sandbox
