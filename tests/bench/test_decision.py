@@ -53,15 +53,16 @@ def test_alarms_follow_the_rule_on_noise_and_strided_columns(confirm, hold):
     assert got.tolist() == want
 
 
+@pytest.mark.parametrize("columns", [2, 3])
 @pytest.mark.parametrize("confirm, hold", [(0.0, 0.0), (0.01, 0.0), (0.0, 0.03), (0.05, 0.02)])
-def test_the_alarms_of_all_motors_in_one_pass_are_each_columns_rule(confirm, hold):
+def test_the_alarms_of_all_motors_in_one_pass_are_each_columns_rule(confirm, hold, columns):
     rng = np.random.default_rng(7)
-    scores = rng.normal(0, 1, (4000, 3))
-    thr = (1.1, 0.6, 2.0)
+    scores = rng.normal(0, 1, (4000, columns))
+    thr = (1.1, 0.6, 2.0)[:columns]
     d = Decision(confirm=confirm, hold=hold)
     got = motor_alarms(scores, thr, 0.01, d)
     assert got.shape == scores.shape and got.dtype == np.bool_
-    for j in range(3):
+    for j in range(columns):
         want = _rule(scores[:, j], thr[j], max(1, round(confirm / 0.01)), round(hold / 0.01))
         assert got[:, j].tolist() == want, j
         assert np.array_equal(got[:, j], alarms(scores[:, j], thr[j], 0.01, d))
