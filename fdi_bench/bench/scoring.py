@@ -239,6 +239,34 @@ def roc_curve(score: np.ndarray, label: np.ndarray, points: int = 200):
     return np.concatenate([[0.0], fpr, [1.0]]), np.concatenate([[0.0], tpr, [1.0]])
 
 
+@njit(cache=True, error_model="numpy")
+def masked(values, mask, count):
+    """``values[mask]`` (``count`` of them, in order) as a new contiguous array: the values
+    numpy's boolean indexing gives (so the same sums), in one pass that reads a column of
+    an (n, 2) array in place."""
+    out = np.empty(count)
+    j = 0
+    for i in range(values.shape[0]):
+        if mask[i]:
+            out[j] = values[i]
+            j += 1
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def masked_square_error(values, mask, reference):
+    """``(values[mask] - reference) ** 2`` (``reference`` already masked) in one pass:
+    the same values as numpy's (so the same mean), without its two temporaries."""
+    out = np.empty(reference.shape[0])
+    j = 0
+    for i in range(values.shape[0]):
+        if mask[i]:
+            d = values[i] - reference[j]
+            out[j] = d * d
+            j += 1
+    return out
+
+
 def from_time(t: np.ndarray, t0: float) -> slice:
     """The samples at or after ``t0`` of ascending times ``t``, as a slice: a view that
     holds the same values in the same order as the mask ``t >= t0`` would copy out (so

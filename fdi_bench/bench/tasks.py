@@ -442,6 +442,7 @@ class _Case:
         self.events = sc.fault_events()
         self.mask = scoring.evaluation_mask(t, trace.fault_active, task.settling, task.transition)
         self.healthy = self.mask & ~np.any(trace.fault_active, axis=1)
+        self.n_healthy = int(np.count_nonzero(self.healthy))
         self.truth = np.ascontiguousarray(trace.fault_active, dtype=np.bool_)
         self.auc_idx = np.flatnonzero(self.mask)[::AUC_STRIDE]
         dV_true = trace.applied - trace.inputs  # per motor, on the scored samples
@@ -632,19 +633,22 @@ class _Case:
     def per_motor(self, scores, est) -> dict:
         """ROC AUC, fault-free offset and estimate RMSE per motor (of the scores alone, so
         computed once for all of an entrant's rows)."""
-        # Column first, then the mask: the same values in the same order as indexing both
-        # at once (so the same sums), several times faster.
-        rec, mask, idx, any_healthy = {}, self.mask, self.auc_idx, self.healthy.any()
+        # Each column read in place, its masked values gathered in one pass: the values
+        # numpy's indexing gives in the same order, so the same means.
+        rec, mask, idx, n_healthy = {}, self.mask, self.auc_idx, self.n_healthy
         for m, motor in enumerate(MOTORS):
             col = scores[:, m]
             rec[f"auc_{motor}"] = scoring.roc_auc(col[idx], self.auc_truth[m])
-            rec[f"offset_{motor}"] = float(np.mean(col[self.healthy])) if any_healthy else None
+            rec[f"offset_{motor}"] = (
+                float(np.mean(scoring.masked(col, self.healthy, n_healthy))) if n_healthy else None
+            )
             ek = f"dV_{motor}"
             rec[f"estimate_rmse_{motor}"] = (
-                float(np.sqrt(np.mean((est[ek][mask] - self.dV_true_masked[m]) ** 2)))
-                if ek in est and mask.any()
+                float(np.sqrt(np.mean(scoring.masked_square_error(est[ek], mask,
+                                                                  self.dV_true_masked[m]))))
+                if ek in est and self.dV_true_masked[m].size
                 else None
-            )
+            )  # fmt: skip
         return rec
 
     def _scored_series(self, scores, thr) -> dict:

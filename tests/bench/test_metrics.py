@@ -199,3 +199,30 @@ def test_closed_loop_quality_is_taken_over_the_samples_from_the_first_fault_on(p
     assert q["peak_theta_deg"] == float(np.max(np.abs(ang[:, 2])))
     assert q["effort_dev_rms_V"] == float(np.sqrt(np.mean((V - 7.5) ** 2)))
     assert closed_loop_quality(tr, tr.time[-1] + 1.0, 7.5) == {"cl_after": tr.time[-1] + 1.0}
+
+
+def test_masked_gathers_give_numpys_values_and_so_the_same_means_bit_for_bit():
+    # The offset and the estimate RMSE per motor gather a column of an (n, 2) array in one
+    # pass: the same values, in the same order, as numpy's boolean indexing (NaN kept).
+    from fdi_bench.bench.scoring import masked, masked_square_error
+
+    rng = np.random.default_rng(8)
+    n = 100_003
+    scores = rng.normal(size=(n, 2)) * 1e3
+    est = rng.normal(size=n)
+    est[[5, 77, 9000]] = np.nan, np.inf, -0.0
+    mask = rng.random(n) < 0.7
+    mask[:1000] = False  # a settling stretch
+    truth = rng.normal(size=n)[mask]
+    for m in (0, 1):
+        col = scores[:, m]  # strided
+        got = masked(col, mask, int(mask.sum()))
+        assert got.flags.c_contiguous
+        assert got.tobytes() == col[mask].tobytes()
+        assert np.mean(got) == np.mean(col[mask])
+    sq = masked_square_error(est, mask, truth)
+    want = (est[mask] - truth) ** 2
+    assert sq.tobytes() == want.tobytes()
+    ok = np.isfinite(want)
+    assert np.mean(sq[ok]) == np.mean(want[ok])
+    assert masked(col, np.zeros(n, dtype=bool), 0).size == 0
