@@ -540,14 +540,43 @@ _HANDLERS = {
 }
 
 
+_COMPILING = b'{"compiling": true}'  # sent before a request's reply, at most once
+
+
+def _compile_notices(conn) -> dict:
+    """Tell the harness, once per request, that a kernel is being compiled (not loaded
+    from the disk cache): it then allows the loading time rather than one trace's, so that
+    a short ``--timeout`` does not kill a first compile, which would never be cached."""
+    from numba.core import event
+
+    sent = {"sent": False}
+
+    class Notice(event.Listener):
+        def on_start(self, ev):
+            if not sent["sent"]:
+                sent["sent"] = True
+                try:
+                    conn.send_bytes(_COMPILING)
+                except (OSError, ValueError):
+                    pass
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", Notice())
+    return sent
+
+
 def _serve(conn) -> None:
     """The contestant process: answer requests until told to quit or orphaned."""
     os.setsid()  # its own process group: the harness kills it with all it started
     os.dup2(2, 1)  # what a contestant prints never reaches the results on stdout
     sys.stdout = sys.stderr
     watch_parent()
+    notice = _compile_notices(conn)
     state: dict = {}
     while True:
+        notice["sent"] = False
         try:
             msg = conn.recv()
             for arg in msg[1:]:  # a sealed record's descriptor follows its request
@@ -670,20 +699,38 @@ class Sandbox:
         return DetectorFailure("crashed", f"{_ended(code)}{what}")
 
     def _header(self, limit: float | None, what: str) -> dict:
-        if not self._conn.poll(limit):
-            self.discard()
-            raise DetectorFailure("timeout", f"ran longer than the {limit:g} s limit{what}")
-        try:
-            header = json.loads(self._conn.recv_bytes(_HEADER_BYTES))
-        except (EOFError, OSError):
-            raise self._crashed(what) from None
-        except ValueError:
-            self.discard()
-            raise DetectorFailure("error", f"its process sent an unreadable reply{what}") from None
-        if not isinstance(header, dict):
-            self.discard()
-            raise DetectorFailure("error", f"its process sent an unreadable reply{what}")
-        return header
+        """The reply to the last request, within ``limit`` seconds, or within the loading
+        allowance from the request on once the contestant says it compiles a kernel."""
+        start = time.monotonic()
+        end = None if limit is None else start + limit
+        compiling = False
+        while True:
+            wait = None if end is None else max(0.0, end - time.monotonic())
+            if not self._conn.poll(wait):
+                self.discard()
+                more = f" ({end - start:g} s as it compiled)" if compiling else ""
+                raise DetectorFailure(
+                    "timeout", f"ran longer than the {limit:g} s limit{more}{what}"
+                )
+            try:
+                raw = self._conn.recv_bytes(_HEADER_BYTES)
+                header = json.loads(raw)
+            except (EOFError, OSError):
+                raise self._crashed(what) from None
+            except ValueError:
+                self.discard()
+                raise DetectorFailure(
+                    "error", f"its process sent an unreadable reply{what}"
+                ) from None
+            if raw == _COMPILING:  # any number of them: one extension, capped
+                if end is not None and not compiling:
+                    end = max(end, start + limit_for_loading(limit))
+                compiling = True
+                continue
+            if not isinstance(header, dict):
+                self.discard()
+                raise DetectorFailure("error", f"its process sent an unreadable reply{what}")
+            return header
 
     def _send(self, msg: tuple, block: _SharedArrays | _ScoresBlock | None = None) -> None:
         """Send a request, and after it the descriptor of the memory file it names (a

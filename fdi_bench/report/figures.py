@@ -90,8 +90,9 @@ def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str 
     """Angles (rad in, deg shown) and voltages over time, faults shaded. ``reuse``: on
     this process's kept figure of it (see :class:`_KeptFigure`), the same pixels."""
 
-    def build(plt):
-        fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    def build():
+        fig = _unmanaged(figsize=(9, 9))
+        axes = fig.subplots(4, 1, sharex=True)
         for ax, sig in zip(axes[:3], HELICOPTER.outputs, strict=True):
             ax.set_ylabel(sig.axis_label())
             ax.grid(alpha=0.3)
@@ -128,14 +129,9 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
     cols = max(1, min(n, PANELS_PER_ROW))
     blocks = -(-n // cols)
 
-    def build(plt):
-        fig, grid = plt.subplots(
-            2 * blocks,
-            cols,
-            figsize=(max(9.0, 4.2 * cols + 1), 5.5 * blocks),
-            sharex=True,
-            squeeze=False,
-        )
+    def build():
+        fig = _unmanaged(figsize=(max(9.0, 4.2 * cols + 1), 5.5 * blocks))
+        grid = fig.subplots(2 * blocks, cols, sharex=True, squeeze=False)
         for k in range(n, blocks * cols):  # empty places in the last row
             for i in range(2):
                 grid[2 * (k // cols) + i, k % cols].set_visible(False)
@@ -215,22 +211,23 @@ _KEPT: dict[str, tuple[tuple, _KeptFigure]] = {}  # this process's kept figure p
 
 def _draw_kept(kind: str, key: tuple, build, draw, path, reuse: bool) -> None:
     """Draw a figure of ``kind`` into ``path``: on the kept one when ``reuse`` and it has
-    the layout ``key`` and the style of now, else on one ``build(plt)`` makes."""
-    plt = _pyplot()
+    the layout ``key`` and the style of now, else on one ``build()`` makes."""
+    _pyplot()  # the backend chosen, as for every figure here
     key = (*key, _rc_key())
     held = _KEPT.pop(kind, None) if reuse else None
-    if held is not None and held[0] != key:
-        plt.close(held[1].fig)
-        held = None
-    kept = held[1] if held is not None else build(plt)
-    try:
-        kept.refill(draw)
-        _save(kept.fig, path, close=not reuse)
-    except BaseException:
-        plt.close(kept.fig)
-        raise
+    kept = held[1] if held is not None and held[0] == key else build()
+    kept.refill(draw)  # a failed fill leaves nothing kept
+    _save(kept.fig, path, close=False)
     if reuse:
         _KEPT[kind] = (key, kept)
+
+
+def _unmanaged(figsize):
+    """A figure pyplot does not hold (a kept one must not appear in a notebook's output,
+    nor wait for ``plt.close``): the pixels of ``plt.figure``'s."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
 
 
 def _rc_key() -> str:

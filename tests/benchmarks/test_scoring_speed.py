@@ -75,9 +75,5 @@ def test_residual_figure_of_nine_detectors(benchmark, case, tmp_path, reuse):
     try:
         benchmark.pedantic(draw, rounds=5, iterations=1)
     finally:
-        import matplotlib.pyplot as plt
-
-        for _, kept in figures._KEPT.values():
-            plt.close(kept.fig)
         figures._KEPT.clear()
     assert path.stat().st_size > 10_000

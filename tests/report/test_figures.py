@@ -138,8 +138,6 @@ def test_kept_figures_draw_the_pixels_of_new_ones_whatever_came_before(tmp_path)
     # The results folder's residual and closed-loop figures are drawn on one kept figure
     # of each per process: after other cases (other limits, faults, a missing threshold),
     # each PNG must be byte for byte the one a new figure gives.
-    import matplotlib.pyplot as plt
-
     from fdi_bench.report import figures
     from fdi_bench.sim.faults import FaultEvent
 
@@ -166,6 +164,4 @@ def test_kept_figures_draw_the_pixels_of_new_ones_whatever_came_before(tmp_path)
                 assert kept.read_bytes() == new.read_bytes(), (kind, k)
         assert sorted(figures._KEPT) == ["closed_loop", "residuals"]
     finally:
-        for _, kept in figures._KEPT.values():
-            plt.close(kept.fig)
         figures._KEPT.clear()
