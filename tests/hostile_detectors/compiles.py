@@ -21,10 +21,10 @@ _KERNEL = []
 
 def _compiled():
     """A kernel compiled on first use in this process (long enough to outlast a short
-    per-trace limit: a few hundred statements)."""
+    per-trace limit of 0.05 s: some tens of statements)."""
     if not _KERNEL:
         ns: dict = {}
-        exec(_kernel_source(400), ns)
+        exec(_kernel_source(80), ns)
         _KERNEL.append(numba.njit(cache=False)(ns["k"]))
     return _KERNEL[0]
 
