@@ -13,8 +13,10 @@ Adding a metric is one function and one registration::
         return float(abs(run.scores).max())
 
 The function runs once per scored run in the worker (its value is stored in the run
-record under the metric's name) and the median over runs is the leaderboard cell. Register
-metrics in a module that the workers import too (a plug-in module), or run with one job.
+record under the metric's name) and the median over runs is the leaderboard cell; one that
+reads only the scores and estimates, not the alarms, can say so (``scores_only=True``) and
+runs once per detector and run for all its rows. Register metrics in a module that the
+workers import too (a plug-in module), or run with one job.
 
 Pooled metrics (``aggregate="pooled"``) compute their cell from all of a group's records at
 once, e.g. false alarms per hour over the group's healthy time, or the delay at 1 false

@@ -541,12 +541,13 @@ _HANDLERS = {
 
 
 _COMPILING = b'{"compiling": true}'  # sent before a request's reply, at most once
+COMPILE_ALLOWANCE = 60.0  # seconds a request may take beyond its limit while numba compiles
 
 
 def _compile_notices(conn) -> dict:
     """Tell the harness, once per request, that a kernel is being compiled (not loaded
-    from the disk cache): it then allows the loading time rather than one trace's, so that
-    a short ``--timeout`` does not kill a first compile, which would never be cached."""
+    from the disk cache): it then allows :data:`COMPILE_ALLOWANCE` more, so that a short
+    ``--timeout`` does not kill a first compile, which would then never be cached."""
     from numba.core import event
 
     sent = {"sent": False}
@@ -699,8 +700,8 @@ class Sandbox:
         return DetectorFailure("crashed", f"{_ended(code)}{what}")
 
     def _header(self, limit: float | None, what: str) -> dict:
-        """The reply to the last request, within ``limit`` seconds, or within the loading
-        allowance from the request on once the contestant says it compiles a kernel."""
+        """The reply to the last request, within ``limit`` seconds, and
+        :data:`COMPILE_ALLOWANCE` more once the contestant says it compiles a kernel."""
         start = time.monotonic()
         end = None if limit is None else start + limit
         compiling = False
@@ -708,7 +709,7 @@ class Sandbox:
             wait = None if end is None else max(0.0, end - time.monotonic())
             if not self._conn.poll(wait):
                 self.discard()
-                more = f" ({end - start:g} s as it compiled)" if compiling else ""
+                more = f" (+{COMPILE_ALLOWANCE:g} s as it compiled)" if compiling else ""
                 raise DetectorFailure(
                     "timeout", f"ran longer than the {limit:g} s limit{more}{what}"
                 )
@@ -722,9 +723,9 @@ class Sandbox:
                 raise DetectorFailure(
                     "error", f"its process sent an unreadable reply{what}"
                 ) from None
-            if raw == _COMPILING:  # any number of them: one extension, capped
+            if raw == _COMPILING:  # any number of them: one extension
                 if end is not None and not compiling:
-                    end = max(end, start + limit_for_loading(limit))
+                    end += COMPILE_ALLOWANCE
                 compiling = True
                 continue
             if not isinstance(header, dict):

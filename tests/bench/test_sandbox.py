@@ -154,9 +154,9 @@ def test_where_records_cannot_be_sealed_a_detector_writing_into_them_is_caught(
     assert _rows(res, "diff-residual") == _rows(honest, "diff-residual")
 
 
-def test_a_kernel_compiling_past_a_short_limit_is_given_the_loading_time(suite_path):
+def test_a_kernel_compiling_past_a_short_limit_is_given_the_compile_allowance(suite_path):
     # A first run that compiles (not cached) outlasts a 0.05 s limit: announced, it gets
-    # the loading allowance and the detector is scored; silenced, it times out.
+    # the compile allowance and the detector is scored; silenced, it times out.
     import time as _time
 
     with pytest.MonkeyPatch.context() as mp:
@@ -172,21 +172,21 @@ def test_a_kernel_compiling_past_a_short_limit_is_given_the_loading_time(suite_p
     assert _time.perf_counter() - start < 60
 
 
-def test_a_contestant_that_only_says_it_compiles_gets_the_loading_allowance_and_no_more(
+def test_a_contestant_that_only_says_it_compiles_gets_the_compile_allowance_and_no_more(
     suite_path, monkeypatch
 ):
     import time as _time
 
     from fdi_bench.bench import sandbox
 
-    monkeypatch.setattr(sandbox, "limit_for_loading", lambda limit: None if limit is None else 3.0)
+    monkeypatch.setattr(sandbox, "COMPILE_ALLOWANCE", 3.0)
     monkeypatch.syspath_prepend(str(HOSTILE))
     start = _time.perf_counter()
     res = run_suite(load_suite(suite_path), detectors=["compiles:FakesCompiling"],
                     timeout=0.5, progress=False, checks=False)  # fmt: skip
     took = _time.perf_counter() - start
     (row,) = [r for r in res.runs if r["detector"] == "fakes-compiling"]
-    assert row["status"] == "timeout" and "3 s as it compiled" in row["reason"]
+    assert row["status"] == "timeout" and "+3 s as it compiled" in row["reason"]
     assert took < 30  # one allowance (on the check record), not one per notice
 
 

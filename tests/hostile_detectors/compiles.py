@@ -58,7 +58,7 @@ class CompilesUnannounced(CompilesOnFirstRun):
 
 
 class FakesCompiling(CompilesOnFirstRun):
-    """Says it compiles, then hangs: it gets the loading allowance, no more."""
+    """Says it compiles, then hangs: it gets the compile allowance, no more."""
 
     name = "fakes-compiling"
 
