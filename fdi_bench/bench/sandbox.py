@@ -79,8 +79,29 @@ try:
     _SEALS = fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE | fcntl.F_SEAL_SEAL
 except (ImportError, AttributeError):  # pragma: no cover - not Linux
     fcntl, _SEALS = None, 0
+
+
+def _sealing_works() -> bool:
+    """Whether this system makes and seals memory files (Linux; a container's syscall
+    filter may still refuse them)."""
+    if _SEALS == 0 or not hasattr(os, "memfd_create") or not hasattr(os, "MFD_ALLOW_SEALING"):
+        return False
+    try:
+        fd = os.memfd_create("fdi-bench-probe", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+    except OSError:
+        return False
+    try:
+        os.ftruncate(fd, 8)
+        fcntl.fcntl(fd, fcntl.F_ADD_SEALS, _SEALS)
+        return fcntl.fcntl(fd, fcntl.F_GET_SEALS) & _SEALS == _SEALS
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+
+
 # Records as sealed memory files (Linux); else named blocks checked after each request.
-SEAL_RECORDS = _SEALS != 0 and hasattr(os, "memfd_create") and hasattr(os, "MFD_ALLOW_SEALING")
+SEAL_RECORDS = _sealing_works()
 
 
 def _sealed_file(size: int, fill) -> int:

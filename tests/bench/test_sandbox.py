@@ -396,3 +396,28 @@ def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change(mon
             del view
             assert not rec.intact()  # found, and put back
             assert rec.intact()
+
+
+def test_where_memory_files_are_refused_records_fall_back_to_named_blocks(monkeypatch):
+    # A container's syscall filter may refuse memfd_create or the seals: the probe says so
+    # and the records are named blocks, checked after each request.
+    import fcntl
+    import os
+
+    from fdi_bench.bench import sandbox
+
+    assert sandbox._sealing_works()  # on this Linux
+
+    def refused(*a, **k):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "memfd_create", refused)
+    assert not sandbox._sealing_works()
+    monkeypatch.undo()
+    real = fcntl.fcntl
+    monkeypatch.setattr(
+        fcntl,
+        "fcntl",
+        lambda fd, cmd, *a: refused() if cmd == fcntl.F_ADD_SEALS else real(fd, cmd, *a),
+    )
+    assert not sandbox._sealing_works()
