@@ -75,7 +75,7 @@ class Threshold(Evaluator):
 
 @njit(cache=True, inline="always")
 def threshold_step(state, row, thresholds, counts, out):
-    """One sample of ``decision.alarm_logic`` for both motors (state updated in place)."""
+    """One sample of ``decision.alarm_logic_rows`` for both motors (state updated in place)."""
     for i in range(2):
         a = abs(row[i])
         state[i, 3] = a

@@ -87,16 +87,15 @@ def calibrate(abs_scores: list[np.ndarray], decision: Decision) -> float:
 
 
 def alarms(score: np.ndarray, threshold: float, dt: float, decision: Decision) -> np.ndarray:
-    """Boolean alarm per sample for one motor."""
-    confirm_n = max(1, int(round(decision.confirm / dt)))
-    hold_n = int(round(decision.hold / dt))
+    """Boolean alarm per sample for one motor: :func:`motor_alarms` of that one column."""
     # A column of an (n, 2) array is read in place (no copy): the kernel takes strides.
-    return alarm_logic(np.asarray(score, dtype=np.float64), float(threshold), confirm_n, hold_n)
+    column = np.asarray(score, dtype=np.float64)[:, None]
+    return motor_alarms(column, (float(threshold),), dt, decision)[:, 0]
 
 
 def motor_alarms(scores: np.ndarray, thresholds, dt: float, decision: Decision) -> np.ndarray:
-    """Boolean alarms (n, m) for scores (n, m), one threshold per column: :func:`alarms`
-    of each column, in one pass over the rows."""
+    """Boolean alarms (n, m) for scores (n, m), one threshold per column, in one pass over
+    the rows (:func:`alarm_logic_rows`)."""
     confirm_n = max(1, int(round(decision.confirm / dt)))
     hold_n = int(round(decision.hold / dt))
     thr = np.asarray(thresholds, dtype=np.float64)
@@ -105,7 +104,12 @@ def motor_alarms(scores: np.ndarray, thresholds, dt: float, decision: Decision) 
 
 @njit(cache=True, error_model="numpy")
 def alarm_logic_rows(scores, thresholds, confirm_n, hold_n):
-    """:func:`alarm_logic` of each column of ``scores`` (n, m) over ``thresholds[j]``."""
+    """Alarm sequences from |score| > threshold, confirmed and held, per column of
+    ``scores`` (n, m) over ``thresholds[j]``.
+
+    An alarm rises once |score| has exceeded its threshold for ``confirm_n`` consecutive
+    samples (1 = at once) and falls ``hold_n`` samples after it last did.
+    """
     n, m = scores.shape
     out = np.empty((n, m), dtype=np.bool_)
     if confirm_n <= 1 and hold_n <= 0:  # the alarm is the exceedance itself: no state
@@ -136,36 +140,4 @@ def alarm_logic_rows(scores, thresholds, confirm_n, hold_n):
                 if since[j] > hold_n:
                     on[j] = False
             out[k, j] = on[j]
-    return out
-
-
-@njit(cache=True)
-def alarm_logic(score, threshold, confirm_n, hold_n):
-    """Alarm sequence from |score| > threshold, confirmed and held.
-
-    The alarm rises once |score| has exceeded ``threshold`` for ``confirm_n`` consecutive
-    samples (1 = at once) and falls ``hold_n`` samples after it last did.
-    """
-    n = score.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
-    if confirm_n <= 1 and hold_n <= 0:  # the alarm is the exceedance itself: no state
-        for k in range(n):
-            out[k] = abs(score[k]) > threshold
-        return out
-    run = 0
-    since = hold_n + 1
-    on = False
-    for k in range(n):
-        if abs(score[k]) > threshold:
-            run += 1
-        else:
-            run = 0
-        if run >= confirm_n:
-            on = True
-            since = 0
-        elif on:
-            since += 1
-            if since > hold_n:
-                on = False
-        out[k] = on
     return out
