@@ -83,25 +83,14 @@ except (ImportError, AttributeError):  # pragma: no cover - not Linux
 
 def _sealing_works() -> bool:
     """Whether this system makes and seals memory files (Linux; a container's syscall
-    filter may still refuse them)."""
+    filter may still refuse them): one :func:`_sealed_file` made and dropped."""
     if _SEALS == 0 or not hasattr(os, "memfd_create") or not hasattr(os, "MFD_ALLOW_SEALING"):
         return False
     try:
-        fd = os.memfd_create("fdi-bench-probe", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+        os.close(_sealed_file(8, lambda buf: None))
     except OSError:
         return False
-    try:
-        os.ftruncate(fd, 8)
-        fcntl.fcntl(fd, fcntl.F_ADD_SEALS, _SEALS)
-        return fcntl.fcntl(fd, fcntl.F_GET_SEALS) & _SEALS == _SEALS
-    except OSError:
-        return False
-    finally:
-        os.close(fd)
-
-
-# Records as sealed memory files (Linux); else named blocks checked after each request.
-SEAL_RECORDS = _sealing_works()
+    return True
 
 
 def _sealed_file(size: int, fill) -> int:
@@ -120,6 +109,10 @@ def _sealed_file(size: int, fill) -> int:
         os.close(fd)
         raise
     return fd
+
+
+# Records as sealed memory files (Linux); else named blocks checked after each request.
+SEAL_RECORDS = _sealing_works()
 
 
 def _release(shm: shared_memory.SharedMemory) -> None:
