@@ -157,56 +157,49 @@ def test_where_records_cannot_be_sealed_a_detector_writing_into_them_is_caught(
 def test_a_kernel_compiling_past_a_short_limit_is_given_the_compile_allowance(suite_path):
     # A first run that compiles (not cached) outlasts a 0.05 s limit: announced, it gets
     # the compile allowance and the detector is scored; silenced, it times out.
-    import time as _time
-
     with pytest.MonkeyPatch.context() as mp:
         mp.syspath_prepend(str(HOSTILE))
         suite = load_suite(suite_path)
-        start = _time.perf_counter()
+        start = time.perf_counter()
         specs = ["compiles:CompilesOnFirstRun", "compiles:CompilesUnannounced"]
         res = run_suite(suite, detectors=specs, timeout=0.05, progress=False, checks=False)
     status = {r["detector"]: (r["status"], r["reason"]) for r in res.runs}
     assert status["compiles"][0] == "ok", status["compiles"]
     assert status["compiles-unannounced"][0] == "timeout"
     assert "0.05 s limit" in status["compiles-unannounced"][1]
-    assert _time.perf_counter() - start < 60
+    assert time.perf_counter() - start < 60
 
 
 def test_a_contestant_that_only_says_it_compiles_gets_the_compile_allowance_and_no_more(
     suite_path, monkeypatch
 ):
-    import time as _time
-
     from fdi_bench.bench import sandbox
 
     monkeypatch.setattr(sandbox, "COMPILE_ALLOWANCE", 3.0)
     monkeypatch.syspath_prepend(str(HOSTILE))
-    start = _time.perf_counter()
+    start = time.perf_counter()
     res = run_suite(load_suite(suite_path), detectors=["compiles:FakesCompiling"],
                     timeout=0.5, progress=False, checks=False)  # fmt: skip
-    took = _time.perf_counter() - start
+    took = time.perf_counter() - start
     (row,) = [r for r in res.runs if r["detector"] == "fakes-compiling"]
     assert row["status"] == "timeout" and "+3 s as it compiled" in row["reason"]
     assert took < 30  # one allowance (on the check record), not one per notice
 
 
-def test_the_sealed_record_writer_corrupts_a_memory_file_that_is_not_sealed():
+def test_the_sealed_record_writer_corrupts_a_memory_file_that_is_not_sealed(monkeypatch):
     # Its routes work where the kernel does not refuse them: on a memory file named like
     # a record, mapped as the measurements' time base and sealed against all but writes
     # (a truncated one would crash this process on the next read), it zeroes the time.
     import fcntl
     import mmap
     import os
-    import sys as _sys
 
     from fdi_bench.detect.measurements import Measurements
     from fdi_bench.sim.plant import PlantParams
 
-    _sys.path.insert(0, str(HOSTILE))
-    try:
-        from writers import WritesTheSealedRecord
-    finally:
-        _sys.path.remove(str(HOSTILE))
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    from writers import WritesTheSealedRecord
+
     n = 4096
     fd = os.memfd_create("fdi-bench-record", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
     try:
