@@ -266,9 +266,10 @@ def _cmd_run(args) -> int:
     from fdi_bench.bench.suite import load_suite
     from fdi_bench.report import format_table, render, save_results
     from fdi_bench.report.text import finish_page
-    from fdi_bench.scale.processes import keep_freed_memory
+    from fdi_bench.scale.processes import keep_freed_memory, start_fork_server
 
     _check_sort(args.sort)
+    start_fork_server()  # it boots while the suite and the contestants are looked up
     keep_freed_memory()  # this process scores the traces itself with --jobs 1
     suite = load_suite(args.suite).select(
         scenarios=args.scenarios,

@@ -19,6 +19,7 @@ from fdi_bench.scale.processes import (
     context,
     environment,
     keep_freed_memory,
+    share_fork_server,
     watch_parent,
 )
 from fdi_bench.validation import cut
@@ -55,10 +56,12 @@ def _single_threaded_children():
 def worker_start(env: dict | None = None) -> None:
     """In each pool worker: Ctrl-C is the parent's to handle (no traceback per worker),
     the worker ends when the parent does, and it sees the parent's drop-in folders and
-    caches (``env``, from :func:`fdi_bench.scale.processes.environment`)."""
+    caches (``env``, from :func:`fdi_bench.scale.processes.environment`). Its contestant
+    processes come from the fork server it came from (no second one to boot)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     watch_parent()
     keep_freed_memory()
+    share_fork_server()
     if env is not None:
         apply_environment(env)
 

@@ -24,6 +24,8 @@ __all__ = [
     "apply_environment",
     "PRELOAD",
     "keep_freed_memory",
+    "start_fork_server",
+    "share_fork_server",
 ]
 
 # What the fork server imports once: the task code (simulation, scoring), the contestant
@@ -48,6 +50,53 @@ def context():
         ctx.set_forkserver_preload(PRELOAD)
         return ctx
     return mp.get_context("spawn")  # pragma: no cover - Windows, macOS without forkserver
+
+
+def start_fork_server() -> None:
+    """Boot the fork server now, without waiting for it: it imports :data:`PRELOAD` (about
+    3 s of CPU) while this process goes on loading the suite; the first child started
+    waits only for what is left of that."""
+    ctx = context()
+    if ctx.get_start_method() != "forkserver":  # pragma: no cover - spawn platforms
+        return
+    from multiprocessing import forkserver
+
+    with without_main():
+        forkserver.ensure_running()
+
+
+def share_fork_server() -> bool:
+    """In a child of the fork server (a pool worker): start its own children from that
+    same fork server rather than boot one more (multiprocessing boots a fork server per
+    process that asks for one: for each pool worker, about 3 s of importing
+    :data:`PRELOAD` before its first contestant starts). Whether it does.
+
+    multiprocessing gives each child the server's address and a handle on its life (the
+    "alive" pipe), but not its pid, by which ``ensure_running`` checks that the server it
+    started is running: a child's copy of that check would start a new one. Here the check
+    is that the server's address and pipe came with the child. Where this Python keeps
+    that state otherwise, nothing changes (each worker boots its own, as before)."""
+    if context().get_start_method() != "forkserver":  # pragma: no cover - spawn platforms
+        return False
+    from multiprocessing import forkserver, resource_tracker
+
+    server = getattr(forkserver, "_forkserver", None)
+    inherited = (
+        isinstance(server, forkserver.ForkServer)
+        and getattr(server, "_forkserver_pid", 0) is None  # not started by this process
+        and isinstance(getattr(server, "_forkserver_address", None), str | bytes)
+        and isinstance(getattr(server, "_forkserver_alive_fd", None), int)
+        and getattr(server, "_forkserver_authkey", b"") is not None  # no handshake to miss
+        and getattr(forkserver, "ensure_running", None) == server.ensure_running
+    )
+    if not inherited:
+        return False
+
+    def ensure_running() -> None:  # the parent's server runs as long as this process does
+        resource_tracker.ensure_running()
+
+    server.ensure_running = forkserver.ensure_running = ensure_running
+    return True
 
 
 # What a child must see as its parent has it now, not as the fork server had it when it
