@@ -61,10 +61,17 @@ def _fixed_layout(fig, *, top: float, bottom: float, left: float = 0.8, right: f
                         hspace=hspace, wspace=wspace)  # fmt: skip
 
 
+# zlib's fastest level: the same pixels, files about 12 % larger, and a default run's
+# 44 PNGs take 6 % less CPU to save than at Pillow's default level (6).
+PNG_COMPRESSION = 1
+
+
 def _save(fig, path: str | Path, close: bool = True) -> None:
     plt = _pyplot()
+    fmt = Path(path).suffix.lstrip(".") or "png"
+    png = {"pil_kwargs": {"compress_level": PNG_COMPRESSION}} if fmt == "png" else {}
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
+        fig.savefig(tmp, dpi=110, format=fmt, **png)
     if close:
         plt.close(fig)
 
