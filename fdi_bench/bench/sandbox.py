@@ -9,10 +9,13 @@ has no trace, scenario, truth array or record store; a record's ``source`` is op
 
 Replies come back as JSON, and scores as float64 written into a shared block the harness
 made for them, never as pickles (unpickling runs code), so nothing a contestant sends can
-execute in the harness. On Linux a record is a sealed memory file (``memfd_create`` with
-``F_SEAL_WRITE``), passed to the contestant as a file descriptor: the kernel refuses every
-write to it, by any process, whatever route it takes (reopening it through ``/proc``,
-mapping it writable, ``mprotect``, truncating it). Elsewhere it is a named shared-memory
+execute in the harness. On Linux a record is written into a sealed memory file
+(``memfd_create`` with ``F_SEAL_FUTURE_WRITE``, Linux 5.1 on; else one file per record
+with ``F_SEAL_WRITE``), passed to the contestant as a file descriptor: the kernel refuses
+every write to it by any other process, whatever route it takes (reopening it through
+``/proc``, mapping it writable, ``mprotect``, truncating it); the harness writes the next
+record through the one writable mapping it made before the seal, and each contestant
+keeps its read-only mapping from record to record. Elsewhere it is a named shared-memory
 block, compared with the harness's own arrays after each run (a contestant runs as the same
 user and could reopen the block by name): one that wrote into it is marked and the record
 restored before the next contestant reads it.
@@ -32,6 +35,7 @@ import os
 import re
 import signal
 import sys
+import threading
 import time
 from multiprocessing import reduction, shared_memory, util
 from pathlib import Path
@@ -114,6 +118,107 @@ def _sealed_file(size: int, fill) -> int:
 # Records as sealed memory files (Linux); else named blocks checked after each request.
 SEAL_RECORDS = _sealing_works()
 
+# F_SEAL_FUTURE_WRITE (Linux 5.1): no new writable mapping and no write(2), from any
+# process; the one writable mapping made before the seal keeps working. Python's fcntl
+# names it from 3.12 on.
+_FUTURE_WRITE = getattr(fcntl, "F_SEAL_FUTURE_WRITE", 0x10) if fcntl is not None else 0
+_BUFFER_SEALS = (
+    _FUTURE_WRITE | fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_SEAL
+    if fcntl is not None
+    else 0
+)
+_BUFFER_GRAIN = 1 << 20  # buffer sizes in whole MiB: records of nearby lengths share one
+
+
+class _RecordBuffer:
+    """A memory file that this process writes records into, one after another, sealed
+    with ``F_SEAL_FUTURE_WRITE`` (and against shrinking and growing): only the writable
+    mapping made here before the seal can change it, so a contestant maps it read-only
+    once, with the first request that reads it, and keeps that mapping for the next
+    records. A new memory file per record cost its pages' faults twice per record (here
+    as it was filled, in each contestant as it read it), several times the copy itself."""
+
+    _made = 0
+
+    def __init__(self, size: int):
+        _RecordBuffer._made += 1
+        self.id = f"{os.getpid()}-{_RecordBuffer._made}"
+        self.size = size
+        self.busy = False
+        self.handed: set[int] = set()  # the contestant processes (tokens) that map it
+        self.buf = None
+        self.fd = os.memfd_create("fdi-bench-records", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+        try:
+            os.posix_fallocate(self.fd, 0, size)  # ENOSPC now rather than SIGBUS later
+            self.buf = mmap.mmap(self.fd, size)
+            fcntl.fcntl(self.fd, fcntl.F_ADD_SEALS, _BUFFER_SEALS)
+            if fcntl.fcntl(self.fd, fcntl.F_GET_SEALS) & _BUFFER_SEALS != _BUFFER_SEALS:
+                raise OSError("the record buffer could not be sealed")
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        if self.buf is not None:
+            self.buf.close()
+            self.buf = None
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+def _buffers_work() -> bool:
+    """Whether this kernel keeps a record buffer's seal: once sealed, mapping it writable
+    again must be refused (a kernel without ``F_SEAL_FUTURE_WRITE`` refuses the seal)."""
+    if not SEAL_RECORDS:
+        return False
+    try:
+        b = _RecordBuffer(mmap.PAGESIZE)
+    except OSError:
+        return False
+    try:
+        mmap.mmap(b.fd, b.size).close()
+    except OSError:
+        return True  # refused, as it must be
+    finally:
+        b.close()
+    return False
+
+
+# Records written into kept, sealed buffers (Linux 5.1 on), else one sealed file each.
+REUSE_RECORDS = _buffers_work()
+_BUFFERS: list[_RecordBuffer] = []  # this process's record buffers
+_BUFFERS_LOCK = threading.Lock()
+
+
+def _take_buffer(nbytes: int) -> _RecordBuffer:
+    """The smallest free record buffer of at least ``nbytes``, or a new one (then the
+    free ones too small for it are dropped)."""
+    with _BUFFERS_LOCK:
+        free = [b for b in _BUFFERS if not b.busy and b.size >= nbytes]
+        if free:
+            b = min(free, key=lambda b: b.size)
+        else:
+            for old in [b for b in _BUFFERS if not b.busy]:
+                _BUFFERS.remove(old)
+                old.close()
+            b = _RecordBuffer(-(-max(nbytes, 8) // _BUFFER_GRAIN) * _BUFFER_GRAIN)
+            _BUFFERS.append(b)
+        b.busy = True
+        return b
+
+
+def _give_back(b: _RecordBuffer) -> None:
+    with _BUFFERS_LOCK:
+        b.busy = False
+
+
+def _live_buffers() -> list[str]:
+    """The ids of this process's record buffers: a contestant drops its mappings of
+    any other."""
+    with _BUFFERS_LOCK:
+        return [b.id for b in _BUFFERS]
+
 
 def _release(shm: shared_memory.SharedMemory) -> None:
     shm.close()
@@ -145,14 +250,25 @@ class _SharedArrays:
 
     fd = -1  # the sealed file's descriptor, sent with each request that reads it
     _shm = None
+    _buffer: _RecordBuffer | None = None  # or the kept buffer it is written into
 
-    def _share(self, arrays: dict[str, np.ndarray]) -> None:
+    def _share(self, arrays: dict[str, np.ndarray], reuse: bool = False) -> None:
         arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
         layout, offset = [], 0
         for name, a in arrays.items():
             layout.append([name, offset, list(a.shape)])
             offset += a.nbytes
         self._arrays, self._layout = arrays, layout
+        if reuse and REUSE_RECORDS and SEAL_RECORDS:
+            self._buffer = _take_buffer(offset)
+            try:
+                self._fill(self._buffer.buf)
+            except BaseException:
+                self.close()
+                raise
+            self.descriptor = {"buffer": self._buffer.id, "size": self._buffer.size,
+                               "layout": layout}  # fmt: skip
+            return
         if SEAL_RECORDS:
             size = max(offset, 8)
             self.fd = _sealed_file(size, self._fill)
@@ -175,10 +291,32 @@ class _SharedArrays:
             view[...] = a
             del view
 
+    def handle_for(self, token: int) -> int:
+        """The descriptor to send with a request to contestant process ``token`` (-1:
+        none, it maps the buffer already)."""
+        if self._buffer is not None:
+            return -1 if token in self._buffer.handed else self._buffer.fd
+        return self.fd
+
+    def request(self, fd_follows: bool) -> dict:
+        """The descriptor as a request carries it (with the buffers still live)."""
+        if self._buffer is None:
+            return self.descriptor
+        desc = {**self.descriptor, "live": _live_buffers()}
+        if fd_follows:
+            desc["fd"] = True
+        return desc
+
+    def handed(self, token: int) -> None:
+        """Its descriptor went to contestant process ``token`` (which keeps a buffer's
+        mapping, and closes a sealed file's once mapped)."""
+        if self._buffer is not None:
+            self._buffer.handed.add(token)
+
     def intact(self) -> bool:
         """Whether the shared arrays still equal this side's; if not, they are restored.
 
-        A sealed file cannot have changed. A named block's mapping is read-only in the
+        A sealed file or buffer cannot have changed. A named block's mapping is read-only in the
         contestant, but the same user can reopen the block by its name: each request is
         checked, so that the next contestant reads the data. A known limit there: a
         contestant can reopen another run's blocks too (same user), and that run's check
@@ -192,6 +330,9 @@ class _SharedArrays:
         return same
 
     def close(self) -> None:
+        if self._buffer is not None:
+            _give_back(self._buffer)
+            self._buffer = None
         if self._shm is not None:
             _release(self._shm)
             self._shm = None
@@ -213,18 +354,21 @@ class SharedRecord(_SharedArrays):
     their own read-only view.
     """
 
-    def __init__(self, t, angles, inputs, rates, dt: float, model):
+    def __init__(self, t, angles, inputs, rates, dt: float, model, reuse: bool = True):
         arrays = {"t": t, "angles": angles, "inputs": inputs}
         if rates is not None:
             arrays["rates"] = rates
-        self._share(arrays)
+        self._share(arrays, reuse)
         self.time = self._arrays["t"]
         self.n = int(self.time.shape[0])
         self.descriptor.update(dt=float(dt), model=model.to_dict())
 
     @classmethod
-    def of_trace(cls, trace) -> SharedRecord:
-        """The measurements of a simulated trace (never its truth)."""
+    def of_trace(cls, trace, reuse: bool = True) -> SharedRecord:
+        """The measurements of a simulated trace (never its truth). ``reuse``: written
+        into a kept buffer, whose memory the next record overwrites once this one is
+        closed; False for the pieces of a long record, which a detector resumes and may
+        still hold views of."""
         return cls(
             trace.time,
             trace.measurements,
@@ -232,6 +376,7 @@ class SharedRecord(_SharedArrays):
             trace.gyros,
             trace.dt,
             trace.scenario.model,
+            reuse,
         )
 
 
@@ -277,6 +422,15 @@ class _ScoresBlock:
             self.buf = self._shm.buf
             self.descriptor.update(name=self._shm.name, size=self._shm.size)
 
+    def handle_for(self, token: int) -> int:
+        return self.fd
+
+    def request(self, fd_follows: bool) -> dict:
+        return self.descriptor
+
+    def handed(self, token: int) -> None:
+        self.sent()
+
     def sent(self) -> None:
         """Its descriptor is on its way to the contestant: no other process is to get it."""
         if self.fd >= 0:
@@ -306,12 +460,38 @@ def _describe(exc: BaseException) -> str:
     return text[:_REASON_CHARS]
 
 
-def _attach_arrays(desc: dict) -> dict[str, np.ndarray]:
-    """The arrays of a shared block (:class:`SharedRecord`, :class:`SharedScores`),
-    mapped read-only: by the sealed file's descriptor that came with the request (then
-    closed), or by name."""
+_MAPPED: dict[str, mmap.mmap] = {}  # a contestant's read-only mappings of record buffers
+
+
+def _mapped_buffer(desc: dict):
+    """A record buffer, mapped read-only with the first request that reads it (its
+    descriptor then closed) and kept; the mappings of buffers the harness no longer has
+    are dropped."""
+    live = desc.get("live") or ()
+    for old in [k for k in _MAPPED if k not in live]:
+        del _MAPPED[old]  # unmapped once no array of it is left
     fd = desc.get("fd")
     if type(fd) is int:
+        try:
+            flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
+            _MAPPED[desc["buffer"]] = mmap.mmap(fd, desc["size"], flags=flags,
+                                                prot=mmap.PROT_READ)  # fmt: skip
+        finally:
+            os.close(fd)
+    buf = _MAPPED.get(desc["buffer"])
+    if buf is None:
+        raise RuntimeError("the record's buffer never came with a request")
+    return buf
+
+
+def _attach_arrays(desc: dict) -> dict[str, np.ndarray]:
+    """The arrays of a shared block (:class:`SharedRecord`, :class:`SharedScores`),
+    mapped read-only: a kept record buffer, the sealed file whose descriptor came with
+    the request (then closed), or a block by name."""
+    fd = desc.get("fd")
+    if "buffer" in desc:
+        buf = _mapped_buffer(desc)
+    elif type(fd) is int:
         try:
             flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
             buf = mmap.mmap(fd, desc["size"], flags=flags, prot=mmap.PROT_READ)
@@ -646,7 +826,12 @@ class Sandbox:
 
     # process life ------------------------------------------------------------------
 
+    _spawned = 0
+    _token = 0
+
     def _spawn(self) -> None:
+        Sandbox._spawned += 1
+        self._token = Sandbox._spawned  # which process has which record buffer mapped
         ctx = context()
         mine, theirs = ctx.Pipe(duplex=True)
         self._proc = start_process(ctx, _serve, (theirs,), "fdi-bench-contestant")
@@ -748,13 +933,17 @@ class Sandbox:
             return header
 
     def _send(self, msg: tuple, block: _SharedArrays | _ScoresBlock | None = None) -> None:
-        """Send a request, and after it the descriptor of the memory file it names (a
-        scores block's is closed here at once)."""
-        self._conn.send(msg)
-        if block is not None and block.fd >= 0:
-            reduction.send_handle(self._conn, block.fd, self._proc.pid)
-            if isinstance(block, _ScoresBlock):
-                block.sent()
+        """Send a request, and after it the descriptor of the memory file it names where
+        the process has none yet (a scores block's is closed here at once)."""
+        if block is None:
+            self._conn.send(msg)
+            return
+        fd = block.handle_for(self._token)
+        desc = block.request(fd >= 0)
+        self._conn.send(tuple(desc if a is block.descriptor else a for a in msg))
+        if fd >= 0:
+            reduction.send_handle(self._conn, fd, self._proc.pid)
+            block.handed(self._token)
 
     def _ask(self, msg: tuple, limit: float | None, what: str = "",
              block: _SharedArrays | _ScoresBlock | None = None) -> dict:  # fmt: skip

@@ -294,7 +294,7 @@ def _fit_in(task: FitTask, folder: Path) -> dict:
             dt = trace.dt
             piece_samples = piece_samples or len(trace)
             w = scoring.from_time(trace.time, task.settling)
-            with SharedRecord.of_trace(trace) as record:
+            with SharedRecord.of_trace(trace, reuse=not long) as record:
                 for i, det in enumerate(task.entrants):
                     if failures[i] is not None:
                         continue

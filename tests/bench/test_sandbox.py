@@ -230,7 +230,7 @@ def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
     n = 3000
     rng = np.random.default_rng(1)
     t, angles, inputs = np.arange(n) * 1e-3, rng.normal(size=(n, 3)), rng.normal(size=(n, 2))
-    with sandbox.SharedRecord(t, angles, inputs, None, 1e-3, PlantParams()) as rec:
+    with sandbox.SharedRecord(t, angles, inputs, None, 1e-3, PlantParams(), reuse=False) as rec:
         assert rec._shm is None and rec.fd >= 0
         assert fcntl.fcntl(rec.fd, fcntl.F_GET_SEALS) & fcntl.F_SEAL_WRITE
         path = f"/proc/self/fd/{rec.fd}"
@@ -253,6 +253,71 @@ def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
         assert rec.intact()
         del got
     assert rec.fd == -1
+
+
+def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_after_record():
+    import ctypes
+    import mmap
+    import os
+
+    from fdi_bench.bench import sandbox
+    from fdi_bench.sim.plant import PlantParams
+
+    if not sandbox.REUSE_RECORDS:
+        pytest.fail("records should go into kept buffers on Linux 5.1 and later")
+    rng = np.random.default_rng(2)
+    n = 2000
+
+    def record(seed):
+        r = np.random.default_rng(seed)
+        arrays = (np.arange(n) * 1e-3, r.normal(size=(n, 3)), r.normal(size=(n, 2)))
+        return arrays, sandbox.SharedRecord(*arrays, None, 1e-3, PlantParams())
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    (t, angles, inputs), rec = record(3)
+    with rec:
+        buf = rec._buffer
+        assert buf is not None and rec.fd == -1
+        path = f"/proc/self/fd/{buf.fd}"
+        again = os.open(path, os.O_RDWR)  # reopening is allowed, writing is not
+        try:
+            with pytest.raises(PermissionError):
+                os.pwrite(again, bytes(8), 0)
+            with pytest.raises(PermissionError):
+                mmap.mmap(again, buf.size)
+            with pytest.raises(PermissionError):
+                os.ftruncate(again, 0)
+            assert libc.fallocate(again, 3, ctypes.c_long(0), ctypes.c_long(4096)) != 0
+        finally:
+            os.close(again)
+        token = 10**9  # a contestant process that has not mapped it yet
+        assert rec.handle_for(token) == buf.fd
+        desc = {**rec.request(True), "fd": os.dup(buf.fd)}  # as the contestant gets it
+        rec.handed(token)
+        assert rec.handle_for(token) == -1  # it keeps its mapping: no descriptor again
+        got = sandbox._attach_arrays(desc)
+        np.testing.assert_array_equal(got["angles"], angles)
+        assert not got["angles"].flags.writeable
+        view = got["inputs"]
+        addr = view.__array_interface__["data"][0]
+        assert libc.mprotect(ctypes.c_void_p(addr & ~4095), ctypes.c_size_t(4096), 3) != 0
+        assert rec.intact()
+    (t2, angles2, inputs2), rec2 = record(4)
+    with rec2:
+        assert rec2._buffer is buf  # the same memory, the next record in it
+        desc2 = rec2.request(rec2.handle_for(token) >= 0)
+        assert "fd" not in desc2
+        got2 = sandbox._attach_arrays(desc2)  # through the mapping kept
+        np.testing.assert_array_equal(got2["angles"], angles2)
+        np.testing.assert_array_equal(got2["inputs"], inputs2)
+    # A buffer the harness dropped is unmapped by the contestant with its next request.
+    big = sandbox.SharedRecord(np.zeros(4 * n * 100), rng.normal(size=(4 * n * 100, 3)),
+                               np.zeros((4 * n * 100, 2)), None, 1e-3, PlantParams())  # fmt: skip
+    with big:
+        assert big._buffer is not buf and buf.fd == -1  # too small: dropped
+        sandbox._attach_arrays({**big.request(True), "fd": os.dup(big._buffer.fd)})
+        assert buf.id not in sandbox._MAPPED and big._buffer.id in sandbox._MAPPED
+    del got, got2, view
 
 
 def test_a_contestant_writes_its_scores_into_a_block_with_no_name():
