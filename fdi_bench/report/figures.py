@@ -651,7 +651,13 @@ class FigureDrawing:
                     min(jobs, len(self._todo)), mp_context=context(), initializer=worker_start
                 )
                 try:
-                    self._futures = [self._pool.submit(_draw, job) for job, _ in self._todo]
+                    # The summary figures first: each takes several per-case figures' time,
+                    # and one drawn last would keep a worker busy while the others idle.
+                    futures: list = [None] * len(self._todo)
+                    for i in sorted(range(len(futures)),
+                                    key=lambda i: self._todo[i][0][0] in _PER_CASE):  # fmt: skip
+                        futures[i] = self._pool.submit(_draw, self._todo[i][0])
+                    self._futures = futures
                 except BaseException:
                     self.cancel()
                     raise
@@ -685,6 +691,9 @@ class FigureDrawing:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
+
+
+_PER_CASE = (plot_residual_panels, plot_closed_loop)  # one figure per case, all alike
 
 
 def _draw(job) -> tuple[Path, bool, float, int]:
