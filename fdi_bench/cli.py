@@ -339,6 +339,10 @@ def _cmd_run(args) -> int:
     finish_page(results, out, args.sort)  # the figures on the page, the time in the footer
     if args.profile:
         _print_phases(phases, cpus, wall)
+        parts = dict(results.meta.get("parts_s", {}))
+        if figures is not None:
+            parts["draw figures (CPU)"] = cpus.get("draw figures", 0.0)
+        _print_parts(parts)
     m = results.meta
     where = f"Dask at {args.dask}" if args.dask else f"{jobs} job{'s' * (jobs > 1)}"
     print(
@@ -423,6 +427,19 @@ def _print_phases(phases: dict[str, float], cpus: dict[str, float], wall: float)
         c = f"{cpu:9.1f}" if cpu is not None else f"{'-':>9s}"
         lines.append(f"{name:{width}s}  {sec:8.1f}  {sec / wall:5.0%} {c}")
     lines.append(f"{'total':{width}s}  {wall:8.1f}        {sum(cpus.values()):9.1f}")
+    print("\n".join(lines), file=sys.stderr)
+
+
+def _print_parts(parts: dict[str, float]) -> None:
+    """Where the work went (``--profile``): seconds per part, summed over the workers:
+    the closed loop, each detector's runs (with the transfer of its record and scores),
+    each evaluator, the harness's scoring and records, and the figures (CPU)."""
+    if not parts:
+        return
+    width = max(len(k) for k in [*parts, "part"])
+    total = sum(parts.values()) or 1.0
+    lines = [f"{'part':{width}s}  time [s]  share"]
+    lines += [f"{k:{width}s}  {v:8.1f}  {v / total:5.0%}" for k, v in parts.items()]
     print("\n".join(lines), file=sys.stderr)
 
 

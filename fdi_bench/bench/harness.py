@@ -535,10 +535,14 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
         cpus[name] = cpus.get(name, 0.0) + cpu - mark[1] + mark[2]
         mark[:] = [now, cpu, 0.0]
 
+    parts: dict[str, float] = {}  # wall seconds per part, summed over the tasks
+
     def done(res: dict) -> dict:  # a task's CPU, where another process did it
         cpu, pid = res.pop("cpu_s", 0.0), res.pop("pid", None)
         if pid != os.getpid():
             mark[2] += cpu
+        for name, sec in res.pop("parts", {}).items():
+            parts[name] = parts.get(name, 0.0) + sec
         return res
 
     cal = plan_calibration(suite, entrants, store, timeout, salt)
@@ -620,6 +624,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
             "records_corrupt": len(store.corrupt),
             "phases_s": phases,
             "phases_cpu_s": cpus,
+            "parts_s": dict(sorted(parts.items(), key=lambda kv: -kv[1])),
         }
     )
     if log:

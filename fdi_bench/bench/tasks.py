@@ -73,7 +73,8 @@ def scores_of(
         return entrant.scores(trace), {}, math.nan
     if isinstance(entrant, Unusable):
         raise DetectorFailure(entrant.status, entrant.reason)
-    return sandbox_for(entrant).run(record, timeout, resume)
+    with _Timed(_part_of(entrant)):
+        return sandbox_for(entrant).run(record, timeout, resume)
 
 
 @dataclass(frozen=True)
@@ -183,12 +184,53 @@ class EvaluationTask:
     salt: int | None = None  # held-out draws; never leaves the harness's processes
 
 
+_PARTS: dict[str, float] = {}  # this task's wall seconds per part, for ``--profile``
+SIMULATE_PART, SCORE_PART = "simulate the closed loop", "score and record (harness)"
+
+
+class _Timed:
+    """Adds the wall time of its ``with`` block to the task's part ``name``."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        _PARTS[self.name] = _PARTS.get(self.name, 0.0) + time.perf_counter() - self.t0
+
+
+def _simulated(scenario, seed, salt) -> Trace:
+    with _Timed(SIMULATE_PART):
+        return simulate(scenario, seed, salt)
+
+
+def _pieces(scenario, seed, chunk, salt):
+    """:func:`simulate_chunks`, each piece's simulation timed."""
+    it = simulate_chunks(scenario, seed, chunk, salt)
+    while True:
+        with _Timed(SIMULATE_PART):
+            piece = next(it, None)
+        if piece is None:
+            return
+        yield piece
+
+
+def _part_of(entrant) -> str:
+    return f"detector {entrant.display_name}"
+
+
 def run_task(task):
     """Execute a task; picklable entry point for process pools and Dask.
 
     The result carries ``cpu_s`` (CPU seconds of this process and of its contestant
-    processes on the task) and ``pid`` (where it ran), for ``--profile``."""
+    processes on the task), ``pid`` (where it ran) and ``parts`` (wall seconds per part:
+    the simulation, each detector's runs with their transfer, each evaluator, the
+    harness's scoring as the rest), for ``--profile``."""
     t0, c0 = time.process_time(), contestants_cpu()
+    w0 = time.perf_counter()
+    _PARTS.clear()
     if isinstance(task, CalibrationTask):
         res = _calibrate(task)
     elif isinstance(task, FitTask):
@@ -199,6 +241,9 @@ def run_task(task):
         res = _evaluate(task)
     res["cpu_s"] = time.process_time() - t0 + contestants_cpu() - c0
     res["pid"] = os.getpid()
+    parts = dict(_PARTS)
+    parts[SCORE_PART] = max(0.0, time.perf_counter() - w0 - sum(parts.values()))
+    res["parts"] = parts
     return res
 
 
@@ -290,7 +335,7 @@ def _fit_in(task: FitTask, folder: Path) -> dict:
         for sink in sinks:
             sink.new_run()
         chunk = FIT_PIECE if long else sc.duration
-        for k, trace in enumerate(simulate_chunks(sc, seed, chunk, task.salt)):
+        for k, trace in enumerate(_pieces(sc, seed, chunk, task.salt)):
             dt = trace.dt
             piece_samples = piece_samples or len(trace)
             w = scoring.from_time(trace.time, task.settling)
@@ -322,15 +367,17 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
                 elif ev.failure is not None:
                     row.append({"failure": np.array(": ".join(ev.failure))})
                 elif ev.contestant is None:
-                    row.append(_builtin_fit(ev.spec, records, piece_samples, dt))
+                    with _Timed(f"evaluator {ev.label}"):
+                        row.append(_builtin_fit(ev.spec, records, piece_samples, dt))
                 else:
                     shared = shared or SharedScores(records)
                     # The limit is per trace of 10^6 samples: a long calibration gets more.
                     limit = task.timeout and task.timeout * max(1.0, shared.n / 1e6)
                     try:
-                        state = sandbox_for(ev.contestant).calibrate(
-                            shared, dt, piece_samples, limit
-                        )
+                        with _Timed(f"evaluator {ev.label}"):
+                            state = sandbox_for(ev.contestant).calibrate(
+                                shared, dt, piece_samples, limit
+                            )
                     except DetectorFailure as exc:
                         state = {"failure": np.array(str(exc))}
                     row.append(state)
@@ -353,7 +400,7 @@ def _builtin_fit(spec: str, records, piece: int | None, dt: float) -> dict:
 
 
 def _calibrate(task: CalibrationTask) -> dict:
-    trace = simulate(task.scenario, task.seed, task.salt)
+    trace = _simulated(task.scenario, task.seed, task.salt)
     w = scoring.from_time(trace.time, task.settling)
     stats = []
     with SharedRecord.of_trace(trace) as record:
@@ -377,7 +424,7 @@ def _calibrate_and_fit(task: CalibrationRunsTask) -> dict:
     out: dict = {"calibrations": []}
     dt = piece_samples = None
     for ctask in task.calibrations:
-        trace = simulate(ctask.scenario, ctask.seed, ctask.salt)
+        trace = _simulated(ctask.scenario, ctask.seed, ctask.salt)
         dt, piece_samples = trace.dt, piece_samples or len(trace)
         w = scoring.from_time(trace.time, fit.settling)
         w_rule = scoring.from_time(trace.time, ctask.settling)
@@ -674,15 +721,16 @@ def _evaluated(job: EvaluatorJob, scores: np.ndarray, timeout: float | None):
     """Alarms and statistic (n, 2) of a fitted evaluator on settled scores: a built-in
     here, a plug-in in its own process on a read-only copy of the scores."""
     ev = job.evaluator
-    if ev.contestant is None:
-        ran = fitted_evaluator(ev.spec, job.state).run(scores)
-        return ran.alarms, ran.statistic
-    with SharedScores([scores]) as block:
-        return sandbox_for(ev.contestant).evaluate(job.state, block, timeout)
+    with _Timed(f"evaluator {ev.label}"):
+        if ev.contestant is None:
+            ran = fitted_evaluator(ev.spec, job.state).run(scores)
+            return ran.alarms, ran.statistic
+        with SharedScores([scores]) as block:
+            return sandbox_for(ev.contestant).evaluate(job.state, block, timeout)
 
 
 def _evaluate(task: EvaluationTask) -> dict:
-    case = _Case(task, simulate(task.scenario, task.seed, task.salt))
+    case = _Case(task, _simulated(task.scenario, task.seed, task.salt))
     with SharedRecord.of_trace(case.trace) as record:
         return _scored_case(task, case, record)
 

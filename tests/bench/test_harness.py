@@ -166,6 +166,17 @@ def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, 
     for name in [*phases, "write records and tables", "draw figures", "total"]:
         line = next(ln for ln in cap.err.splitlines() if ln.startswith(name + " "))
         assert float(line[len(name) :].split()[0]) >= 0.0
+    # and where the tasks' time went: a breakdown of the workers' time in the two phases
+    parts = payload["meta"]["parts_s"]
+    assert {"simulate the closed loop", "detector diff-residual",
+            "score and record (harness)"} <= set(parts)  # fmt: skip
+    assert all(v > 0 for v in parts.values())
+    jobs = payload["meta"]["jobs"]
+    assert sum(parts.values()) <= jobs * (phases["calibrate thresholds"]
+                                          + phases["simulate and score"])  # fmt: skip
+    for name in [*parts, "draw figures (CPU)"]:
+        line = next(ln for ln in cap.err.splitlines() if ln.startswith(name + " "))
+        assert float(line[len(name) :].split()[0]) >= 0.0
     names = {r["detector"] for r in payload["leaderboard"]}
     assert names == {"diff-residual", "oracle", "no-alarm"}
     assert "fdi-bench run" in cap.err  # the summary line: on stderr, never in the JSON
