@@ -244,9 +244,11 @@ def _mapped(name: str, size: int, writable: bool):
 
 
 class _SharedArrays:
-    """Named float64 arrays in one shared block, mapped read-only by contestants: a sealed
-    memory file (:data:`SEAL_RECORDS`), or a named block compared with this side's copies
-    after each request. Use as a context manager; the memory is released on exit."""
+    """Named float64 arrays in one shared block, mapped read-only by contestants: a kept
+    record buffer (``reuse``, :data:`REUSE_RECORDS`), a sealed memory file of their own
+    (:data:`SEAL_RECORDS`), or a named block compared with this side's copies after each
+    request. Use as a context manager; on exit the memory is released (a buffer is free
+    for the next record)."""
 
     fd = -1  # the sealed file's descriptor, sent with each request that reads it
     _shm = None
