@@ -15,6 +15,7 @@ import json
 import math
 import os
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -184,12 +185,14 @@ class EvaluationTask:
     salt: int | None = None  # held-out draws; never leaves the harness's processes
 
 
-_PARTS: dict[str, float] = {}  # this task's wall seconds per part, for ``--profile``
+# The running task's wall seconds per part, for ``--profile`` (per thread: a Dask worker
+# may run several tasks at once).
+_TASK = threading.local()
 SIMULATE_PART, SCORE_PART = "simulate the closed loop", "score and record (harness)"
 
 
 class _Timed:
-    """Adds the wall time of its ``with`` block to the task's part ``name``."""
+    """Adds the wall time of its ``with`` block to the running task's part ``name``."""
 
     def __init__(self, name: str):
         self.name = name
@@ -198,7 +201,9 @@ class _Timed:
         self.t0 = time.perf_counter()
 
     def __exit__(self, *exc) -> None:
-        _PARTS[self.name] = _PARTS.get(self.name, 0.0) + time.perf_counter() - self.t0
+        parts = getattr(_TASK, "parts", None)
+        if parts is not None:  # outside a task (a direct call): nothing to add to
+            parts[self.name] = parts.get(self.name, 0.0) + time.perf_counter() - self.t0
 
 
 def _simulated(scenario, seed, salt) -> Trace:
@@ -230,7 +235,7 @@ def run_task(task):
     harness's scoring as the rest), for ``--profile``."""
     t0, c0 = time.process_time(), contestants_cpu()
     w0 = time.perf_counter()
-    _PARTS.clear()
+    _TASK.parts = {}
     if isinstance(task, CalibrationTask):
         res = _calibrate(task)
     elif isinstance(task, FitTask):
@@ -241,7 +246,7 @@ def run_task(task):
         res = _evaluate(task)
     res["cpu_s"] = time.process_time() - t0 + contestants_cpu() - c0
     res["pid"] = os.getpid()
-    parts = dict(_PARTS)
+    parts, _TASK.parts = _TASK.parts, None
     parts[SCORE_PART] = max(0.0, time.perf_counter() - w0 - sum(parts.values()))
     res["parts"] = parts
     return res
