@@ -424,6 +424,8 @@ class _ScoresBlock:
             self.buf = self._shm.buf
             self.descriptor.update(name=self._shm.name, size=self._shm.size)
 
+    # What Sandbox._send asks of a block (as of a record): its one contestant gets the
+    # descriptor with the first request, and it is closed here once sent.
     def handle_for(self, token: int) -> int:
         return self.fd
 
