@@ -1,4 +1,5 @@
-"""Child processes run fdi-bench code only: the user's script is never run again in them."""
+"""How child processes start: they run fdi-bench code only (the user's script is never run
+again in them), and a pool worker starts its contestants from the run's fork server."""
 
 import os
 import subprocess
