@@ -6,6 +6,7 @@ sample are stored in ``extra_info``.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import fdi_bench
@@ -48,5 +49,36 @@ def test_detector_run_in_its_contestant_process(benchmark, trace, spec):
     finally:
         box.close()
     assert scores.shape == (len(trace), 2)
+    if benchmark.stats:
+        benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]
+
+
+@pytest.mark.parametrize("spec", ["diff-residual", "sm-uio"])
+def test_detector_run_in_its_contestant_process_on_a_new_record_each_time(benchmark, trace,
+                                                                           spec):  # fmt: skip
+    """As a suite runs it: each run on a record just put in shared memory (the putting is
+    not timed), so what a new record costs the contestant (mapping it, faulting its pages
+    in) is in the time. Compare with the run on one record again and again above."""
+    from fdi_bench.bench.sandbox import Sandbox, SharedRecord
+
+    cls = type(fdi_bench.get_detector(spec))
+    box = Sandbox(f"{cls.__module__}:{cls.__qualname__}", {})
+    box.load()
+    records: list[SharedRecord] = []
+
+    def new_record():
+        while records:  # the last one closed first, as a task closes its record
+            records.pop().close()
+        records.append(SharedRecord.of_trace(trace))
+        return (records[-1],), {}
+
+    try:
+        scores, _, _ = benchmark.pedantic(box.run, setup=new_record, rounds=5, iterations=1)
+    finally:
+        for r in records:
+            r.close()
+        box.close()
+    assert scores.shape == (len(trace), 2)
+    np.testing.assert_array_equal(scores, fdi_bench.get_detector(spec).run(trace).values[:, :2])
     if benchmark.stats:
         benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]
