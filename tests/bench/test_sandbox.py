@@ -255,7 +255,9 @@ def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
     assert rec.fd == -1
 
 
-def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_after_record():
+def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_after_record(
+    monkeypatch,
+):
     import ctypes
     import mmap
     import os
@@ -265,6 +267,10 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
 
     if not sandbox.REUSE_RECORDS:
         pytest.fail("records should go into kept buffers on Linux 5.1 and later")
+    # This process's buffers and a contestant's mappings as they are at the start of a
+    # run, whatever the tests before this one left.
+    monkeypatch.setattr(sandbox, "_BUFFERS", [])
+    monkeypatch.setattr(sandbox, "_MAPPED", {})
     rng = np.random.default_rng(2)
     n = 2000
 
@@ -318,6 +324,8 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
         sandbox._attach_arrays({**big.request(True), "fd": os.dup(big._buffer.fd)})
         assert buf.id not in sandbox._MAPPED and big._buffer.id in sandbox._MAPPED
     del got, got2, view
+    for b in sandbox._BUFFERS:
+        b.close()
 
 
 def test_a_contestant_writes_its_scores_into_a_block_with_no_name():
