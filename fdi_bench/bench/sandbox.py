@@ -263,26 +263,21 @@ class _SharedArrays:
         self._arrays, self._layout = arrays, layout
         if reuse and REUSE_RECORDS and SEAL_RECORDS:
             self._buffer = _take_buffer(offset)
-            try:
-                self._fill(self._buffer.buf)
-            except BaseException:
-                self.close()
-                raise
-            self.descriptor = {"buffer": self._buffer.id, "size": self._buffer.size,
-                               "layout": layout}  # fmt: skip
-            return
-        if SEAL_RECORDS:
+            buf, where = self._buffer.buf, {"buffer": self._buffer.id, "size": self._buffer.size}
+        elif SEAL_RECORDS:
             size = max(offset, 8)
             self.fd = _sealed_file(size, self._fill)
             self.descriptor = {"fd": True, "size": size, "layout": layout}
             return
-        self._shm = _block(offset)
+        else:
+            self._shm = _block(offset)
+            buf, where = self._shm.buf, {"name": self._shm.name, "size": self._shm.size}
         try:
-            self._fill(self._shm.buf)
+            self._fill(buf)
         except BaseException:
             self.close()
             raise
-        self.descriptor = {"name": self._shm.name, "size": self._shm.size, "layout": layout}
+        self.descriptor = {**where, "layout": layout}
 
     def _views(self, buf):
         for (_, off, shape), a in zip(self._layout, self._arrays.values(), strict=True):
