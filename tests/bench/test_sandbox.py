@@ -217,9 +217,29 @@ def test_the_sealed_record_writer_corrupts_a_memory_file_that_is_not_sealed(monk
         os.close(fd)
 
 
+def _reopened_refuses_writes(fd: int, size: int) -> None:
+    """Reopen a sealed memory file through /proc (allowed) and check that writing to it,
+    mapping it writable, truncating it and punching a hole in it are refused."""
+    import ctypes
+    import mmap
+    import os
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    again = os.open(f"/proc/self/fd/{fd}", os.O_RDWR)
+    try:
+        with pytest.raises(PermissionError):
+            os.pwrite(again, bytes(8), 0)
+        with pytest.raises(PermissionError):
+            mmap.mmap(again, size)
+        with pytest.raises(PermissionError):
+            os.ftruncate(again, 0)
+        assert libc.fallocate(again, 3, ctypes.c_long(0), ctypes.c_long(4096)) != 0  # punch
+    finally:
+        os.close(again)
+
+
 def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
     import fcntl
-    import mmap
     import os
 
     from fdi_bench.bench import sandbox
@@ -233,17 +253,7 @@ def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
     with sandbox.SharedRecord(t, angles, inputs, None, 1e-3, PlantParams(), reuse=False) as rec:
         assert rec._shm is None and rec.fd >= 0
         assert fcntl.fcntl(rec.fd, fcntl.F_GET_SEALS) & fcntl.F_SEAL_WRITE
-        path = f"/proc/self/fd/{rec.fd}"
-        again = os.open(path, os.O_RDWR)  # reopening is allowed, writing is not
-        try:
-            with pytest.raises(PermissionError):
-                os.pwrite(again, bytes(8), 0)
-            with pytest.raises(PermissionError):
-                mmap.mmap(again, rec.descriptor["size"])
-            with pytest.raises(PermissionError):
-                os.ftruncate(again, 0)
-        finally:
-            os.close(again)
+        _reopened_refuses_writes(rec.fd, rec.descriptor["size"])
         desc = {**rec.descriptor, "fd": os.dup(rec.fd)}  # as the contestant receives it
         got = sandbox._attach_arrays(desc)
         np.testing.assert_array_equal(got["t"], t)
@@ -259,7 +269,6 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
     monkeypatch,
 ):
     import ctypes
-    import mmap
     import os
 
     from fdi_bench.bench import sandbox
@@ -284,18 +293,7 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
     with rec:
         buf = rec._buffer
         assert buf is not None and rec.fd == -1
-        path = f"/proc/self/fd/{buf.fd}"
-        again = os.open(path, os.O_RDWR)  # reopening is allowed, writing is not
-        try:
-            with pytest.raises(PermissionError):
-                os.pwrite(again, bytes(8), 0)
-            with pytest.raises(PermissionError):
-                mmap.mmap(again, buf.size)
-            with pytest.raises(PermissionError):
-                os.ftruncate(again, 0)
-            assert libc.fallocate(again, 3, ctypes.c_long(0), ctypes.c_long(4096)) != 0
-        finally:
-            os.close(again)
+        _reopened_refuses_writes(buf.fd, buf.size)
         token = 10**9  # a contestant process that has not mapped it yet
         assert rec.handle_for(token) == buf.fd
         desc = {**rec.request(True), "fd": os.dup(buf.fd)}  # as the contestant gets it
