@@ -137,14 +137,18 @@ class SlidingModeUIO(Detector):
                     f"{self.display_name}: {name} must be a list of numbers"
                 ) from None
         model = self._design_model(info)
-        M1, K1, M2, K2, self.forms_ = design(
+        M1, K1, M2, K2, self.forms_ = self._kept_design(
             model,
-            info.dt,
-            A22s_1=self.A22s_1,
-            A22s_2=self.A22s_2,
-            rho_1=self.rho_1,
-            rho_2=self.rho_2,
-            poles_2=self.poles_2,
+            info,
+            lambda: design(
+                model,
+                info.dt,
+                A22s_1=self.A22s_1,
+                A22s_2=self.A22s_2,
+                rho_1=self.rho_1,
+                rho_2=self.rho_2,
+                poles_2=self.poles_2,
+            ),
         )
         try:
             diff = LevantDifferentiator(
@@ -192,7 +196,7 @@ class SlidingModeUIO(Detector):
         )
 
     def __getstate__(self):
-        state = self.__dict__.copy()
+        state = super().__getstate__()
         state.pop("forms_", None)  # python-control objects: rebuilt on reset
         return state
 

@@ -13,8 +13,9 @@ path is optional and must equal stepping ``update`` from the current state (so t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -29,6 +30,8 @@ from fdi_bench.parameters import Parameterized
 from fdi_bench.sim.plant import PlantParams
 from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.validation import check_number
+
+T = TypeVar("T")
 
 __all__ = [
     "Detector",
@@ -161,6 +164,31 @@ class Detector(Parameterized):
         return out
 
     # -- helpers for subclasses ----------------------------------------------------------
+
+    #: How many designs :meth:`_kept_design` keeps (the last ones used).
+    DESIGNS_KEPT: ClassVar[int] = 8
+
+    def _kept_design(self, model: PlantParams, info: StreamInfo, design: Callable[[], T]) -> T:
+        """``design()``, or what it returned before for the same design ``model``, sample
+        period and parameters (it must depend on those alone, and its arrays must not be
+        written): a detector reset for record after record of a few models (a suite's
+        K_f cases among nominal ones) designs each once, not at every change of model.
+        The last :attr:`DESIGNS_KEPT` designs are kept."""
+        key = (model, info.dt, repr(sorted(self.get_params().items())))
+        kept = self.__dict__.setdefault("_designs", [])
+        for i, (k, value) in enumerate(kept):
+            if k == key:
+                kept.append(kept.pop(i))  # the most recently used last
+                return value
+        value = design()
+        kept.append((key, value))
+        del kept[: -self.DESIGNS_KEPT]
+        return value
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_designs", None)  # kept designs: made again after unpickling
+        return state
 
     def _design_model(self, info: StreamInfo) -> PlantParams:
         """The model to design with: the stream's, overridden by ``model`` / ``K_f`` params."""

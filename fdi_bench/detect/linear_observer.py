@@ -116,13 +116,8 @@ class ChannelObserver(Detector):
 
     def _reset(self, info: StreamInfo) -> None:
         model = self._design_model(info)
-        # The gains (python-control designs, up to ~50 ms) depend on the model, the period
-        # and the parameters only: a detector reset for record after record designs once.
-        key = (model, info.dt, repr(sorted(self.get_params().items())))
-        designed = getattr(self, "_designed", None)
-        if designed is None or designed[0] != key:
-            designed = self._designed = (key, self._observers(model, info))
-        P1, P2 = designed[1]
+        # The gains (python-control designs, 3 to 120 ms) are kept per model.
+        P1, P2 = self._kept_design(model, info, lambda: self._observers(model, info))
         self._st, self._design = observer_state(model, P1, P2)
 
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:

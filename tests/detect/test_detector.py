@@ -71,3 +71,74 @@ def test_unknown_model_override_is_named():
     det = fdi_bench.get_detector("diff-residual", model={"K_F": 0.3})
     with pytest.raises(ValueError, match="unknown model parameter.*K_F"):
         det.run(_table())
+
+
+# -- kept designs ---------------------------------------------------------------------
+
+_DESIGNED = {  # detector spec -> the function its reset designs with
+    "pi-observer[omega=10,mu=0.2]": "_observers",
+    "kalman": "_observers",
+    "sm-uio": None,  # the module's design()
+}
+
+
+def _count_designs(monkeypatch, spec: str) -> tuple[object, list]:
+    """The detector ``spec`` and the list its every design appends to."""
+    det = fdi_bench.get_detector(spec)
+    calls: list = []
+    name = _DESIGNED[spec]
+    if name is None:
+        module = __import__(type(det).__module__, fromlist=["design"])
+        real = module.design
+        monkeypatch.setattr(module, "design", lambda *a, **k: calls.append(1) or real(*a, **k))
+    else:
+        real = getattr(det, name)
+        monkeypatch.setattr(det, name, lambda *a, **k: calls.append(1) or real(*a, **k))
+    return det, calls
+
+
+@pytest.mark.parametrize("spec", sorted(_DESIGNED))
+def test_a_detector_reset_between_two_models_designs_each_once(monkeypatch, spec):
+    det, calls = _count_designs(monkeypatch, spec)
+    nominal, other = PlantParams(), PlantParams().replace(K_f=0.2)
+    for model in (nominal, other, nominal, other, nominal):
+        det.run(_table(200), model=model)
+    assert len(calls) == 2
+
+
+@pytest.mark.parametrize("spec", sorted(_DESIGNED))
+def test_a_changed_parameter_or_period_is_designed_anew(monkeypatch, spec):
+    det, calls = _count_designs(monkeypatch, spec)
+    det.run(_table(200))
+    det.run(_table(200, dt=2e-3))
+    det.K_f = 0.3  # a parameter set after construction counts too
+    det.run(_table(200))
+    assert len(calls) == 3
+
+
+def test_only_the_last_designs_kept_are_kept(monkeypatch):
+    det, calls = _count_designs(monkeypatch, "kalman")
+    monkeypatch.setattr(type(det), "DESIGNS_KEPT", 2)
+    models = [PlantParams().replace(K_f=k) for k in (0.1, 0.2, 0.3)]
+    for model in (*models, models[2], models[0]):  # the first was dropped for the third
+        det.run(_table(200), model=model)
+    assert len(calls) == 4
+
+
+@pytest.mark.parametrize("spec", sorted(_DESIGNED))
+def test_a_kept_design_scores_as_a_new_detectors_design(kf_traces, spec):
+    det = fdi_bench.get_detector(spec)
+    det.run(kf_traces["0.4"])
+    det.run(kf_traces["0.2"])
+    again = det.run(kf_traces["0.4"]).values  # on the design kept from the first run
+    np.testing.assert_array_equal(again, fdi_bench.get_detector(spec).run(kf_traces["0.4"]).values)
+
+
+def test_a_pickled_detector_leaves_its_kept_designs_behind():
+    import pickle
+
+    det = fdi_bench.get_detector("kalman")
+    first = det.run(_table(200)).values
+    copy = pickle.loads(pickle.dumps(det))
+    assert "_designs" in vars(det) and "_designs" not in vars(copy)
+    np.testing.assert_array_equal(copy.run(_table(200)).values, first)
