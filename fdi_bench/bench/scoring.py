@@ -160,16 +160,29 @@ def _sample_pass(alarm, truth, mask, healthy):
     """One pass over a run: the confusion matrix of the labels (0 none, 1 front, 2 back,
     3 both) on ``mask``, and in ``healthy`` samples the false alarms (rising edges of
     either motor's alarm; one already on when a healthy stretch begins counts), the
-    alarmed samples and the healthy samples."""
+    alarmed samples and the healthy samples.
+
+    The matrix gets a stretch of one (truth, alarm) cell at a time, when it ends: adding
+    each sample to its cell in memory would make every sample wait for the last one's
+    store (about 20 % of the pass)."""
     conf = np.zeros((4, 4), dtype=np.int64)
     n_fa = 0
     n_on = 0
     n_healthy = 0
     prev = False
+    cell = 0  # 4 x truth label + alarm label of the current stretch
+    run = 0  # its length so far
     for k in range(alarm.shape[0]):
         if mask[k]:
-            tl = int(truth[k, 0]) + 2 * int(truth[k, 1])
-            conf[tl, int(alarm[k, 0]) + 2 * int(alarm[k, 1])] += 1
+            c = (
+                4 * (int(truth[k, 0]) + 2 * int(truth[k, 1]))
+                + int(alarm[k, 0])
+                + 2 * int(alarm[k, 1])
+            )
+            if c != cell:
+                conf[cell // 4, cell % 4] += run
+                cell, run = c, 0
+            run += 1
         on = healthy[k] and (alarm[k, 0] or alarm[k, 1])
         if healthy[k]:
             n_healthy += 1
@@ -178,6 +191,7 @@ def _sample_pass(alarm, truth, mask, healthy):
             if not prev:
                 n_fa += 1
         prev = on
+    conf[cell // 4, cell % 4] += run
     return conf, n_fa, n_on, n_healthy
 
 

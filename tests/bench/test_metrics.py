@@ -62,6 +62,34 @@ def test_confusion_and_false_alarms_per_minute():
     assert rec["conf_back_none"] == 0
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_confusion_and_false_alarms_equal_numpys_counts_on_random_runs(seed):
+    """Against counts made with numpy alone: bincount of the labels, and the rises of
+    "either alarm in healthy time" (a healthy stretch starting with the alarm on counts)."""
+    rng = np.random.default_rng(seed)
+    n = 20_000
+
+    # Stretches of random length: the labels change now after one sample, now after many.
+    def stretches(p):
+        return np.repeat(rng.random(n) < p, rng.integers(1, 300, n))[:n]
+
+    alarm = np.column_stack([stretches(0.3), stretches(0.2)])
+    truth = np.column_stack([stretches(0.4), stretches(0.1)])
+    mask = stretches(0.8)
+    healthy = mask & ~truth.any(axis=1)
+    t = np.arange(n) * DT
+    rec = sample_metrics(t, alarm, truth, 0.0, 0.0, DT, mask=mask, healthy=healthy)
+    code = 4 * (truth[:, 0] + 2 * truth[:, 1]) + alarm[:, 0] + 2 * alarm[:, 1]
+    conf = np.bincount(code[mask], minlength=16).reshape(4, 4)
+    labels = ("none", "front", "back", "both")
+    got = np.array([[rec[f"conf_{a}_{b}"] for b in labels] for a in labels])
+    np.testing.assert_array_equal(got, conf)
+    on = healthy & alarm.any(axis=1)
+    assert rec["false_alarms"] == int(np.count_nonzero(on & ~np.r_[False, on[:-1]]))
+    assert rec["false_alarm_fraction"] == on.sum() / healthy.sum()
+    assert rec["healthy_minutes"] == pytest.approx(healthy.sum() * DT / 60)
+
+
 def test_an_alarm_on_through_the_whole_healthy_time_counts_once():
     truth = _truth()
     alarm = np.ones_like(truth)
