@@ -298,20 +298,80 @@ def closed_loop_quality(trace, after: float, v_eq: float) -> dict:
     rec = {"cl_after": float(after)}
     if w.start >= len(trace.time):
         return rec
-    ang = np.degrees(trace.states[w, :3])
-    for i, n in enumerate(s.name for s in HELICOPTER.outputs):
-        rec[f"rms_{n}_deg"] = float(np.sqrt(np.mean(ang[:, i] ** 2)))
-        rec[f"peak_{n}_deg"] = float(np.max(np.abs(ang[:, i])))
-    V = trace.inputs[w]
-    rec["effort_rms_V"] = float(np.sqrt(np.mean(V**2)))
-    rec["effort_dev_rms_V"] = float(np.sqrt(np.mean((V - v_eq) ** 2)))
+    V = np.ascontiguousarray(trace.inputs[w])
     k = max(1, int(round(0.5 / trace.dt)))
-    if V.shape[0] > k:
-        c = np.cumsum(np.vstack([np.zeros((1, 2)), V]), axis=0)
-        avg = (c[k:] - c[:-k]) / k
-        rec["chattering_V"] = float(np.sqrt(np.mean((V[k - 1 :] - avg) ** 2)))
-    rec["saturated_fraction"] = float(np.mean(np.abs(V) >= trace.scenario.actuator.V_max - 1e-9))
+    # The arrays whose means are taken, made here: numpy backs large arrays with huge
+    # pages, which the kernel's own allocations would not get (a quarter slower).
+    n, m = len(trace.time) - w.start, V.shape[0]
+    sq, effort, dev = np.empty((3, n)), np.empty((m, 2)), np.empty((m, 2))
+    chatter = np.empty((max(m - k + 1, 0), 2))
+    peaks = np.empty(3)
+    saturated = _quality_passes(
+        trace.states, w.start, V, float(v_eq), k, trace.scenario.actuator.V_max - 1e-9,
+        sq, peaks, effort, dev, chatter,
+    )  # fmt: skip
+    # The means are numpy's, over the values numpy's expressions give (the angles in
+    # degrees squared, V^2, ...): the same pairwise sums, so the same bits.
+    for i, name in enumerate(s.name for s in HELICOPTER.outputs):
+        rec[f"rms_{name}_deg"] = float(np.sqrt(np.mean(sq[i])))
+        rec[f"peak_{name}_deg"] = float(peaks[i])
+    rec["effort_rms_V"] = float(np.sqrt(np.mean(effort)))
+    rec["effort_dev_rms_V"] = float(np.sqrt(np.mean(dev)))
+    if m > k:
+        rec["chattering_V"] = float(np.sqrt(np.mean(chatter)))
+    rec["saturated_fraction"] = float(saturated / V.size)
     return rec
+
+
+@njit(cache=True, inline="always")
+def _peak(peak, p):
+    """The running ``np.max``: a NaN, once met, stays."""
+    return p if (p > peak or p != p) and peak == peak else peak
+
+
+@njit(cache=True, error_model="numpy")
+def _quality_passes(states, start, V, v_eq, k, v_sat, sq, peaks, effort, dev, chatter):
+    """What :func:`closed_loop_quality` takes the means of, in two passes instead of a
+    dozen numpy temporaries: into the rows of ``sq`` the squared angles in degrees from
+    sample ``start`` on, into ``peaks`` their peak |angle|; into ``effort`` and ``dev``
+    V^2 and (V - v_eq)^2; into ``chatter`` the squared deviation of V from its moving
+    average over ``k`` samples, whose sums are ``np.cumsum``'s (the same additions in the
+    same order). Returns the count of |V| >= ``v_sat``. Each value comes from the
+    operations numpy's expressions do."""
+    to_deg = 180.0 / math.pi  # what np.degrees multiplies by
+    p0 = p1 = p2 = -np.inf
+    for i in range(sq.shape[1]):
+        a0 = states[start + i, 0] * to_deg
+        a1 = states[start + i, 1] * to_deg
+        a2 = states[start + i, 2] * to_deg
+        sq[0, i] = a0 * a0
+        sq[1, i] = a1 * a1
+        sq[2, i] = a2 * a2
+        p0 = _peak(p0, abs(a0))
+        p1 = _peak(p1, abs(a1))
+        p2 = _peak(p2, abs(a2))
+    peaks[0], peaks[1], peaks[2] = p0, p1, p2
+    saturated = 0
+    for i in range(V.shape[0]):
+        for c in range(2):
+            v = V[i, c]
+            effort[i, c] = v * v
+            d = v - v_eq
+            dev[i, c] = d * d
+            if abs(v) >= v_sat:
+                saturated += 1
+    for c in range(2):
+        lo = 0.0  # cumsum of [0; V] at the window's start, and at its end
+        hi = 0.0
+        for i in range(min(k, V.shape[0])):
+            hi += V[i, c]
+        for i in range(chatter.shape[0]):
+            d = V[k - 1 + i, c] - (hi - lo) / k
+            chatter[i, c] = d * d
+            if i + k < V.shape[0]:
+                hi += V[i + k, c]
+            lo += V[i, c]
+    return saturated
 
 
 # ---------------------------------------------------------------------------------------

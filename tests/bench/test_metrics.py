@@ -229,6 +229,55 @@ def test_closed_loop_quality_is_taken_over_the_samples_from_the_first_fault_on(p
     assert closed_loop_quality(tr, tr.time[-1] + 1.0, 7.5) == {"cl_after": tr.time[-1] + 1.0}
 
 
+def _closed_loop_quality_in_numpy(trace, after: float, v_eq: float) -> dict:
+    """The definition, in numpy expressions (the harness's first version)."""
+    w = trace.time >= after
+    rec = {"cl_after": float(after)}
+    if not w.any():
+        return rec
+    ang = np.degrees(trace.states[w, :3])
+    for i, n in enumerate(("eps", "rho", "theta")):
+        rec[f"rms_{n}_deg"] = float(np.sqrt(np.mean(ang[:, i] ** 2)))
+        rec[f"peak_{n}_deg"] = float(np.max(np.abs(ang[:, i])))
+    V = trace.inputs[w]
+    rec["effort_rms_V"] = float(np.sqrt(np.mean(V**2)))
+    rec["effort_dev_rms_V"] = float(np.sqrt(np.mean((V - v_eq) ** 2)))
+    k = max(1, int(round(0.5 / trace.dt)))
+    if V.shape[0] > k:
+        c = np.cumsum(np.vstack([np.zeros((1, 2)), V]), axis=0)
+        avg = (c[k:] - c[:-k]) / k
+        rec["chattering_V"] = float(np.sqrt(np.mean((V[k - 1 :] - avg) ** 2)))
+    rec["saturated_fraction"] = float(np.mean(np.abs(V) >= trace.scenario.actuator.V_max - 1e-9))
+    return rec
+
+
+@pytest.mark.parametrize("after", [10.0, 30.0, 99.9999])
+def test_closed_loop_quality_equals_its_numpy_definition_bit_for_bit(
+    paper_trace, persistent_traces, kf_traces, after
+):  # fmt: skip
+    from fdi_bench.bench.scoring import closed_loop_quality
+
+    traces = [paper_trace, *persistent_traces.values(), kf_traces["0.2"]]
+    for tr in traces:
+        assert closed_loop_quality(tr, after, 7.5) == _closed_loop_quality_in_numpy(tr, after, 7.5)
+
+
+def test_closed_loop_quality_keeps_a_nan_angle_and_counts_saturation(paper_trace):
+    import dataclasses
+
+    from fdi_bench.bench.scoring import closed_loop_quality
+
+    states = paper_trace.states.copy()
+    states[600_000, 1] = np.nan  # a NaN peak, as np.max gives it
+    inputs = paper_trace.inputs.copy()
+    inputs[700_000:700_010] = 12.0  # at the supply
+    tr = dataclasses.replace(paper_trace, states=states, inputs=inputs)
+    q = closed_loop_quality(tr, 10.0, 7.5)
+    assert math.isnan(q["peak_rho_deg"]) and math.isnan(q["rms_rho_deg"])
+    assert q == pytest.approx(_closed_loop_quality_in_numpy(tr, 10.0, 7.5), nan_ok=True)
+    assert q["saturated_fraction"] >= 20 / inputs[tr.time >= 10.0].size
+
+
 def test_masked_gathers_give_numpys_values_and_so_the_same_means_bit_for_bit():
     # The offset and the estimate RMSE per motor gather a column of an (n, 2) array in one
     # pass: the same values, in the same order, as numpy's boolean indexing (NaN kept).
