@@ -532,7 +532,10 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
     The loop state is kept in scalars, not small arrays, so that it stays in registers
     (1.3 to 2 times faster on a 10^6-sample record; the same operations in the same
     order). A sample's bin is looked up by its bits rather than bisected, and kept for the
-    next sample (the same bins); the maximum's bin is the larger motor's."""
+    next sample (the same bins); the maximum's bin is the larger motor's. A rise within one
+    bin adds and takes one at the same place, so it is skipped: noise crossing no level
+    then touches no counter, and a sample does not wait for the last one's store to the
+    same counter (a fifth faster on a decision rule's |score|; the same counts)."""
     n = stat.shape[0]
     n_lv = levels.shape[0]
     e = np.empty((2, n))
@@ -560,13 +563,13 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
         c0 = _bin(levels, n_lv, tab, k0, x0)
         c1 = _bin(levels, n_lv, tab, k0, x1)
         c2 = c0 if x0 >= x1 else c1  # searchsorted is monotone
-        if x0 > p0:
+        if x0 > p0 and c0 != b0:
             diff[0, b0] += 1
             diff[0, c0] -= 1
-        if x1 > p1:
+        if x1 > p1 and c1 != b1:
             diff[1, b1] += 1
             diff[1, c1] -= 1
-        if x2 > p2:
+        if x2 > p2 and c2 != b2:
             diff[2, b2] += 1
             diff[2, c2] -= 1
         p0, p1, p2 = x0, x1, x2
