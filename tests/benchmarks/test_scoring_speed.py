@@ -1,7 +1,8 @@
 """The harness's per-row scoring passes on the 10^6-sample ``paper`` trace: the trade-off
-sweep (81 levels, both motors and their maximum) and the decision rule's alarms, on the
-scores of a smooth and of a chattering detector, and a residual figure drawn afresh or on
-the kept figure (JIT warm-up excluded).
+sweep (81 levels, both motors and their maximum), the decision rule's alarms and their
+confusion counts, on the scores of a smooth and of a chattering detector; the closed
+loop's quality figures of a trace; and a residual figure drawn afresh or on the kept
+figure (JIT warm-up excluded).
 
 Run with ``pytest tests/benchmarks --benchmark-enable -n 0``; ``extra_info`` holds samples
 per second.
@@ -51,6 +52,30 @@ def test_decision_rule_alarms(benchmark, case):
     motor_alarms(s, thr, trace.dt, Decision())
     al = benchmark.pedantic(motor_alarms, args=(s, thr, trace.dt, Decision()), rounds=7)
     assert al.shape == s.shape
+    if benchmark.stats:
+        benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]
+
+
+@pytest.mark.parametrize("detector", ["diff-residual", "sm-uio"])
+def test_confusion_and_false_alarm_pass(benchmark, case, detector):
+    trace, healthy, scores = case
+    s = scores[detector]
+    al = motor_alarms(s, tuple(1.2 * np.abs(s[healthy]).max(axis=0)), trace.dt, Decision())
+    mask = scoring.evaluation_mask(trace.time, trace.fault_active, 8.0, 1.0)
+    args = (trace.time, al, trace.fault_active, 8.0, 1.0, trace.dt)
+    kw = {"mask": mask, "healthy": healthy}
+    scoring.sample_metrics(*args, **kw)
+    rec = benchmark.pedantic(scoring.sample_metrics, args=args, kwargs=kw, rounds=7)
+    assert sum(v for k, v in rec.items() if k.startswith("conf_")) == np.count_nonzero(mask)
+    if benchmark.stats:
+        benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]
+
+
+def test_closed_loop_quality_of_a_trace(benchmark, case):
+    trace = case[0]
+    scoring.closed_loop_quality(trace, 30.0, 7.5)
+    rec = benchmark.pedantic(scoring.closed_loop_quality, args=(trace, 30.0, 7.5), rounds=7)
+    assert rec["cl_after"] == 30.0 and rec["rms_eps_deg"] > 0
     if benchmark.stats:
         benchmark.extra_info["samples_per_s_median"] = len(trace) / benchmark.stats["median"]
 
