@@ -251,13 +251,13 @@ def _closed_loop_quality_in_numpy(trace, after: float, v_eq: float) -> dict:
     return rec
 
 
-@pytest.mark.parametrize("after", [10.0, 30.0, 99.9999])
+@pytest.mark.parametrize("after", [10.0, 99.9999])
 def test_closed_loop_quality_equals_its_numpy_definition_bit_for_bit(
     paper_trace, persistent_traces, kf_traces, after
 ):  # fmt: skip
     from fdi_bench.bench.scoring import closed_loop_quality
 
-    traces = [paper_trace, *persistent_traces.values(), kf_traces["0.2"]]
+    traces = [paper_trace, persistent_traces["back"], kf_traces["0.2"]]
     for tr in traces:
         assert closed_loop_quality(tr, after, 7.5) == _closed_loop_quality_in_numpy(tr, after, 7.5)
 

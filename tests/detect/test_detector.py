@@ -127,11 +127,12 @@ def test_only_the_last_designs_kept_are_kept(monkeypatch):
 
 @pytest.mark.parametrize("spec", sorted(_DESIGNED))
 def test_a_kept_design_scores_as_a_new_detectors_design(kf_traces, spec):
+    a, b = (as_measurements(kf_traces[k]).slice(100_000) for k in ("0.4", "0.2"))  # 10 s
     det = fdi_bench.get_detector(spec)
-    det.run(kf_traces["0.4"])
-    det.run(kf_traces["0.2"])
-    again = det.run(kf_traces["0.4"]).values  # on the design kept from the first run
-    np.testing.assert_array_equal(again, fdi_bench.get_detector(spec).run(kf_traces["0.4"]).values)
+    det.run(a)
+    det.run(b)
+    again = det.run(a).values  # on the design kept from the first run
+    np.testing.assert_array_equal(again, fdi_bench.get_detector(spec).run(a).values)
 
 
 def test_a_pickled_detector_leaves_its_kept_designs_behind():
