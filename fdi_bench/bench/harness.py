@@ -37,6 +37,7 @@ from fdi_bench.bench.entrants import (
 )
 from fdi_bench.bench.plan import (
     VERSION,
+    balanced,
     calibration_scenario,
     fits_from,
     joint_calibration_tasks,
@@ -552,6 +553,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
     joint = suite.calibration_duration is None
     fit = plan_fits(suite, entrants, evaluators, cal, store, timeout, salt) if joint else None
     tasks = joint_calibration_tasks(suite, cal, fit) if joint else cal.tasks
+    tasks = balanced(tasks, 1 if dask else jobs)  # a cluster's size is its own
     if joint:
         counts["cached"] += fit.cached
     n_eval_units = len(suite.cases) * len(suite.evaluation_seeds)

@@ -7,7 +7,7 @@ still to compute and, for assembling, one :class:`RowRef` per record and one
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import fdi_bench
 from fdi_bench.bench.decision import calibrate
@@ -256,6 +256,50 @@ def joint_calibration_tasks(suite: Suite, cal: CalibrationPlan, fit: FitPlan) ->
             runs.append(ct)
         joint.append(CalibrationRunsTask(runs, ft))
     return joint + [t for t in cal.tasks if id(t) not in used]
+
+
+def balanced(tasks: list, jobs: int) -> list:
+    """The calibration tasks for a pool of ``jobs`` workers: when they do not fill the last
+    round (7 tasks on 2 workers: a worker idles a whole task at the end), each of that
+    round's :class:`CalibrationRunsTask` is split by entrants into ``jobs // left`` parts,
+    which simulate its runs again but score a share of the entrants each. Every record
+    keeps its key, and its value (a run's scores depend on its scenario and seed only)."""
+    left = len(tasks) % jobs if jobs > 1 else 0
+    parts = jobs // left if left else 1
+    if parts < 2:
+        return list(tasks)
+    head, tail = tasks[: len(tasks) - left], tasks[len(tasks) - left :]
+    return head + [part for t in tail for part in split_by_entrants(t, parts)]
+
+
+def split_by_entrants(task, parts: int) -> list:
+    """A :class:`CalibrationRunsTask` as up to ``parts`` tasks on the same runs, each with
+    every ``parts``-th of its entrants (in their order, so that costly and cheap ones mix),
+    with their keys; other tasks, and one with fewer entrants than parts, as they are."""
+    if not isinstance(task, CalibrationRunsTask):
+        return [task]
+    names = list(dict.fromkeys(
+        d.display_name for d in [*task.fit.entrants, *(e for c in task.calibrations
+                                                       for e in c.entrants)]
+    ))  # fmt: skip
+    parts = min(parts, len(names))
+    if parts < 2:
+        return [task]
+
+    def share(entrants, keys, part):
+        kept = [(d, k) for d, k in zip(entrants, keys, strict=True)
+                if names.index(d.display_name) % parts == part]  # fmt: skip
+        return [d for d, _ in kept], [k for _, k in kept]
+
+    out = []
+    for part in range(parts):
+        calibrations = []
+        for c in task.calibrations:
+            ents, keys = share(c.entrants, c.keys, part)
+            calibrations.append(replace(c, entrants=ents, keys=keys))
+        ents, keys = share(task.fit.entrants, task.fit.keys, part)
+        out.append(CalibrationRunsTask(calibrations, replace(task.fit, entrants=ents, keys=keys)))
+    return out
 
 
 def fits_from(plan: FitPlan, store: RecordStore) -> dict[tuple[str, str, str], dict | None]:

@@ -102,6 +102,85 @@ def test_with_evaluators_each_calibration_run_is_still_simulated_once(suite_file
     assert list(res.meta["phases_s"])[1] == "calibrate and fit"
 
 
+def test_a_calibration_split_by_entrants_gives_the_records_of_the_whole(suite_file, monkeypatch):
+    # 3 calibration scenarios on 2 workers: the last is split in two, each part scoring
+    # some of the entrants on the same runs. Every record is the same as unsplit.
+    import dataclasses
+
+    from fdi_bench.bench import plan
+    from fdi_bench.bench.tasks import TIMING_FIELDS
+
+    suite = dataclasses.replace(load_suite(suite_file), evaluators=("threshold", "cusum"))
+    whole = harness.run_suite(suite, progress=False, cache=False)
+    made = []
+
+    def for_two_workers(tasks_, jobs):  # in this process, as a pool of 2 would get them
+        out = plan.balanced(tasks_, 2)
+        made.append([len(t.fit.entrants) for t in out])
+        return out
+
+    monkeypatch.setattr(harness, "balanced", for_two_workers)
+    split = harness.run_suite(suite, progress=False, cache=False)
+    assert made == [[1, 1, 1, 0]]  # the last task's detector in one part, a reference in the other
+
+    def strip(rows):
+        return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
+
+    assert strip(split.runs) == strip(whole.runs)
+    assert split.events == whole.events
+    assert split.thresholds == whole.thresholds
+
+
+class _Entrant:
+    def __init__(self, name):
+        self.display_name = name
+
+
+def _runs_task(names, seeds=2):
+    from fdi_bench.bench.tasks import CalibrationRunsTask, CalibrationTask, FitTask
+
+    ents = [_Entrant(n) for n in names]
+    cals = [CalibrationTask(None, s, list(ents), "max", 1.0, keys=[f"c{s}-{n}" for n in names])
+            for s in range(seeds)]  # fmt: skip
+    fit = FitTask(None, list(range(seeds)), list(ents[:-1]), [], 1.0,
+                  keys=[[f"f-{n}"] for n in names[:-1]])  # fmt: skip
+    return CalibrationRunsTask(cals, fit)
+
+
+@pytest.mark.parametrize(
+    ("n_tasks", "jobs", "want"),
+    [(7, 2, 8), (6, 2, 6), (7, 1, 7), (5, 4, 8), (6, 4, 8), (7, 4, 7), (1, 2, 2)],
+)
+def test_only_a_last_round_short_of_workers_is_split(n_tasks, jobs, want):
+    from fdi_bench.bench.plan import balanced
+
+    tasks_ = [_runs_task(["a", "b", "c", "d", "ref"]) for _ in range(n_tasks)]
+    assert len(balanced(tasks_, jobs)) == want
+
+
+def test_a_split_keeps_every_entrant_with_its_own_keys_once():
+    from fdi_bench.bench.plan import split_by_entrants
+
+    task = _runs_task(["a", "b", "c", "ref"], seeds=3)
+    parts = split_by_entrants(task, 3)
+    assert len(parts) == 3
+
+    def pairs(tasks_, of):
+        return sorted((d.display_name, str(k)) for t in tasks_ for c in of(t)
+                      for d, k in zip(c.entrants, c.keys, strict=True))  # fmt: skip
+
+    for of in (lambda t: t.calibrations, lambda t: [t.fit]):
+        assert pairs(parts, of) == pairs([task], of)
+    assert [[d.display_name for d in p.calibrations[0].entrants] for p in parts] == [
+        ["a", "ref"],
+        ["b"],
+        ["c"],
+    ]
+    assert all(p.calibrations[i].seed == i for p in parts for i in range(3))
+    assert split_by_entrants(task, 9)[-1].calibrations[0].entrants[0].display_name == "ref"
+    assert len(split_by_entrants(_runs_task(["a"]), 2)) == 1
+
+
 def test_references_bound_the_table(results):
     board = leaderboard(results)
     back = board[board["group"] == "back"].set_index("detector")
