@@ -186,8 +186,11 @@ class Detector(Parameterized):
         return value
 
     def __getstate__(self):
-        state = self.__dict__.copy()
-        state.pop("_designs", None)  # kept designs: made again after unpickling
+        state = super().__getstate__()  # the instance dict, or (dict, slots) with slots
+        own = state[0] if isinstance(state, tuple) else state
+        if isinstance(own, dict) and "_designs" in own:  # kept designs: made again
+            own = {k: v for k, v in own.items() if k != "_designs"}
+            state = (own, *state[1:]) if isinstance(state, tuple) else own
         return state
 
     def _design_model(self, info: StreamInfo) -> PlantParams:

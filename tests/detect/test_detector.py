@@ -135,11 +135,18 @@ def test_a_kept_design_scores_as_a_new_detectors_design(kf_traces, spec):
     np.testing.assert_array_equal(again, fdi_bench.get_detector(spec).run(a).values)
 
 
+class _SlottedKalman(type(fdi_bench.get_detector("kalman"))):  # a plug-in may add slots
+    __slots__ = ("note",)
+
+
 def test_a_pickled_detector_leaves_its_kept_designs_behind():
     import pickle
 
-    det = fdi_bench.get_detector("kalman")
-    first = det.run(_table(200)).values
-    copy = pickle.loads(pickle.dumps(det))
-    assert "_designs" in vars(det) and "_designs" not in vars(copy)
-    np.testing.assert_array_equal(copy.run(_table(200)).values, first)
+    slotted = _SlottedKalman()
+    slotted.note = "kept"
+    for det in (fdi_bench.get_detector("kalman"), slotted):
+        first = det.run(_table(200)).values
+        copy = pickle.loads(pickle.dumps(det))
+        assert "_designs" in vars(det) and "_designs" not in vars(copy)
+        np.testing.assert_array_equal(copy.run(_table(200)).values, first)
+    assert copy.note == "kept"
