@@ -228,19 +228,24 @@ def _release(shm: shared_memory.SharedMemory) -> None:
         pass
 
 
+def _map(fd: int, size: int, writable: bool = False):
+    """``fd`` mapped shared, read-only or writable, its pages faulted in once; the
+    descriptor is closed."""
+    try:
+        prot = mmap.PROT_READ | (mmap.PROT_WRITE if writable else 0)
+        flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
+        return mmap.mmap(fd, size, flags=flags, prot=prot)
+    finally:
+        os.close(fd)
+
+
 def _mapped(name: str, size: int, writable: bool):
     """In a contestant process: a block made by the harness, mapped read-only (inputs) or
     writable (its scores), or None where there is no /dev/shm."""
     path = Path("/dev/shm") / name
     if not path.exists():
         return None
-    fd = os.open(path, os.O_RDWR if writable else os.O_RDONLY)
-    try:
-        prot = mmap.PROT_READ | (mmap.PROT_WRITE if writable else 0)
-        flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)  # fault the pages in once
-        return mmap.mmap(fd, size, flags=flags, prot=prot)
-    finally:
-        os.close(fd)
+    return _map(os.open(path, os.O_RDWR if writable else os.O_RDONLY), size, writable)
 
 
 class _SharedArrays:
@@ -471,12 +476,7 @@ def _mapped_buffer(desc: dict):
         del _MAPPED[old]  # unmapped once no array of it is left
     fd = desc.get("fd")
     if type(fd) is int:
-        try:
-            flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
-            _MAPPED[desc["buffer"]] = mmap.mmap(fd, desc["size"], flags=flags,
-                                                prot=mmap.PROT_READ)  # fmt: skip
-        finally:
-            os.close(fd)
+        _MAPPED[desc["buffer"]] = _map(fd, desc["size"])
     buf = _MAPPED.get(desc["buffer"])
     if buf is None:
         raise RuntimeError("the record's buffer never came with a request")
@@ -491,11 +491,7 @@ def _attach_arrays(desc: dict) -> dict[str, np.ndarray]:
     if "buffer" in desc:
         buf = _mapped_buffer(desc)
     elif type(fd) is int:
-        try:
-            flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
-            buf = mmap.mmap(fd, desc["size"], flags=flags, prot=mmap.PROT_READ)
-        finally:
-            os.close(fd)
+        buf = _map(fd, desc["size"])
     else:
         buf = _mapped(desc["name"], desc["size"], writable=False)
     if buf is not None:
