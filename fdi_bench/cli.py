@@ -265,6 +265,7 @@ def _cmd_run(args) -> int:
     from fdi_bench.bench.harness import run_suite
     from fdi_bench.bench.suite import load_suite
     from fdi_bench.report import format_table, render, save_results
+    from fdi_bench.report.html import record_counts
     from fdi_bench.report.text import finish_page
     from fdi_bench.scale.processes import keep_freed_memory, start_fork_server
 
@@ -347,8 +348,7 @@ def _cmd_run(args) -> int:
     where = f"Dask at {args.dask}" if args.dask else f"{jobs} job{'s' * (jobs > 1)}"
     print(
         f"fdi-bench run {suite.label}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
-        f"x {len(m['detectors'])} detectors; records: {m['records_computed']} computed, "
-        f"{m['records_cached']} cached, {m['records_failed']} failed; "
+        f"x {len(m['detectors'])} detectors; records: {record_counts(m)}; "
         f"{m['total_wall_s']:.1f} s on "
         f"{where}; wrote {out}",
         file=sys.stderr,

@@ -9,13 +9,17 @@ from fdi_bench.scale.store import RecordStore
 __all__ = ["store_result", "assemble"]
 
 
-def store_result(store: RecordStore, result: dict, keys: tuple[str, str]) -> tuple[int, int]:
-    """Write what one evaluation task returned; (records computed, of which failed)."""
-    cl_key, case_key = keys
+def store_result(
+    store: RecordStore, result: dict, keys: tuple[str, tuple[str, ...]]
+) -> tuple[int, int]:
+    """Write what one evaluation task returned, its trace's signals under each case key
+    given (cases of the same content); (records computed, of which failed)."""
+    cl_key, case_keys = keys
     if result["closed_loop"] is not None:
         store.put_json("cl", cl_key, result["closed_loop"])
     if result["series"]:
-        store.put_arrays("series", case_key, result["series"])
+        for case_key in case_keys:
+            store.put_arrays("series", case_key, result["series"])
     computed = failed = 0
     for item in result["runs"]:
         if item["series"]:

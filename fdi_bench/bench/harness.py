@@ -525,7 +525,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
     """Plan, execute and assemble, with one executor open for both phases."""
     entrants: list = [*dets, *REFERENCES]
     start = time.perf_counter()
-    counts = {"computed": 0, "cached": 0, "failed": 0}
+    counts = {"computed": 0, "cached": 0, "shared": 0, "failed": 0}
     phases: dict[str, float] = {}
     cpus: dict[str, float] = {}
     mark = [start, own_cpu(), 0.0]  # wall, this process's CPU, other workers' CPU
@@ -598,6 +598,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
     fits = (fit, fits_from(fit, store)) if fit.rows else None
     ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout, salt, fits)
     counts["cached"] += ev.cached
+    counts["shared"] += ev.shared
     for what in ev.cached_units:
         bar.step(what)
     for i, res in ex.map(ev.tasks):
@@ -618,6 +619,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
             "calibration_runs": len(cal.scenarios) * len(suite.calibration_seed_list),
             "records_computed": counts["computed"],
             "records_cached": counts["cached"],
+            "records_shared": counts["shared"],
             "records_failed": counts["failed"],
             "jobs": 0 if dask else jobs,
             "draw": "public" if salt is None else "held-out",

@@ -104,9 +104,11 @@ class EvaluationPlan:
     rows: list[RowRef] = field(default_factory=list)
     cases: list[CaseRef] = field(default_factory=list)
     tasks: list[EvaluationTask] = field(default_factory=list)
-    task_keys: list[tuple[str, str]] = field(default_factory=list)  # (cl key, case key)
+    # (cl key, the case keys whose signals the task's trace gives)
+    task_keys: list[tuple[str, tuple[str, ...]]] = field(default_factory=list)
     loaded: dict[str, dict] = field(default_factory=dict)  # records read while planning
     cached: int = 0
+    shared: int = 0  # rows whose record an earlier case of the same content has
     cached_units: list[str] = field(default_factory=list)
 
 
@@ -356,12 +358,19 @@ def plan_evaluation(
     salt: int | None = None,
     fits: tuple[FitPlan, dict] | None = None,
 ) -> EvaluationPlan:
-    """One task per case x seed with the records it still has to compute."""
+    """One task per case x seed with the records it still has to compute.
+
+    Records are keyed by content, so two cases of the same content (a sweep's point that
+    is another case, say) have the same keys: the first case's task computes them once,
+    and the other case's rows share them (``shared``), as they would share them from the
+    store in a later run. Its own signals come from that task's trace too."""
     dec, settle = suite.decision, suite.settling
     settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
     code = {k: [record_fingerprint(k), draw_token(salt)] for k in ("eval", "cl", "series")}
     plan = EvaluationPlan()
     first_seed = suite.evaluation_seeds[0]
+    seen: set[str] = set()  # the record keys of this plan so far
+    unit_of: dict[str, tuple[int | None, str]] = {}  # cl key -> (its task, first case)
     for case in suite.cases:
         content = scenario_content(case.scenario)
         case_key = content_key("case", VERSION, code["series"], case.label, content)
@@ -382,12 +391,15 @@ def plan_evaluation(
                     )  # fmt: skip
                     keep = want_series and mode == case.calibrations[0]
                     plan.rows.append(RowRef(key, cl_key, d.display_name if keep else None, stamp))
-                    rec = _stored_ok(store, key, keep and usable(d))
                     own = key
-                    if rec is not None:
+                    if key in seen:
+                        plan.shared += 1
+                        own = None
+                    elif (rec := _stored_ok(store, key, keep and usable(d))) is not None:
                         plan.loaded[key] = rec
                         plan.cached += 1
                         own = None
+                    seen.add(key)
                     extra = []
                     for ev, state_key, state in _evaluator_jobs(fits, ck, d):
                         ekey = content_key(
@@ -396,18 +408,25 @@ def plan_evaluation(
                             settings, *ev.identity[2:],
                         )  # fmt: skip
                         plan.rows.append(RowRef(ekey, cl_key, None, stamp))
-                        erec = _stored_ok(store, ekey, False)
-                        if erec is not None:
+                        if ekey in seen:
+                            plan.shared += 1
+                        elif (erec := _stored_ok(store, ekey, False)) is not None:
                             plan.loaded[ekey] = erec
                             plan.cached += 1
                         else:
                             extra.append(EvaluatorJob(ev, state, ekey))
+                        seen.add(ekey)
                     if own is not None or extra:
                         modes.append(ModeJob(mode, thr, own, tuple(extra)))
                 if modes:
                     jobs.append(ScoreJob(d, tuple(modes)))
-            want_cl = not store.has("cl", cl_key)
+            task, first = unit_of.get(cl_key, (None, ""))
+            want_cl = not first and not store.has("cl", cl_key)
             want_case_series = want_series and not store.has("series", case_key)
+            if want_case_series and task is not None:  # that task's trace has these signals
+                cl, case_keys = plan.task_keys[task]
+                plan.task_keys[task] = (cl, (*case_keys, case_key))
+                want_case_series = False
             if jobs or want_cl or want_case_series:
                 plan.tasks.append(
                     EvaluationTask(
@@ -416,9 +435,12 @@ def plan_evaluation(
                         timeout=timeout, salt=salt,
                     )
                 )  # fmt: skip
-                plan.task_keys.append((cl_key, case_key))
+                plan.task_keys.append((cl_key, (case_key,) if want_case_series else ()))
+                task = len(plan.tasks) - 1 if task is None else task
             else:
-                plan.cached_units.append(f"{case.label} seed {seed} (cached)")
+                why = f"the run of {first}" if first else "cached"
+                plan.cached_units.append(f"{case.label} seed {seed} ({why})")
+            unit_of.setdefault(cl_key, (task, case.label))
             if seed == first_seed:
                 plan.cases.append(CaseRef(case_key, case.label))
     return plan

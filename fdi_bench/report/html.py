@@ -36,7 +36,7 @@ from fdi_bench.report.tables import (
 from fdi_bench.report.text import board_legend, display_frame
 from fdi_bench.storage import write_text
 
-__all__ = ["write_html", "figure_caption", "RECORD_FILES"]
+__all__ = ["write_html", "figure_caption", "record_counts", "RECORD_FILES"]
 
 # The files of a results folder the page links to, with what each holds.
 RECORD_FILES = {
@@ -104,12 +104,20 @@ def _facts(meta: dict) -> list[tuple[str, str]]:
         ("decision rule", str(dec.get("description", ""))),
         ("settling, transition", f"{meta.get('settling')} s, {meta.get('transition')} s"),
         ("draw", str(meta.get("draw", "public"))),
-        ("records", f"{meta.get('records_computed', '?')} computed, "
-                    f"{meta.get('records_cached', '?')} cached, "
-                    f"{meta.get('records_failed', '?')} failed"),
+        ("records", record_counts(meta)),
         ("time", _time(meta)),
     ]  # fmt: skip
     return facts
+
+
+def record_counts(meta: dict) -> str:
+    """How a run's records came about: computed, cached, shared, failed."""
+    shared = meta.get("records_shared", 0)
+    return (
+        f"{meta.get('records_computed', '?')} computed, {meta.get('records_cached', '?')} cached, "
+        + (f"{shared} shared by cases of the same content, " if shared else "")
+        + f"{meta.get('records_failed', '?')} failed"
+    )
 
 
 def _time(meta: dict) -> str:

@@ -1,9 +1,11 @@
 import json
 
+import numpy as np
 import pytest
 
 import fdi_bench.bench.harness as harness
 import fdi_bench.bench.tasks as tasks
+from fdi_bench.bench.results import SeriesKey
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.cli import main
 from fdi_bench.report import (
@@ -318,6 +320,63 @@ def test_cases_with_the_same_content_keep_their_own_group(tmp_path):
     assert len(res.closed_loop) == 3 * 2
     board = leaderboard(res)
     assert board.groupby("group")["runs"].max().to_dict() == {"plain": 2, "sweep: size": 4}
+
+
+def test_a_case_of_the_same_content_shares_the_runs_and_has_the_records_of_its_own(
+    tmp_path, monkeypatch
+):
+    (tmp_path / "back.toml").write_text(
+        SCEN.format(extra='[[faults]]\nmotor = "back"\ngamma = 0.7\nstart = 15.0')
+    )
+    head = 'seeds = 2\ncalibration_seeds = 1\nsettling = 10.0\ndetectors = ["diff-residual"]\n'
+    sweep = (
+        '[[sweeps]]\nname = "size"\nscenario = "back.toml"\n'
+        'set = { "faults[0].gamma" = [0.7, 0.8] }\n'
+    )
+    (tmp_path / "both.toml").write_text(
+        head + '[[cases]]\nscenario = "back.toml"\ngroup = "plain"\n' + sweep
+    )
+    (tmp_path / "sweep.toml").write_text(head + sweep)
+    calls = []
+    real = tasks.simulate
+
+    def counting(sc, seed, salt=None):
+        calls.append((sc.id, sc.faults[0].gamma if sc.faults else None, seed))
+        return real(sc, seed, salt)
+
+    monkeypatch.setattr(tasks, "simulate", counting)
+    store = tmp_path / "store"
+    both = harness.run_suite(load_suite(tmp_path / "both.toml"), progress=False, cache_dir=store)
+    runs = [c[1:] for c in calls if "~" not in c[0]]
+    # The sweep's gamma = 0.7 is the plain case: 2 contents x 2 seeds, not 3 x 2.
+    assert len(runs) == 4 and len(set(runs)) == 4
+    rows = 2 * 3  # 2 seeds x (diff-residual and the two references)
+    assert both.meta["records_shared"] == rows
+    alone = harness.run_suite(load_suite(tmp_path / "sweep.toml"), progress=False)
+    assert alone.meta["records_shared"] == 0  # the sweep alone computes as many records
+    assert alone.meta["records_computed"] == both.meta["records_computed"]
+    again = harness.run_suite(load_suite(tmp_path / "both.toml"), progress=False, cache_dir=store)
+    assert again.meta["records_computed"] == 0  # from the store: each record read once
+    assert again.meta["records_cached"] == both.meta["records_computed"]
+    assert again.meta["records_shared"] == rows and again.runs == both.runs
+
+    def point(res, g):  # the sweep's rows at g, without what says which case they are
+        drop = {"us_per_sample", "suite"}
+        return [{k: v for k, v in r.items() if k not in drop} for r in res.runs
+                if r.get("sweep:faults[0].gamma") == g]  # fmt: skip
+
+    # The shared rows are those the same case computes on its own, stamped as its own.
+    assert point(both, 0.7) == point(alone, 0.7) and len(point(both, 0.7)) == rows
+    assert point(both, 0.8) == point(alone, 0.8)
+    label = "back[faults[0].gamma=0.7]"
+    assert {r["case"] for r in point(both, 0.7)} == {label}
+    for kind in ("time", "states", "inputs", "events"):  # its own signals, for its figures
+        key = SeriesKey(kind, label)
+        assert np.array_equal(both.series[key], alone.series[key])
+    assert np.array_equal(
+        both.series[SeriesKey("scores", label, "diff-residual")],
+        alone.series[SeriesKey("scores", label, "diff-residual")],
+    )
 
 
 def test_the_no_alarm_reference_is_text_to_a_plain_pandas_read_csv(results, tmp_path):
