@@ -188,9 +188,12 @@ def _contestant(spec: str, target: str, params: dict, limit: float | None):
     )
 
 
-def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None) -> list:
+def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None,
+             begin: Callable[[list[Contestant]], None] | None = None) -> list:  # fmt: skip
     """Contestants, each loaded in its own process; a spec that fails to load becomes an
-    ``Unusable`` row. An unknown name or parameter is the user's mistake: it raises."""
+    ``Unusable`` row. An unknown name or parameter is the user's mistake: it raises.
+    ``begin`` is given the package's own detectors among them before they load here
+    (:meth:`~fdi_bench.scale.executors.Executor.start`)."""
     specs = detectors or suite.detectors
     registry = None
     todo: list = []  # (spec, target, params), or an Unusable
@@ -212,6 +215,11 @@ def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None) -> 
                 todo.append((e.name, e.target, {}))
             elif e.status == "failed":
                 todo.append(Unusable(e.name, "failed-to-load", e.error))
+    if begin is not None:
+        own = set(builtin_modules())
+        begin([Contestant(spec, target, tuple(sorted(params.items())))
+               for spec, target, params in (i for i in todo if not isinstance(i, Unusable))
+               if target.partition(":")[0] in own])  # fmt: skip
     from fdi_bench.detect.checks import check_trace
 
     dets = []
@@ -445,7 +453,7 @@ def run_suite(
     try:
         with Executor(jobs, dask) as ex:  # a cluster is reached (or refused) before any work
             t0, c0 = time.perf_counter(), own_cpu()
-            dets = _resolve(suite, detectors, timeout)
+            dets = _resolve(suite, detectors, timeout, begin=ex.start)
             if checks:
                 dets = _conformance(dets, timeout)
             evaluators = _resolve_evaluators(suite, timeout, checks)

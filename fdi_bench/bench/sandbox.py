@@ -52,6 +52,7 @@ __all__ = [
     "SharedScores",
     "Sandbox",
     "sandbox_for",
+    "begin_loading",
     "contestants_cpu",
     "close_all",
     "OPAQUE_SOURCE",
@@ -1254,6 +1255,22 @@ def sandbox_for(c: Contestant) -> Sandbox:
             # ignores SIGTERM must not hold the exit up.
             _FINALIZER = util.Finalize(None, close_all, exitpriority=10)
     return box
+
+
+_BEGUN_ON: list = []  # the check record the loads begun here warm up on, kept mapped
+
+
+def begin_loading(contestants) -> None:
+    """Begin each contestant's load and warm-up run on the check record in this process,
+    without waiting (:meth:`Sandbox.begin_load`): a pool worker that does so as it starts
+    has them ready for its first task, whose first run reads the answers. (The check
+    record's simulation loads the closed loop's kernel here too.)"""
+    from fdi_bench.detect.checks import check_trace
+
+    record = SharedRecord.of_trace(check_trace(False), reuse=False)
+    _BEGUN_ON.append(record)
+    for c in contestants:
+        sandbox_for(c).begin_load(record)
 
 
 def contestants_cpu() -> float:

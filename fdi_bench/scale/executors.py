@@ -53,17 +53,29 @@ def _single_threaded_children():
                 os.environ[k] = v
 
 
-def worker_start(env: dict | None = None) -> None:
+def worker_start(env: dict | None = None, contestants: Sequence = ()) -> None:
     """In each pool worker: Ctrl-C is the parent's to handle (no traceback per worker),
     the worker ends when the parent does, and it sees the parent's drop-in folders and
     caches (``env``, from :func:`fdi_bench.scale.processes.environment`). Its contestant
-    processes come from the fork server it came from (no second one to boot)."""
+    processes come from the fork server it came from (no second one to boot). The
+    ``contestants`` given begin to load at once (see :meth:`Executor.start`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     watch_parent()
     keep_freed_memory()
     share_fork_server()
     if env is not None:
         apply_environment(env)
+    if contestants:
+        from fdi_bench.bench.sandbox import begin_loading
+
+        try:
+            begin_loading(contestants)
+        except Exception:  # noqa: BLE001 - an early start only: each starts on first use
+            pass
+
+
+def _started() -> None:
+    """A task that only makes the pool start one more worker."""
 
 
 class Executor:
@@ -105,22 +117,39 @@ class Executor:
         else:
             yield from self._map_pool(tasks)
 
+    def start(self, contestants: Sequence = ()) -> None:
+        """Start the pool's workers now, each beginning to load and warm up
+        ``contestants`` while this process loads and checks them, so that a worker's first
+        task does not wait for a dozen processes to start. Only the package's own
+        detectors are given: a plug-in starts in a worker only once it has passed its
+        checks here. With one job or Dask: nothing."""
+        if self.dask or self.jobs <= 1 or self._pool is not None:
+            return
+        self._new_pool(tuple(contestants))
+        for _ in range(self.jobs):  # each submit starts one more worker, up to jobs
+            self._pool.submit(_started)
+
+    def _new_pool(self, contestants: tuple = ()) -> None:
+        from concurrent.futures import ProcessPoolExecutor
+
+        self._env = _single_threaded_children()
+        self._env.__enter__()
+        # Fresh interpreters, never a fork of this process (which holds traces): a fork
+        # server that has imported fdi-bench once where available, else spawn. The
+        # kernels load from the on-disk JIT cache written when the contestants were
+        # loaded here. Each worker ends when this process does.
+        self._pool = ProcessPoolExecutor(
+            max_workers=self.jobs,
+            mp_context=context(),
+            initializer=worker_start,
+            initargs=(environment(), contestants),
+        )
+
     def _map_pool(self, tasks):
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
         if self._pool is None:
-            self._env = _single_threaded_children()
-            self._env.__enter__()
-            # Fresh interpreters, never a fork of this process (which holds traces): a
-            # fork server that has imported fdi-bench once where available, else spawn.
-            # The kernels load from the on-disk JIT cache written when the contestants
-            # were loaded here. Each worker ends when this process does.
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.jobs,
-                mp_context=context(),
-                initializer=worker_start,
-                initargs=(environment(),),
-            )
+            self._new_pool()
         futures = {self._pool.submit(run_task, t): i for i, t in enumerate(tasks)}
         try:
             for f in as_completed(futures):

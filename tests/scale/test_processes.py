@@ -91,3 +91,61 @@ def test_a_process_that_booted_its_own_fork_server_keeps_its_check():
     before = forkserver.ensure_running
     assert share_fork_server() is False  # this process started it: nothing inherited
     assert forkserver.ensure_running is before
+
+
+DIFF_RESIDUAL = "fdi_bench.detectors.diff_residual:DiffResidual"
+
+
+def _begun_in_this_worker(barrier, key: str):
+    """In a pool worker (one per call, held by ``barrier``): whether the contestant of
+    ``key`` had a process before this task ran it, and whether its first run used it."""
+    from fdi_bench.bench.entrants import Contestant
+    from fdi_bench.bench.sandbox import _SANDBOXES, SharedRecord, sandbox_for
+    from fdi_bench.detect.checks import check_trace
+
+    barrier.wait(60)  # the other call is in the other worker
+    box = _SANDBOXES.get((os.getpid(), key))
+    begun = None if box is None or box._proc is None else box._proc.pid
+    pending = box is not None and box._pending is not None
+    with SharedRecord.of_trace(check_trace(False)) as record:
+        scores, _, _ = sandbox_for(Contestant("d", DIFF_RESIDUAL, ())).run(record)
+    return os.getpid(), begun, pending, box._proc.pid, scores.shape
+
+
+def test_a_started_pool_begins_the_given_contestants_in_every_worker_before_any_task():
+    from multiprocessing import Manager
+
+    from fdi_bench.bench.entrants import Contestant
+    from fdi_bench.scale.executors import Executor
+
+    c = Contestant("diff-residual", DIFF_RESIDUAL, ())
+    with Manager() as manager, Executor(2) as ex:
+        ex.start([c])
+        barrier = manager.Barrier(2)
+        futures = [ex._pool.submit(_begun_in_this_worker, barrier, c.key) for _ in range(2)]
+        got = [f.result(120) for f in futures]
+    assert len({pid for pid, *_ in got}) == 2  # both workers
+    for _, begun, pending, ran_in, shape in got:
+        assert begun is not None and pending  # begun at the worker's start, not yet read
+        assert ran_in == begun and shape[1] == 2  # the first run is in that process
+
+
+def test_the_harness_begins_only_the_packages_own_detectors_in_the_workers(monkeypatch):
+    from pathlib import Path
+
+    from fdi_bench.bench import harness
+    from fdi_bench.bench.suite import load_suite
+
+    hostile = Path(__file__).parents[1] / "hostile_detectors"
+    monkeypatch.syspath_prepend(str(hostile))
+    begun = []
+    suite = load_suite("paper")
+    dets = harness._resolve(suite, ["diff-residual", "writers:WritesTheSealedRecord"], None,
+                            begin=begun.extend)  # fmt: skip
+    try:
+        assert [d.display_name for d in dets] == ["diff-residual", "writes-sealed"]
+        assert [c.target for c in begun] == [DIFF_RESIDUAL]  # a plug-in waits for its checks
+    finally:
+        from fdi_bench.bench.sandbox import close_all
+
+        close_all()
