@@ -158,12 +158,19 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
 
     def draw(cells):
         t_end = float(t[-1]) if len(t) else 0.0
+        # Every panel's scores first, then every threshold line, then the shading: each
+        # panel gets its artists in the same order, while the shared time axis is
+        # autoscaled once per pass instead of once per panel (axhline reads the view).
         for c, ax in enumerate(cells):
             (name, scores, thr), i = panels[c // 2], c % 2
             ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[HELICOPTER.motors[i]])
+        for c, ax in enumerate(cells):
+            (name, scores, thr), i = panels[c // 2], c % 2
             if np.isfinite(thr[i]):
                 ax.axhline(thr[i], color="k", ls="--", lw=0.8)
                 ax.axhline(-thr[i], color="k", ls="--", lw=0.8)
+        for c, ax in enumerate(cells):
+            name, i = panels[c // 2][0], c % 2
             shade_faults(ax, events, t_end)
             if i == 0:
                 ax.set_title(name, fontsize=9)
@@ -199,10 +206,13 @@ class _KeptFigure:
             a.remove()
         self.added = []
         self.fig.subplots_adjust(**self.margins)
+        reset: set[int] = set()
         for ax in self.axes:
             ax.dataLim.set_points(Bbox.null().get_points())
             ax.ignore_existing_data_limits = True
-            ax.set_xlim(0.0, 1.0, auto=None)  # a new axes' view, autoscaling left on
+            if id(ax) not in reset:  # a new axes' view, autoscaling left on; set once for
+                ax.set_xlim(0.0, 1.0, auto=None)  # all that share the time axis
+                reset.update(id(a) for a in ax.get_shared_x_axes().get_siblings(ax))
             ax.set_ylim(0.0, 1.0, auto=None)
         draw(self.axes)
         for ax in self.axes:  # the skeleton itself has none of these
