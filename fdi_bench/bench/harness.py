@@ -453,14 +453,18 @@ def run_suite(
     try:
         with Executor(jobs, dask) as ex:  # a cluster is reached (or refused) before any work
             t0, c0 = time.perf_counter(), own_cpu()
-            dets = _resolve(suite, detectors, timeout, begin=ex.start)
+            store = RecordStore(
+                Path(out) / "cache" if cache_dir is None else cache_dir, enabled=cache
+            )
+            # With no evaluation record to read, every worker will run every detector: the
+            # workers may start them while they are checked here. Otherwise a rerun may
+            # need none of them (all cached, or only an edited plug-in's records).
+            begin = None if store.holds_any("eval") else ex.start
+            dets = _resolve(suite, detectors, timeout, begin=begin)
             if checks:
                 dets = _conformance(dets, timeout)
             evaluators = _resolve_evaluators(suite, timeout, checks)
             loading, loading_cpu = time.perf_counter() - t0, own_cpu() - c0
-            store = RecordStore(
-                Path(out) / "cache" if cache_dir is None else cache_dir, enabled=cache
-            )
             results = _run(
                 ex,
                 suite,

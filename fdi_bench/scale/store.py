@@ -364,6 +364,10 @@ class RecordStore:
     def count(self, kind: str) -> int:
         return sum(1 for _ in (self.root / kind).glob("*.*"))
 
+    def holds_any(self, kind: str) -> bool:
+        """Whether a run could read any record of ``kind`` here (never, when disabled)."""
+        return self.enabled and next((self.root / kind).glob("*.*"), None) is not None
+
 
 def folder_usage(folder: str | Path) -> tuple[int, int]:
     """(files, bytes) under ``folder``, symbolic links not followed; (0, 0) if absent."""

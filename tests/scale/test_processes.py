@@ -149,3 +149,26 @@ def test_the_harness_begins_only_the_packages_own_detectors_in_the_workers(monke
         from fdi_bench.bench.sandbox import close_all
 
         close_all()
+
+
+def test_the_workers_begin_the_detectors_early_only_when_no_evaluation_can_be_read(
+    tmp_path, monkeypatch
+):
+    from fdi_bench import load_suite, run_suite
+    from fdi_bench.scale.executors import Executor
+
+    (tmp_path / "back.toml").write_text(SCEN)
+    (tmp_path / "suite.toml").write_text(SUITE)
+    begun = []
+    real = Executor.start
+    monkeypatch.setattr(Executor, "start", lambda self, cs=(): begun.append(cs) or real(self, cs))
+
+    def run(**kw):
+        begun.clear()
+        run_suite(load_suite(tmp_path / "suite.toml"), detectors=["diff-residual"], jobs=2,
+                  progress=False, cache_dir=tmp_path / "store", **kw)  # fmt: skip
+        return [[c.target for c in cs] for cs in begun]
+
+    assert run() == [[DIFF_RESIDUAL]]  # an empty store: every record is computed
+    assert run() == []  # a rerun may need no detector at all
+    assert run(cache=False) == [[DIFF_RESIDUAL]]  # the store is not read
