@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy import stats
 
 __all__ = [
     "CalibrationData",
@@ -318,6 +317,8 @@ class LevelFinder:
         maxima = np.concatenate(self.maxima) if self.maxima else np.zeros(0)
         if len(maxima) < MIN_BLOCKS or np.ptp(maxima) == 0.0:
             return RateLevel(self.top, "max", hours, *self.alarms_at(self.top))
+        from scipy import stats  # here: scipy.stats takes ~0.5 s to import
+
         loc, scale = stats.gumbel_r.fit(maxima)
         p = min(self.per_hour * self.block / 3600.0, 0.5)
         level = float(stats.gumbel_r.isf(p, loc, scale))
@@ -409,6 +410,8 @@ def stream_levels(
 
 def poisson_interval(count: int, exposure: float, conf: float = 0.95) -> tuple[float, float]:
     """Exact (Garwood) interval of a Poisson rate from ``count`` events in ``exposure``."""
+    from scipy import stats
+
     if exposure <= 0:
         return 0.0, math.inf
     a = 1.0 - conf

@@ -174,3 +174,19 @@ def test_a_scenario_the_suite_lacks_becomes_a_case_of_its_own(tmp_path):
         s.select(scenarios=[str(tmp_path / "short.toml")])
     (tmp_path / "long.toml").write_text("duration = 40.0\n")
     assert s.select(scenarios=[str(tmp_path / "long.toml")]).cases[0].scenario.duration == 40.0
+
+
+def test_loading_the_default_suite_leaves_scipy_stats_unimported():
+    # scipy.stats takes about 0.5 s to import, and every `fdi-bench run` loads its suite
+    # before any work starts: the functions that need it import it themselves.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from fdi_bench.bench.suite import load_suite; load_suite('paper'); "
+        "print('scipy.stats' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "False"
