@@ -215,22 +215,18 @@ def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None,
                 todo.append((e.name, e.target, {}))
             elif e.status == "failed":
                 todo.append(Unusable(e.name, "failed-to-load", e.error))
+    specs_found = [i for i in todo if not isinstance(i, Unusable)]
+    loading = [Contestant(s, target, tuple(sorted(p.items()))) for s, target, p in specs_found]
     if begin is not None:
         own = set(builtin_modules())
-        begin([Contestant(spec, target, tuple(sorted(params.items())))
-               for spec, target, params in (i for i in todo if not isinstance(i, Unusable))
-               if target.partition(":")[0] in own])  # fmt: skip
+        begin([c for c in loading if c.target.partition(":")[0] in own])
     from fdi_bench.detect.checks import check_trace
 
     dets = []
     with SharedRecord.of_trace(check_trace(False)) as record:
         # Every contestant process loads and warms up at once; then the answers are read.
-        for item in todo:
-            if not isinstance(item, Unusable):
-                spec, target, params = item
-                sandbox_for(Contestant(spec, target, tuple(sorted(params.items())))).begin_load(
-                    record
-                )
+        for c in loading:
+            sandbox_for(c).begin_load(record)
         for item in todo:
             dets.append(item if isinstance(item, Unusable) else _contestant(*item, limit))
     names = [d.display_name for d in dets]

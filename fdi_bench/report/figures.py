@@ -161,16 +161,14 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
         # Every panel's scores first, then every threshold line, then the shading: each
         # panel gets its artists in the same order, while the shared time axis is
         # autoscaled once per pass instead of once per panel (axhline reads the view).
-        for c, ax in enumerate(cells):
-            (name, scores, thr), i = panels[c // 2], c % 2
+        cell = [(ax, *panels[c // 2], c % 2) for c, ax in enumerate(cells)]
+        for ax, _, scores, _, i in cell:
             ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[HELICOPTER.motors[i]])
-        for c, ax in enumerate(cells):
-            (name, scores, thr), i = panels[c // 2], c % 2
+        for ax, _, _, thr, i in cell:
             if np.isfinite(thr[i]):
                 ax.axhline(thr[i], color="k", ls="--", lw=0.8)
                 ax.axhline(-thr[i], color="k", ls="--", lw=0.8)
-        for c, ax in enumerate(cells):
-            name, i = panels[c // 2][0], c % 2
+        for ax, name, _, _, i in cell:
             shade_faults(ax, events, t_end)
             if i == 0:
                 ax.set_title(name, fontsize=9)

@@ -70,7 +70,7 @@ def worker_start(env: dict | None = None, contestants: Sequence = ()) -> None:
 
         try:
             begin_loading(contestants)
-        except Exception:  # noqa: BLE001 - an early start only: each starts on first use
+        except Exception:  # an early start only: each contestant starts on first use
             pass
 
 
