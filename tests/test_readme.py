@@ -14,7 +14,7 @@ def test_readme_gives_the_two_commands_and_ci_runs_the_test_one_verbatim():
     text = _readme()
     blocks = re.findall(r"```bash\n(.*?)\n```", text, flags=re.S)
     assert blocks[0].strip() == "pip install . && fdi-bench run"
-    assert blocks[1].strip() == 'pip install ".[test]" && pytest'
+    assert blocks[1].strip() == 'pip install -e ".[test]" && pytest'
     ci = (ROOT / ".ci" / "run").read_text()
     assert blocks[1].strip() in ci.splitlines()
 
