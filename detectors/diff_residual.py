@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
-from fdi_bench.numerics import lowpass
+from fdi_bench.numerics import kernel_input, lowpass
 from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
 
 
@@ -74,8 +74,8 @@ class DiffResidual(Detector):
 
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         return diff_residual_run(
-            np.ascontiguousarray(y[None, :3], dtype=np.float64),
-            np.ascontiguousarray(u[None, :2], dtype=np.float64),
+            kernel_input(y[None, :3]),
+            kernel_input(u[None, :2]),
             self._st,
             self._design,
             self._order,
@@ -84,8 +84,8 @@ class DiffResidual(Detector):
 
     def _run(self, meas: Measurements) -> np.ndarray:
         return diff_residual_run(
-            np.ascontiguousarray(meas.angles),
-            np.ascontiguousarray(meas.inputs),
+            kernel_input(meas.angles),
+            kernel_input(meas.inputs),
             self._st,
             self._design,
             self._order,

@@ -7,7 +7,7 @@ from numba import njit
 
 from fdi_bench.detect.canonical import canonical_form, observer_gains
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
-from fdi_bench.numerics import lowpass, sign
+from fdi_bench.numerics import kernel_input, lowpass, sign
 from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
 from fdi_bench.sim.plant import (
     elevation_subsystem,
@@ -176,9 +176,9 @@ class SlidingModeUIO(Detector):
     def _update(self, t: float, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         rates = y[None, 3:6] if self._use_gyros else np.zeros((0, 3))
         return sm_uio_run(
-            np.ascontiguousarray(y[None, :3], dtype=np.float64),
-            np.ascontiguousarray(rates, dtype=np.float64),
-            np.ascontiguousarray(u[None, :2], dtype=np.float64),
+            kernel_input(y[None, :3]),
+            kernel_input(rates),
+            kernel_input(u[None, :2]),
             self._st,
             self._design,
             self._scalars,
@@ -187,9 +187,9 @@ class SlidingModeUIO(Detector):
     def _run(self, meas: Measurements) -> np.ndarray:
         rates = meas.rates if self._use_gyros else np.zeros((0, 3))
         return sm_uio_run(
-            np.ascontiguousarray(meas.angles),
-            np.ascontiguousarray(rates),
-            np.ascontiguousarray(meas.inputs),
+            kernel_input(meas.angles),
+            kernel_input(rates),
+            kernel_input(meas.inputs),
             self._st,
             self._design,
             self._scalars,

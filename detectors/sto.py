@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
-from fdi_bench.numerics import sign
+from fdi_bench.numerics import kernel_input, sign
 
 
 def gains_converge(alpha: float, lam: float, f_plus: float) -> bool:
@@ -108,8 +108,8 @@ class SuperTwistingObserver(Detector):
 
     def _run(self, meas: Measurements) -> np.ndarray:
         return sto_run(
-            np.ascontiguousarray(meas.angles),
-            np.ascontiguousarray(meas.inputs),
+            kernel_input(meas.angles),
+            kernel_input(meas.inputs),
             self._st,
             self._model,
             self._scalars,

@@ -1,4 +1,5 @@
-"""Numba helpers that several kernels share: signed powers, sign, first-order filters.
+"""Numba helpers that several kernels share: signed powers, sign, first-order filters;
+and :func:`kernel_input`, the array type every kernel is called with.
 
 Plain floats and arrays only; ``cache=True`` writes the compiled code beside this file.
 """
@@ -7,11 +8,23 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.core.extending import intrinsic
 
-__all__ = ["spow", "spow3", "cbrt", "sign", "lowpass"]
+__all__ = ["spow", "spow3", "cbrt", "sign", "lowpass", "kernel_input"]
+
+
+def kernel_input(a) -> np.ndarray:
+    """``a`` as a read-only C-contiguous float64 array: a view where it is one already, a
+    copy otherwise. A contestant's records are read-only maps, so a kernel called with a
+    writable array as well (in-process, one sample by ``update``) is compiled twice, once
+    per type; called through this it is compiled once (sm-uio's kernel takes 7 s to
+    compile)."""
+    v = np.ascontiguousarray(a, dtype=np.float64).view()
+    v.flags.writeable = False
+    return v
 
 
 @njit(cache=True, inline="always")
