@@ -53,6 +53,7 @@ def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_mode
     # on each channel, fed to the kernel as angles and voltages: the augmented fault
     # states must converge to them (R_f = f_s + f_d, R_b = f_s - f_d, (29)).
     from fdi_bench.detect.linear_observer import observer_run, observer_state
+    from fdi_bench.numerics import kernel_input
 
     model, n, f_true = PlantParams(), 100_000, (2.0, -1.5)
     st, des = observer_state(model, channels[0]["packed"], channels[1]["packed"])
@@ -73,7 +74,7 @@ def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_mode
     angles = np.column_stack([ys[0][:, 0], ys[1][:, 0], ys[1][:, 1]])
     inputs = np.column_stack([u[:, 0] + u[:, 1], u[:, 0] - u[:, 1]]) / 2.0
     inputs += u_seq / 2.0  # (5): V_f + V_b - u_seq = u_s, V_f - V_b = u_d
-    out = observer_run(angles, inputs, st, des)
+    out = observer_run(kernel_input(angles), kernel_input(inputs), st, des)  # as the detector
     f_s, f_d = (out[-1, 0] + out[-1, 1]) / 2, (out[-1, 0] - out[-1, 1]) / 2
     assert f_s == pytest.approx(f_true[0], rel=1e-3)
     assert f_d == pytest.approx(f_true[1], rel=1e-3)

@@ -3,6 +3,7 @@ import pytest
 from fdi_bench.detectors.sm_uio import design, sm_uio_run
 
 import fdi_bench
+from fdi_bench.numerics import kernel_input
 from fdi_bench.sim.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
 
 from .expected import assert_paper_levels, kf_offset
@@ -29,7 +30,8 @@ def test_observer_estimates_a_known_additive_input_fault_on_a_linear_plant():
             xs[c] = xs[c] + h * (A @ xs[c] + B[:, 0] * (u[c] + f_true[c]))
     st = (np.zeros((2, 4)), np.zeros(2), np.zeros(4), np.zeros(5), np.empty(4))
     scalars = np.array([h, 0.0, mu_f, 0.0, 1.0, 0.0])  # gyros on, Euler
-    out = sm_uio_run(angles, rates, inputs, st, (np.zeros((2, 4)), M1, K1, M2, K2), scalars)
+    ins = [kernel_input(a) for a in (angles, rates, inputs)]  # as the detector calls it
+    out = sm_uio_run(*ins, st, (np.zeros((2, 4)), M1, K1, M2, K2), scalars)
     R_f, R_b = out[-20000:, 0], out[-20000:, 1]
     assert np.mean(R_f + R_b) / 2 == pytest.approx(f_true[0], rel=0.02)  # (29)
     assert np.mean(R_f - R_b) / 2 == pytest.approx(f_true[1], rel=0.02)
@@ -43,7 +45,7 @@ def test_the_kernel_refuses_a_design_of_other_sizes_than_c1_and_c2():
     y, u = np.zeros((3, 3)), np.zeros((3, 2))
     wide = (np.zeros((2, 4)), M2, K2, M2, K2)  # the pitch-travel design in the elevation's place
     with pytest.raises(ValueError, match="sizes"):
-        sm_uio_run(y, np.zeros((0, 3)), u, st, wide, scalars)
+        sm_uio_run(*map(kernel_input, (y, np.zeros((0, 3)), u)), st, wide, scalars)
 
 
 def test_paper_levels_follow_table_3(paper_trace):
