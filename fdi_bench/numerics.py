@@ -1,7 +1,8 @@
 """Numba helpers that several kernels share: signed powers, sign, first-order filters;
-and :func:`kernel_input`, the array type every kernel is called with.
+and :func:`kernel_input`, the array type the detectors' kernels are called with.
 
-Plain floats and arrays only; ``cache=True`` writes the compiled code beside this file.
+Plain floats and arrays only; ``cache=True`` keeps the compiled code in the user cache
+(:func:`fdi_bench.resources.numba_cache_dir`).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ def kernel_input(a) -> np.ndarray:
     """``a`` as a read-only C-contiguous float64 array: a view where it is one already, a
     copy otherwise. A contestant's records are read-only maps, so a kernel called with a
     writable array as well (in-process, one sample by ``update``) is compiled twice, once
-    per type; called through this it is compiled once (sm-uio's kernel takes 7 s to
-    compile)."""
+    per type; called through this it is compiled once (about 7 s saved for sm-uio's
+    kernel alone)."""
     v = np.ascontiguousarray(a, dtype=np.float64).view()
     v.flags.writeable = False
     return v
