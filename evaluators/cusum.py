@@ -9,111 +9,244 @@ from numba import njit
 
 from fdi_bench.evaluate.evaluator import Evaluator
 
+BISECTIONS = 40  # halvings of the log-level interval for a restarted CUSUM's level
+SPAN = 1e6  # the bisection starts from the unrestarted level / SPAN
+
 
 class Cusum(Evaluator):
     """Page's CUSUM (Basseville & Nikiforov, *Detection of Abrupt Changes*, 1993, §2.2).
 
     With z = (r - m) / s, m and s the fault-free mean and deviation of the score,
 
-        S+ <- max(0, S+ + z - k),   S- <- max(0, S- - z - k),   g = max(S+, S-),
+        S+ <- min(max(0, S+ + z - k), c h),   S- <- min(max(0, S- - z - k), c h),
+        g = max(S+, S-),
 
-    the alarm rises when g > h and falls when g returns to 0 (so an intermittent fault
-    has a clearing delay). k is the drift (half the mean shift, in deviations, that it is
-    tuned for); h is calibrated so that the fault-free records give ``per_hour`` false
-    alarms (:func:`~fdi_bench.evaluate.calibration.rate_level`, clearing at 0), unless it
-    is given.
+    a signal is g > h. k is the drift (half the mean shift, in deviations, that it is
+    tuned for); c = ``cap`` bounds the statistic at c times the level, so that after a
+    fault ends g falls back to 0 in about c h / k samples (without a cap it falls from
+    wherever the fault drove it, which may take longer than the run). Two ways to end an
+    alarm:
+
+    - ``restart=False`` (default): the alarm rises at a signal and falls when g returns
+      to 0 (a latched alarm that clears; its clear level is 0);
+    - ``restart=True``: Page's restart, S+ and S- set to 0 at each signal; the alarm is
+      on from a signal until ``hold`` seconds after the last one (during a fault the
+      statistic signals again every few h / z samples, so a hold longer than that keeps
+      the alarms of two simultaneous faults on together). The statistic then depends on
+      the level, so the harness does not sweep it for the trade-off curve.
+
+    h is calibrated so that the fault-free records give ``per_hour`` false alarms per
+    motor (:func:`~fdi_bench.evaluate.calibration.rate_level`, clearing at 0), unless it
+    is given. The cap acts above the level only and is left out of that calibration; with
+    restarts the level is found by bisection, each candidate run over the records, and
+    when the records hold less than one allowed alarm it is the unrestarted statistic's
+    (which a restarted one never exceeds sooner).
 
     Parameters
     ----------
     k : float
         Drift, in deviations of the fault-free score (>= 0).
     per_hour : float
-        Target false alarms per hour for the calibration of h.
+        Target false alarms per hour and motor for the calibration of h.
     h : float, optional
         Decision threshold in deviations; default calibrated.
+    cap : float, optional
+        c: the statistic is held at or below c h (c >= 1); None for no cap.
+    restart : bool
+        Page's restart after each signal, the alarm held ``hold`` seconds.
+    hold : float
+        Seconds the alarm stays on after a signal (with ``restart``).
     """
 
     name = "cusum"
     clear = 0.0
 
-    def __init__(self, *, k=0.5, per_hour=1.0, h=None):
+    def __init__(self, *, k=0.5, per_hour=1.0, h=None, cap=2.0, restart=False, hold=0.5):
         self.k = k
         self.per_hour = per_hour
         self.h = h
+        self.cap = cap
+        self.restart = restart
+        self.hold = hold
+
+    @property
+    def level_free(self) -> bool:
+        """Whether the statistic is the same at every level (it is not with restarts)."""
+        return not self.restart
+
+    def _settings(self, dt: float) -> tuple[float, float, bool, int]:
+        """(k, cap factor, restart, hold in samples), checked."""
+        k = self._check_number("k")
+        cap = math.inf if self.cap is None else float(self._check_number("cap"))
+        if cap < 1.0:
+            raise ValueError(f"{self.display_name}: cap must be None or a number >= 1")
+        if not isinstance(self.restart, bool):
+            raise ValueError(f"{self.display_name}: restart must be true or false")
+        hold = self._check_number("hold")
+        hold_n = int(round(hold / dt))
+        if hold_n > 10**9:
+            raise ValueError(f"{self.display_name}: hold is over 10^9 samples")
+        return float(k), cap, self.restart, hold_n
 
     def _calibrate(self, records, dt):
-        k = self._check_number("k")
+        k, _, restart, hold_n = self._settings(dt)
         self.mean_, self.std_ = m, s = records.mean_std()
         inf = np.full(2, math.inf)
-        return self._levels_for_rate(
-            records, dt, _fresh, lambda r, st: cusum_run(r, st, m, s, k, inf)[1]
+        # The unrestarted, uncapped statistic: the level for a latched alarm clearing at 0.
+        levels = self._levels_for_rate(
+            records, dt, _fresh, lambda r, st: cusum_run(r, st, m, s, k, inf, inf, False, 0)[1]
         )
+        if not restart or self.calibration_.get("method") == "given":
+            return levels
+        return [self._restarted_level(records, dt, i, levels[i], hold_n) for i in range(2)]
+
+    def _restarted_level(self, records, dt: float, motor: int, start: float, hold_n: int):
+        """Motor ``motor``'s level for ``per_hour`` alarm onsets with restarts: the lowest
+        level found by bisection (log scale) whose onsets on the records are within the
+        allowed ones; ``start`` (the unrestarted level) where they hold less than one."""
+        rate = float(self.per_hour)
+        hours = records.n * dt / 3600.0
+        allowed = math.floor(rate * hours)
+        if allowed < 1:
+            self.calibration_[f"method_{motor}"] = "unrestarted"
+            return start
+
+        def onsets(level: float) -> int:
+            n = 0
+            for i in range(len(records)):
+                state = _fresh()
+                for piece in records.pieces(i):
+                    n += _onsets_restarted(piece, state, self.mean_, self.std_, float(self.k),
+                                           level, motor, hold_n)  # fmt: skip
+            return n
+
+        # Invariant: onsets at exp(hi) within the allowed ones, at exp(lo) not.
+        hi = math.log(start) if start > 0 else 0.0
+        for _ in range(200):
+            if onsets(math.exp(hi)) <= allowed:
+                break
+            hi += math.log(2.0)  # the restarted alarm rises more often: go higher
+        lo = hi - math.log(SPAN)
+        if onsets(math.exp(lo)) <= allowed:
+            hi = lo  # even far below: the statistic hardly moves
+        else:
+            for _ in range(BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                if onsets(math.exp(mid)) > allowed:
+                    lo = mid
+                else:
+                    hi = mid
+        level = math.exp(hi)
+        self.calibration_[f"method_{motor}"] = "bisection"
+        self.calibration_[f"alarms_{motor}"] = onsets(level)
+        if motor == 0:
+            self.calibration_["method"] = "bisection"
+        return level
 
     def _reset(self):
+        k, cap, restart, hold_n = self._settings(self.dt_)
         self._state = _fresh()
         self._out = np.zeros(2, dtype=np.bool_)
+        caps = np.full(2, math.inf) if math.isinf(cap) else self.thresholds_ * cap
+        self._params = (k, caps, restart, hold_n)
 
     def _update(self, row):
-        cusum_step(
-            self._state, row, self.mean_, self.std_, float(self.k), self.thresholds_, self._out
-        )
+        k, cap, restart, hold_n = self._params
+        cusum_step(self._state, row, self.mean_, self.std_, k, self.thresholds_, cap, restart,
+                   hold_n, self._out)  # fmt: skip
         return self._out.copy()
 
     def last_statistic(self):
         return self._state[:, 3].copy()
 
     def _run(self, scores):
+        k, cap, restart, hold_n = self._params
         return cusum_run(
-            scores, self._state, self.mean_, self.std_, float(self.k), self.thresholds_
+            scores, self._state, self.mean_, self.std_, k, self.thresholds_, cap, restart, hold_n
         )
 
 
 def _fresh() -> np.ndarray:
-    return np.zeros((2, 4))  # per motor: S+, S-, on, g
+    return np.zeros((2, 5))  # per motor: S+, S-, on, g, samples since the last signal
 
 
 @njit(cache=True, inline="always")
-def _page(x, mean, std, k, sp, sm, on, level):
-    """One sample of one motor: the new S+, S-, alarm and g."""
+def _page(x, mean, std, k, sp, sm, on, since, level, cap, restart, hold_n):
+    """One sample of one motor: the new S+, S-, alarm, g and samples since a signal."""
     z = (x - mean) / std
-    sp = max(0.0, sp + z - k)
-    sm = max(0.0, sm - z - k)
+    sp = min(max(0.0, sp + z - k), cap)
+    sm = min(max(0.0, sm - z - k), cap)
     g = max(sp, sm)
-    if on:
+    if restart:
+        if g > level:  # a signal: Page's restart
+            sp = 0.0
+            sm = 0.0
+            on = True
+            since = 0.0
+        elif on:
+            since += 1.0
+            if since > hold_n:
+                on = False
+    elif on:
         if g <= 0.0:
             on = False
     elif g > level:
         on = True
-    return sp, sm, on, g
+    return sp, sm, on, g, since
 
 
 @njit(cache=True, inline="always")
-def cusum_step(state, row, mean, std, k, h, out):
+def cusum_step(state, row, mean, std, k, h, cap, restart, hold_n, out):
     for i in range(2):
-        sp, sm, on, g = _page(
-            row[i], mean[i], std[i], k, state[i, 0], state[i, 1], state[i, 2] != 0.0, h[i]
-        )
+        sp, sm, on, g, since = _page(
+            row[i], mean[i], std[i], k, state[i, 0], state[i, 1], state[i, 2] != 0.0,
+            state[i, 4], h[i], cap[i], restart, hold_n,
+        )  # fmt: skip
         state[i, 0], state[i, 1], state[i, 2], state[i, 3] = sp, sm, 1.0 if on else 0.0, g
+        state[i, 4] = since
         out[i] = on
 
 
 @njit(cache=True, error_model="numpy")
-def cusum_run(scores, state, mean, std, k, h):
+def cusum_run(scores, state, mean, std, k, h, cap, restart, hold_n):
     """:func:`cusum_step` over a record, the state in scalars (registers, not the state
     array): the same operations in the same order, the loop about 2.5 times faster."""
     n = scores.shape[0]
     alarms = np.zeros((n, 2), dtype=np.bool_)
     stat = np.empty((n, 2))
-    p0, q0, on0, g0 = state[0, 0], state[0, 1], state[0, 2] != 0.0, state[0, 3]
-    p1, q1, on1, g1 = state[1, 0], state[1, 1], state[1, 2] != 0.0, state[1, 3]
+    p0, q0, on0, g0, w0 = state[0, 0], state[0, 1], state[0, 2] != 0.0, state[0, 3], state[0, 4]
+    p1, q1, on1, g1, w1 = state[1, 0], state[1, 1], state[1, 2] != 0.0, state[1, 3], state[1, 4]
     m0, m1, s0, s1, h0, h1 = mean[0], mean[1], std[0], std[1], h[0], h[1]
+    c0, c1 = cap[0], cap[1]
     for t in range(n):
-        p0, q0, on0, g0 = _page(scores[t, 0], m0, s0, k, p0, q0, on0, h0)
-        p1, q1, on1, g1 = _page(scores[t, 1], m1, s1, k, p1, q1, on1, h1)
+        p0, q0, on0, g0, w0 = _page(scores[t, 0], m0, s0, k, p0, q0, on0, w0, h0, c0, restart,
+                                    hold_n)  # fmt: skip
+        p1, q1, on1, g1, w1 = _page(scores[t, 1], m1, s1, k, p1, q1, on1, w1, h1, c1, restart,
+                                    hold_n)  # fmt: skip
         alarms[t, 0] = on0
         alarms[t, 1] = on1
         stat[t, 0] = g0
         stat[t, 1] = g1
     state[0, 0], state[0, 1], state[0, 2], state[0, 3] = p0, q0, 1.0 if on0 else 0.0, g0
     state[1, 0], state[1, 1], state[1, 2], state[1, 3] = p1, q1, 1.0 if on1 else 0.0, g1
+    state[0, 4], state[1, 4] = w0, w1
     return alarms, stat
+
+
+@njit(cache=True, error_model="numpy")
+def _onsets_restarted(scores, state, mean, std, k, level, motor, hold_n):
+    """Alarm onsets of one motor's restarted, held CUSUM at ``level`` over a piece
+    (``state`` carried over, the motor's row of :func:`_fresh`): the calibration's count."""
+    sp, sm, on, since = state[motor, 0], state[motor, 1], state[motor, 2] != 0.0, state[motor, 4]
+    m, s = mean[motor], std[motor]
+    n_on = 0
+    for t in range(scores.shape[0]):
+        was = on
+        sp, sm, on, _, since = _page(scores[t, motor], m, s, k, sp, sm, on, since, level,
+                                     np.inf, True, hold_n)  # fmt: skip
+        if on and not was:
+            n_on += 1
+    state[motor, 0], state[motor, 1], state[motor, 2], state[motor, 4] = (
+        sp, sm, 1.0 if on else 0.0, since,
+    )  # fmt: skip
+    return n_on

@@ -73,7 +73,8 @@ def test_the_example_detects_and_isolates_a_back_fault_in_a_suite(dropins, tmp_p
     assert all(r["status"] == "ok" for r in runs)
     events = [e for e in json.loads((out / "events.json").read_text())
               if e["detector"] == "svf-residual"]  # fmt: skip
-    assert len(events) == 2 * len({r["calibration"] for r in runs})  # one per seed
+    # One per seed, at its own thresholds and at the false-alarm budget.
+    assert len(events) == 2 * 2 * len({r["calibration"] for r in runs})
     for e in events:
         assert e["detected"] and e["isolated"], e
         assert 0 < e["delay"] < 1.5, e

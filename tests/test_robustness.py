@@ -72,7 +72,7 @@ def test_broken_detectors_are_marked_and_the_good_ones_unchanged(suite_path, bro
     mixed = run_suite(load_suite(suite_path), detectors=specs, timeout=2.0, progress=False)
     alone = run_suite(load_suite(suite_path), detectors=["diff-residual"], progress=False)
     for spec, (name, status, fragment) in EXPECTED.items():
-        rows = [r for r in mixed.runs if r["detector"] == name]
+        rows = [r for r in mixed.runs if r["detector"] == name and r["level"] == "own"]
         assert len(rows) == 2, spec  # one per seed: the row is there, not hidden
         assert {r["status"] for r in rows} == {status}, (spec, rows[0]["reason"])
         assert fragment in rows[0]["reason"], (spec, rows[0]["reason"])
@@ -129,7 +129,8 @@ def test_a_diverging_run_is_reported_with_its_time_and_scored_as_missed(tmp_path
     runs = [r for r in res.runs if r["detector"] == "diff-residual"]
     assert all(r["diverged"] and 12.0 < r["diverged_at"] < 30.0 for r in runs)
     lost = [e for e in res.events if e["detector"] == "diff-residual" and e["motor"] == "front"]
-    assert len(lost) == 2 and all(e["lost_to_divergence"] and not e["detected"] for e in lost)
+    assert len(lost) == 2 * 2  # one per seed, at each level
+    assert all(e["lost_to_divergence"] and not e["detected"] for e in lost)
     row = leaderboard(res).set_index("detector").loc["diff-residual"]
     assert row["diverged_runs"] == 2 and row["events"] == 4
     text = format_table(res, "table")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from fdi_bench.bench.entrants import NOT_APPLICABLE
 from fdi_bench.bench.plan import EvaluationPlan
 from fdi_bench.bench.results import Results, SeriesKey
 from fdi_bench.scale.store import RecordStore
@@ -27,7 +28,7 @@ def store_result(
         body = {"run": item["run"], "events": item["events"], "curve": item.get("curve")}
         store.put_json("eval", item["key"], body)
         computed += 1
-        failed += item["run"].get("status", "ok") != "ok"
+        failed += item["run"].get("status", "ok") not in ("ok", NOT_APPLICABLE)
     return computed, failed
 
 
@@ -70,7 +71,7 @@ def assemble(results: Results, plan: EvaluationPlan, store: RecordStore) -> Resu
             results.series[SeriesKey(k, ref.label)] = v
     failures: dict[str, dict] = {}
     for r in results.runs:
-        if r.get("status", "ok") != "ok":
+        if r.get("status", "ok") not in ("ok", NOT_APPLICABLE):
             failures.setdefault(
                 r["detector"],
                 {"detector": r["detector"], "status": r["status"], "reason": r["reason"]},

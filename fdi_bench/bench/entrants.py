@@ -27,7 +27,18 @@ __all__ = [
     "Unusable",
     "identity",
     "usable",
+    "row_name",
+    "LEVELS",
+    "NOT_APPLICABLE",
 ]
+
+# A row's status when it has nothing to be scored at (an evaluator with no false-alarm
+# target at the budget): not ranked, with its reason, and no failure of the contestant.
+NOT_APPLICABLE = "not-applicable"
+
+# The level a row's alarms are set at: the suite's false-alarm budget (every row alike;
+# the ranking view) or the row's own calibration (max x margin, its evaluator's target).
+LEVELS = ("budget", "own")
 
 
 class DetectorFailure(Exception):
@@ -73,6 +84,13 @@ class EvaluatorEntrant:
     scores only. ``clear`` and ``per_hour`` are what it reported (its alarms' clear level
     and false-alarm target); ``failure`` is (status, reason) when it failed to load or its
     checks, and its rows then say so.
+
+    ``level`` is ``"own"`` for the evaluator as the suite lists it, ``"budget"`` for its
+    copy with ``per_hour`` set to the suite's false-alarm budget (half of it per motor).
+    ``rule`` marks the suite's ``[decision]`` rule set to the budget (as ``far``): its
+    rows are named by the detector alone, as the rule's own rows are. ``level_free``:
+    its statistic is the same whatever its level (so that the trade-off sweep may scale
+    the level on it; a restarted CUSUM's is not).
     """
 
     spec: str
@@ -82,12 +100,36 @@ class EvaluatorEntrant:
     clear: float | None = None
     per_hour: float | None = None
     failure: tuple[str, str] | None = None
+    level: str = "own"
+    rule: bool = False
+    level_free: bool = True
 
     @property
     def identity(self) -> list:
         who = [] if self.contestant is None else [self.contestant.target,
                                                  self.contestant.params_repr]  # fmt: skip
-        return [self.spec, self.code, *who]
+        # The level and the rule's role are part of what a row is: a row at the budget
+        # never shares its records with its evaluator's own row, nor the rule's with an
+        # evaluator listed with the same spec.
+        level = [] if self.level == "own" else ["level", self.level]
+        return [self.spec, self.code, *who, *level, *(["rule"] if self.rule else [])]
+
+    @property
+    def key_label(self) -> str:
+        """Its name among the rows of a fit: the label, and the level when not its own."""
+        name = "[decision]" if self.rule else self.label
+        return name if self.level == "own" else f"{name} @ budget"
+
+    def applies_to(self, entrant) -> bool:
+        """Whether the entrant gets a row with it: a reference bounds the rule's rows only."""
+        return self.rule or not isinstance(entrant, Reference)
+
+
+def row_name(detector: str, evaluator: EvaluatorEntrant | None = None) -> str:
+    """A row's name: the detector's alone with the suite's rule, else ``det + label``."""
+    if evaluator is None or evaluator.rule:
+        return detector
+    return f"{detector} + {evaluator.label}"
 
 
 @dataclass(frozen=True)

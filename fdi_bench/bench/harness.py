@@ -28,6 +28,7 @@ import numpy as np
 
 from fdi_bench.bench.assemble import assemble, store_result
 from fdi_bench.bench.entrants import (
+    NOT_APPLICABLE,
     REFERENCE_NAMES,
     REFERENCES,
     Contestant,
@@ -66,6 +67,7 @@ from fdi_bench.detect.registry import (
     find_entry,
     merge_entries,
     parse_spec,
+    spec_with,
 )
 from fdi_bench.resources import package_folder
 from fdi_bench.scale.executors import Executor
@@ -245,8 +247,7 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
     [decision] whose rows exist anyway). Built-ins are instantiated here; a plug-in
     (``module:Class`` or an installed entry point) is loaded, warmed up and checked in its
     own process, and one that fails there becomes an entrant whose rows say why."""
-    from fdi_bench.bench.sandbox import source_hash
-    from fdi_bench.evaluate.registry import EVALUATORS, builtin_names, get_evaluator
+    from fdi_bench.evaluate.registry import EVALUATORS, builtin_names
 
     builtin = builtin_names()
     points = None
@@ -256,10 +257,7 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
             continue
         name, params = parse_spec(spec)
         if name in builtin:
-            ev = get_evaluator(spec)
-            code = source_hash(type(ev))
-            per_hour = _number(ev, "per_hour")
-            out.append(EvaluatorEntrant(spec, ev.display_name, code, None, ev.clear, per_hour))
+            out.append(_builtin_evaluator(spec))
             continue
         target = name
         if ":" not in name:
@@ -281,6 +279,55 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
         raise DetectorSpecError(f"two evaluators are called {dup[0]!r}")
+    return out
+
+
+def _builtin_evaluator(spec: str, **kw) -> EvaluatorEntrant:
+    """A built-in evaluator as an entrant (its row label is its display name)."""
+    from fdi_bench.bench.sandbox import source_hash
+    from fdi_bench.evaluate.registry import get_evaluator
+
+    ev = get_evaluator(spec)
+    code, per_hour = source_hash(type(ev)), _number(ev, "per_hour")
+    level_free = bool(getattr(ev, "level_free", True))
+    return EvaluatorEntrant(spec, kw.pop("label", ev.display_name), code, None, ev.clear,
+                            per_hour, level_free=level_free, **kw)  # fmt: skip
+
+
+def _budget_rows(suite: Suite, evaluators: list[EvaluatorEntrant], limit: float | None,
+                 checks: bool) -> list[EvaluatorEntrant]:  # fmt: skip
+    """The rows set to the suite's false-alarm budget: the [decision] rule as ``far``
+    (its confirm and hold, the level for half the budget per motor), and each evaluator
+    with its ``per_hour`` target set to that half (a given level ``h`` dropped). An
+    evaluator with no ``per_hour`` target has nothing to set: its budget rows say so."""
+    share = suite.false_alarm_budget / 2.0
+    dec = suite.decision
+    rule = spec_with("far", per_hour=share, confirm=dec.confirm, hold=dec.hold)
+    out = [_builtin_evaluator(rule, label="", level="budget", rule=True)]
+    for e in evaluators:
+        if e.failure is not None:
+            out.append(dataclasses.replace(e, level="budget"))
+            continue
+        if e.per_hour is None:
+            why = (
+                NOT_APPLICABLE,
+                "it has no per_hour target to set to the suite's "
+                "false-alarm budget; its rows at its own level are in the secondary view",
+            )
+            out.append(dataclasses.replace(e, level="budget", failure=why))
+            continue
+        if e.contestant is None:
+            from fdi_bench.evaluate.registry import get_evaluator
+
+            given = "h" in get_evaluator(e.spec).get_params()
+            spec = spec_with(e.spec, per_hour=share, **({"h": None} if given else {}))
+            out.append(_builtin_evaluator(spec, label=e.label, level="budget"))
+            continue
+        c = e.contestant
+        params = {**dict(c.params), "per_hour": share}
+        spec = spec_with(e.spec, per_hour=share)
+        got = _evaluator_contestant(spec, c.target, params, limit, checks)
+        out.append(dataclasses.replace(got, label=e.label, level="budget"))
     return out
 
 
@@ -310,7 +357,8 @@ def _evaluator_contestant(spec, target, params, limit, checks) -> EvaluatorEntra
     clear, per_hour = d.get("clear"), d.get("per_hour")
     ok = all(v is None or (isinstance(v, float) and math.isfinite(v)) for v in (clear, per_hour))
     entrant = EvaluatorEntrant(spec, name, c.code, c, clear if ok else None,
-                               per_hour if ok else None)  # fmt: skip
+                               per_hour if ok else None,
+                               level_free=d.get("level_free") is not False)  # fmt: skip
     if not ok:
         why = ("wrong-type", "clear or per_hour is not a number")
         return dataclasses.replace(entrant, failure=why)
@@ -460,6 +508,7 @@ def run_suite(
             if checks:
                 dets = _conformance(dets, timeout)
             evaluators = _resolve_evaluators(suite, timeout, checks)
+            evaluators += _budget_rows(suite, evaluators, timeout, checks)
             loading, loading_cpu = time.perf_counter() - t0, own_cpu() - c0
             results = _run(
                 ex,
@@ -496,6 +545,8 @@ def _meta(suite: Suite, dets: list) -> dict:
         "calibration_duration": suite.calibration_duration,
         "settling": suite.settling,
         "transition": suite.transition,
+        "false_alarm_budget": suite.false_alarm_budget,
+        "clearing_allowance": suite.clearing_allowance,
         "decision": dec.__dict__ | {"description": dec.describe()},
         "detectors": [d.display_name for d in dets],
         "evaluators": list(suite.evaluators),

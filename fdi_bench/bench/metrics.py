@@ -49,6 +49,7 @@ __all__ = [
     "TRADEOFF_FACTORS",
     "pooled_curve",
     "delay_at_rate",
+    "over_budget",
 ]
 
 AGGREGATES = ("rate", "median", "pooled")
@@ -234,6 +235,26 @@ def _false_alarms_per_hour(runs: pd.DataFrame):
     return rate_ci([c for c, _ in pairs], [h for _, h in pairs])
 
 
+def _false_alarm_time(runs: pd.DataFrame):
+    """Pooled false-alarm seconds over pooled healthy seconds; (fraction, None, None, n)."""
+    if "false_alarm_seconds" not in runs:
+        return None, None, None, 0
+    pairs = [(number_or_none(s), number_or_none(m)) for s, m in
+             zip(runs["false_alarm_seconds"], runs["healthy_minutes"], strict=True)]  # fmt: skip
+    pairs = [(s, m * 60.0) for s, m in pairs if s is not None and m]
+    total = sum(h for _, h in pairs)
+    if not pairs or total <= 0:
+        return None, None, None, len(pairs)
+    return sum(s for s, _ in pairs) / total, None, None, len(pairs)
+
+
+def over_budget(lo, budget: float | None) -> bool:
+    """Whether a false-alarm rate's interval lies wholly above ``budget`` (its lower end
+    above it): the row is then ranked after every row that is not."""
+    lo = number_or_none(lo)
+    return budget is not None and lo is not None and lo > budget
+
+
 for _m in (
     Metric("detection_rate", "detection rate", source="events", aggregate="rate",
            values=_column("detected"), fmt="{:.2f}",
@@ -247,6 +268,13 @@ for _m in (
            values=_column("isolated"), fmt="{:.2f}",
            description="fault events during which the alarm pattern (which motors alarm) was "
            "exactly the true one at some moment"),
+    Metric("carried_rate", "carried", higher_is_better=False, source="events",
+           aggregate="rate", values=lambda ev: [bool(number_or_none(v)) for v in
+                                               ev.get("carried", [False] * len(ev))],
+           fmt="{:.2f}", tiebreak=False,
+           description="fault events whose motor's alarm was already on when they began "
+           "(carried from an earlier event): no detection, unless that alarm fell and rose "
+           "again before the event ended"),
     Metric("false_alarms_per_min", "false alarms/min", "1/min", False,
            values=_column("false_alarms_per_min"), fmt="{:.2f}",
            fields=("false_alarms_per_min",),
@@ -257,6 +285,12 @@ for _m in (
            fields=("false_alarms", "healthy_minutes"),
            description="the same onsets pooled over the group's healthy time, per hour "
            "(quasi-Poisson interval)"),
+    Metric("false_alarm_time", "FA time", values=_false_alarm_time, aggregate="pooled",
+           higher_is_better=False, interval=False, fmt="{:.3f}", tiebreak=False,
+           fields=("false_alarm_seconds", "healthy_minutes"),
+           description="fraction of the group's settled healthy time with the monitor in "
+           "false alarm: false-alarm episodes, and alarms carried out of a fault for longer "
+           "than the suite's clearing allowance"),
     Metric("auc", "AUC", values=motor_means("auc"), fmt="{:.3f}",
            fields=("auc_front", "auc_back"),
            description="area under the ROC curve of |score| against the motor's fault "
@@ -270,7 +304,7 @@ for _m in (
            scores_only=True, interval=False, fmt="{:.3f}", tiebreak=False,
            description="standard deviation of the dV estimates in healthy, settled time"),
     Metric("us_per_sample", "us/sample", "us", False, values=_column("us_per_sample"),
-           interval=False, fmt="{:.3f}", fields=("us_per_sample",),
+           interval=False, fmt="{:.3f}", fields=("us_per_sample",), tiebreak=False,
            description="the detector's median run time per sample, in microseconds"),
     Metric("detection_at_1_per_hour", "detected @1 FA/h", source="curves",
            values=lambda c: delay_at_rate(c, 1.0, "detection"), aggregate="pooled",

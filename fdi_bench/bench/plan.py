@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 
 import fdi_bench
 from fdi_bench.bench.decision import calibrate
-from fdi_bench.bench.entrants import EvaluatorEntrant, Reference, Unusable, identity, usable
+from fdi_bench.bench.entrants import EvaluatorEntrant, Unusable, identity, usable
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
@@ -192,7 +192,8 @@ def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: 
 @dataclass
 class FitPlan:
     rows: list[EvaluatorEntrant]  # the evaluators that add rows
-    keys: dict[tuple[str, str, str], str]  # (calibration scenario key, entrant, label) -> key
+    # (calibration scenario key, entrant, the evaluator's key_label) -> record key
+    keys: dict[tuple[str, str, str], str]
     tasks: list[FitTask] = field(default_factory=list)
     cached: int = 0
 
@@ -201,7 +202,8 @@ def plan_fits(
     suite: Suite, entrants: list, evaluators: list[EvaluatorEntrant], cal: CalibrationPlan,
     store: RecordStore, timeout, salt: int | None = None,
 ) -> FitPlan:  # fmt: skip
-    """One task per calibration scenario that fits the evaluators on all its seeds."""
+    """One task per calibration scenario that fits the evaluators on all its seeds (the
+    rows at the suite's false-alarm budget among them: the rule's and each evaluator's)."""
     rows = list(evaluators)
     plan = FitPlan(rows, {})
     if not rows:
@@ -214,16 +216,17 @@ def plan_fits(
         task = FitTask(cs, seeds, [], rows, suite.settling, timeout=timeout, salt=salt,
                        duration=duration)  # fmt: skip
         for d in entrants:
-            if not usable(d) or isinstance(d, Reference):
-                continue  # references bound the decision rule's rows only
+            mine = [ev for ev in rows if ev.applies_to(d)]
+            if not usable(d) or not mine:
+                continue
             keys, missing = [], False
-            for ev in rows:
+            for ev in mine:
                 key = content_key(
                     "fit", VERSION, code, content, seeds, identity(d), *ev.identity,
                     suite.settling,
                     *(() if duration is None else (("duration", duration),)),
                 )  # fmt: skip
-                plan.keys[(ck, d.display_name, ev.label)] = key
+                plan.keys[(ck, d.display_name, ev.key_label)] = key
                 keys.append(key)
                 missing |= not store.has("fit", key)
             if missing:
@@ -312,13 +315,15 @@ def fits_from(plan: FitPlan, store: RecordStore) -> dict[tuple[str, str, str], d
 
 def _evaluator_jobs(fits, ck: str, d):
     """``(evaluator, fit key, fitted state)`` of each evaluator row of entrant ``d``
-    (references get none: they bound the decision rule's rows)."""
-    if fits is None or isinstance(d, Reference):
+    (references get the rule's row at the budget only: they bound the rule's rows)."""
+    if fits is None:
         return []
     plan, states = fits
     out = []
     for ev in plan.rows:
-        k = (ck, d.display_name, ev.label)
+        if not ev.applies_to(d):
+            continue
+        k = (ck, d.display_name, ev.key_label)
         out.append((ev, plan.keys.get(k, "unfitted"), states.get(k)))
     return out
 
@@ -365,7 +370,8 @@ def plan_evaluation(
     and the other case's rows share them (``shared``), as they would share them from the
     store in a later run. Its own signals come from that task's trace too."""
     dec, settle = suite.decision, suite.settling
-    settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list]
+    settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list,
+                suite.clearing_allowance]  # fmt: skip
     code = {k: [record_fingerprint(k), draw_token(salt)] for k in ("eval", "cl", "series")}
     plan = EvaluationPlan()
     first_seed = suite.evaluation_seeds[0]
@@ -433,6 +439,7 @@ def plan_evaluation(
                         info, case.scenario, seed, jobs, settle, suite.transition, dec,
                         suite.id, want_closed_loop=want_cl, want_series=want_series,
                         timeout=timeout, salt=salt,
+                        clearing_allowance=suite.clearing_allowance,
                     )
                 )  # fmt: skip
                 plan.task_keys.append((cl_key, (case_key,) if want_case_series else ()))

@@ -572,6 +572,7 @@ def _load(state: dict, target: str, params: dict, kind: str = "detector") -> dic
             reply[name] = (
                 float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
             )
+        reply["level_free"] = getattr(det, "level_free", True) is not False
     return reply
 
 

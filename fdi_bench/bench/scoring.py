@@ -1,10 +1,22 @@
 """Scoring one run's alarms and scores against the truth (aggregation: ``metrics``).
 
-Vocabulary as in river's drift evaluation: a fault *event* is one interval during which a
-motor is faulty; it is *detected* when that motor's alarm is on at some sample inside it,
-with *detection delay* from onset to the first such sample. Everything is evaluated after
-the settling time. Per-sample statistics skip ``transition`` seconds after every change
-of the fault state, where no detector can be right yet.
+Vocabulary as in river's drift evaluation, read as a monitoring engineer reads alarm
+*episodes* (an alarm from its rise to its fall):
+
+- a fault *event* is one interval during which a motor is faulty; it is *detected* at the
+  first rise of that motor's alarm after its onset, with *detection delay* from onset to
+  that rise. An alarm already on when the event begins (carried from an earlier event) is
+  no detection: the event is *carried*, and detected only if that alarm falls and rises
+  again before the event ends (otherwise it is missed);
+- a *false-alarm onset* is a rise of either motor's alarm in settled healthy time. An
+  alarm still on when a healthy stretch begins after an event is that event's clearing:
+  within the suite's clearing allowance (from the fault's end) it is excused, past it
+  its on-time is *false-alarm time*, but it is no new onset. An alarm already on when
+  the run's first settled stretch begins (no event before) is one onset there.
+
+Everything is evaluated after the settling time. Per-sample statistics skip
+``transition`` seconds after every change of the fault state, where no detector can be
+right yet.
 """
 
 from __future__ import annotations
@@ -61,9 +73,11 @@ def event_metrics(
 ) -> list[dict]:
     """One dict per fault event that starts after settling.
 
-    Keys: motor, kind, start, end, detected, delay, isolated, isolation_delay,
-    clearing_delay (events that end before the run does), toggles (alarm rises on that
-    motor during the event), lost_to_divergence (the run diverged before the event
+    Keys: motor, kind, start, end, detected (a rise of the motor's alarm during the
+    event), delay (to that rise), carried (the motor's alarm was already on when the event
+    began), isolated, isolation_delay, clearing_delay (events that end before the run
+    does and whose alarm was on: from the end until the alarm falls), toggles (alarm rises
+    on that motor during the event), lost_to_divergence (the run diverged before the event
     started: scored as missed, since a monitor that lost the plant detected nothing).
     """
     out = []
@@ -82,6 +96,7 @@ def event_metrics(
                         "end": float(ev.end) if math.isfinite(ev.end) else None,
                         "detected": False,
                         "delay": None,
+                        "carried": False,
                         "isolated": False,
                         "isolation_delay": None,
                         "clearing_delay": None,
@@ -94,7 +109,7 @@ def event_metrics(
         end = min(ev.end, t_end)
         i0, i1 = np.searchsorted(t, [ev.start, end], side="left")
         clears = math.isfinite(ev.end) and ev.end < t_end
-        k, j, c, rises = _event_pass(alarm, truth, m, int(i0), int(i1), clears)
+        k, j, c, rises, carried = _event_pass(alarm, truth, m, int(i0), int(i1), clears)
         rec = {
             "motor": ev.motor,
             "kind": ev.kind,
@@ -102,6 +117,7 @@ def event_metrics(
             "end": float(ev.end) if math.isfinite(ev.end) else None,
             "detected": k >= 0,
             "delay": float(t[i0 + k] - ev.start) if k >= 0 else None,
+            "carried": bool(carried),
             # Isolated: the alarm pattern equals the true fault pattern at some sample.
             "isolated": j >= 0,
             "isolation_delay": float(t[i0 + j] - ev.start) if j >= 0 else None,
@@ -125,9 +141,13 @@ def evaluation_mask(t, truth, settling: float, transition: float) -> np.ndarray:
 
 
 def sample_metrics(
-    t, alarm, truth, settling: float, transition: float, dt: float, mask=None, healthy=None
-) -> dict:
-    """Confusion matrix over {none, front, back, both} and false alarms in fault-free time.
+    t, alarm, truth, settling: float, transition: float, dt: float, mask=None, healthy=None,
+    allowance: float = 0.0,
+) -> dict:  # fmt: skip
+    """Confusion matrix over {none, front, back, both}, and the false alarms of the
+    monitor (either motor's alarm) in settled fault-free time, scored as episodes (see the
+    module docstring): onsets, and false-alarm time with the clearing of an alarm carried
+    out of a fault excused for ``allowance`` seconds after the fault ends.
 
     ``mask`` (:func:`evaluation_mask`) and ``healthy`` (``mask`` where no motor is faulty)
     are computed from the truth unless given (a caller scoring many alarm sets on one
@@ -137,11 +157,12 @@ def sample_metrics(
         mask = evaluation_mask(t, truth, settling, transition)
     if healthy is None:
         healthy = mask & ~np.any(truth, axis=1)
-    conf, n_fa, n_on, n_healthy = _sample_pass(
+    conf, n_fa, n_fa_time, n_excused, n_healthy = _sample_pass(
         np.ascontiguousarray(alarm, dtype=np.bool_),
         np.ascontiguousarray(truth, dtype=np.bool_),
         np.ascontiguousarray(mask, dtype=np.bool_),
         np.ascontiguousarray(healthy, dtype=np.bool_),
+        int(round(allowance / dt)),
     )
     rec = {f"conf_{LABELS[i]}_{LABELS[j]}": int(conf[i, j]) for i in range(4) for j in range(4)}
     correct = np.trace(conf)
@@ -151,77 +172,107 @@ def sample_metrics(
     rec["healthy_minutes"] = float(minutes)
     rec["false_alarms"] = n_fa
     rec["false_alarms_per_min"] = float(n_fa / minutes) if minutes > 0 else None
-    rec["false_alarm_fraction"] = float(n_on / n_healthy) if n_healthy else None
+    rec["false_alarm_seconds"] = float(n_fa_time * dt)
+    rec["clearing_seconds"] = float(n_excused * dt)
+    rec["false_alarm_fraction"] = float(n_fa_time / n_healthy) if n_healthy else None
     return rec
 
 
 @njit(cache=True)
-def _sample_pass(alarm, truth, mask, healthy):
+def _sample_pass(alarm, truth, mask, healthy, allow_n):
     """One pass over a run: the confusion matrix of the labels (0 none, 1 front, 2 back,
-    3 both) on ``mask``, and in ``healthy`` samples the false alarms (rising edges of
-    either motor's alarm; one already on when a healthy stretch begins counts), the
-    alarmed samples and the healthy samples.
+    3 both) on ``mask``; and in ``healthy`` samples, for the monitor (either motor's
+    alarm), the false-alarm onsets, the false-alarm samples, the excused clearing samples
+    (an alarm carried out of a fault, less than ``allow_n`` samples after the fault's
+    end) and the healthy samples. See the module docstring for the episode rules.
 
     The matrix gets a stretch of one (truth, alarm) cell at a time, when it ends: adding
     each sample to its cell in memory would make every sample wait for the last one's
     store (about 20 % of the pass)."""
     conf = np.zeros((4, 4), dtype=np.int64)
     n_fa = 0
-    n_on = 0
+    n_fa_time = 0
+    n_excused = 0
     n_healthy = 0
-    prev = False
+    prev = False  # the monitor's alarm at the previous sample
+    seen = False  # a fault before this sample
+    in_fault = False
+    deadline = 0  # the first sample past the clearing allowance of the last fault's end
+    clearing = False  # in the episode carried out of the last fault
+    was_healthy = False
     cell = 0  # 4 x truth label + alarm label of the current stretch
     run = 0  # its length so far
     for k in range(alarm.shape[0]):
+        f0 = truth[k, 0]
+        f1 = truth[k, 1]
+        a = alarm[k, 0] or alarm[k, 1]
         if mask[k]:
-            c = (
-                4 * (int(truth[k, 0]) + 2 * int(truth[k, 1]))
-                + int(alarm[k, 0])
-                + 2 * int(alarm[k, 1])
-            )
+            c = 4 * (int(f0) + 2 * int(f1)) + int(alarm[k, 0]) + 2 * int(alarm[k, 1])
             if c != cell:
                 conf[cell // 4, cell % 4] += run
                 cell, run = c, 0
             run += 1
-        on = healthy[k] and (alarm[k, 0] or alarm[k, 1])
-        if healthy[k]:
+        if f0 or f1:
+            in_fault = True
+            seen = True
+        elif in_fault:
+            in_fault = False
+            deadline = k + allow_n
+        h = healthy[k]
+        if h:
             n_healthy += 1
-        if on:
-            n_on += 1
-            if not prev:
+            if not was_healthy:  # a healthy stretch begins
+                clearing = False
+                if a:
+                    if seen and prev:
+                        clearing = True  # carried out of the fault: its clearing
+                    else:
+                        n_fa += 1  # on at the first settled sample, or a rise right here
+            elif a and not prev:
                 n_fa += 1
-        prev = on
+            if a:
+                if clearing and k < deadline:
+                    n_excused += 1
+                else:
+                    n_fa_time += 1
+            else:
+                clearing = False
+        was_healthy = h
+        prev = a
     conf[cell // 4, cell % 4] += run
-    return conf, n_fa, n_on, n_healthy
+    return conf, n_fa, n_fa_time, n_excused, n_healthy
 
 
 @njit(cache=True)
 def _event_pass(alarm, truth, m, i0, i1, clears):
-    """One fault event of motor ``m`` over samples [i0, i1): offsets (from i0) of the first
-    alarm and of the first alarm with the whole pattern right, the alarm's rises, and
-    (``clears``: the event ends inside the run) the offset from i1 of the first sample
-    the alarm is off again; -1 where there is none."""
+    """One fault event of motor ``m`` over samples [i0, i1): offsets (from i0) of the
+    first rise of the alarm and of the first sample with the alarm on and the whole
+    pattern right, the alarm's rises, and (``clears``: the event ends inside the run,
+    and the alarm was on during it) the offset from i1 of the first sample the alarm is
+    off again; -1 where there is none. Last, whether the alarm was on at i0 - 1 (the
+    event is carried: that alarm is no detection)."""
     k = -1
     j = -1
     rises = 0
-    prev = False
+    carried = i0 > 0 and alarm[i0 - 1, m]
+    prev = carried
     for i in range(i0, i1):
         a = alarm[i, m]
         if a:
-            if k < 0:
-                k = i - i0
             if j < 0 and alarm[i, 0] == truth[i, 0] and alarm[i, 1] == truth[i, 1]:
                 j = i - i0
             if not prev:
                 rises += 1
+                if k < 0:
+                    k = i - i0
         prev = a
     c = -1
-    if clears and k >= 0:
+    if clears and (k >= 0 or carried):
         for i in range(i1, alarm.shape[0]):
             if not alarm[i, m]:
                 c = i - i1
                 break
-    return k, j, c, rises
+    return k, j, c, rises, carried
 
 
 def roc_auc(score: np.ndarray, label: np.ndarray) -> float | None:
@@ -394,45 +445,75 @@ def latched(g, clear, latch):
 
 
 @njit(cache=True)
-def onsets_at_levels(e, healthy, levels):
-    """For each of the ascending ``levels`` c, the onsets of ``e > c`` in healthy samples.
+def onsets_at_levels(e, healthy, levels, first_fault=-1):
+    """For each of the ascending ``levels`` c, the onsets of ``e > c`` in healthy samples,
+    by the episode rules of :func:`sample_metrics` (the reference the fused pass of
+    :func:`tradeoff_curve` is tested against).
 
     Level c rises at sample k iff e[k-1] <= c < e[k], so one pass adds one to the levels in
-    [e[k-1], e[k]) by a difference array; an alarm already on when a healthy stretch begins
-    counts, as in :func:`sample_metrics`.
+    [e[k-1], e[k]) by a difference array. At the start of a healthy stretch, e[k-1] is the
+    value before it when a fault came earlier (``first_fault``, the first faulty sample,
+    is below k: an alarm carried out of a fault is its clearing, no onset), and -inf
+    otherwise (an alarm on when settled time begins is an onset); ``first_fault`` < 0:
+    no fault in the run.
     """
     n_lv = levels.shape[0]
     diff = np.zeros(n_lv + 1, dtype=np.int64)
     prev = -np.inf
+    was = False
     for k in range(e.shape[0]):
-        if not healthy[k]:
-            prev = -np.inf
-            continue
         x = e[k]
+        if not healthy[k]:
+            was = False
+            continue
+        if not was:
+            prev = e[k - 1] if 0 <= first_fault < k else -np.inf
         if x > prev:
             diff[np.searchsorted(levels, prev)] += 1
             diff[np.searchsorted(levels, x)] -= 1
         prev = x
+        was = True
     return np.cumsum(diff[:n_lv])
 
 
 @njit(cache=True)
-def first_passage(e, t, i0, i1, start, levels):
-    """For each ascending level c, the time from ``start`` to the first sample in [i0, i1)
-    with e > c (NaN if there is none)."""
+def first_rise(e, t, i0, i1, start, levels):
+    """For each ascending level c, the time from ``start`` to the first rise of ``e > c``
+    in [i0, i1): the first sample k there with e[k-1] <= c < e[k] (e[i0 - 1] the value
+    before the window, -inf at the record's start), NaN if there is none. A level already
+    exceeded at i0 - 1 (an alarm carried into the window) rises only after e falls to it.
+
+    Each rise step [e[k-1], e[k]) gives its time to the levels in it that have none yet;
+    those are found by a "next level without a time" pointer with path halving, so that
+    every level is handed out once."""
     n_lv = levels.shape[0]
     out = np.full(n_lv, np.nan)
-    j = 0
+    nxt = np.arange(n_lv + 1)  # nxt[j] == j: level j has no time yet (n_lv: none left)
+    left = n_lv
+    prev = e[i0 - 1] if i0 > 0 else -np.inf
     for k in range(i0, i1):
-        while j < n_lv and levels[j] < e[k]:
-            out[j] = t[k] - start
-            j += 1
-        if j == n_lv:
-            break
+        x = e[k]
+        if x > prev:
+            j = np.searchsorted(levels, prev)
+            hi = np.searchsorted(levels, x)
+            while True:
+                while nxt[j] != j:  # the next level from j without a time
+                    nxt[j] = nxt[nxt[j]]
+                    j = nxt[j]
+                if j >= hi:
+                    break
+                out[j] = t[k] - start
+                nxt[j] = j + 1
+                left -= 1
+            if left == 0:
+                break
+        prev = x
     return out
 
 
-def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> dict | None:
+def tradeoff_curve(
+    t, stat, thresholds, clear, healthy, events, dt: float, first_fault: int = -1
+) -> dict | None:
     """One run's false alarms and detection delays at every level of the sweep.
 
     The level of motor m is c = f x ``thresholds[m]`` for each factor f of
@@ -440,8 +521,11 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
     alarm at a level is on while the decision statistic ``stat`` (n, 2) exceeds it, or,
     with ``clear`` given, from then until the statistic falls to ``clear`` (CUSUM: 0).
     Confirmation and hold windows of a rule are not swept. False alarms are the onsets of
-    either motor's alarm in ``healthy`` samples; each event (a dict of
-    :func:`event_metrics`) gets its first-passage delay per level.
+    either motor's alarm in ``healthy`` samples, by the episode rules of
+    :func:`sample_metrics` (``first_fault``: the run's first faulty sample, -1 for none);
+    each event (a dict of :func:`event_metrics`) gets the delay to its motor's first rise
+    at each level (a level whose alarm is on when the event begins is carried: it counts
+    only if it falls and rises again before the event ends).
 
     Returns None when a threshold is not a finite positive number (nothing to scale).
     Otherwise a dict of lists, one value per factor: ``false_alarms`` (either motor) and,
@@ -457,8 +541,9 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
     healthy = np.ascontiguousarray(healthy, dtype=np.bool_)
     tab, k0 = _level_table(lv)
     e, onsets = _scaled_onsets(
-        np.asarray(stat, dtype=np.float64), thr, c, latch, healthy, lv, tab, k0
-    )
+        np.asarray(stat, dtype=np.float64), thr, c, latch, healthy, lv, tab, k0,
+        int(first_fault),
+    )  # fmt: skip
     out: dict = {
         "healthy_hours": float(healthy.sum() * dt / 3600.0),
         "false_alarms": onsets[2].tolist(),
@@ -478,7 +563,7 @@ def tradeoff_curve(t, stat, thresholds, clear, healthy, events, dt: float) -> di
                 continue
             end = t_end if ev["end"] is None else min(float(ev["end"]), t_end)
             i0, i1 = np.searchsorted(t, [ev["start"], end], side="left")
-            d = first_passage(em, t, int(i0), int(i1), float(ev["start"]), lv)
+            d = first_rise(em, t, int(i0), int(i1), float(ev["start"]), lv)
             hit = ~np.isnan(d)
             det += hit
             dsum[hit] += d[hit]
@@ -524,10 +609,10 @@ def _bin(levels, n_lv, tab, k0, x):
 
 
 @njit(cache=True, error_model="numpy")
-def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
+def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0, first_fault):
     """:func:`latched` per motor over its threshold, e (2, n), and in one pass the
     :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2);
-    ``tab``, ``k0``: :func:`_level_table` of ``levels``.
+    ``tab``, ``k0``: :func:`_level_table` of ``levels``; ``first_fault`` as there.
 
     The loop state is kept in scalars, not small arrays, so that it stays in registers
     (1.3 to 2 times faster on a 10^6-sample record; the same operations in the same
@@ -535,7 +620,8 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
     next sample (the same bins); the maximum's bin is the larger motor's. A rise within one
     bin adds and takes one at the same place, so it is skipped: noise crossing no level
     then touches no counter, and a sample does not wait for the last one's store to the
-    same counter (a fifth faster on a decision rule's |score|; the same counts)."""
+    same counter (a fifth faster on a decision rule's |score|; the same counts). A healthy
+    stretch after a fault starts from the sample before it (its bins looked up there)."""
     n = stat.shape[0]
     n_lv = levels.shape[0]
     e = np.empty((2, n))
@@ -543,6 +629,8 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
     run0 = run1 = -np.inf  # the running maxima of latched
     p0 = p1 = p2 = -np.inf  # the last healthy sample's e (front, back, their maximum)
     b0 = b1 = b2 = 0  # their bins: searchsorted(levels, p), 0 for -inf
+    q0 = q1 = -np.inf  # the previous sample's e, healthy or not
+    was = False  # the previous sample was healthy
     thr0, thr1 = thr[0], thr[1]
     for k in range(n):
         g = stat[k, 0]
@@ -556,9 +644,20 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
         e[0, k] = x0
         e[1, k] = x1
         if not healthy[k]:
-            p0 = p1 = p2 = -np.inf
-            b0 = b1 = b2 = 0
+            was = False
+            q0, q1 = x0, x1
             continue
+        if not was:  # a healthy stretch begins
+            if 0 <= first_fault < k:  # after a fault: from the sample before it
+                p0, p1 = q0, q1
+                p2 = max(q0, q1)
+                b0 = _bin(levels, n_lv, tab, k0, p0)
+                b1 = _bin(levels, n_lv, tab, k0, p1)
+                b2 = b0 if p0 >= p1 else b1
+            else:
+                p0 = p1 = p2 = -np.inf
+                b0 = b1 = b2 = 0
+            was = True
         x2 = max(x0, x1)
         c0 = _bin(levels, n_lv, tab, k0, x0)
         c1 = _bin(levels, n_lv, tab, k0, x1)
@@ -574,6 +673,7 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0):
             diff[2, c2] -= 1
         p0, p1, p2 = x0, x1, x2
         b0, b1, b2 = c0, c1, c2
+        q0, q1 = x0, x1
     onsets = np.empty((3, n_lv), dtype=np.int64)
     for r in range(3):
         onsets[r] = np.cumsum(diff[r, :n_lv])

@@ -9,6 +9,10 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
     calibration_duration = 3600.0  # s of each, for the evaluators (default: the scenario's)
     settling = 20.0           # s, nothing is scored before
     transition = 5.0          # s skipped after each fault change in per-sample metrics
+    false_alarm_budget = 10.0 # alarm onsets of either motor per hour of settled healthy
+                              # flight: every row is ranked at this level (default 10)
+    clearing_allowance = 2.0  # s after a fault's end an alarm carried out of it may take
+                              # to clear before its on-time counts as false-alarm time
     detectors = ["diff-residual", "sm-uio"]   # default: every registered detector
     evaluators = ["threshold", "cusum"]       # default: the [decision] rule only
 
@@ -49,6 +53,9 @@ CALIBRATION_SEED_BASE = 1_000_000  # calibration seeds never meet evaluation see
 MAX_SEEDS = 100_000  # evaluation (or calibration) seeds: below CALIBRATION_SEED_BASE
 MAX_CASES = 100_000  # cases of a suite, sweeps expanded
 MAX_CALIBRATION_SECONDS = 1e6  # about 11 days of simulated time per calibration run
+DEFAULT_BUDGET = 10.0  # false alarms per hour of either motor, where a suite states none
+DEFAULT_ALLOWANCE = 2.0  # seconds an alarm may take to clear after its fault's end
+MAX_BUDGET = 3.6e6  # one alarm per millisecond: past it a rate per hour means nothing
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,12 @@ class Suite:
     # One-line explanations of results that would look like bugs, keyed by a detector's
     # row name or a group: the report prints them where those rows appear.
     notes: tuple[tuple[str, str], ...] = ()
+    # The false-alarm budget every row is ranked at: alarm onsets of either motor per
+    # hour of settled fault-free flight (each motor's level is set for half of it).
+    false_alarm_budget: float = DEFAULT_BUDGET
+    # Seconds after a fault's end within which an alarm carried out of it is its clearing;
+    # past them its on-time is false-alarm time.
+    clearing_allowance: float = DEFAULT_ALLOWANCE
 
     @property
     def label(self) -> str:
@@ -273,6 +286,9 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         cal_duration = r.number("calibration_duration", None, low=0.0, low_open=True,
                                 high=MAX_CALIBRATION_SECONDS)  # fmt: skip
     transition = r.number("transition", 5.0, low=0.0)
+    budget = r.number("false_alarm_budget", DEFAULT_BUDGET, low=0.0, low_open=True,
+                      high=MAX_BUDGET)  # fmt: skip
+    allowance = r.number("clearing_allowance", DEFAULT_ALLOWANCE, low=0.0, high=MAX_WINDOW)
     dets = r.raw("detectors")
     if dets is not None and (
         not isinstance(dets, list) or not all(isinstance(d, str) for d in dets)
@@ -319,6 +335,8 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
             "calibration_duration",
             "settling",
             "transition",
+            "false_alarm_budget",
+            "clearing_allowance",
             "detectors",
             "evaluators",
             "decision",
@@ -343,6 +361,8 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
         cal_duration,
         version,
         notes,
+        budget,
+        allowance,
     )
 
 

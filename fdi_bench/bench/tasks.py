@@ -24,7 +24,13 @@ import numpy as np
 
 from fdi_bench.bench import scoring
 from fdi_bench.bench.decision import Decision, motor_alarms
-from fdi_bench.bench.entrants import DetectorFailure, EvaluatorEntrant, Reference, Unusable
+from fdi_bench.bench.entrants import (
+    DetectorFailure,
+    EvaluatorEntrant,
+    Reference,
+    Unusable,
+    row_name,
+)
 from fdi_bench.bench.metrics import METRICS
 from fdi_bench.bench.sandbox import SharedRecord, SharedScores, contestants_cpu, sandbox_for
 from fdi_bench.bench.scoring import RunData
@@ -183,6 +189,7 @@ class EvaluationTask:
     want_series: bool = False
     timeout: float | None = None
     salt: int | None = None  # held-out draws; never leaves the harness's processes
+    clearing_allowance: float = 0.0
 
 
 # The running task's wall seconds per part, for ``--profile`` (per thread: a Dask worker
@@ -367,6 +374,8 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
         row = []
         try:
             for ev in task.evaluators:
+                if not ev.applies_to(task.entrants[i]):
+                    continue
                 if failures[i] is not None:
                     row.append({"failure": np.array(failures[i])})
                 elif ev.failure is not None:
@@ -493,7 +502,9 @@ class _Case:
         self.t_end = float(t[-1] + trace.dt) if len(trace) else 0.0
         self.events = sc.fault_events()
         self.mask = scoring.evaluation_mask(t, trace.fault_active, task.settling, task.transition)
-        self.healthy = self.mask & ~np.any(trace.fault_active, axis=1)
+        faulty = np.any(trace.fault_active, axis=1)
+        self.healthy = self.mask & ~faulty
+        self.first_fault = int(np.argmax(faulty)) if faulty.any() else -1  # -1: none
         self.n_healthy = int(np.count_nonzero(self.healthy))
         self.truth = np.ascontiguousarray(trace.fault_active, dtype=np.bool_)
         self.auc_idx = np.flatnonzero(self.mask)[::AUC_STRIDE]
@@ -544,15 +555,18 @@ class _Case:
             [] if job.key is None else [self._failed(name, job.mode, job.key, job.thresholds, exc)]
         )
         for e in job.evaluators:
-            out.append(self._failed(f"{name} + {e.label}", job.mode, e.key, (math.nan,) * 2, exc))
+            ev = e.evaluator
+            out.append(self._failed(row_name(name, ev), job.mode, e.key, (math.nan,) * 2, exc,
+                                    ev.level))  # fmt: skip
         return out
 
-    def _failed(self, name, mode, key, thr, exc: DetectorFailure) -> dict:
+    def _failed(self, name, mode, key, thr, exc: DetectorFailure, level: str = "own") -> dict:
         rec = {
             **self.base,
             "detector": name,
             "reference": False,
             "calibration": mode,
+            "level": level,
             "status": exc.status,
             "reason": exc.reason,
             "threshold_front": thr[0],
@@ -575,12 +589,17 @@ class _Case:
             )  # fmt: skip
         start = scoring.from_time(tr.time, task.settling).start
         for e in job.evaluators:
-            name = f"{det.display_name} + {e.label}"
+            ev = e.evaluator
+            name = row_name(det.display_name, ev)
+            if ev.failure is not None:  # it failed to load, or has no budget to be set to
+                exc = DetectorFailure(*ev.failure)
+                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc, ev.level))
+                continue
             if e.state is None or "failure" in e.state:
                 why = "" if e.state is None else str(e.state["failure"])
                 status, _, reason = why.partition(": ")
                 exc = DetectorFailure(status or "error", f"{reason} (in the evaluator's fit)")
-                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc))
+                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc, ev.level))
                 continue
             al = np.empty(scores.shape, dtype=np.bool_)
             stat = np.empty(scores.shape)
@@ -590,12 +609,16 @@ class _Case:
                     al[start:], stat[start:] = _evaluated(e, scores[start:], task.timeout)
             except DetectorFailure as exc:
                 exc = DetectorFailure(exc.status, f"{exc.reason} (in the evaluator)")
-                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc))
+                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc, ev.level))
                 continue
-            ev = e.evaluator
             thr = tuple(float(x) for x in e.state["thresholds_"])
+            # The sweep scales the level on the statistic: only where it does not depend
+            # on the level, and once per statistic (the rows at the budget repeat it).
+            swept = ev.level == "own" and ev.level_free
             rec = self._record(name, det, job.mode, e.key, thr, al, scores, est, us, False,
-                               (stat, ev.clear), shared, evaluator=e.label)  # fmt: skip
+                               (stat, ev.clear) if swept else None, shared,
+                               evaluator=None if ev.rule else e.label,
+                               level=ev.level)  # fmt: skip
             cal = json.loads(str(e.state["calibration_"]))
             # How the evaluator's levels were set: read off the data, a Gumbel tail, ...
             rec["run"]["evaluator_calibration"] = str(cal.get("method", ""))[:40]
@@ -610,15 +633,17 @@ class _Case:
         return out
 
     def _record(self, name, det, mode, key, thr, al, scores, est, us, want_series,
-                statistic, shared, evaluator=None) -> dict:  # fmt: skip
+                statistic, shared, evaluator=None, level="own") -> dict:  # fmt: skip
         """The run record, event records, trade-off curve and series of one entrant, mode
-        and alarm rule; ``statistic`` is (decision statistic (n, 2), its clear level)."""
+        and alarm rule; ``statistic`` is (decision statistic (n, 2), its clear level) to
+        sweep for the trade-off curve, or None for no curve."""
         task, tr, sc = self.task, self.trace, self.task.scenario
         rec = {
             **self.base,
             "detector": name,
             "reference": isinstance(det, Reference),
             "calibration": mode,
+            "level": level,
             "status": "ok",
             "reason": "",
             "threshold_front": thr[0],
@@ -635,6 +660,7 @@ class _Case:
         )
         rec["events"] = len(evs)
         rec["detected"] = sum(e["detected"] for e in evs)
+        rec["carried"] = sum(e["carried"] for e in evs)
         rec["isolated"] = sum(e["isolated"] for e in evs)
         rec.update(
             scoring.sample_metrics(
@@ -646,6 +672,7 @@ class _Case:
                 tr.dt,
                 mask=self.mask,
                 healthy=self.healthy,
+                allowance=task.clearing_allowance,
             )
         )
         per_motor, of_scores = shared
@@ -662,14 +689,18 @@ class _Case:
                 "detector": name,
                 "reference": rec["reference"],
                 "calibration": mode,
+                "level": level,
                 **e,
             }
             for e in evs
         ]
         series = self._scored_series(scores, thr) if want_series else {}
-        curve = scoring.tradeoff_curve(
-            tr.time, statistic[0], thr, statistic[1], self.healthy, evs, tr.dt
-        )
+        curve = None
+        if statistic is not None:
+            curve = scoring.tradeoff_curve(
+                tr.time, statistic[0], thr, statistic[1], self.healthy, evs, tr.dt,
+                self.first_fault,
+            )  # fmt: skip
         return {"key": key, "run": rec, "events": events_out, "curve": curve, "series": series}
 
     def of_scores(self, scores, est) -> tuple[dict, dict]:

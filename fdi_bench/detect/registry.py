@@ -48,6 +48,7 @@ __all__ = [
     "list_detectors",
     "get_detector",
     "parse_spec",
+    "spec_with",
     "builtin_modules",
     "dropin_modules",
     "module_entries",
@@ -318,6 +319,21 @@ def parse_spec(spec: str) -> tuple[str, dict]:
                 "literal values"
             ) from None
     return m.group("name").strip(), params
+
+
+def spec_with(spec: str, **changes) -> str:
+    """``spec`` with some parameters set (a value of None removes the parameter, its
+    default then applies), written back as ``name[k=v,...]`` with the values' reprs (so
+    that :func:`parse_spec` reads the same literals back)."""
+    name, params = parse_spec(spec)
+    for k, v in changes.items():
+        if v is None:
+            params.pop(k, None)
+        else:
+            params[k] = v
+    if not params:
+        return name
+    return f"{name}[{','.join(f'{k}={v!r}' for k, v in params.items())}]"
 
 
 def find_entry(name: str, entries: list[Entry], noun: str = "detector") -> Entry:

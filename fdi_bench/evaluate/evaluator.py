@@ -69,10 +69,17 @@ class Evaluator(Parameterized):
 
     ``clear`` is the level of the statistic at which a raised alarm falls (CUSUM: 0), or
     None when it falls as soon as the statistic is back under the threshold; the
-    trade-off sweep of the leaderboard uses it.
+    trade-off sweep of the leaderboard uses it. ``level_free`` says that the statistic
+    does not depend on the level (False for one that restarts at its level, like a
+    restarted CUSUM): only then does the sweep scale the level on it.
+
+    The harness sets every row to the suite's false-alarm budget by this parameter: a
+    copy with ``per_hour`` set to half the budget (per motor) is fitted on the same
+    fault-free records. An evaluator with no ``per_hour`` has no row at the budget.
     """
 
     clear: float | None = None
+    level_free: bool = True
 
     def calibrate(
         self, records: CalibrationData | Sequence[np.ndarray] | np.ndarray, dt: float

@@ -22,6 +22,7 @@ from fdi_bench.bench.metrics import (
     cluster_wilson_ci,
     median_ci,
     number_or_none,
+    over_budget,
     rate_ci,
     run_clusters,
     weighted_medians,
@@ -56,10 +57,18 @@ COLUMN_NOTES = {
     "motor, over detected events (bootstrap 95 % interval resampling runs)",
     "isolation": "fault events during which the alarm pattern (which motors alarm) was "
     "exactly the true one at some moment",
-    "FA/h": "alarm onsets per hour of fault-free, settled time of either motor, pooled "
-    "over every run (quasi-Poisson 95 % interval)",
+    "FA/h": "alarm onsets of either motor per hour of settled fault-free flight, pooled "
+    "over every run (quasi-Poisson 95 % interval): a rise in healthy time, not an alarm "
+    "carried out of a fault",
     "AUC": "area under the ROC curve of |score| against the fault indicator, per motor "
     "and run, averaged: 1 separates faulty from healthy samples perfectly, 0.5 is chance",
+    "carried": "fault events whose motor's alarm was already on when they began (carried "
+    "from an earlier event): they count as missed unless that alarm fell and rose again "
+    "before the event ended",
+    "FA time": "fraction of settled healthy time with the monitor in false alarm (false-"
+    "alarm episodes, and alarms carried out of a fault past the suite's clearing allowance)",
+    "budget": "over: the whole FA/h interval lies above the suite's false-alarm budget (such "
+    "rows are ranked after all others)",
     "us/sample": "median time the detector took per sample",
     "vs #1": "paired difference to the first row, on the same resampled runs (95 % "
     "bootstrap interval), in the ranking metric or, where that is the same on every "
@@ -70,16 +79,30 @@ COLUMN_NOTES = {
 }
 
 
-def headline_rule(sort: str) -> str:
+def headline_rule(sort: str, budget: float | None = None, level: str = "budget") -> str:
     """The ranking rule in words, for a ``--sort`` metric."""
     primary, secondary = _keys(sort)
     p, s = METRICS[primary].label, METRICS[secondary].label
     hp = "higher" if RANKABLE[primary] else "lower"
     hs = "higher" if RANKABLE[secondary] else "lower"
     note = "" if sort == primary else f" (--sort {sort} is not pooled over the suite)"
+    at = (
+        "every row's level set for the suite's false-alarm budget; "
+        if level == "budget"
+        else "each row at its own calibration (not a common false-alarm level); "
+    )
+    over = (
+        f"rows whose FA/h interval lies wholly above the budget ({budget:g} per hour) are "
+        "over budget and ranked after every row that is not; then "
+        if budget is not None
+        else ""
+    )
+    if budget is None:
+        at = ""  # records from before suites had a budget: one view, no common level
     return (
-        f"ranked by {p} over every fault event of the suite, {hp} first; equal values by "
-        f"{s}, {hs} first{note}; references and failed detectors are not ranked"
+        f"{at}{over}ranked by {p} over every fault event of the suite, {hp} first; equal "
+        f"values by {s}, {hs} first, then by the row's name{note}; references and failed "
+        "detectors are not ranked"
     )
 
 
@@ -95,31 +118,43 @@ def headline(
     calibration: str = "recalibrated",
     n_boot: int = 1000,
     seed: int = 0,
+    level: str | None = None,
 ) -> pd.DataFrame:
-    """One row per entrant with ok runs, ranked (references last, unranked).
+    """One row per entrant with ok runs at ``level`` (``budget``: every row set to the
+    suite's false-alarm budget; ``own``: each row's own calibration; None: the budget
+    where the records have it), ranked (references last, unranked).
 
     ``attrs`` holds ``rule`` (the ranking rule in words), ``failed`` (entrants with no
-    usable run, each with its status and reason) and ``runs`` (the number of runs
-    resampled).
+    usable run, each with its status and reason), ``runs`` (the number of runs
+    resampled), ``budget`` and ``level``.
     """
-    key = ("headline", sort, calibration, n_boot, seed)
-    df = results.memoized(key, lambda: _headline(results, sort, calibration, n_boot, seed))
+    from fdi_bench.report.tables import resolve_level
+
+    level = resolve_level(results, level)
+    key = ("headline", sort, calibration, n_boot, seed, level)
+    df = results.memoized(key, lambda: _headline(results, sort, calibration, n_boot, seed, level))
     out = df.copy()
     out.attrs = dict(df.attrs)
     return out
 
 
-def _headline(results, sort, calibration, n_boot, seed) -> pd.DataFrame:
-    runs = pd.DataFrame(results.runs)
+def _headline(results, sort, calibration, n_boot, seed, level) -> pd.DataFrame:
+    from fdi_bench.report.tables import of_level, suite_budget
+
+    budget = suite_budget(results)
+    attrs = {"rule": headline_rule(sort, budget, level), "budget": budget, "level": level}
+    runs = of_level(pd.DataFrame(results.runs), level)
     if runs.empty:
-        return pd.DataFrame()
+        out = pd.DataFrame()
+        out.attrs.update(attrs, failed=[], runs=0)
+        return out
     if "status" not in runs:
         runs["status"] = "ok"
     runs["status"] = runs["status"].fillna("ok")
     if "reason" not in runs:  # records from before statuses had reasons
         runs["reason"] = ""
     runs = runs[runs["calibration"] == calibration]
-    events = pd.DataFrame(results.events)
+    events = of_level(pd.DataFrame(results.events), level)
     if not events.empty:
         events = events[events["calibration"] == calibration]
     clusters = run_clusters(runs)
@@ -152,14 +187,15 @@ def _headline(results, sort, calibration, n_boot, seed) -> pd.DataFrame:
         if not ev.empty:
             ev = ev[[k in ok_keys for k in zip(ev["case"], ev["seed"], strict=True)]]
         row, stat = _entrant(det, ok, ev, lookup, n_cl, weights)
+        row["over_budget"] = over_budget(row["false_alarms_per_hour_lo"], budget)
         rows.append(row)
         stats.append(stat)
     if not rows:
         out = pd.DataFrame()
-        out.attrs.update(rule=headline_rule(sort), failed=failed, runs=n_cl)
+        out.attrs.update(attrs, failed=failed, runs=n_cl)
         return out
     df = _rank(pd.DataFrame(rows), stats, sort)
-    df.attrs.update(rule=headline_rule(sort), failed=failed, runs=n_cl)
+    df.attrs.update(attrs, failed=failed, runs=n_cl)
     return df
 
 
@@ -180,12 +216,17 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
     has_auc = np.isfinite(auc)
     if ev.empty:
         ev_cl = np.zeros(0, dtype=int)
-        detected = isolated = np.zeros(0, dtype=bool)
+        detected = isolated = carried = np.zeros(0, dtype=bool)
         delay = np.zeros(0)
     else:
         ev_cl = np.array([lookup[k] for k in zip(ev["case"], ev["seed"], strict=True)])
         detected = ev["detected"].astype(bool).to_numpy()
         isolated = ev["isolated"].astype(bool).to_numpy()
+        carried = (
+            ev["carried"].fillna(False).astype(bool).to_numpy()
+            if "carried" in ev
+            else np.zeros(len(ev), dtype=bool)
+        )
         delay = np.array([number_or_none(v) for v in ev["delay"]], dtype=float)
     hit = detected & np.isfinite(delay)
 
@@ -207,6 +248,10 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
     delays = [float(d) if h else None for d, h in zip(delay, hit, strict=True)]
     med = median_ci(delays, clusters=ev_cl) if len(ev_cl) else (None,) * 3 + (0,)
     far = rate_ci(fa, hours)
+    fa_s = np.array([number_or_none(v) or 0.0 for v in ok.get("false_alarm_seconds", [])])
+    fa_time = float(fa_s.sum() / (3600.0 * hours.sum())) if hours.sum() > 0 else None
+    if fa_s.size != len(ok):
+        fa_time = None  # records from before false-alarm time was measured
     us = [number_or_none(v) for v in ok.get("us_per_sample", [])]
     us = [v for v in us if v is not None]
     row = {
@@ -224,6 +269,8 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
         "false_alarms_per_hour": far[0],
         "false_alarms_per_hour_lo": far[1],
         "false_alarms_per_hour_hi": far[2],
+        "false_alarm_time": fa_time,
+        "carried": int(carried.sum()),
         "auc": float(np.nanmean(auc)) if has_auc.any() else None,
         "us_per_sample": float(np.median(us)) if us else None,
         "events": int(len(ev_cl)),
@@ -251,9 +298,14 @@ def _rank(df: pd.DataFrame, stats: list[dict], sort: str) -> pd.DataFrame:
         p = np.column_stack([stats[i][primary] for i in idx])  # (1 + resamples, rows)
         s = np.column_stack([stats[i][secondary] for i in idx])
         k1, k2 = _order_keys(p, RANKABLE[primary]), _order_keys(s, RANKABLE[secondary])
+        # Over budget first in the key (after the others), the name last: no tie is left
+        # to the order the rows came in.
+        over = df["over_budget"].to_numpy(dtype=bool)[idx] if "over_budget" in df else (
+            np.zeros(idx.size, dtype=bool))  # fmt: skip
+        names = np.unique(df["detector"].to_numpy(dtype=str)[idx], return_inverse=True)[1]
         ranks = np.empty(p.shape, dtype=int)
         for b in range(p.shape[0]):
-            ranks[b, np.lexsort((k2[b], k1[b]))] = np.arange(1, idx.size + 1)
+            ranks[b, np.lexsort((names, k2[b], k1[b], over))] = np.arange(1, idx.size + 1)
         observed, boot = ranks[0], ranks[1:]
         best = int(np.argmin(observed))
         for j, i in enumerate(idx):
@@ -333,7 +385,10 @@ def headline_frame(df: pd.DataFrame, sort: str = "detection_rate") -> pd.DataFra
                 "detection": _cell(row, "detection_rate", "{:.2f}"),
                 "median delay [s]": _cell(row, "median_delay_s", "{:.3f}"),
                 "isolation": _num(row["isolation_accuracy"], "{:.2f}"),
+                "carried": str(int(row.get("carried", 0) or 0)),
                 "FA/h": _cell(row, "false_alarms_per_hour", "{:.3g}"),
+                "FA time": _num(row.get("false_alarm_time"), "{:.3f}"),
+                "budget": ("over" if row.get("over_budget") else "ok") if ranked else "-",
                 "AUC": _num(row["auc"], "{:.3f}"),
                 "us/sample": _num(row["us_per_sample"], "{:.3f}"),
                 "vs #1": _versus(row, primary, secondary) if ranked else "-",
@@ -345,10 +400,18 @@ def headline_frame(df: pd.DataFrame, sort: str = "detection_rate") -> pd.DataFra
 
 
 def headline_title(df: pd.DataFrame) -> str:
-    """What the headline pools: how many fault events of how many runs."""
+    """What the headline pools, at which level: how many fault events of how many runs."""
     events = int(df["events"].max()) if "events" in df and len(df) else 0
     runs = df.attrs.get("runs", 0)
-    return f"Headline: every fault event of the suite ({events} events, {runs} runs)"
+    budget = df.attrs.get("budget")
+    at = ""
+    if budget is not None:
+        at = (
+            f" at the false-alarm budget of {budget:g} per hour"
+            if df.attrs.get("level", "budget") == "budget"
+            else " at each row's own calibration (secondary view)"
+        )
+    return f"Headline{at}: every fault event of the suite ({events} events, {runs} runs)"
 
 
 def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bool = False) -> str:
@@ -379,7 +442,7 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
     if failed:
         if markdown:
             lines.append("")
-        lines.append("Not ranked (failed):" if any(f["failed_runs"] == f["runs"] for f in failed)
+        lines.append("Not ranked:" if any(f["failed_runs"] == f["runs"] for f in failed)
                      else "Failed runs:")  # fmt: skip
         for f in failed:
             part = (

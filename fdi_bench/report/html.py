@@ -31,6 +31,8 @@ from fdi_bench.report.tables import (
     intermittent_table,
     kf_table,
     leaderboard,
+    resolve_level,
+    suite_budget,
     targets_table,
 )
 from fdi_bench.report.text import board_legend, display_frame
@@ -146,7 +148,8 @@ def write_html(results: Results, out: str | Path, sort: str = "detection_rate") 
     head = headline(results, sort)
     board = leaderboard(results, sort=sort)
     board_records = json.loads(board.to_json(orient="records")) if len(board) else []
-    legend_lines = board_legend(sort).splitlines()
+    level = resolve_level(results, None)
+    legend_lines = board_legend(sort, False, suite_budget(results), level).splitlines()
     cases = {}
     for r in results.runs:
         cases.setdefault(_safe(r["case"]), r["case"])

@@ -15,6 +15,7 @@ from fdi_bench.bench.metrics import (
     METRICS,
     TRADEOFF_FACTORS,
     median_ci,
+    over_budget,
     pooled_curve,
     rate_ci,
     run_clusters,
@@ -28,6 +29,10 @@ MOTORS = HELICOPTER.motors
 
 __all__ = [
     "leaderboard",
+    "of_level",
+    "suite_budget",
+    "resolve_level",
+    "tiebreaks",
     "kf_table",
     "closed_loop_table",
     "intermittent_table",
@@ -101,41 +106,85 @@ def _row(group, det, r_all: pd.DataFrame, e: pd.DataFrame, c: pd.DataFrame) -> d
     return row
 
 
+def tiebreaks(sort: str) -> list[str]:
+    """The metrics that break ties of ``sort``, in order (never a timing): every metric
+    registered with ``tiebreak``; the row's name breaks what ties remain."""
+    return [m.name for m in METRICS.values() if m.tiebreak and m.name != sort]
+
+
 def _ranked(g: pd.DataFrame, sort: str) -> pd.DataFrame:
-    """The group's detectors ranked by ``sort``, ties broken by the other metrics; those
-    with no usable run (failed to load, failed every run) after them, not ranked."""
+    """The group's detectors ranked: rows over the false-alarm budget after the others,
+    then by ``sort``, ties broken by :func:`tiebreaks` and then the name; those with no
+    usable run (failed to load, failed every run) after them, not ranked."""
     keys_dir = sort_keys()
     failed = g[~g["reference"] & (g["ok_runs"] == 0)].copy()
     failed.insert(0, "rank", None)
     ranked = g[~g["reference"] & (g["ok_runs"] > 0)].copy()
-    keys = [sort, *[m.name for m in METRICS.values() if m.tiebreak and m.name != sort]]
-    cols = [f"_k{i}" for i in range(len(keys))]
-    for c, k in zip(cols, keys, strict=True):
+    keys = [sort, *tiebreaks(sort)]
+    cols = ["_over"] + [f"_k{i}" for i in range(len(keys))] + ["_name"]
+    ranked["_over"] = ranked["over_budget"].astype(bool)
+    for c, k in zip(cols[1:-1], keys, strict=True):
         v = ranked[k].astype(float)
         ranked[c] = -v if keys_dir[k] else v
+    ranked["_name"] = ranked["detector"].astype(str)
     ranked = ranked.sort_values(cols, na_position="last", kind="stable")
     ranked = ranked.drop(columns=cols)
     ranked.insert(0, "rank", range(1, len(ranked) + 1))
     return pd.concat([ranked, failed]) if len(failed) else ranked
 
 
+def of_level(df: pd.DataFrame, level: str) -> pd.DataFrame:
+    """The rows of one level (``budget`` or ``own``); a record without one is ``own``
+    (written before rows had levels)."""
+    if df.empty:
+        return df
+    levels = df["level"].fillna("own") if "level" in df else pd.Series("own", index=df.index)
+    return df[levels == level]
+
+
+def resolve_level(results: Results, level: str | None) -> str:
+    """``level``, or (None) the ranking view: ``budget`` where the records have rows at
+    the suite's false-alarm budget, else ``own`` (records written before they had)."""
+    if level is not None:
+        return level
+    has = results.memoized(("has budget",), lambda: any(r.get("level") == "budget"
+                                                        for r in results.runs))  # fmt: skip
+    return "budget" if has else "own"
+
+
+def suite_budget(results: Results) -> float | None:
+    """The suite's false-alarm budget (per hour, either motor) the rows are ranked at;
+    None for records from before suites had one."""
+    v = _num(results.meta.get("false_alarm_budget"))
+    return float(v) if v is not None else None
+
+
 def leaderboard(
-    results: Results, calibration: str = "recalibrated", sort: str = "detection_rate"
-) -> pd.DataFrame:
-    """One row per group x detector, references last in each group."""
+    results: Results, calibration: str = "recalibrated", sort: str = "detection_rate",
+    level: str | None = None,
+) -> pd.DataFrame:  # fmt: skip
+    """One row per group x detector at one ``level`` (``budget``: every row set to the
+    suite's false-alarm budget; ``own``: each row's own calibration), references last in
+    each group; ``over_budget`` marks the rows whose false alarms per hour lie wholly
+    above the budget (ranked after the others)."""
     if sort not in METRICS:
         raise ValueError(f"--sort must be one of {', '.join(METRICS)}, got {sort!r}")
-    key = ("leaderboard", calibration, sort, tuple(METRICS))
-    return results.memoized(key, lambda: _leaderboard(results, calibration, sort)).copy()
+    level = resolve_level(results, level)
+    key = ("leaderboard", calibration, sort, level, tuple(METRICS))
+    return results.memoized(key, lambda: _leaderboard(results, calibration, sort, level)).copy()
 
 
-def _leaderboard(results: Results, calibration: str, sort: str) -> pd.DataFrame:
+def _leaderboard(results: Results, calibration: str, sort: str, level: str) -> pd.DataFrame:
     runs = pd.DataFrame(results.runs)
     if runs.empty:
         return pd.DataFrame()
-    runs = _with_status(runs)
+    runs = of_level(_with_status(runs), level)
+    if runs.empty:
+        return pd.DataFrame()
     runs = runs[runs["calibration"] == calibration]
-    events, curves = _of_mode(results.events, calibration), _of_mode(results.curves, calibration)
+    events = of_level(_of_mode(results.events, calibration), level)
+    curves = _of_mode(results.curves, calibration)
+    budget = suite_budget(results)
     if not events.empty and {"case", "seed"} <= set(events):  # each event's run, once
         events = events.assign(_run=run_clusters(events))
     group_order = list(dict.fromkeys(runs["group"]))
@@ -149,6 +198,7 @@ def _leaderboard(results: Results, calibration: str, sort: str) -> pd.DataFrame:
             rows.append(_row(group, det, g_runs[g_runs["detector"] == det],
                              ev_of(group, det), cu_of(group, det)))  # fmt: skip
     df = pd.DataFrame(rows)
+    df["over_budget"] = [over_budget(lo, budget) for lo in df["false_alarms_per_hour_lo"]]
     out = []
     for group in group_order:
         g = df[df["group"] == group]
@@ -191,7 +241,7 @@ def targets_table(results: Results, calibration: str = "recalibrated") -> pd.Dat
     95 % interval; ``met``: the target is inside it; ``below``/``above``: the whole
     interval is). Per-motor alarms come from the trade-off sweep at the row's own level;
     ``either_per_hour`` counts an alarm of either motor once, as the leaderboard does."""
-    runs = pd.DataFrame(results.runs)
+    runs = of_level(pd.DataFrame(results.runs), "own")  # the rows at their own targets
     if runs.empty or "evaluator_target_per_hour" not in runs:
         return pd.DataFrame()
     runs = _with_status(runs)
@@ -254,7 +304,7 @@ def kf_table(results: Results) -> pd.DataFrame:
 
 
 def _kf_table(results: Results) -> pd.DataFrame:
-    runs = pd.DataFrame(results.runs)
+    runs = of_level(pd.DataFrame(results.runs), "own")  # the paper's max x 1.2 thresholds
     if runs.empty:
         return pd.DataFrame()
     runs = _with_status(runs)
@@ -293,14 +343,18 @@ def _kf_table(results: Results) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def intermittent_table(results: Results, calibration: str = "recalibrated") -> pd.DataFrame:
-    """Events that end during the run: clearing delay after the fault ends, alarm toggles."""
-    key = ("intermittent", calibration)
-    return results.memoized(key, lambda: _intermittent_table(results, calibration)).copy()
+def intermittent_table(
+    results: Results, calibration: str = "recalibrated", level: str | None = None
+) -> pd.DataFrame:
+    """Events that end during the run: clearing delay after the fault ends, alarm toggles,
+    and how many were carried (the alarm already on when they began)."""
+    level = resolve_level(results, level)
+    key = ("intermittent", calibration, level)
+    return results.memoized(key, lambda: _intermittent_table(results, calibration, level)).copy()
 
 
-def _intermittent_table(results: Results, calibration: str) -> pd.DataFrame:
-    ev = pd.DataFrame(results.events)
+def _intermittent_table(results: Results, calibration: str, level: str) -> pd.DataFrame:
+    ev = of_level(pd.DataFrame(results.events), level)
     if ev.empty:
         return ev
     ev = ev[(ev["calibration"] == calibration) & ev["end"].notna()]
@@ -314,6 +368,9 @@ def _intermittent_table(results: Results, calibration: str) -> pd.DataFrame:
                 "events": len(g),
                 "median_clearing_delay_s": clear[0],
                 "cleared": int(g["clearing_delay"].notna().sum()),
+                "carried": int(g["carried"].fillna(False).astype(bool).sum())
+                if "carried" in g
+                else 0,
                 "mean_toggles": float(g["toggles"].mean()),
             }
         )

@@ -23,7 +23,10 @@ from fdi_bench.report.tables import (
     intermittent_table,
     kf_table,
     leaderboard,
+    resolve_level,
+    suite_budget,
     targets_table,
+    tiebreaks,
     tradeoff_table,
 )
 from fdi_bench.storage import write_text
@@ -66,6 +69,8 @@ def display_frame(board: pd.DataFrame) -> pd.DataFrame:
             lo, hi = (r[f"{m.name}_lo"], r[f"{m.name}_hi"]) if m.interval else (None, None)
             v = r[m.name]
             row[m.label] = _ci(None if v is None or pd.isna(v) else v, lo, hi, m.fmt)
+        if "over_budget" in r:
+            row["budget"] = "-" if r["reference"] else ("over" if r["over_budget"] else "ok")
         row["runs"] = str(int(r["runs"])) + (
             f" ({int(r['diverged_runs'])} diverged)" if r["diverged_runs"] else ""
         )
@@ -100,15 +105,26 @@ def _text(df: pd.DataFrame) -> str:
     return df.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.4g}") + "\n"
 
 
-def format_table(results: Results, fmt: str = "table", sort: str = "detection_rate") -> str:
-    """The leaderboard as ``table``, ``markdown``, ``csv`` or ``json`` text."""
-    board = leaderboard(results, sort=sort)
+def format_table(
+    results: Results, fmt: str = "table", sort: str = "detection_rate", level: str | None = None
+) -> str:
+    """The leaderboard as ``table``, ``markdown``, ``csv`` or ``json`` text: at the
+    suite's false-alarm budget (``level``; the CSV and JSON hold both levels)."""
+    level = resolve_level(results, level)
+    board = leaderboard(results, sort=sort, level=level)
+    both = level != "own"  # records with rows at the budget have the own ones too
     if fmt == "csv":
-        return board.to_csv(index=False)
+        parts = [board.assign(level=level)]
+        if both:
+            parts.append(leaderboard(results, sort=sort, level="own").assign(level="own"))
+        parts = [p for p in parts if len(p)]
+        return pd.concat(parts, ignore_index=True).to_csv(index=False) if parts else "\n"
     if fmt == "json":
+        own = leaderboard(results, sort=sort, level="own") if both else pd.DataFrame()
         payload = {
             "meta": results.meta,
             "leaderboard": json.loads(board.to_json(orient="records")),
+            "leaderboard_own_level": json.loads(own.to_json(orient="records")),
             "kf": json.loads(kf_table(results).to_json(orient="records")),
             "intermittent": json.loads(intermittent_table(results).to_json(orient="records")),
             "closed_loop": json.loads(closed_loop_table(results).to_json(orient="records")),
@@ -118,14 +134,19 @@ def format_table(results: Results, fmt: str = "table", sort: str = "detection_ra
         payload["headline"] = json.loads(head.to_json(orient="records")) if len(head) else []
         payload["headline_rule"] = head.attrs.get("rule", "")
         payload["not_ranked"] = head.attrs.get("failed", [])
+        own = headline(results, sort, level="own") if both else pd.DataFrame()
+        payload["headline_own_level"] = (
+            json.loads(own.to_json(orient="records")) if len(own) else []
+        )
         return json.dumps(payload, indent=1, default=str) + "\n"
     disp = display_frame(board)
+    budget = suite_budget(results)
     if fmt == "markdown":
-        return _markdown(disp) + "\n" + board_legend(sort, markdown=True)
+        return _markdown(disp) + "\n" + board_legend(sort, True, budget, level)
     if fmt == "table":
         head = format_headline(headline(results, sort), sort)
         notes = format_notes(result_notes(results, _records(board)))
-        text = _text(disp) + board_legend(sort)
+        text = _text(disp) + board_legend(sort, False, budget, level)
         return text + ("\n" + head if head else "") + ("\n" + notes if notes else "")
     raise ValueError(f"format must be table, markdown, csv or json, got {fmt!r}")
 
@@ -134,20 +155,40 @@ def _records(board: pd.DataFrame) -> list[dict]:
     return json.loads(board.to_json(orient="records")) if len(board) else []
 
 
-def board_legend(sort: str = "detection_rate", markdown: bool = False) -> str:
-    """How the per-group table is ranked, and what each column means."""
-    tie = [m.label for m in METRICS.values() if m.tiebreak and m.name != sort]
+def board_legend(
+    sort: str = "detection_rate", markdown: bool = False, budget: float | None = None,
+    level: str = "budget",
+) -> str:  # fmt: skip
+    """How the per-group table is ranked (at ``level``), and what each column means."""
+    tie = [METRICS[m].label for m in tiebreaks(sort)]
+    at = (
+        f"every row's level set for the suite's false-alarm budget ({budget:g} alarm onsets "
+        "of either motor per hour of settled healthy flight, half of it per motor, on the "
+        "fault-free calibration flight)"
+        if level == "budget" and budget is not None
+        else "each row at its own calibration"
+    )
+    over = (
+        f"rows whose false alarms/h interval lies wholly above the budget ({budget:g}/h) are "
+        "over budget and ranked after the others; then "
+        if budget is not None
+        else ""
+    )
+    at = "" if budget is None else f"{at}; "  # records from before suites had a budget
     lines = [
-        f"Rule: within each group, ranked by {METRICS[sort].label} "
+        f"Rule: {at}within each group, {over}ranked by {METRICS[sort].label} "
         f"({'higher' if METRICS[sort].higher_is_better else 'lower'} first), ties broken by "
-        f"{', '.join(tie)} in that order; `oracle` (its score is the truth) and `no-alarm` "
-        "(never alarms) are references (ref), and a detector with no usable run is listed "
-        "(-), not ranked.",
+        f"{', '.join(tie)} in that order and then by the row's name; `oracle` (its score is "
+        "the truth) and `no-alarm` (never alarms) are references (ref), and a detector with "
+        "no usable run is listed (-), not ranked.",
     ]
     if markdown:
         lines.append("")
     bullet = "- " if markdown else "  "
     lines += [f"{bullet}{m.label}: {m.description}" for m in METRICS.values() if m.description]
+    if budget is not None:
+        lines.append(f"{bullet}budget: over when the whole false alarms/h interval lies above "
+                     f"the suite's budget of {budget:g} per hour")  # fmt: skip
     lines.append(f"{bullet}runs: evaluation runs of the group (and how many diverged)")
     return "\n".join(lines) + "\n"
 
@@ -161,12 +202,17 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
     m = results.meta
     board = json.loads(leaderboard(results, sort=sort).to_json(orient="records"))
     findings = baseline_findings(board)
+    budget = suite_budget(results)
+    allowance = m.get("clearing_allowance")
+    at_budget = resolve_level(results, None) == "budget" and budget is not None
     lines = [
         f"# fdi-bench leaderboard: suite `{m.get('suite')}`{_version(m)}",
         "",
         f"{m.get('description', '')}",
         "",
-        f"Seeds {m.get('seeds')}; thresholds: {m.get('decision', {}).get('description', '')}; "
+        *(_budget_words(budget, allowance) if at_budget else []),
+        f"Seeds {m.get('seeds')}; own thresholds: "
+        f"{m.get('decision', {}).get('description', '')}; "
         f"calibration seeds {m.get('calibration_seeds')}; settling {m.get('settling')} s; "
         f"per-sample metrics skip {m.get('transition')} s after each fault change. "
         "Intervals are 95 % (Wilson for rates, bootstrap for medians, quasi-Poisson for "
@@ -182,7 +228,9 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         "",
         format_headline(headline(results, sort), sort, markdown=True),
         *([notes, ""] if (notes := format_notes(result_notes(results, board), True)) else []),
-        "## Leaderboard (recalibrated thresholds)",
+        f"## Leaderboard at the false-alarm budget ({budget:g}/h; recalibrated thresholds)"
+        if at_budget
+        else "## Leaderboard (recalibrated thresholds)",
         "",
         format_table(results, "markdown", sort),
         *(["## Baselines against the paper's schemes", "", findings] if findings else []),
@@ -197,18 +245,58 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         _markdown(kf_table(results)),
         "## Faults that end: clearing and toggling",
         "",
-        "Clearing delay: from the end of the fault until that motor's alarm falls. Toggles: "
-        "alarm rises on the faulty motor during the fault (1 is ideal).",
+        "At the false-alarm budget. Clearing delay: from the end of the fault until that "
+        "motor's alarm falls. Carried: events whose motor's alarm was already on when they "
+        "began. Toggles: alarm rises on the faulty motor during the fault (1 is ideal).",
         "",
         _markdown(intermittent_table(results)),
         "## Closed-loop quality (after the first fault, medians over seeds)",
         "",
         _markdown(closed_loop_table(results)),
+        *_own_view(results, sort),
         f"{m.get('runs')} evaluation runs, {m.get('calibration_runs')} calibration runs; "
         f"{_footer_time(m)}.",
         "",
     ]
     return "\n".join(lines)
+
+
+def _budget_words(budget: float, allowance) -> list[str]:
+    """The paragraph that says how every row is set to the budget and scored."""
+    clearing = (
+        f", excused for {allowance:g} s after the fault ends" if allowance is not None else ""
+    )
+    return [
+        f"**Every row is ranked at one false-alarm budget: {budget:g} alarm onsets of either "
+        "motor per hour of settled fault-free flight.** Each row's decision statistic (the "
+        "suite's rule on |score| as `far`, or its evaluator's) has its level set for half "
+        "the budget per motor on the fault-free calibration flight; the false alarms it "
+        "then gives are measured on the evaluation runs' healthy flight, and a row whose "
+        "interval lies wholly above the budget is marked over budget and ranked after the "
+        "others. Alarms are scored as episodes: an event is detected by a rise of its "
+        "motor's alarm after its onset (an alarm carried from an earlier event is no "
+        "detection), a false alarm is a rise in settled healthy time, and an alarm carried "
+        f"out of a fault is its clearing{clearing}. The rows at their own calibration are "
+        "the secondary view at the end.",
+        "",
+    ]
+
+
+def _own_view(results: Results, sort: str) -> list[str]:
+    """The secondary view: the headline with each row at its own calibration."""
+    if resolve_level(results, None) == "own":
+        return []  # records from before rows had levels: that is the view above
+    m = results.meta
+    return [
+        "## Secondary view: each row at its own calibration",
+        "",
+        "The decision rule's rows at its own thresholds "
+        f"({m.get('decision', {}).get('description', '')}) and each evaluator at its own "
+        "target, as the paper calibrates them: not a common false-alarm level, so a faster "
+        "row here may have bought its delay with false alarms. Ranked by the same rule.",
+        "",
+        format_headline(headline(results, sort, level="own"), sort, markdown=True),
+    ]
 
 
 def _footer_time(m: dict) -> str:

@@ -43,19 +43,24 @@ def _suite(evaluators):
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("ev")
-    plain = pd.DataFrame(run_suite(_suite([]), progress=False).runs)
+    plain = _own(pd.DataFrame(run_suite(_suite([]), progress=False).runs))
     crossed = run_suite(_suite(["threshold", "cusum"]), out=str(out), progress=False)
     again = run_suite(_suite(["threshold", "cusum"]), out=str(out), progress=False)
     return plain, _frames(crossed), _frames(again)
 
 
+def _own(df, level="own"):
+    return df[df["level"] == level].reset_index(drop=True)
+
+
 class _frames:
+    """A run's records at the rows' own levels (``runs``, ``events``) and at the suite's
+    false-alarm budget (``budget``, ``budget_events``)."""
+
     def __init__(self, res):
-        self.runs, self.events, self.meta = (
-            pd.DataFrame(res.runs),
-            pd.DataFrame(res.events),
-            res.meta,
-        )
+        runs, events = pd.DataFrame(res.runs), pd.DataFrame(res.events)
+        self.runs, self.events, self.meta = _own(runs), _own(events), res.meta
+        self.budget, self.budget_events = _own(runs, "budget"), _own(events, "budget")
         self.curves = pd.DataFrame(res.curves)
 
 
@@ -89,6 +94,34 @@ def test_evaluator_levels_are_fitted_on_every_calibration_seeds_settled_scores(r
     row = crossed.runs[crossed.runs["evaluator"] == "cusum"].iloc[0]
     assert [row["threshold_front"], row["threshold_back"]] == pytest.approx(ev.thresholds_)
     assert row["evaluator_calibration"] == ev.calibration_["method"]
+
+
+def test_the_rows_at_the_budget_are_fitted_for_half_of_it_per_motor_on_the_same_flight(runs):
+    """The suite's rule as far[per_hour=B/2] (its confirm and hold) and each evaluator
+    with per_hour = B/2, fitted on the calibration runs' settled scores: the rows at the
+    default budget of 10 false alarms per hour of either motor."""
+    _, crossed, _ = runs
+    suite = _suite(["cusum"])
+    assert suite.false_alarm_budget == 10.0
+    cs = calibration_scenario(suite.cases[0].scenario, "recalibrated")
+    det = fdi_bench.get_detector(DET)
+    parts = []
+    for seed in suite.calibration_seed_list:
+        tr = fdi_bench.simulate(cs, seed)
+        parts.append(det.run(tr).scores[tr.time >= suite.settling])
+    for name, spec in ((DET, "far[per_hour=5]"), (f"{DET} + cusum", "cusum[per_hour=5]")):
+        ev = get_evaluator(spec).calibrate(parts, tr.dt)
+        rows = crossed.budget[crossed.budget["detector"] == name]
+        assert len(rows) == 2 and (rows["status"] == "ok").all()
+        for _, row in rows.iterrows():
+            assert [row["threshold_front"], row["threshold_back"]] == pytest.approx(
+                ev.thresholds_, rel=1e-12
+            )
+            assert row["evaluator_target_per_hour"] == 5.0
+    # The references bound the rule's rows at the budget too; no evaluator row of theirs.
+    refs = crossed.budget[crossed.budget["reference"]]
+    assert sorted(refs["detector"].unique()) == ["no-alarm", "oracle"]
+    assert len(crossed.budget) == 2 * 4  # 2 seeds x (rule, cusum, oracle, no-alarm)
 
 
 def test_a_second_run_on_the_same_folder_computes_nothing(runs):
@@ -138,7 +171,7 @@ def test_the_targets_table_sets_the_achieved_rate_beside_the_target(runs, tmp_pa
     t = targets_table(load_results(tmp_path)).set_index("detector")
     name = f"{DET} + cusum[per_hour=5]"
     row = t.loc[name]
-    cus = pd.DataFrame(res.runs)
+    cus = _own(pd.DataFrame(res.runs))
     cus = cus[cus["detector"] == name]
     curves = pd.DataFrame(res.curves)
     curves = curves[curves["detector"] == name]
@@ -169,7 +202,7 @@ def test_a_long_calibration_in_pieces_fits_what_the_whole_long_runs_give(monkeyp
     monkeypatch.setattr(tasks, "FIT_PIECE", 7.0)  # 40 s in six pieces
     suite = dataclasses.replace(_suite(["far[per_hour=200]", "cusum"]), calibration_duration=40.0)
     res = run_suite(suite, progress=False)
-    runs_ = pd.DataFrame(res.runs)
+    runs_ = _own(pd.DataFrame(res.runs))
     cs = calibration_scenario(suite.cases[0].scenario, "recalibrated")
     cs = cs.with_changes({"duration": 40.0})
     parts = []

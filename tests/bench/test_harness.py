@@ -74,7 +74,9 @@ def test_each_case_and_seed_is_simulated_once_and_shared(suite_file, monkeypatch
     assert sorted(ev) == [("back", 0), ("back", 1), ("kf", 0), ("kf", 1)]
     assert len(cal) == 3
     assert not {s for _, s in cal} & {s for _, s in ev}
-    assert len(res.runs) == 2 * 3 * 1 + 2 * 3 * 2  # (back: 3 rows/seed, kf: 3 x 2 cals)
+    own = [r for r in res.runs if r["level"] == "own"]
+    assert len(own) == 2 * 3 * 1 + 2 * 3 * 2  # (back: 3 rows/seed, kf: 3 x 2 cals)
+    assert len(res.runs) == 2 * len(own)  # and each row again at the false-alarm budget
 
 
 def test_with_evaluators_each_calibration_run_is_still_simulated_once(suite_file, monkeypatch):
@@ -123,7 +125,9 @@ def test_a_calibration_split_by_entrants_gives_the_records_of_the_whole(suite_fi
 
     monkeypatch.setattr(harness, "balanced", for_two_workers)
     split = harness.run_suite(suite, progress=False, cache=False)
-    assert made == [[1, 1, 1, 0]]  # the last task's detector in one part, a reference in the other
+    # Every entrant is fitted (the references for the rule at the budget); the last task
+    # in two parts: the detector and no-alarm in one, the oracle in the other.
+    assert made == [[3, 3, 2, 1]]
 
     def strip(rows):
         return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
@@ -196,7 +200,8 @@ def test_references_bound_the_table(results):
 
 def test_diff_residual_detects_and_isolates_the_back_fault(results):
     ev = [e for e in results.events if e["detector"] == "diff-residual" and e["case"] == "back"]
-    assert len(ev) == 2 and all(e["detected"] and e["isolated"] for e in ev)
+    assert {e["level"] for e in ev} == {"own", "budget"}
+    assert len(ev) == 2 * 2 and all(e["detected"] and e["isolated"] for e in ev)
     assert all(0 < e["delay"] < 3.0 for e in ev)
 
 
@@ -243,7 +248,7 @@ def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, 
     payload = json.loads(cap.out)
     # --profile: every phase's wall time on stderr, as the run's meta records them
     phases = payload["meta"]["phases_s"]
-    assert list(phases)[:2] == ["load and check", "calibrate thresholds"]
+    assert list(phases)[:2] == ["load and check", "calibrate and fit"]
     for name in [*phases, "write records and tables", "draw figures", "total"]:
         line = next(ln for ln in cap.err.splitlines() if ln.startswith(name + " "))
         assert float(line[len(name) :].split()[0]) >= 0.0
@@ -253,7 +258,7 @@ def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, 
             "score and record (harness)"} <= set(parts)  # fmt: skip
     assert all(v > 0 for v in parts.values())
     jobs = payload["meta"]["jobs"]
-    assert sum(parts.values()) <= jobs * (phases["calibrate thresholds"]
+    assert sum(parts.values()) <= jobs * (phases["calibrate and fit"]
                                           + phases["simulate and score"])  # fmt: skip
     for name in [*parts, "draw figures (CPU)"]:
         line = next(ln for ln in cap.err.splitlines() if ln.startswith(name + " "))
@@ -313,7 +318,8 @@ def test_cases_with_the_same_content_keep_their_own_group(tmp_path):
     res = harness.run_suite(load_suite(tmp_path / "s.toml"), progress=False)
     by_group = {}
     for r in res.runs:
-        by_group.setdefault(r["group"], []).append(r)
+        if r["level"] == "own":
+            by_group.setdefault(r["group"], []).append(r)
     assert len(by_group["plain"]) == 2 * 3 and len(by_group["sweep: size"]) == 2 * 2 * 3
     assert all("sweep:faults[0].gamma" not in r for r in by_group["plain"])
     assert {r["sweep:faults[0].gamma"] for r in by_group["sweep: size"]} == {0.7, 0.8}
@@ -350,7 +356,7 @@ def test_a_case_of_the_same_content_shares_the_runs_and_has_the_records_of_its_o
     runs = [c[1:] for c in calls if "~" not in c[0]]
     # The sweep's gamma = 0.7 is the plain case: 2 contents x 2 seeds, not 3 x 2.
     assert len(runs) == 4 and len(set(runs)) == 4
-    rows = 2 * 3  # 2 seeds x (diff-residual and the two references)
+    rows = 2 * 3 * 2  # 2 seeds x (diff-residual and the two references) x 2 levels
     assert both.meta["records_shared"] == rows
     alone = harness.run_suite(load_suite(tmp_path / "sweep.toml"), progress=False)
     assert alone.meta["records_shared"] == 0  # the sweep alone computes as many records

@@ -41,7 +41,7 @@ def folder(tmp_path_factory):
 
 
 def _auc(results, name):
-    return [r["auc_back"] for r in results.runs if r["detector"] == name]
+    return [r["auc_back"] for r in results.runs if r["detector"] == name and r["level"] == "own"]
 
 
 def test_public_schedule_wins_on_public_draws_and_is_at_chance_held_out(folder, monkeypatch):
@@ -62,7 +62,8 @@ def test_public_schedule_wins_on_public_draws_and_is_at_chance_held_out(folder, 
     )
     assert held.meta["draw"] == "held-out" and held.meta["held_out_salt"] == 1
     assert {r["draw"] for r in held.runs} == {"held-out"}
-    starts = sorted(e["start"] for e in held.events if e["detector"] == "oracle")
+    starts = sorted(e["start"] for e in held.events
+                    if e["detector"] == "oracle" and e["level"] == "own")  # fmt: skip
     assert len(starts) == 6 and public.start not in starts
     aucs = _auc(held, name)
     assert abs(np.mean(aucs) - 0.5) < 0.15, aucs  # no better than a guess

@@ -60,19 +60,22 @@ def test_a_registered_metric_is_computed_per_run_and_becomes_a_leaderboard_colum
 
 
 def test_the_builtin_metrics_define_the_sort_keys_in_order():
-    assert list(METRICS)[:6] == [
+    assert list(METRICS)[:8] == [
         "detection_rate",
         "median_delay_s",
         "isolation_accuracy",
+        "carried_rate",
         "false_alarms_per_min",
         "false_alarms_per_hour",
+        "false_alarm_time",
         "auc",
     ]
     assert sort_keys()["detection_rate"] is True and sort_keys()["median_delay_s"] is False
-    # The pooled and trade-off metrics are columns, not tie-breakers: ranks stay as they were.
+    # The pooled and trade-off metrics are columns, not tie-breakers, and no timing breaks
+    # a tie (two runs of one suite must rank alike): the row's name breaks what is left.
     ties = [m.name for m in METRICS.values() if m.tiebreak]
     assert ties == ["detection_rate", "median_delay_s", "isolation_accuracy",
-                    "false_alarms_per_min", "auc", "us_per_sample"]  # fmt: skip
+                    "false_alarms_per_min", "auc"]  # fmt: skip
     assert sort_keys()["delay_at_1_per_hour_s"] is False
 
 

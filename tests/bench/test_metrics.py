@@ -62,10 +62,54 @@ def test_confusion_and_false_alarms_per_minute():
     assert rec["conf_back_none"] == 0
 
 
+def _episodes(alarm, truth, healthy, allow_n):
+    """The false-alarm scoring written out plainly, episode by episode: (onsets, false-
+    alarm samples, excused clearing samples). In each healthy stretch, an alarm on at its
+    first sample that was on just before it, after a fault, is that fault's clearing
+    (excused until ``allow_n`` samples after the last fault's end, then false-alarm time);
+    any other alarm episode in the stretch is one onset and all of its time."""
+    a, f = alarm.any(axis=1), truth.any(axis=1)
+    n = len(a)
+    ends = [k for k in range(1, n) if f[k - 1] and not f[k]]
+    onsets = fa = excused = 0
+    k = 0
+    while k < n:
+        if not healthy[k] or (k > 0 and healthy[k - 1]):
+            k += 1
+            continue
+        s = k
+        e = s
+        while e < n and healthy[e]:
+            e += 1
+        seen = bool(f[:s].any())
+        deadline = max([x for x in ends if x <= s], default=-(10**9)) + allow_n
+        j = s
+        if a[s]:
+            while j < e and a[j]:
+                j += 1
+            if seen and s > 0 and a[s - 1]:
+                excused += sum(1 for i in range(s, j) if i < deadline)
+                fa += sum(1 for i in range(s, j) if i >= deadline)
+            else:
+                onsets += 1
+                fa += j - s
+        while j < e:
+            if a[j]:
+                onsets += 1
+                i = j
+                while j < e and a[j]:
+                    j += 1
+                fa += j - i
+            else:
+                j += 1
+        k = e
+    return onsets, fa, excused
+
+
 @pytest.mark.parametrize("seed", range(4))
-def test_confusion_and_false_alarms_equal_numpys_counts_on_random_runs(seed):
-    """Against counts made with numpy alone: bincount of the labels, and the rises of
-    "either alarm in healthy time" (a healthy stretch starting with the alarm on counts)."""
+def test_confusion_and_false_alarms_equal_plain_counts_on_random_runs(seed):
+    """Against counts made independently: numpy's bincount of the labels, and the alarm
+    episodes of each healthy stretch counted one by one (:func:`_episodes`)."""
     rng = np.random.default_rng(seed)
     n = 20_000
 
@@ -78,16 +122,68 @@ def test_confusion_and_false_alarms_equal_numpys_counts_on_random_runs(seed):
     mask = stretches(0.8)
     healthy = mask & ~truth.any(axis=1)
     t = np.arange(n) * DT
-    rec = sample_metrics(t, alarm, truth, 0.0, 0.0, DT, mask=mask, healthy=healthy)
+    allow = 12
+    rec = sample_metrics(t, alarm, truth, 0.0, 0.0, DT, mask=mask, healthy=healthy,
+                         allowance=allow * DT)  # fmt: skip
     code = 4 * (truth[:, 0] + 2 * truth[:, 1]) + alarm[:, 0] + 2 * alarm[:, 1]
     conf = np.bincount(code[mask], minlength=16).reshape(4, 4)
     labels = ("none", "front", "back", "both")
     got = np.array([[rec[f"conf_{a}_{b}"] for b in labels] for a in labels])
     np.testing.assert_array_equal(got, conf)
-    on = healthy & alarm.any(axis=1)
-    assert rec["false_alarms"] == int(np.count_nonzero(on & ~np.r_[False, on[:-1]]))
-    assert rec["false_alarm_fraction"] == on.sum() / healthy.sum()
+    onsets, fa, excused = _episodes(alarm, truth, healthy, allow)
+    assert excused > 0 and fa > 0  # both kinds of alarm time occur
+    assert rec["false_alarms"] == onsets
+    assert rec["false_alarm_fraction"] == fa / healthy.sum()
+    assert rec["clearing_seconds"] == pytest.approx(excused * DT)
+    assert rec["false_alarm_seconds"] == pytest.approx(fa * DT)
     assert rec["healthy_minutes"] == pytest.approx(healthy.sum() * DT / 60)
+    # Without a fault in the run, every stretch that starts alarmed is an onset.
+    none = np.zeros_like(truth)
+    rec = sample_metrics(t, alarm, none, 0.0, 0.0, DT, mask=mask, healthy=mask)
+    on = mask & alarm.any(axis=1)
+    assert rec["false_alarms"] == int(np.count_nonzero(on & ~np.r_[False, on[:-1]]))
+
+
+def test_a_latched_alarm_carried_into_a_healthy_stretch_and_a_second_event():
+    """An alarm that rises in a first fault and never falls: the first event is detected,
+    the second is carried (missed), no healthy stretch gets an onset, and the on-time
+    past the clearing allowance after each fault's end is false-alarm time."""
+    truth = _truth(front=[(30, 35), (50, 55)])
+    alarm = np.zeros_like(truth)
+    alarm[(T >= 31) & (T < 60), 0] = True
+    evs = [
+        FaultEvent("front", "intermittent", 30, 35),
+        FaultEvent("front", "intermittent", 50, 55),
+    ]
+    first, second = event_metrics(T, alarm, truth, evs, 20.0, 100.0)
+    assert first["detected"] and first["delay"] == pytest.approx(1.0) and not first["carried"]
+    assert second["carried"] and not second["detected"] and second["delay"] is None
+    assert first["clearing_delay"] == pytest.approx(25.0)  # it falls at 60 s
+    assert second["clearing_delay"] == pytest.approx(5.0)
+    rec = sample_metrics(T, alarm, truth, 20.0, 1.0, DT, allowance=2.0)
+    assert rec["false_alarms"] == 0
+    # Healthy: 20-30, 36-50 and 56-100 s. Excused: 36-37 and 56-57 s (2 s after each end).
+    assert rec["clearing_seconds"] == pytest.approx(2.0)
+    assert rec["false_alarm_seconds"] == pytest.approx((50 - 37) + (60 - 57))
+    assert rec["healthy_minutes"] == pytest.approx((10 + 14 + 44) / 60)
+
+
+def test_an_event_carried_is_detected_when_its_alarm_falls_and_rises_again():
+    truth = _truth(back=[(30, 40), (45, 60)])
+    alarm = np.zeros_like(truth)
+    alarm[(T >= 31) & (T < 47), 1] = True  # carried into the second event...
+    alarm[(T >= 48.5) & (T < 61), 1] = True  # ...then falls and rises at 48.5 s
+    evs = [FaultEvent("back", "intermittent", 30, 40), FaultEvent("back", "intermittent", 45, 60)]
+    _, second = event_metrics(T, alarm, truth, evs, 20.0, 100.0)
+    assert second["carried"] and second["detected"]
+    assert second["delay"] == pytest.approx(3.5) and second["toggles"] == 1
+    # The rise at 48.5 s is inside a fault: no false alarm. An alarm on when settled time
+    # begins, with no fault before, is one onset.
+    rec = sample_metrics(T, alarm, truth, 20.0, 1.0, DT, allowance=2.0)
+    assert rec["false_alarms"] == 0
+    early = np.zeros_like(truth)
+    early[(T >= 10) & (T < 25), 0] = True
+    assert sample_metrics(T, early, truth, 20.0, 1.0, DT)["false_alarms"] == 1
 
 
 def test_an_alarm_on_through_the_whole_healthy_time_counts_once():

@@ -96,7 +96,9 @@ def test_where_blocks_cannot_be_sealed_an_evaluator_writing_into_them_is_caught(
     monkeypatch.syspath_prepend(str(HOSTILE))
     res = run_suite(_with(suite, [WRITER]), timeout=2.0, progress=False, checks=False)
     (row,) = [
-        r for r in res.runs if r["detector"] == "diff-residual + writes-scores[per_hour=100]"
+        r
+        for r in res.runs
+        if r["detector"] == "diff-residual + writes-scores[per_hour=100]" and r["level"] == "own"
     ]
     assert row["status"] == "error" and "wrote into the shared" in row["reason"]
 
@@ -104,7 +106,11 @@ def test_where_blocks_cannot_be_sealed_an_evaluator_writing_into_them_is_caught(
 def test_broken_plugin_evaluators_end_as_status_rows_with_their_reason(runs):
     _, beside = runs
     for spec, (label, status, fragment) in BREAKERS.items():
-        rows = [r for r in beside.runs if r["detector"] == f"diff-residual + {label}"]
+        rows = [
+            r
+            for r in beside.runs
+            if r["detector"] == f"diff-residual + {label}" and r["level"] == "own"
+        ]
         assert len(rows) == 1, spec
         assert rows[0]["status"] == status, (spec, rows[0]["reason"])
         assert fragment in rows[0]["reason"], (spec, rows[0]["reason"])
@@ -119,6 +125,10 @@ def test_the_builtin_rows_are_identical_with_the_plugins_beside_them(runs):
 def test_with_the_checks_on_a_plugin_that_breaks_the_contract_is_not_run(suite, monkeypatch):
     monkeypatch.syspath_prepend(str(HOSTILE))
     res = run_suite(_with(suite, ["plugins:NaNStatistic"]), timeout=2.0, progress=False)
-    (row,) = [r for r in res.runs if r["detector"] == "diff-residual + nan-statistic"]
+    (row,) = [
+        r
+        for r in res.runs
+        if r["detector"] == "diff-residual + nan-statistic" and r["level"] == "own"
+    ]
     assert row["status"] == "non-conformant"
     assert "check_output_shape_and_type" in row["reason"]

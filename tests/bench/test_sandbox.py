@@ -130,7 +130,7 @@ def test_cheats_in_the_harness_score_exactly_like_the_honest_detector(runs):
 def test_breakers_end_as_status_rows_with_their_reason(runs):
     _, hostile = runs
     for spec, (name, status, fragment) in BREAKERS.items():
-        rows = [r for r in hostile.runs if r["detector"] == name]
+        rows = [r for r in hostile.runs if r["detector"] == name and r["level"] == "own"]
         assert len(rows) == 1, spec
         assert rows[0]["status"] == status, (spec, rows[0]["reason"])
         assert fragment in rows[0]["reason"], (spec, rows[0]["reason"])
@@ -148,7 +148,7 @@ def test_where_records_cannot_be_sealed_a_detector_writing_into_them_is_caught(
     suite = load_suite(suite_path)
     specs = ["writers:ReopensTheBlock", "diff-residual"]
     res = run_suite(suite, detectors=specs, timeout=2.0, progress=False, checks=False)
-    (row,) = [r for r in res.runs if r["detector"] == "writes-reopened"]
+    (row,) = [r for r in res.runs if r["detector"] == "writes-reopened" and r["level"] == "own"]
     assert row["status"] == "error" and "wrote into the shared" in row["reason"]
     honest = run_suite(suite, detectors=["diff-residual"], timeout=2.0, progress=False)
     assert _rows(res, "diff-residual") == _rows(honest, "diff-residual")
@@ -181,7 +181,7 @@ def test_a_contestant_that_only_says_it_compiles_gets_the_compile_allowance_and_
     res = run_suite(load_suite(suite_path), detectors=["compiles:FakesCompiling"],
                     timeout=0.5, progress=False, checks=False)  # fmt: skip
     took = time.perf_counter() - start
-    (row,) = [r for r in res.runs if r["detector"] == "fakes-compiling"]
+    (row,) = [r for r in res.runs if r["detector"] == "fakes-compiling" and r["level"] == "own"]
     assert row["status"] == "timeout" and "+3 s as it compiled" in row["reason"]
     assert took < 30  # one allowance (on the check record), not one per notice
 
@@ -410,10 +410,10 @@ def test_a_contestant_that_dies_mid_record_fails_its_fit_and_is_not_restarted_fr
     )
     dets = ["diff-residual", "breakers:DiesMidRecord"]
     checked = run_suite(suite, detectors=dets, timeout=5.0, progress=False)
-    rows = {r["detector"]: r for r in checked.runs}
+    rows = {r["detector"]: r for r in checked.runs if r["level"] == "own"}
     assert "conformance checks" in rows["dies-mid-record"]["reason"]  # caught up front
     res = run_suite(suite, detectors=dets, timeout=5.0, progress=False, checks=False)
-    rows = {r["detector"]: r for r in res.runs}
+    rows = {r["detector"]: r for r in res.runs if r["level"] == "own"}
     dead = rows["dies-mid-record + far[per_hour=100]"]
     assert dead["status"] == "crashed" and "evaluator's fit" in dead["reason"]
     assert rows["dies-mid-record"]["status"] == "ok"  # whole records: the decision rule

@@ -7,20 +7,23 @@ import pandas as pd
 import pytest
 
 from fdi_bench.bench.metrics import TRADEOFF_FACTORS, delay_at_rate, pooled_curve, rate_ci
-from fdi_bench.bench.scoring import first_passage, latched, onsets_at_levels, tradeoff_curve
+from fdi_bench.bench.scoring import first_rise, latched, onsets_at_levels, tradeoff_curve
 from fdi_bench.evaluate.calibration import count_alarms, poisson_interval
 
 
-def _onsets(on, healthy):
-    """Rising edges of ``on`` inside healthy stretches, an alarm on at a stretch start
-    counting (written out plainly, one level at a time)."""
-    n, prev = 0, False
-    for x, h in zip(on, healthy, strict=True):
+def _onsets(on, healthy, first_fault=-1):
+    """Rising edges of ``on`` inside healthy stretches (written out plainly, one level at
+    a time): an alarm on at a stretch's start counts, unless a fault came before it and
+    the alarm was on at the sample before the stretch (carried out of the fault)."""
+    n, was = 0, False
+    for k, (x, h) in enumerate(zip(on, healthy, strict=True)):
         if not h:
-            prev = False
+            was = False
             continue
+        if not was:
+            prev = bool(on[k - 1]) if 0 <= first_fault < k else False
         n += bool(x and not prev)
-        prev = x
+        prev, was = x, True
     return n
 
 
@@ -41,12 +44,26 @@ def walk():
     return g, healthy
 
 
-def test_onsets_at_every_level_equal_a_direct_count_per_level(walk):
+@pytest.mark.parametrize("first_fault", [-1, 0, 650, 2500])
+def test_onsets_at_every_level_equal_a_direct_count_per_level(walk, first_fault):
     g, healthy = walk
     levels = np.quantile(g, np.linspace(0.01, 0.99, 40))
-    got = onsets_at_levels(g, healthy, levels)
-    assert list(got) == [_onsets(g > c, healthy) for c in levels]
+    got = onsets_at_levels(g, healthy, levels, first_fault)
+    assert list(got) == [_onsets(g > c, healthy, first_fault) for c in levels]
     assert got.max() > 5  # the levels cut the walk many times
+
+
+def test_an_alarm_carried_out_of_a_fault_is_no_onset_but_one_on_at_settling_is():
+    levels = np.array([0.5])
+    g = np.array([0.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0])
+    healthy = np.array([True, True, False, True, True, True, True])
+    # No fault: the rise at 1 and the alarm on when the stretch at 3 starts both count,
+    # and the rise at 5.
+    assert onsets_at_levels(g, healthy, levels)[0] == 3
+    # A fault at sample 2: the alarm on at 3 was on at 2, so it is the fault's clearing.
+    assert onsets_at_levels(g, healthy, levels, 2)[0] == 2
+    on_at_start = np.array([1.0, 1.0, 0.0])
+    assert onsets_at_levels(on_at_start, np.ones(3, bool), levels)[0] == 1
 
 
 def test_a_latched_alarm_is_on_exactly_when_the_latched_level_exceeds_the_threshold(walk):
@@ -61,18 +78,31 @@ def test_a_latched_alarm_is_on_exactly_when_the_latched_level_exceeds_the_thresh
     assert np.array_equal(latched(g, 0.0, False), g)  # no latch: the statistic itself
 
 
-def test_first_passage_is_the_first_sample_above_each_level(walk):
+def _first_rise(g, t, i0, i1, start, c):
+    """The time from ``start`` to the first k in [i0, i1) with g[k-1] <= c < g[k]."""
+    prev = g[i0 - 1] if i0 > 0 else -math.inf
+    for k in range(i0, i1):
+        if prev <= c < g[k]:
+            return t[k] - start
+        prev = g[k]
+    return math.nan
+
+
+@pytest.mark.parametrize("i0", [0, 1000, 1217])
+def test_first_rise_is_the_first_rise_above_each_level_carried_ones_after_a_fall(walk, i0):
     g, _ = walk
     t = np.arange(g.size) * 0.01
-    levels = np.linspace(0.0, g[1000:1500].max() * 1.1, 30)
-    d = first_passage(g, t, 1000, 1500, 9.995, levels)
-    for c, dc in zip(levels, d, strict=True):
-        above = np.flatnonzero(g[1000:1500] > c)
-        if above.size:
-            assert dc == pytest.approx(t[1000 + above[0]] - 9.995)
-        else:
-            assert math.isnan(dc)
-    assert math.isnan(d[-1]) and not math.isnan(d[0])
+    levels = np.linspace(0.0, g[i0 : i0 + 500].max() * 1.1, 30)
+    d = first_rise(g, t, i0, i0 + 500, 9.995, levels)
+    want = [_first_rise(g, t, i0, i0 + 500, 9.995, c) for c in levels]
+    np.testing.assert_array_equal(d, want)
+    assert math.isnan(d[-1]) and np.isfinite(d).sum() > 5
+    if i0:  # levels below g[i0 - 1] are on when the window opens: never before a first pass
+        carried = levels < g[i0 - 1]
+        above = [np.flatnonzero(g[i0 : i0 + 500] > c) for c in levels]
+        first = np.array([t[i0 + a[0]] - 9.995 if a.size else np.nan for a in above])
+        late = d[carried]
+        assert carried.any() and np.all(np.isnan(late) | (late >= first[carried]))
 
 
 def test_a_run_curve_counts_either_motor_and_scales_each_motor_by_its_threshold():
@@ -148,22 +178,25 @@ def test_the_pooled_rate_interval_is_garwood_without_and_wider_with_clustering()
     assert rate_ci([], [])[0] is None
 
 
+@pytest.mark.parametrize("first_fault", [-1, 800])
 @pytest.mark.parametrize("clear", [None, 0.2])
-def test_the_one_pass_curve_equals_the_separate_kernels(walk, clear):
+def test_the_one_pass_curve_equals_the_separate_kernels(walk, clear, first_fault):
     # tradeoff_curve's fused pass against latched + onsets_at_levels, motor by motor and
     # for either motor, on two different walks and thresholds.
     g, healthy = walk
     stat = np.column_stack([g, g[::-1]])
     thr = tuple(np.quantile(stat, 0.6, axis=0))  # the levels 1/100..100 x cut the walks
-    c = tradeoff_curve(np.arange(g.size) * 0.01, stat, thr, clear, healthy, [], 0.01)
+    c = tradeoff_curve(np.arange(g.size) * 0.01, stat, thr, clear, healthy, [], 0.01, first_fault)
     latch = clear is not None
     e = np.column_stack(
         [latched(np.ascontiguousarray(stat[:, m]), clear or 0.0, latch) / thr[m] for m in (0, 1)]
     )
     for m, motor in enumerate(("front", "back")):
-        want = onsets_at_levels(np.ascontiguousarray(e[:, m]), healthy, TRADEOFF_FACTORS)
+        want = onsets_at_levels(
+            np.ascontiguousarray(e[:, m]), healthy, TRADEOFF_FACTORS, first_fault
+        )
         assert c[f"false_alarms_{motor}"] == want.tolist()
-    either = onsets_at_levels(e.max(axis=1), healthy, TRADEOFF_FACTORS)
+    either = onsets_at_levels(e.max(axis=1), healthy, TRADEOFF_FACTORS, first_fault)
     assert c["false_alarms"] == either.tolist()
     assert max(c["false_alarms_front"]) > 5  # the levels cut the walk many times
 

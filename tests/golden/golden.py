@@ -54,10 +54,14 @@ def golden_records() -> dict:
     from fdi_bench.bench.suite import suite_from_dict
 
     res = run_suite(suite_from_dict(SUITE, source="<golden>"), jobs=1, progress=False)
+    # The rows at the paper's own thresholds (max x 1.2): those the records were written
+    # for; the rows at the suite's false-alarm budget are scored by the same code.
+    own = [r for r in res.runs if r.get("level", "own") == "own"]
     return {
-        "runs": [{k: r[k] for k in RUN_FIELDS} for r in res.runs],
-        "events": [{k: e[k] for k in EVENT_FIELDS} for e in res.events],
-    }
+        "runs": [{k: r[k] for k in RUN_FIELDS} for r in own],
+        "events": [{k: e[k] for k in EVENT_FIELDS} for e in res.events
+                   if e.get("level", "own") == "own"],
+    }  # fmt: skip
 
 
 def dumps(records: dict) -> str:

@@ -104,7 +104,7 @@ def test_a_detector_with_no_usable_run_is_listed_not_ranked():
     assert failed == [{"detector": "broken", "status": "failed-to-load",
                        "reason": "it broke", "failed_runs": 8, "runs": 8}]  # fmt: skip
     text = format_headline(h)
-    assert "Not ranked (failed):" in text and "broken: failed-to-load" in text
+    assert "Not ranked:" in text and "broken: failed-to-load" in text
 
 
 def test_the_headline_is_printed_after_the_groups_and_leads_the_markdown_report():
@@ -135,11 +135,13 @@ def test_tables_are_computed_once_per_state_of_the_records():
     first = leaderboard(res)
     first.loc[0, "detector"] = "changed by the caller"  # a copy: the memo is untouched
     assert leaderboard(res).loc[0, "detector"] == "A"
-    assert len(res.memo) == 1
+    tables = [k for k in res.memo if k[0] == "leaderboard"]
+    assert len(tables) == 1
     res.runs += [_run("B", c, s) for c in "ab" for s in range(4)]
     res.events += [_event("B", c, s, 0.05) for c in "ab" for s in range(4)]
     again = leaderboard(res)
-    assert "B" in set(again["detector"]) and len(res.memo) == 2
+    tables = [k for k in res.memo if k[0] == "leaderboard"]
+    assert "B" in set(again["detector"]) and len(tables) == 2
 
 
 def test_the_kf_intermittent_and_tradeoff_tables_are_computed_once_and_handed_out_as_copies(

@@ -39,8 +39,10 @@ class Scaled(DiffResidual):
         return super()._run(meas) * {factor}
 """
 
-# 1 case x 2 seeds x 4 entrants (diff-residual, scaled, oracle, no-alarm); 1 calibration seed.
-EVAL, CAL = 2 * 4, 4
+# 1 case x 2 seeds x 4 entrants (diff-residual, scaled, oracle, no-alarm) x 2 levels (own,
+# the false-alarm budget); 1 calibration seed: the rule's statistics and the fit of the rule
+# at the budget, per entrant.
+EVAL, CAL = 2 * 4 * 2, 4 + 4
 
 
 @pytest.fixture
@@ -75,9 +77,10 @@ def test_editing_a_plugin_recomputes_its_records_only(folder):
     assert first.meta["records_computed"] == EVAL + CAL
     (folder / "plug" / "scaled_plugin.py").write_text(PLUGIN.format(factor="1000.0"))
     second = _run(folder)
-    # Its calibration (1) and evaluation (2) records; the others come from the store.
-    assert second.meta["records_computed"] == 1 + 2
-    assert second.meta["records_cached"] == EVAL + CAL - 3
+    # Its calibration (1), fit at the budget (1) and evaluation (2 seeds x 2 levels)
+    # records; the others come from the store.
+    assert second.meta["records_computed"] == 1 + 1 + 2 * 2
+    assert second.meta["records_cached"] == EVAL + CAL - 6
     assert _threshold(second, "scaled") == pytest.approx(1000 * _threshold(first, "scaled"))
     key = ("case", "seed", "detected", "isolated", "threshold_back", "auc_back")
     strip = [{k: r[k] for k in key} for r in _rows(first, "diff-residual")]

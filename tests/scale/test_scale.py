@@ -106,8 +106,9 @@ def test_changing_one_scenario_field_reruns_only_its_records(tmp_path):
     text = (tmp_path / "front.toml").read_text().replace("gamma = 0.75", "gamma = 0.8")
     (tmp_path / "front.toml").write_text(text)
     again = run_suite(load_suite(path), out=str(tmp_path / "res"), progress=False)
-    # front: 2 seeds x (2 detectors + 2 references); its fault-free calibration is unchanged.
-    assert again.meta["records_computed"] == 2 * 4
+    # front: 2 seeds x (2 detectors + 2 references) x 2 levels (own, the false-alarm
+    # budget); its fault-free calibration is unchanged.
+    assert again.meta["records_computed"] == 2 * 4 * 2
     front = [r for r in again.runs if r["case"] == "front"]
     assert front and all(r["scenario"] == "front" for r in front)
 
@@ -153,13 +154,13 @@ def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path)
     for f in done:  # every record on disk is complete and passes its checksum
         assert store.load("eval", f.stem) is not None, f
     assert not store.corrupt
-    total = 2 * 6 * 4  # cases x seeds x (detectors + references)
+    total = 2 * 6 * 4 * 2  # cases x seeds x (detectors + references) x levels
     assert 8 <= len(done) < total
     resumed = run_suite(load_suite(path), out=str(out), progress=False)
     # Calibration had finished before the kill; only the missing evaluations are computed.
     assert resumed.meta["records_computed"] == total - len(done)
     assert len(resumed.runs) == total
-    keys = {(r["case"], r["seed"], r["detector"]) for r in resumed.runs}
+    keys = {(r["case"], r["seed"], r["detector"], r["level"]) for r in resumed.runs}
     assert len(keys) == total  # none lost, none twice
     assert not list((out / "cache").rglob(".*.tmp"))
     clean = run_suite(load_suite(path), progress=False)
