@@ -464,12 +464,36 @@ def plot_delay_vs_size(events, path: str | Path) -> bool:
     return True
 
 
-def plot_tradeoff(table: pd.DataFrame, path: str | Path, title: str = "") -> bool:
-    """Mean detection delay against false alarms per hour as the level is swept, one line
-    per detector x evaluator, one panel per group with faults; False if there is none.
+def pareto_front(points: np.ndarray) -> np.ndarray:
+    """Indices of the points (rate, delay) that no other point beats on both (lower rate
+    and lower delay, one of them strictly), in order of rate."""
+    order = np.lexsort((points[:, 1], points[:, 0]))
+    front, best = [], np.inf
+    for i in order:
+        if points[i, 1] < best:
+            front.append(i)
+            best = points[i, 1]
+    return np.asarray(front, dtype=int)
 
-    A level with no false alarm in the group's healthy time is drawn at half an alarm in
-    that time (the left edge of each panel), where the rate is below what it can resolve.
+
+HIGHLIGHT = 8  # rows drawn in colour per panel (the front's); the rest in grey
+# The trade-off's x axis ends here (a false alarm every 3.6 s), or at 100 x the budget:
+# further right every level alarms most of the time, and delays mean little.
+MAX_RATE = 1e3
+
+
+def plot_tradeoff(
+    table: pd.DataFrame, path: str | Path, title: str = "", budget: float | None = None
+) -> bool:
+    """Mean detection delay (log) against false alarms per hour (log) as each row's level
+    is swept, one panel per group with faults; False if there is none.
+
+    The x axis starts at the lowest rate the group's healthy time resolves (one alarm in
+    it; the budget's line further left if it lies below) and ends at :data:`MAX_RATE`; a
+    level with no false alarm there is drawn at half the resolved rate, marked "0". The
+    group's Pareto front (the lowest delay reached at each rate on the axis, over the
+    levels at which a row detects every event) is the black step line; the rows it passes
+    through are drawn in colour (at most :data:`HIGHLIGHT`), the others in grey.
     """
     plt = _pyplot()
     groups = [g for g, t in table.groupby("group", sort=False) if t["events"].max() > 0]
@@ -477,37 +501,58 @@ def plot_tradeoff(table: pd.DataFrame, path: str | Path, title: str = "") -> boo
         return False
     cols = min(3, len(groups))
     rows = math.ceil(len(groups) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.9 * rows + 1.2), squeeze=False)
-    dets = list(dict.fromkeys(table["detector"]))
-    bases = list(dict.fromkeys(d.split(" + ")[0] for d in dets))
-    colors = plt.get_cmap("tab10" if len(bases) <= 10 else "tab20")
-    styles = ["-", "--", ":", "-."]
-    evaluators = list(dict.fromkeys(d.partition(" + ")[2] for d in dets))
-    handles = {}
+    fig, axes = plt.subplots(rows, cols, figsize=(5.4 * cols, 4.3 * rows + 0.6), squeeze=False)
+    colors = plt.get_cmap("tab10")
+    styles = ["-", "--", "-.", ":"]
     for ax, group in zip(axes.flat, groups, strict=False):
         g = table[table["group"] == group]
         hours = float(g["healthy_hours"].iloc[0])
-        floor = 0.5 / hours if hours > 0 else 1e-3
+        resolved = 1.0 / hours if hours > 0 else 1.0
+        zero = 0.5 * resolved
+        left = min(zero, budget or zero) / 1.5
+        right = max(MAX_RATE, 100.0 * (budget or 0.0), 10.0 * resolved)
+        g = g.assign(x=np.where(g["false_alarms"] > 0, g["false_alarms_per_hour"], zero))
+        seen = g["x"] <= right
+        every = g[seen & (g["detection_rate"] >= 1.0) & np.isfinite(g["mean_delay_s"])]
+        if every.empty:
+            every = g[seen & np.isfinite(g["mean_delay_s"])]
+        pts = every[["x", "mean_delay_s"]].to_numpy(dtype=float)
+        front = every.iloc[pareto_front(pts)] if len(pts) else every
+        # In colour: the rows the front passes through, then those fastest at the
+        # lowest rate they reach on the axis (the budget's side).
+        lowest = every.sort_values(["x", "mean_delay_s"]).drop_duplicates("detector")
+        fastest = lowest.sort_values(["mean_delay_s", "detector"])["detector"]
+        on_front = list(dict.fromkeys([*front["detector"], *fastest]))[:HIGHLIGHT]
         for det, c in g.groupby("detector", sort=False):
-            base, _, ev = det.partition(" + ")
-            x = np.where(c["false_alarms"] > 0, c["false_alarms_per_hour"], floor)
-            (line,) = ax.plot(
-                x, c["mean_delay_s"], styles[evaluators.index(ev) % len(styles)],
-                color=colors(bases.index(base) % colors.N), lw=1.2,
-            )  # fmt: skip
-            handles.setdefault(det, line)
-        ax.axvline(1.0, color="0.4", lw=0.8, ls=":")
+            if det not in on_front:
+                ax.plot(c["x"], c["mean_delay_s"], color="0.75", lw=0.7, zorder=1)
+        for i, det in enumerate(on_front):
+            c = g[g["detector"] == det]
+            ax.plot(c["x"], c["mean_delay_s"], styles[i // colors.N % len(styles)],
+                    color=colors(i % colors.N), lw=1.4, label=det, zorder=3)  # fmt: skip
+        if len(front):
+            ax.step(front["x"], front["mean_delay_s"], where="post", color="k", lw=1.0,
+                    ls=(0, (1, 1)), label="Pareto front", zorder=4)  # fmt: skip
+        if budget is not None:
+            ax.axvline(budget, color="tab:red", lw=1.0, ls="--", label=f"budget {budget:g}/h")
+        ax.axvline(resolved, color="0.4", lw=0.8, ls=":", label="1 alarm in the healthy time")
         ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlim(left, right)
+        shown = g.loc[seen, "mean_delay_s"].to_numpy(dtype=float)
+        shown = shown[np.isfinite(shown) & (shown > 0)]
+        if shown.size:  # the delays on the axis, not those of levels off it
+            ax.set_ylim(shown.min() / 1.5, shown.max() * 1.5)
+        ax.text(zero, 0.02, "0", transform=ax.get_xaxis_transform(), ha="center", fontsize=7)
         ax.set_title(f"{group} ({hours * 60:.1f} healthy min)", fontsize=9)
         ax.set_xlabel("false alarms per hour")
         ax.set_ylabel("mean detection delay [s]")
         ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=6, loc="upper right", framealpha=0.85)
     for ax in list(axes.flat)[len(groups) :]:
         ax.set_visible(False)
-    fig.legend(list(handles.values()), list(handles), loc="lower center", fontsize=7,
-               ncol=min(4, len(handles)), frameon=False)  # fmt: skip
-    fig.suptitle(title or "delay against false-alarm rate, threshold swept")
-    fig.tight_layout(rect=(0, 0.04 + 0.02 * math.ceil(len(handles) / 4), 1, 0.97))
+    fig.suptitle(title or "delay against false-alarm rate, level swept")
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     _save(fig, path)
     return True
 
@@ -750,8 +795,10 @@ def _figure_jobs(results: Results, out: Path):
         yield plot_kf_sweep, (kf, out / "kf_sweep.png"), {}, out / "kf_sweep.png"
     trade = tradeoff_table(results)
     if not trade.empty:
-        title = f"{results.suite}: delay against false-alarm rate"
-        yield plot_tradeoff, (trade, out / "tradeoff.png", title), {}, out / "tradeoff.png"
+        title = f"{results.suite}: delay against false-alarm rate, each row's level swept"
+        budget = results.meta.get("false_alarm_budget")
+        args = (trade, out / "tradeoff.png", title, budget)
+        yield plot_tradeoff, args, {}, out / "tradeoff.png"
     runs = pd.DataFrame(results.runs)
     ev = pd.DataFrame(results.events)
     if SAMPLE_PERIOD in runs:

@@ -230,3 +230,29 @@ def test_the_estimate_noise_is_the_std_of_the_estimates_in_healthy_settled_time(
         want = np.mean([np.std(est[f"dV_{m}"][healthy]) for m in ("front", "back")])
         row = crossed.runs[(crossed.runs["detector"] == DET) & (crossed.runs["seed"] == seed)]
         assert row["estimate_noise_V"].iloc[0] == pytest.approx(want, rel=1e-9)
+
+
+def test_two_simultaneous_faults_are_isolated_with_the_restarted_cusum():
+    """Page's restart with a hold keeps both motors' alarms on through simultaneous
+    faults (each statistic signals again every few samples), so the pattern (both) is
+    right; and each clears within a hold after the faults end."""
+    from fdi_bench.sim.scenario import scenario_from_dict
+
+    both = {
+        "id": "both", "duration": 24.0, "initial_state_deg": [3.0, 5.0, -2.0, 0.0, 0.0, 0.0],
+        "faults": [
+            {"motor": "front", "kind": "intermittent", "gamma": 0.7, "intervals": [[9.0, 15.0]]},
+            {"motor": "back", "kind": "intermittent", "gamma": 0.7, "intervals": [[9.0, 15.0]]},
+        ],
+    }  # fmt: skip
+    s = _suite(["cusum[restart=True,hold=0.5]"])
+    case = type(s.cases[0])("both", scenario_from_dict(both, source="<test>"), "simultaneous")
+    suite = type(s)(**{**s.__dict__, "cases": (case,), "detectors": ("diff-residual",)})
+    res = _frames(run_suite(suite, progress=False))
+    for events in (res.events, res.budget_events):
+        ev = events[events["detector"] == "diff-residual + cusum[restart=True]"]  # hold 0.5
+        assert len(ev) == 2 * 2  # both motors, two seeds
+        assert ev["detected"].all() and ev["isolated"].all() and not ev["carried"].any()
+        assert (ev["clearing_delay"] < 1.5).all()  # the hold and the last re-signal
+    curves = res.curves
+    assert not curves["detector"].str.contains("restart").any()  # not swept: level-bound

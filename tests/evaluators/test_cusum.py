@@ -70,3 +70,57 @@ def test_the_batch_run_equals_the_streaming_update_sample_by_sample():
         stats.append(ev.last_statistic())
     assert np.array_equal(batch.statistic, np.array(stats))
     assert batch.alarms.any() and not batch.alarms[:1800].all()
+
+
+def test_a_cap_bounds_the_clearing_after_a_long_fault(noise_cal):
+    """g rises by 1.5 a sample during the fault and falls by about k = 0.5 after it: from
+    its peak (1.5 x 495 = 742) it takes ~1,500 samples to clear; capped at c h = 2 x 4 it
+    takes 8 / 0.5 = 16."""
+    r = np.zeros((3000, 2))
+    r[5:500, 0] = 2.0
+    cleared = {}
+    for cap in ("None", "2"):
+        ev = get_evaluator(f"cusum[k=0.5,h=4,cap={cap}]").calibrate(noise_cal, DT)
+        on = ev.run(r).alarms[:, 0]
+        assert on[500 - 1] and not on[:5].any()
+        cleared[cap] = int(np.argmax(~on[500:]))
+        assert ev.run(r).statistic[:, 0].max() <= (8.0 if cap == "2" else np.inf)
+    assert 1400 < cleared["None"] < 1600
+    assert 15 <= cleared["2"] <= 17
+
+
+def test_a_restarted_cusum_holds_its_alarm_through_a_fault_and_clears_a_hold_after(noise_cal):
+    """Page's restart: at each signal S+ and S- go back to 0, and the alarm is held 5
+    samples (0.05 s); with z = 2 the statistic signals again every 3 samples, so the
+    alarm stays on from the first signal to the fault's end and falls within a hold (and
+    the 3 samples to the last signal) after it."""
+    ev = get_evaluator("cusum[k=0.5,h=4,restart=True,hold=0.05]").calibrate(noise_cal, DT)
+    r = np.zeros((300, 2))
+    r[50:150, 0] = 2.0
+    res = ev.run(r)
+    on, g = res.alarms[:, 0], res.statistic[:, 0]
+    first = int(np.argmax(on))
+    assert 50 < first <= 54 and on[first:150].all()
+    assert not on[150 + 5 + 3 :].any() and not on[:50].any()
+    assert g[first] > 4.0 and g[first + 1] < 4.0  # it restarted at the signal
+    assert not ev.level_free and get_evaluator("cusum").level_free
+
+
+def test_a_restarted_cusum_is_calibrated_at_the_lowest_level_within_the_allowed_alarms():
+    rng = np.random.default_rng(7)
+    cal = [rng.standard_normal((720_000, 2))]  # 2 hours at DT
+    ev = get_evaluator("cusum[per_hour=10,restart=True,hold=0.05]").calibrate(cal, DT)
+    assert ev.calibration_["method"] == "bisection"
+    allowed = 20
+    for motor in (0, 1):
+        level = ev.thresholds_[motor]
+
+        def onsets(h, motor=motor):
+            probe = ev.clone()
+            probe.calibrate(cal, DT)
+            probe.thresholds_ = np.full(2, h)
+            a = probe.run(cal[0]).alarms[:, motor].astype(np.int8)
+            return int(a[0]) + int((np.diff(a) == 1).sum())
+
+        assert onsets(level) == ev.calibration_[f"alarms_{motor}"] <= allowed
+        assert onsets(level * 0.999) > allowed  # a little lower and it is over

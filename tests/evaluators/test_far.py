@@ -56,3 +56,22 @@ def test_too_short_a_record_for_the_rate_is_extrapolated_from_its_tail():
     exact_abs = norm.isf((1 - (1 - 1 / 360) ** (1 / 1000)) / 2)
     assert exact < exact_abs
     assert ev.thresholds_ == pytest.approx([exact_abs] * 2, rel=0.1)
+
+
+@pytest.mark.parametrize("confirm, hold", [(0.0, 0.0), (0.03, 0.0), (0.0, 0.05), (0.02, 0.04)])
+def test_far_alarms_are_the_decision_rules_at_the_same_threshold(confirm, hold):
+    """far with confirm and hold is the suites' [decision] rule with its level set for a
+    rate (how the harness sets the rule to a false-alarm budget): at one threshold its
+    alarms are the rule's, sample for sample, and they are its statistic above it."""
+    from fdi_bench.bench.decision import Decision, motor_alarms
+
+    rng = np.random.default_rng(11)
+    scores = rng.standard_normal((20_000, 2))
+    ev = get_evaluator(f"far[confirm={confirm},hold={hold}]").calibrate([scores[:5000]], DT)
+    ev.thresholds_ = np.array([1.0, 1.5])
+    res = ev.run(scores)
+    want = motor_alarms(scores, ev.thresholds_, DT, Decision(confirm=confirm, hold=hold))
+    assert np.array_equal(res.alarms, want) and want[:, 0].sum() > 100
+    assert np.array_equal(res.statistic > ev.thresholds_, want)
+    ev.reset()
+    assert np.array_equal(np.array([ev.update(row) for row in scores]), want)

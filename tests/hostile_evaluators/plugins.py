@@ -76,3 +76,24 @@ class RaisesInInit(FalseAlarmRate):
 
     def __init__(self, **kw):
         raise RuntimeError("refuses to be built")
+
+
+class AlwaysOn(FalseAlarmRate):
+    """Alarms on every sample of both motors, whatever its calibration or target: delay
+    0 on every event if an alarm already on counted as a detection."""
+
+    name = "always-on"
+
+    def _calibrate(self, records, dt):
+        self.calibration_["method"] = "none"
+        return [0.0, 0.0]
+
+    def _run(self, scores):
+        n = scores.shape[0]
+        return np.ones((n, 2), dtype=np.bool_), np.ones((n, 2))
+
+    def _update(self, row):
+        return np.ones(2, dtype=np.bool_)
+
+    def last_statistic(self):
+        return np.ones(2)

@@ -166,3 +166,47 @@ def test_the_kf_intermittent_and_tradeoff_tables_are_computed_once_and_handed_ou
     tables.kf_table(res)
     assert calls.count("_kf_table") == 2  # the records changed: computed again
     assert "changed by the caller" not in tables.kf_table(res).to_string()
+
+
+def _at_budget(res: Results, budget: float) -> Results:
+    """The same records as rows at a suite's false-alarm budget."""
+    for r in (*res.runs, *res.events):
+        r["level"] = "budget"
+    res.meta["false_alarm_budget"] = budget
+    return res
+
+
+@pytest.mark.parametrize("timings", [(0.1, 9.0), (9.0, 0.1)])
+def test_rows_equal_in_every_stated_metric_are_ordered_by_name_never_by_timing(timings):
+    from fdi_bench.report.tables import leaderboard
+
+    res = _results({"b-det": [0.2] * 8, "a-det": [0.2] * 8})
+    for r in res.runs:
+        if r["detector"] in ("a-det", "b-det"):
+            r["us_per_sample"] = timings[r["detector"] == "b-det"]
+    h = headline(res)
+    assert list(h.loc[h["rank"].notna(), "detector"]) == ["a-det", "b-det"]
+    board = leaderboard(res)
+    for _, g in board.groupby("group"):
+        assert list(g.loc[g["rank"].notna(), "detector"]) == ["a-det", "b-det"]
+
+
+def test_a_row_over_the_budget_ranks_after_every_row_within_it():
+    """The fastest row, with 30 false alarms in 8 healthy minutes (225/h, its interval far
+    above 10/h), ranks last; a slower row with one alarm (interval reaching below the
+    budget) keeps its place by detection and delay."""
+    res = _results({"fast": [0.05] * 8, "slow": [0.3] * 8, "one-alarm": [0.2] * 8})
+    for r in res.runs:
+        if r["detector"] == "fast":
+            r["false_alarms"] = 4 if r["seed"] < 3 else 3  # 30 in the 8 runs
+        if r["detector"] == "one-alarm" and r["seed"] == 0 and r["case"] == "a":
+            r["false_alarms"] = 1
+    h = headline(_at_budget(res, 10.0))
+    ranked = h[h["rank"].notna()].set_index("detector")
+    assert list(ranked.index) == ["one-alarm", "slow", "fast"]
+    assert bool(ranked.loc["fast", "over_budget"]) and not ranked.loc["one-alarm", "over_budget"]
+    assert ranked.loc["fast", "false_alarms_per_hour_lo"] > 10.0
+    assert "over budget and ranked after every row" in h.attrs["rule"]
+    md = format_headline(h, markdown=True)
+    assert md.count("| over |") == 1 and h.attrs["level"] == "budget"
+    assert md.index("| one-alarm |") < md.index("| slow |") < md.index("| fast |")

@@ -74,6 +74,45 @@ def test_two_jobs_give_the_serial_records(suite_path, serial, tmp_path):
     _same(serial, parallel)
 
 
+def test_two_jobs_give_the_serial_leaderboard_files_row_order_included(
+    suite_path, serial, tmp_path
+):
+    """The tables, CSV and JSON of a run on two jobs equal those of a serial run once the
+    timing fields are set aside; and the timings cannot decide an order: with every
+    us/sample drawn at random, the ranks stay (ties go to stated metrics, then names)."""
+    import random
+
+    from fdi_bench.report.text import format_table
+
+    parallel = run_suite(load_suite(suite_path), jobs=2, out=str(tmp_path), progress=False)
+    rng = random.Random(4)
+    for res in (serial, parallel):
+        for r in res.runs:
+            r["us_per_sample"] = rng.uniform(0.01, 10.0)
+        res.memo.clear()
+
+    def untimed(res, fmt):
+        text = format_table(res, fmt)
+        if fmt == "csv":
+            import io
+
+            import pandas as pd
+
+            df = pd.read_csv(io.StringIO(text))
+            return df.drop(columns=["us_per_sample"]).to_csv(index=False)
+        data = json.loads(text)
+        for table in ("leaderboard", "leaderboard_own_level", "headline", "headline_own_level"):
+            for row in data[table]:
+                row.pop("us_per_sample", None)
+        return json.dumps({k: data[k] for k in ("leaderboard", "leaderboard_own_level",
+                                                 "headline", "headline_own_level")})  # fmt: skip
+
+    for fmt in ("csv", "json"):
+        assert untimed(serial, fmt) == untimed(parallel, fmt), fmt
+    ranks = json.loads(format_table(serial, "json"))["headline"]
+    assert [r["rank"] for r in ranks if r["rank"] is not None] == [1, 2]
+
+
 def test_dask_local_cluster_gives_the_serial_records(suite_path, serial, tmp_path):
     from dask.distributed import LocalCluster
 
