@@ -24,7 +24,8 @@ def test_readme_leaderboard_is_the_committed_cli_output():
     m = re.search(r"<!-- leaderboard:start -->\n(.*?)<!-- leaderboard:end -->", text, re.S)
     assert m, "leaderboard markers missing"
     md = (ROOT / "results" / "paper" / "leaderboard.md").read_text()
-    table = md.split("## Leaderboard (recalibrated thresholds)\n\n", 1)[1].split("\n## ", 1)[0]
+    title = next(ln for ln in md.splitlines() if ln.startswith("## Leaderboard at the false"))
+    table = md.split(f"{title}\n\n", 1)[1].split("\n## ", 1)[0]
     assert m.group(1).strip() == table.strip()
     assert (ROOT / "results" / "paper" / "residuals_paper.png").exists()
 
@@ -80,9 +81,9 @@ def test_readme_headline_and_notes_are_the_committed_report():
     text = _readme()
     m = re.search(r"<!-- headline:start -->\n(.*?)<!-- headline:end -->", text, re.S)
     assert m, "headline markers missing"
-    title, body = _md_section("Headline")
+    title, body = _md_section("Headline at the false-alarm budget")
     assert m.group(1).strip() == f"### {title}\n\n{body}"
-    assert "Rule: ranked by" in body
+    assert "Rule: every row's level set for the suite's false-alarm budget" in body
     m = re.search(r"<!-- notes:start -->\n(.*?)<!-- notes:end -->", text, re.S)
     assert m, "notes markers missing"
     _, notes = _md_section("Notes on the results")

@@ -381,14 +381,14 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
                 elif ev.failure is not None:
                     row.append({"failure": np.array(": ".join(ev.failure))})
                 elif ev.contestant is None:
-                    with _Timed(f"evaluator {ev.label}"):
+                    with _Timed(f"evaluator {ev.key_label}"):
                         row.append(_builtin_fit(ev.spec, records, piece_samples, dt))
                 else:
                     shared = shared or SharedScores(records)
                     # The limit is per trace of 10^6 samples: a long calibration gets more.
                     limit = task.timeout and task.timeout * max(1.0, shared.n / 1e6)
                     try:
-                        with _Timed(f"evaluator {ev.label}"):
+                        with _Timed(f"evaluator {ev.key_label}"):
                             state = sandbox_for(ev.contestant).calibrate(
                                 shared, dt, piece_samples, limit
                             )
@@ -757,7 +757,7 @@ def _evaluated(job: EvaluatorJob, scores: np.ndarray, timeout: float | None):
     """Alarms and statistic (n, 2) of a fitted evaluator on settled scores: a built-in
     here, a plug-in in its own process on a read-only copy of the scores."""
     ev = job.evaluator
-    with _Timed(f"evaluator {ev.label}"):
+    with _Timed(f"evaluator {ev.key_label}"):
         if ev.contestant is None:
             ran = fitted_evaluator(ev.spec, job.state).run(scores)
             return ran.alarms, ran.statistic
