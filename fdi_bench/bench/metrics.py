@@ -258,12 +258,13 @@ def over_budget(lo, budget: float | None) -> bool:
 for _m in (
     Metric("detection_rate", "detection rate", source="events", aggregate="rate",
            values=_column("detected"), fmt="{:.2f}",
-           description="fault events in which the faulty motor's alarm rose before the event "
-           "ended (95 % Wilson interval on the effective number of events, runs as the unit)"),
+           description="fault events in which the faulty motor's alarm rose after the onset "
+           "and before the event ended (an alarm already on is no detection; 95 % Wilson "
+           "interval on the effective number of events, runs as the unit)"),
     Metric("median_delay_s", "median delay [s]", "s", False, source="events",
            values=_detected_delays, fmt="{:.3f}",
-           description="median time from fault onset to the faulty motor's first alarm, over "
-           "detected events (bootstrap over runs)"),
+           description="median time from fault onset to that rise of the faulty motor's "
+           "alarm, over detected events (bootstrap over runs)"),
     Metric("isolation_accuracy", "isolation", source="events", aggregate="rate",
            values=_column("isolated"), fmt="{:.2f}",
            description="fault events during which the alarm pattern (which motors alarm) was "

@@ -50,11 +50,12 @@ RANKABLE = {
 
 # One line per column of the headline, printed under it and written in leaderboard.md.
 COLUMN_NOTES = {
-    "detection": "fault events whose motor alarmed before the event ended, of all fault "
-    "events of the suite (Wilson 95 % interval on the effective number of events: the "
-    "events of one run are not independent)",
-    "median delay [s]": "median time from fault onset to the first alarm of the faulty "
-    "motor, over detected events (bootstrap 95 % interval resampling runs)",
+    "detection": "fault events whose motor's alarm rose after their onset and before they "
+    "ended (an alarm already on is no detection), of all fault events of the suite (Wilson "
+    "95 % interval on the effective number of events: the events of one run are not "
+    "independent)",
+    "median delay [s]": "median time from fault onset to that rise of the faulty motor's "
+    "alarm, over detected events (bootstrap 95 % interval resampling runs)",
     "isolation": "fault events during which the alarm pattern (which motors alarm) was "
     "exactly the true one at some moment",
     "FA/h": "alarm onsets of either motor per hour of settled fault-free flight, pooled "
