@@ -38,9 +38,10 @@ class Cusum(Evaluator):
     h is calibrated so that the fault-free records give ``per_hour`` false alarms per
     motor (:func:`~fdi_bench.evaluate.calibration.rate_level`, clearing at 0), unless it
     is given. The cap acts above the level only and is left out of that calibration; with
-    restarts the level is found by bisection, each candidate run over the records, and
-    when the records hold less than one allowed alarm it is the unrestarted statistic's
-    (which a restarted one never exceeds sooner).
+    restarts the level is found by bisection, each candidate run over the records (twice:
+    the unbiased level lies between two excursions), and when the records hold less than
+    one allowed alarm it is the unrestarted statistic's (which a restarted one never
+    exceeds sooner).
 
     Parameters
     ----------
@@ -101,13 +102,13 @@ class Cusum(Evaluator):
         return [self._restarted_level(records, dt, i, levels[i], hold_n) for i in range(2)]
 
     def _restarted_level(self, records, dt: float, motor: int, start: float, hold_n: int):
-        """Motor ``motor``'s level for ``per_hour`` alarm onsets with restarts: the lowest
-        level found by bisection (log scale) whose onsets on the records are within the
-        allowed ones; ``start`` (the unrestarted level) where they hold less than one."""
-        rate = float(self.per_hour)
-        hours = records.n * dt / 3600.0
-        allowed = math.floor(rate * hours)
-        if allowed < 1:
+        """Motor ``motor``'s level for ``per_hour`` alarm onsets with restarts, unbiased as
+        :class:`~fdi_bench.evaluate.calibration.LevelFinder`'s (between the j-th and
+        (j + 1)-th largest excursion for j <= a < j + 1 allowed alarms), each found by
+        bisection (log scale); ``start`` (the unrestarted level) where the records hold
+        less than one allowed alarm."""
+        a = float(self.per_hour) * records.n * dt / 3600.0
+        if a < 1.0:
             self.calibration_[f"method_{motor}"] = "unrestarted"
             return start
 
@@ -120,23 +121,29 @@ class Cusum(Evaluator):
                                            level, motor, hold_n)  # fmt: skip
             return n
 
-        # Invariant: onsets at exp(hi) within the allowed ones, at exp(lo) not.
-        hi = math.log(start) if start > 0 else 0.0
-        for _ in range(200):
-            if onsets(math.exp(hi)) <= allowed:
-                break
-            hi += math.log(2.0)  # the restarted alarm rises more often: go higher
-        lo = hi - math.log(SPAN)
-        if onsets(math.exp(lo)) <= allowed:
-            hi = lo  # even far below: the statistic hardly moves
-        else:
+        def lowest(allowed: int) -> float:
+            """The lowest level found from which on at most ``allowed`` onsets occur."""
+            # Invariant: onsets at exp(hi) within the allowed ones, at exp(lo) not.
+            hi = math.log(start) if start > 0 else 0.0
+            for _ in range(200):
+                if onsets(math.exp(hi)) <= allowed:
+                    break
+                hi += math.log(2.0)  # the restarted alarm rises more often: go higher
+            lo = hi - math.log(SPAN)
+            if onsets(math.exp(lo)) <= allowed:
+                return math.exp(lo)  # even far below: the statistic hardly moves
             for _ in range(BISECTIONS):
                 mid = 0.5 * (lo + hi)
                 if onsets(math.exp(mid)) > allowed:
                     lo = mid
                 else:
                     hi = mid
-        level = math.exp(hi)
+            return math.exp(hi)
+
+        j = int(math.floor(a))
+        top, below = lowest(j - 1), lowest(j)
+        w = math.log(a / j) / math.log((j + 1) / j)
+        level = top if w == 0.0 else top + w * (below - top)
         self.calibration_[f"method_{motor}"] = "bisection"
         self.calibration_[f"alarms_{motor}"] = onsets(level)
         if motor == 0:

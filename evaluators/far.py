@@ -19,7 +19,7 @@ class FalseAlarmRate(Evaluator):
     level set for a rate, which is how the harness sets that rule to a suite's
     false-alarm budget. theta is the level at which the calibration records give
     ``per_hour`` alarm onsets per hour: read off the data when it is long enough, else
-    from a Gumbel fit of its block maxima
+    from a generalized Pareto tail fitted to its largest excursions
     (:func:`~fdi_bench.evaluate.calibration.rate_level`; ``calibration_["method"]``).
 
     Parameters

@@ -50,6 +50,7 @@ __all__ = [
     "pooled_curve",
     "delay_at_rate",
     "over_budget",
+    "auc_pairs",
 ]
 
 AGGREGATES = ("rate", "median", "pooled")
@@ -235,6 +236,40 @@ def _false_alarms_per_hour(runs: pd.DataFrame):
     return rate_ci([c for c, _ in pairs], [h for _, h in pairs])
 
 
+def auc_pairs(runs: pd.DataFrame) -> np.ndarray:
+    """The runs' AUCs, (runs, motors), NaN where a motor's is not defined (its run has no
+    faulty or no healthy sample of it)."""
+    cols = [c for c in ("auc_front", "auc_back") if c in runs]
+    out = np.full((len(runs), len(cols)), np.nan)
+    for j, c in enumerate(cols):
+        out[:, j] = [np.nan if number_or_none(v) is None else float(v) for v in runs[c]]
+    return out
+
+
+def _auc_pooled(runs: pd.DataFrame, n_boot: int = 1000, seed: int = 0):
+    """The mean AUC over every (run, motor) pair where it is defined, with a bootstrap
+    interval resampling runs; (mean, lo, hi, pairs). The headline pools it the same way."""
+    pairs = auc_pairs(runs)
+    ok = np.isfinite(pairs)
+    if not ok.any():
+        return None, None, None, 0
+    sums, counts = np.where(ok, pairs, 0.0).sum(1), ok.sum(1).astype(float)
+    mean = float(sums.sum() / counts.sum())
+    clusters = run_clusters(runs)
+    k = int(clusters.max()) + 1 if clusters is not None and len(clusters) else len(runs)
+    if clusters is None:
+        clusters = np.arange(len(runs))
+    if k < 2:
+        return mean, None, None, int(ok.sum())
+    s_cl = np.bincount(clusters, weights=sums, minlength=k)
+    n_cl = np.bincount(clusters, weights=counts, minlength=k)
+    w = np.random.default_rng(seed).multinomial(k, np.full(k, 1.0 / k), size=n_boot)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        boots = (w @ s_cl) / (w @ n_cl)
+    boots = boots[np.isfinite(boots)]
+    return mean, float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975)), int(ok.sum())
+
+
 def _false_alarm_time(runs: pd.DataFrame):
     """Pooled false-alarm seconds over pooled healthy seconds; (fraction, None, None, n)."""
     if "false_alarm_seconds" not in runs:
@@ -285,17 +320,18 @@ for _m in (
            values=_false_alarms_per_hour, aggregate="pooled", fmt="{:.3g}", tiebreak=False,
            fields=("false_alarms", "healthy_minutes"),
            description="the same onsets pooled over the group's healthy time, per hour "
-           "(quasi-Poisson interval)"),
+           "(negative binomial profile interval, runs as the unit; Garwood's for none)"),
     Metric("false_alarm_time", "FA time", values=_false_alarm_time, aggregate="pooled",
            higher_is_better=False, interval=False, fmt="{:.3f}", tiebreak=False,
            fields=("false_alarm_seconds", "healthy_minutes"),
            description="fraction of the group's settled healthy time with the monitor in "
            "false alarm: false-alarm episodes, and alarms carried out of a fault for longer "
            "than the suite's clearing allowance"),
-    Metric("auc", "AUC", values=motor_means("auc"), fmt="{:.3f}",
+    Metric("auc", "AUC", values=_auc_pooled, aggregate="pooled", fmt="{:.3f}",
            fields=("auc_front", "auc_back"),
            description="area under the ROC curve of |score| against the motor's fault "
-           "indicator, mean of the motors, median over runs (0.5 is chance, 1 perfect)"),
+           "indicator, per motor and run, averaged over every run and motor where it is "
+           "defined (0.5 is chance, 1 perfect; bootstrap over runs)"),
     Metric("estimate_rmse_V", "dV RMSE [V]", "V", False, values=motor_means("estimate_rmse"),
            interval=False, fmt="{:.2f}", tiebreak=False,
            fields=("estimate_rmse_front", "estimate_rmse_back"),
@@ -421,31 +457,86 @@ def wilson_ci(successes: float, n: float, level: float = 0.95):
     return p, max(0.0, centre - half), min(1.0, centre + half), n
 
 
-def rate_ci(counts, exposures, level: float = 0.95):
-    """Pooled rate sum(counts) / sum(exposures) and its interval; (rate, lo, hi, n).
+# The negative-binomial interval's grids: the dispersion (log, 4 points per unit) and the
+# rate (log, around the estimate, 10 points per unit).
+_LOG_DISPERSION = np.linspace(-8.0, 5.0, 53)
+_LOG_RATE = np.linspace(-6.0, 6.0, 121)
 
-    The interval is Garwood's exact Poisson interval, widened for over-dispersion (alarms
-    that cluster within a record): with the Pearson dispersion phi = chi^2 / (k - 1) over
-    the k records (taken as 1 when smaller), it is the Garwood interval of count / phi
-    events in exposure / phi (quasi-Poisson).
+
+def _nb_profiles(c: np.ndarray, x: np.ndarray, rates: np.ndarray):
+    """The log-likelihood of the rates, maximized over the dispersion on its grid, for the
+    two negative binomials of run counts ``c`` with exposures ``x``: NB2 (variance m +
+    alpha m^2: runs whose rates differ) and NB1 (variance m (1 + delta): alarms in bursts
+    within a run); each at least Poisson's (dispersion 0)."""
+    from scipy.special import gammaln
+
+    disp = np.exp(_LOG_DISPERSION)
+    inv = 1.0 / disp
+    m = rates[:, None] * x[None, :]  # (rates, runs)
+    log_c_factorial = gammaln(c + 1).sum()
+    counts_log_m = (c[None, :] * np.log(m)).sum(1)
+    poisson = counts_log_m - m.sum(1) - log_c_factorial
+    fixed = (gammaln(c[None, :] + inv[:, None]) - gammaln(inv)[:, None]).sum(1)
+    fixed += c.size * inv * np.log(inv) - log_c_factorial
+    nb2 = (
+        fixed[None, :]
+        + counts_log_m[:, None]
+        - (
+            (inv[None, :, None] + c[None, None, :]) * np.log(inv[None, :, None] + m[:, None, :])
+        ).sum(2)
+    )
+    # lgamma(c + size) - lgamma(size) is 0 for a run without alarms: only the others'.
+    hit = c > 0
+    size = m[:, None, hit] / disp[None, :, None]
+    nb1 = (gammaln(c[None, None, hit] + size) - gammaln(size)).sum(2) - log_c_factorial
+    nb1 += -(m.sum(1)[:, None] / disp[None, :]) * np.log1p(disp)[None, :]
+    nb1 += c.sum() * np.log(disp / (1 + disp))[None, :]
+    return np.maximum(nb2.max(1), poisson), np.maximum(nb1.max(1), poisson)
+
+
+def rate_ci(counts, exposures, level: float = 0.95):
+    """Pooled rate sum(counts) / sum(exposures) and its interval, the run as the unit;
+    (rate, lo, hi, n).
+
+    Each record's count (a run's alarm onsets) is negative binomial with mean rate x its
+    exposure and one dispersion for all records: NB1 (variance m (1 + delta): alarms that
+    come in bursts within a run) or NB2 (variance m + alpha m^2: runs that alarm more than
+    others), whichever fits the counts better (Poisson is their common limit). The
+    interval is the rate's profile likelihood interval in that model (deviance below the
+    chi^2_1 quantile; the dispersion maximized at each rate, on a grid). A zero count keeps
+    Garwood's exact Poisson interval [0, chi^2_(2, 1 - a/2) / (2 T)] (3.69 / T at 95 %).
+    Checked by simulation: 92-98 % coverage of 95 % intervals on runs with bursts of alarms
+    and on runs of unequal rates (``tests/bench/test_metrics.py``).
     """
     from scipy import stats
 
     c = np.asarray(counts, dtype=float)
     x = np.asarray(exposures, dtype=float)
     total, exposure = float(c.sum()), float(x.sum())
+    n = int(c.size)
     if c.size == 0 or exposure <= 0:
-        return None, None, None, int(c.size)
+        return None, None, None, n
     rate = total / exposure
-    phi = 1.0
-    if c.size > 1 and rate > 0:
-        expected = rate * x
-        phi = max(1.0, float(np.sum((c - expected) ** 2 / expected) / (c.size - 1)))
-    n_eff, x_eff = total / phi, exposure / phi
-    a = 1.0 - level
-    lo = 0.0 if n_eff == 0 else stats.chi2.ppf(a / 2, 2 * n_eff) / 2 / x_eff
-    hi = stats.chi2.ppf(1 - a / 2, 2 * n_eff + 2) / 2 / x_eff
-    return rate, float(lo), float(hi), int(c.size)
+    if total == 0:
+        return 0.0, 0.0, float(stats.chi2.ppf(1 - (1 - level) / 2, 2) / 2 / exposure), n
+    keep = x > 0
+    nb2, nb1 = _nb_profiles(c[keep], x[keep], rate * np.exp(_LOG_RATE))
+    profile = nb2 if nb2.max() >= nb1.max() else nb1
+    deviance = 2.0 * (profile.max() - profile)
+    crit = float(stats.chi2.ppf(level, 1))
+    mid = int(np.argmax(profile))
+
+    def crossing(step: int) -> float:
+        j = mid
+        while 0 <= j + step < len(_LOG_RATE):
+            if deviance[j + step] > crit:  # interpolated in log rate
+                x0, x1 = _LOG_RATE[j], _LOG_RATE[j + step]
+                y0, y1 = deviance[j], deviance[j + step]
+                return float(rate * math.exp(x0 + (crit - y0) * (x1 - x0) / (y1 - y0)))
+            j += step
+        return 0.0 if step < 0 else math.inf  # past the grid: unbounded there
+
+    return rate, crossing(-1), crossing(+1), n
 
 
 def _curve_arrays(curves: pd.DataFrame) -> dict[str, np.ndarray]:

@@ -41,6 +41,8 @@ __all__ = [
     "closed_loop_quality",
     "from_time",
     "tradeoff_curve",
+    "SampleCounts",
+    "SweepCounts",
 ]
 
 LABELS = HELICOPTER.classes  # confusion classes: none, front, back, both
@@ -157,51 +159,81 @@ def sample_metrics(
         mask = evaluation_mask(t, truth, settling, transition)
     if healthy is None:
         healthy = mask & ~np.any(truth, axis=1)
-    conf, n_fa, n_fa_time, n_excused, n_healthy = _sample_pass(
-        np.ascontiguousarray(alarm, dtype=np.bool_),
-        np.ascontiguousarray(truth, dtype=np.bool_),
-        np.ascontiguousarray(mask, dtype=np.bool_),
-        np.ascontiguousarray(healthy, dtype=np.bool_),
-        int(round(allowance / dt)),
-    )
-    rec = {f"conf_{LABELS[i]}_{LABELS[j]}": int(conf[i, j]) for i in range(4) for j in range(4)}
-    correct = np.trace(conf)
-    rec["sample_accuracy"] = float(correct / conf.sum()) if conf.sum() else None
-    minutes = n_healthy * dt / 60.0
-    n_fa = int(n_fa)
-    rec["healthy_minutes"] = float(minutes)
-    rec["false_alarms"] = n_fa
-    rec["false_alarms_per_min"] = float(n_fa / minutes) if minutes > 0 else None
-    rec["false_alarm_seconds"] = float(n_fa_time * dt)
-    rec["clearing_seconds"] = float(n_excused * dt)
-    rec["false_alarm_fraction"] = float(n_fa_time / n_healthy) if n_healthy else None
-    return rec
+    counts = SampleCounts(allowance, dt)
+    counts.add(alarm, truth, mask, healthy)
+    return counts.record()
+
+
+class SampleCounts:
+    """The counts :func:`sample_metrics` is made of, for a record fed piece by piece (a
+    long healthy flight): :meth:`add` each piece's alarms, truth and masks in order, then
+    :meth:`record` the fields. One piece gives :func:`sample_metrics` itself."""
+
+    def __init__(self, allowance: float, dt: float):
+        self.dt = float(dt)
+        self.allow_n = int(round(allowance / dt))
+        self.state = np.zeros(8, dtype=np.int64)  # see _sample_pass
+        self.counts = np.zeros(20, dtype=np.int64)
+        self.offset = 0
+
+    def add(self, alarm, truth, mask, healthy) -> None:
+        alarm = np.ascontiguousarray(alarm, dtype=np.bool_)
+        _sample_pass(
+            alarm,
+            np.ascontiguousarray(truth, dtype=np.bool_),
+            np.ascontiguousarray(mask, dtype=np.bool_),
+            np.ascontiguousarray(healthy, dtype=np.bool_),
+            self.allow_n, self.state, self.counts, self.offset,
+        )  # fmt: skip
+        self.offset += alarm.shape[0]
+
+    def record(self) -> dict:
+        counts = self.counts.copy()
+        counts[self.state[6]] += self.state[7]  # the stretch the last piece ended in
+        conf = counts[:16].reshape(4, 4)
+        n_fa, n_fa_time, n_excused, n_healthy = (int(v) for v in counts[16:])
+        rec = {f"conf_{a}_{b}": int(conf[i, j]) for i, a in enumerate(LABELS)
+               for j, b in enumerate(LABELS)}  # fmt: skip
+        total = conf.sum()
+        rec["sample_accuracy"] = float(np.trace(conf) / total) if total else None
+        minutes = n_healthy * self.dt / 60.0
+        rec["healthy_minutes"] = float(minutes)
+        rec["false_alarms"] = n_fa
+        rec["false_alarms_per_min"] = float(n_fa / minutes) if minutes > 0 else None
+        rec["false_alarm_seconds"] = float(n_fa_time * self.dt)
+        rec["clearing_seconds"] = float(n_excused * self.dt)
+        rec["false_alarm_fraction"] = float(n_fa_time / n_healthy) if n_healthy else None
+        return rec
 
 
 @njit(cache=True)
-def _sample_pass(alarm, truth, mask, healthy, allow_n):
-    """One pass over a run: the confusion matrix of the labels (0 none, 1 front, 2 back,
-    3 both) on ``mask``; and in ``healthy`` samples, for the monitor (either motor's
-    alarm), the false-alarm onsets, the false-alarm samples, the excused clearing samples
-    (an alarm carried out of a fault, less than ``allow_n`` samples after the fault's
-    end) and the healthy samples. See the module docstring for the episode rules.
+def _sample_pass(alarm, truth, mask, healthy, allow_n, state, counts, offset):
+    """One pass over a record's piece (``offset``: the index of its first sample): adds to
+    ``counts`` the confusion matrix of the labels (0 none, 1 front, 2 back, 3 both) on
+    ``mask`` (``counts[4 * truth + alarm]``, a stretch of one cell once it ends), and in
+    ``healthy`` samples, for the monitor (either motor's alarm), the false-alarm onsets,
+    the false-alarm samples, the excused clearing samples (an alarm carried out of a fault,
+    less than ``allow_n`` samples after the fault's end) and the healthy samples
+    (``counts[16:20]``). See the module docstring for the episode rules. ``state``
+    carries, from one piece to the next: the monitor's last alarm, a fault seen, in a
+    fault, the clearing deadline (a record index), in a clearing, the last sample healthy,
+    and the current cell and its length so far.
 
     The matrix gets a stretch of one (truth, alarm) cell at a time, when it ends: adding
     each sample to its cell in memory would make every sample wait for the last one's
     store (about 20 % of the pass)."""
-    conf = np.zeros((4, 4), dtype=np.int64)
+    prev = state[0] != 0
+    seen = state[1] != 0
+    in_fault = state[2] != 0
+    deadline = state[3]
+    clearing = state[4] != 0
+    was_healthy = state[5] != 0
+    cell = state[6]
+    run = state[7]
     n_fa = 0
     n_fa_time = 0
     n_excused = 0
     n_healthy = 0
-    prev = False  # the monitor's alarm at the previous sample
-    seen = False  # a fault before this sample
-    in_fault = False
-    deadline = 0  # the first sample past the clearing allowance of the last fault's end
-    clearing = False  # in the episode carried out of the last fault
-    was_healthy = False
-    cell = 0  # 4 x truth label + alarm label of the current stretch
-    run = 0  # its length so far
     for k in range(alarm.shape[0]):
         f0 = truth[k, 0]
         f1 = truth[k, 1]
@@ -209,7 +241,7 @@ def _sample_pass(alarm, truth, mask, healthy, allow_n):
         if mask[k]:
             c = 4 * (int(f0) + 2 * int(f1)) + int(alarm[k, 0]) + 2 * int(alarm[k, 1])
             if c != cell:
-                conf[cell // 4, cell % 4] += run
+                counts[cell] += run
                 cell, run = c, 0
             run += 1
         if f0 or f1:
@@ -217,7 +249,7 @@ def _sample_pass(alarm, truth, mask, healthy, allow_n):
             seen = True
         elif in_fault:
             in_fault = False
-            deadline = k + allow_n
+            deadline = offset + k + allow_n
         h = healthy[k]
         if h:
             n_healthy += 1
@@ -231,7 +263,7 @@ def _sample_pass(alarm, truth, mask, healthy, allow_n):
             elif a and not prev:
                 n_fa += 1
             if a:
-                if clearing and k < deadline:
+                if clearing and offset + k < deadline:
                     n_excused += 1
                 else:
                     n_fa_time += 1
@@ -239,8 +271,18 @@ def _sample_pass(alarm, truth, mask, healthy, allow_n):
                 clearing = False
         was_healthy = h
         prev = a
-    conf[cell // 4, cell % 4] += run
-    return conf, n_fa, n_fa_time, n_excused, n_healthy
+    counts[16] += n_fa
+    counts[17] += n_fa_time
+    counts[18] += n_excused
+    counts[19] += n_healthy
+    state[0] = 1 if prev else 0
+    state[1] = 1 if seen else 0
+    state[2] = 1 if in_fault else 0
+    state[3] = deadline
+    state[4] = 1 if clearing else 0
+    state[5] = 1 if was_healthy else 0
+    state[6] = cell
+    state[7] = run
 
 
 @njit(cache=True)
@@ -540,10 +582,12 @@ def tradeoff_curve(
     lv = TRADEOFF_FACTORS
     healthy = np.ascontiguousarray(healthy, dtype=np.bool_)
     tab, k0 = _level_table(lv)
-    e, onsets = _scaled_onsets(
+    diff = np.zeros((3, lv.size + 1), dtype=np.int64)
+    e = _scaled_onsets(
         np.asarray(stat, dtype=np.float64), thr, c, latch, healthy, lv, tab, k0,
-        int(first_fault),
+        int(first_fault), 0, sweep_state(), diff, True,
     )  # fmt: skip
+    onsets = np.cumsum(diff[:, : lv.size], axis=1)
     out: dict = {
         "healthy_hours": float(healthy.sum() * dt / 3600.0),
         "false_alarms": onsets[2].tolist(),
@@ -609,10 +653,15 @@ def _bin(levels, n_lv, tab, k0, x):
 
 
 @njit(cache=True, error_model="numpy")
-def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0, first_fault):
-    """:func:`latched` per motor over its threshold, e (2, n), and in one pass the
-    :func:`onsets_at_levels` of each motor's e and of their maximum (rows 0, 1, 2);
-    ``tab``, ``k0``: :func:`_level_table` of ``levels``; ``first_fault`` as there.
+def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0, first_fault, offset,
+                   state, diff, keep):  # fmt: skip
+    """:func:`latched` per motor over its threshold, e (2, n; returned with ``keep``,
+    else (2, 0)), and in one pass the :func:`onsets_at_levels` of each motor's e and of
+    their maximum (rows 0, 1, 2), added to ``diff`` (their difference arrays); ``tab``,
+    ``k0``: :func:`_level_table` of ``levels``; ``first_fault`` as there, a record index;
+    ``offset``: the record index of this piece's first sample. ``state`` carries from one
+    piece of a record to the next: the running maxima of latched, the last healthy
+    sample's e and their bins, the previous sample's e, whether it was healthy.
 
     The loop state is kept in scalars, not small arrays, so that it stays in registers
     (1.3 to 2 times faster on a 10^6-sample record; the same operations in the same
@@ -624,13 +673,12 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0, first_faul
     stretch after a fault starts from the sample before it (its bins looked up there)."""
     n = stat.shape[0]
     n_lv = levels.shape[0]
-    e = np.empty((2, n))
-    diff = np.zeros((3, n_lv + 1), dtype=np.int64)
-    run0 = run1 = -np.inf  # the running maxima of latched
-    p0 = p1 = p2 = -np.inf  # the last healthy sample's e (front, back, their maximum)
-    b0 = b1 = b2 = 0  # their bins: searchsorted(levels, p), 0 for -inf
-    q0 = q1 = -np.inf  # the previous sample's e, healthy or not
-    was = False  # the previous sample was healthy
+    e = np.empty((2, n if keep else 0))
+    run0, run1 = state[0], state[1]  # the running maxima of latched
+    p0, p1, p2 = state[2], state[3], state[4]  # the last healthy sample's e (and max)
+    b0, b1, b2 = int(state[5]), int(state[6]), int(state[7])  # their bins (0 for -inf)
+    q0, q1 = state[8], state[9]  # the previous sample's e, healthy or not
+    was = state[10] != 0.0  # the previous sample was healthy
     thr0, thr1 = thr[0], thr[1]
     for k in range(n):
         g = stat[k, 0]
@@ -641,14 +689,15 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0, first_faul
             run1 = g
         x0 = run0 / thr0
         x1 = run1 / thr1
-        e[0, k] = x0
-        e[1, k] = x1
+        if keep:
+            e[0, k] = x0
+            e[1, k] = x1
         if not healthy[k]:
             was = False
             q0, q1 = x0, x1
             continue
         if not was:  # a healthy stretch begins
-            if 0 <= first_fault < k:  # after a fault: from the sample before it
+            if 0 <= first_fault < offset + k:  # after a fault: from the sample before it
                 p0, p1 = q0, q1
                 p2 = max(q0, q1)
                 b0 = _bin(levels, n_lv, tab, k0, p0)
@@ -674,7 +723,56 @@ def _scaled_onsets(stat, thr, clear, latch, healthy, levels, tab, k0, first_faul
         p0, p1, p2 = x0, x1, x2
         b0, b1, b2 = c0, c1, c2
         q0, q1 = x0, x1
-    onsets = np.empty((3, n_lv), dtype=np.int64)
-    for r in range(3):
-        onsets[r] = np.cumsum(diff[r, :n_lv])
-    return e, onsets
+    state[0], state[1], state[2], state[3], state[4] = run0, run1, p0, p1, p2
+    state[5], state[6], state[7], state[8], state[9] = b0, b1, b2, q0, q1
+    state[10] = 1.0 if was else 0.0
+    return e
+
+
+def sweep_state() -> np.ndarray:
+    """The state :func:`_scaled_onsets` starts a record from."""
+    s = np.zeros(11)
+    s[:5] = -np.inf
+    s[8:10] = -np.inf
+    return s
+
+
+class SweepCounts:
+    """The trade-off sweep's false-alarm onsets at every level for a record fed piece by
+    piece (a long healthy flight, no event): :meth:`add` each piece's statistic and
+    healthy samples in order, then :meth:`curve` (the fields of :func:`tradeoff_curve`)."""
+
+    def __init__(self, thresholds, clear, dt: float):
+        self.thr = np.asarray(thresholds, dtype=np.float64)
+        self.ok = self.thr.shape == (2,) and bool(np.all(np.isfinite(self.thr) & (self.thr > 0)))
+        self.latch, self.clear = clear is not None, float(clear) if clear is not None else 0.0
+        self.dt = float(dt)
+        self.state = sweep_state()
+        self.diff = np.zeros((3, TRADEOFF_FACTORS.size + 1), dtype=np.int64)
+        self.offset = 0
+        self.healthy = 0
+
+    def add(self, stat, healthy) -> None:
+        healthy = np.ascontiguousarray(healthy, dtype=np.bool_)
+        if self.ok:
+            tab, k0 = _level_table(TRADEOFF_FACTORS)
+            _scaled_onsets(
+                np.asarray(stat, dtype=np.float64), self.thr, self.clear, self.latch, healthy,
+                TRADEOFF_FACTORS, tab, k0, -1, self.offset, self.state, self.diff, False,
+            )  # fmt: skip
+        self.offset += healthy.shape[0]
+        self.healthy += int(np.count_nonzero(healthy))
+
+    def curve(self) -> dict | None:
+        if not self.ok:
+            return None
+        onsets = np.cumsum(self.diff[:, : TRADEOFF_FACTORS.size], axis=1)
+        zeros = [0] * TRADEOFF_FACTORS.size
+        out: dict = {"healthy_hours": self.healthy * self.dt / 3600.0,
+                     "false_alarms": onsets[2].tolist()}  # fmt: skip
+        for m, motor in enumerate(HELICOPTER.motors):
+            out[f"false_alarms_{motor}"] = onsets[m].tolist()
+            out[f"events_{motor}"] = 0
+            out[f"detected_{motor}"] = list(zeros)
+            out[f"delay_sum_{motor}"] = [0.0] * TRADEOFF_FACTORS.size
+        return out

@@ -620,13 +620,17 @@ class _Case:
                                evaluator=None if ev.rule else e.label,
                                level=ev.level)  # fmt: skip
             cal = json.loads(str(e.state["calibration_"]))
-            # How the evaluator's levels were set: read off the data, a Gumbel tail, ...
+            # How the evaluator's levels were set: read off the data, a fitted tail, ...
             rec["run"]["evaluator_calibration"] = str(cal.get("method", ""))[:40]
             rec["run"]["evaluator_calibration_hours"] = _float(cal.get("hours"), 0.0)
             for m, motor in enumerate(MOTORS):  # alarms at its level on its calibration data
                 n = cal.get(f"alarms_{m}")
                 if isinstance(n, int | float) and not isinstance(n, bool) and math.isfinite(n):
                     rec["run"][f"evaluator_calibration_alarms_{motor}"] = int(n)
+                for end in ("lo", "hi"):  # a fitted tail: the rate its level gives, bounded
+                    v = cal.get(f"rate_{end}_{m}")
+                    if isinstance(v, int | float) and not isinstance(v, bool):
+                        rec["run"][f"evaluator_tail_rate_{end}_{motor}"] = float(v)
             if ev.per_hour is not None:  # its false-alarm target
                 rec["run"]["evaluator_target_per_hour"] = ev.per_hour
             out.append(rec)

@@ -2,21 +2,30 @@
 
 An alarm rises when the statistic g exceeds the level and falls when g returns to the
 ``clear`` level (``None``: to the level itself). On fault-free data the false alarms per
-hour at a level are the alarm onsets divided by the hours of data.
+hour at a level are the alarm onsets divided by the hours of data. With a = rate x hours
+allowed alarms:
 
-- **empirical**: when the data holds at least one allowed alarm (rate x hours >= 1), the
-  lowest level at and above which the onsets never exceed rate x hours (exact).
-- **gumbel**: when the data is too short for the rate, the tail is extrapolated: the maxima
-  of g over blocks of ``block`` seconds are fitted with a Gumbel law (extreme-value type I,
-  ``scipy.stats.gumbel_r``), and the level is the one a block maximum exceeds with
-  probability rate x block / 3600 (about one alarm per block at most).
+- **empirical** (a >= 1): read off the data, unbiased. Let c_j be the j-th largest
+  excursion (the lowest level from which on at most j - 1 onsets occur). On fresh data of
+  the same length, c_j gives j alarms on average (the expected number of new maxima above
+  the j-th largest of N is j N / (N + 1)), so the level is c_j for a = j, and for
+  j < a < j + 1 it lies between c_j and c_(j+1), a fraction log(a / j) / log((j + 1) / j)
+  of the way (the count of a light tail falls geometrically with the level). The level
+  that allows a alarms *on the calibration data itself*, c_(floor(a) + 1), would give
+  floor(a) + 1 on fresh data: twice the target at a = 1.
+- **gpd** (a < 1, the data too short for the rate): a generalized Pareto tail fitted to
+  the :data:`TAIL_PEAKS` largest excursions over the next one (probability-weighted
+  moments, Hosking & Wallis 1987), extrapolated to the rate; the rate the level gives
+  under the fitted tail is reported with a bootstrap 95 % interval (``rate_lo``,
+  ``rate_hi``: how far the extrapolation may be off).
+- **max** (too few excursions for a tail): the largest value seen.
 
 Records may be far longer than memory (hours at 10 kHz): :class:`CalibrationData` hands
 them out in pieces, and :class:`LevelFinder` reads a statistic piece by piece keeping
 only what the levels near the answer depend on: the rising steps (g[k-1], g[k]) above a
-floor (or, for a clear level, the maxima of the excursions above it) and the block maxima.
-The floor rises as the data comes in, to where more than ``rate x hours + 100`` alarms
-would occur; the answer and the onsets at it lie above the floor, so they are exact.
+floor (or, for a clear level, the maxima of the excursions above it). The floor rises as
+the data comes in, to where more than ``rate x hours + 100`` alarms would occur; the
+answer and the onsets at it lie above the floor, so they are exact.
 """
 
 from __future__ import annotations
@@ -40,7 +49,9 @@ __all__ = [
     "mean_std",
 ]
 
-MIN_BLOCKS = 8  # block maxima needed for a Gumbel fit
+TAIL_PEAKS = 40  # excursions a tail is fitted to (over the next one)
+MIN_TAIL = 10  # fewer excursions than this above the floor: no tail fit
+TAIL_RESAMPLES = 200  # bootstrap resamples of the tail fit's interval
 MARGIN = 100  # alarms beyond the allowed ones below which the finder forgets the data
 _CAPACITY = 1 << 16
 
@@ -120,13 +131,16 @@ def count_alarms(g, level, clear):
 @dataclass(frozen=True)
 class RateLevel:
     """A calibrated level: the method used, hours of data and alarms they hold at it
-    (``exact`` False: at least that many; a Gumbel level far below the data's tail)."""
+    (``exact`` False: at least that many). For a fitted tail, ``rate_lo`` and ``rate_hi``
+    bound the rate the level gives under the fit (bootstrap 95 %)."""
 
     level: float
-    method: str  # "empirical", "gumbel" or "max" (too little data for either)
+    method: str  # "empirical", "gpd" or "max" (too little data for either)
     hours: float
     alarms: int
     exact: bool = True
+    rate_lo: float | None = None
+    rate_hi: float | None = None
 
     @property
     def rate_per_hour(self) -> float:
@@ -174,41 +188,45 @@ def _excursions(g, start, state, clear, floor, buf, count):
     return g.shape[0], count
 
 
-@njit(cache=True)
-def _blocks(g, m, state, out):
-    """Maxima of the blocks of ``m`` samples that complete in ``g``, into ``out``;
-    ``state`` = [samples in the open block, its maximum]. Returns how many."""
-    c = 0
-    pos = int(state[0])
-    mx = state[1]
-    for k in range(g.shape[0]):
-        x = g[k]
-        if pos == 0 or x > mx:
-            mx = x
-        pos += 1
-        if pos == m:
-            out[c] = mx
-            c += 1
-            pos = 0
-    state[0] = pos
-    state[1] = mx
-    return c
-
-
-def _pairs_level(lo: np.ndarray, hi: np.ndarray, allowed: int) -> float:
-    """The lowest level from which on #{k: lo_k <= c < hi_k} (the onsets of g > c) never
-    exceeds ``allowed``; the smallest step value if it never does."""
+def _pairs_levels(lo: np.ndarray, hi: np.ndarray, count: int) -> np.ndarray:
+    """For j = 0 .. count - 1, the lowest level from which on #{k: lo_k <= c < hi_k} (the
+    onsets of g > c) never exceeds j: the (j + 1)-th largest excursion; the smallest
+    finite step value where it never does."""
     v = np.concatenate([lo, hi])
     d = np.concatenate([np.ones(lo.size, np.int64), -np.ones(hi.size, np.int64)])
     order = np.argsort(v, kind="stable")
     v, d = v[order], d[order]
     uniq, first = np.unique(v, return_index=True)
     onsets = np.cumsum(np.add.reduceat(d, first))  # on [uniq[i], uniq[i+1])
-    over = np.flatnonzero(onsets > allowed)
-    if over.size == 0:
-        finite = uniq[np.isfinite(uniq)]
-        return float(finite[0]) if finite.size else -math.inf
-    return float(uniq[over[-1] + 1])
+    finite = uniq[np.isfinite(uniq)]
+    low = float(finite[0]) if finite.size else -math.inf
+    # From index i on, at most suffix[i] onsets: non-increasing; the level for j is the
+    # value where it first drops to j or below.
+    suffix = np.maximum.accumulate(onsets[::-1])[::-1]
+    at = np.searchsorted(-suffix, -np.arange(count), side="left")
+    return np.array([low if i == 0 else float(uniq[i]) for i in at])
+
+
+def _gpd_pwm(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scale and shape (xi) of a generalized Pareto law fitted to each row of exceedances
+    ``y`` (rows, n) by probability-weighted moments (Hosking & Wallis 1987):
+    a0 = E[Y], a1 = E[Y (1 - F(Y))], xi = 2 - a0 / (a0 - 2 a1), scale = 2 a0 a1 / (a0 - 2 a1)."""
+    y = np.sort(y, axis=1)
+    n = y.shape[1]
+    a0 = y.mean(axis=1)
+    a1 = (y * ((n - 1 - np.arange(n)) / (n - 1))).mean(axis=1)
+    den = a0 - 2.0 * a1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 2.0 * a0 * a1 / den, 2.0 - a0 / den
+
+
+def _gpd_rate(base_rate, u, scale, xi, level):
+    """The rate of excursions above ``level`` under the tail fitted over ``u``."""
+    z = (level - u) / scale
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        gpd = np.where(np.abs(xi) < 1e-9, np.exp(-z),
+                       np.maximum(1.0 + xi * z, 0.0) ** (-1.0 / xi))  # fmt: skip
+    return base_rate * gpd
 
 
 class LevelFinder:
@@ -218,30 +236,22 @@ class LevelFinder:
     :meth:`end` after it, then :meth:`result`.
     """
 
-    def __init__(
-        self, n_total: int, dt: float, per_hour: float, *, clear: float | None = None,
-        block: float = 10.0,
-    ):  # fmt: skip
+    def __init__(self, n_total: int, dt: float, per_hour: float, *, clear: float | None = None):
         self.n_total, self.dt, self.per_hour = int(n_total), float(dt), float(per_hour)
         self.allowed = per_hour * self.n_total * dt / 3600.0
         self.keep = int(math.floor(self.allowed)) + MARGIN
         self.latch = clear is not None
         self.clear = float(clear) if self.latch else 0.0
-        self.m = max(1, int(round(block / dt)))
-        self.block = block
         self.floor = -math.inf
         self.top = -math.inf
         self.fed = 0
-        self.maxima: list[np.ndarray] = []
         self.count = 0
         self.buf = np.empty((1 if self.latch else 2, _CAPACITY))
         self._rec = np.zeros(2)  # excursion state
-        self._blk = np.zeros(2)  # block state
         self._prev = -math.inf
 
     def start(self) -> None:
         self._rec[:] = 0.0
-        self._blk[:] = 0.0
         self._prev = -math.inf
 
     def feed(self, g: np.ndarray) -> None:
@@ -250,10 +260,6 @@ class LevelFinder:
             return
         self.fed += g.size
         self.top = max(self.top, float(g.max()))
-        out = np.empty(g.size // self.m + 1)
-        k = _blocks(g, self.m, self._blk, out)
-        if k:
-            self.maxima.append(out[:k].copy())
         start = 0
         while start < g.size:
             if self.latch:
@@ -276,12 +282,19 @@ class LevelFinder:
                 self.count += 1
             self._rec[0] = 0.0
 
-    def _level(self, allowed: int) -> float:
+    def _levels(self, count: int) -> np.ndarray:
+        """c_1 .. c_count: for j = 0 .. count - 1, the lowest level from which on at most j
+        onsets occur (the (j + 1)-th largest excursion); exact where above the floor."""
         n = self.count
         if self.latch:
             v = np.sort(self.buf[0, :n])[::-1]
-            return float(v[allowed]) if n > allowed else self.clear
-        return _pairs_level(self.buf[0, :n], self.buf[1, :n], allowed)
+            out = np.full(count, self.clear)
+            out[: min(n, count)] = v[:count]
+            return out
+        return _pairs_levels(self.buf[0, :n], self.buf[1, :n], count)
+
+    def _level(self, allowed: int) -> float:
+        return float(self._levels(allowed + 1)[allowed])
 
     def _make_room(self) -> None:
         """Raise the floor to where more than ``keep`` alarms occur and forget what lies
@@ -311,18 +324,46 @@ class LevelFinder:
         if self.fed != self.n_total:
             raise ValueError(f"fed {self.fed} samples, expected {self.n_total}")
         hours = self.fed * self.dt / 3600.0
-        if self.allowed >= 1.0:
-            level = self._level(int(math.floor(self.allowed)))
+        a = self.allowed
+        if a >= 1.0:
+            j = int(math.floor(a))
+            c = self._levels(j + 1)  # c[j - 1]: the j-th largest excursion
+            w = math.log(a / j) / math.log((j + 1) / j)
+            level = float(c[j - 1]) if w == 0.0 else float(c[j - 1] + w * (c[j] - c[j - 1]))
             return RateLevel(level, "empirical", hours, *self.alarms_at(level))
-        maxima = np.concatenate(self.maxima) if self.maxima else np.zeros(0)
-        if len(maxima) < MIN_BLOCKS or np.ptp(maxima) == 0.0:
+        fit = self._tail(hours)
+        if fit is None:
             return RateLevel(self.top, "max", hours, *self.alarms_at(self.top))
-        from scipy import stats  # here: scipy.stats takes ~0.5 s to import
+        level, lo, hi = fit
+        return RateLevel(level, "gpd", hours, *self.alarms_at(level), rate_lo=lo, rate_hi=hi)
 
-        loc, scale = stats.gumbel_r.fit(maxima)
-        p = min(self.per_hour * self.block / 3600.0, 0.5)
-        level = float(stats.gumbel_r.isf(p, loc, scale))
-        return RateLevel(level, "gumbel", hours, *self.alarms_at(level))
+    def _tail(self, hours: float) -> tuple[float, float, float] | None:
+        """(level, rate_lo, rate_hi) from a generalized Pareto tail over the excursions, or
+        None where they are too few (or alike) to fit one."""
+        c = self._levels(TAIL_PEAKS + 1)
+        c = c[np.isfinite(c) & (c > self.floor)] if self.floor > -math.inf else c[np.isfinite(c)]
+        if c.size < MIN_TAIL + 1 or hours <= 0:
+            return None
+        k = c.size - 1
+        u = float(c[-1])
+        y = c[:-1] - u  # the k largest excursions over the next one
+        if not np.all(y > 0):
+            return None
+        scale, xi = (float(v[0]) for v in _gpd_pwm(y[None, :]))
+        if not (np.isfinite(scale) and scale > 0 and np.isfinite(xi)):
+            return None
+        base = k / hours  # excursions above u per hour
+        ratio = base / self.per_hour
+        level = u + (scale * math.log(ratio) if abs(xi) < 1e-9 else scale / xi * (ratio**xi - 1))
+        rng = np.random.default_rng(0)
+        boot = y[rng.integers(0, k, size=(TAIL_RESAMPLES, k))]
+        bs, bx = _gpd_pwm(boot)
+        ok = np.isfinite(bs) & (bs > 0) & np.isfinite(bx)
+        rates = _gpd_rate(base, u, bs[ok], bx[ok], level)
+        if rates.size == 0:
+            return None
+        lo, hi = np.quantile(rates, [0.025, 0.975])
+        return float(level), float(lo), float(hi)
 
 
 def rate_level(
@@ -331,7 +372,6 @@ def rate_level(
     per_hour: float,
     *,
     clear: float | None = None,
-    block: float = 10.0,
 ) -> RateLevel:
     """The level of ``g`` that gives ``per_hour`` false alarms on fault-free records.
 
@@ -345,11 +385,9 @@ def rate_level(
         Target false alarms per hour (> 0).
     clear : float, optional
         Level at which an alarm falls (e.g. 0 for CUSUM); default the level itself.
-    block : float
-        Block length in seconds for the Gumbel fit.
     """
     gs = [np.ascontiguousarray(g, dtype=np.float64) for g in stats_ if len(g)]
-    finder = LevelFinder(sum(g.size for g in gs), dt, per_hour, clear=clear, block=block)
+    finder = LevelFinder(sum(g.size for g in gs), dt, per_hour, clear=clear)
     for g in gs:
         finder.start()
         finder.feed(g)
@@ -364,6 +402,8 @@ def _info(levels: list[RateLevel]) -> tuple[list[float], dict]:
         info[f"alarms_{i}"] = lv.alarms
         if not lv.exact:
             info[f"alarms_{i}_at_least"] = True
+        if lv.rate_lo is not None:  # a fitted tail: the rate its level gives, bounded
+            info[f"rate_lo_{i}"], info[f"rate_hi_{i}"] = lv.rate_lo, lv.rate_hi
     info["method"] = info["method_0"]
     return [lv.level for lv in levels], info
 

@@ -19,6 +19,7 @@ import pandas as pd
 
 from fdi_bench.bench.metrics import (
     METRICS,
+    auc_pairs,
     cluster_wilson_ci,
     median_ci,
     number_or_none,
@@ -59,10 +60,12 @@ COLUMN_NOTES = {
     "isolation": "fault events during which the alarm pattern (which motors alarm) was "
     "exactly the true one at some moment",
     "FA/h": "alarm onsets of either motor per hour of settled fault-free flight, pooled "
-    "over every run (quasi-Poisson 95 % interval): a rise in healthy time, not an alarm "
+    "over every run (95 % interval with the run as the unit: a negative binomial's profile "
+    "likelihood, Garwood's for a zero count): a rise in healthy time, not an alarm "
     "carried out of a fault",
     "AUC": "area under the ROC curve of |score| against the fault indicator, per motor "
-    "and run, averaged: 1 separates faulty from healthy samples perfectly, 0.5 is chance",
+    "and run, averaged over every run and motor where it is defined (as in the group "
+    "tables): 1 separates faulty from healthy samples perfectly, 0.5 is chance",
     "carried": "fault events whose motor's alarm was already on when they began (carried "
     "from an earlier event): they count as missed unless that alarm fell and rose again "
     "before the event ended",
@@ -209,12 +212,11 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
 
     fa = np.array([number_or_none(v) or 0.0 for v in ok["false_alarms"]], dtype=float)
     hours = np.array([(number_or_none(v) or 0.0) / 60.0 for v in ok["healthy_minutes"]])
-    aucs = [
-        [x for x in (number_or_none(a), number_or_none(b)) if x is not None]
-        for a, b in zip(ok["auc_front"], ok["auc_back"], strict=True)
-    ]
-    auc = np.array([np.mean(a) if a else np.nan for a in aucs])
-    has_auc = np.isfinite(auc)
+    # AUC: the mean over every (run, motor) pair where it is defined, as the group tables
+    # pool it; per run, the sum of its pairs' AUCs and their count.
+    pairs = auc_pairs(ok)
+    defined = np.isfinite(pairs)
+    auc_sum, auc_n = np.where(defined, pairs, 0.0).sum(1), defined.sum(1).astype(float)
     if ev.empty:
         ev_cl = np.zeros(0, dtype=int)
         detected = isolated = carried = np.zeros(0, dtype=bool)
@@ -238,8 +240,8 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
             "isolation_accuracy": (weights @ per_cluster(isolated, ev_cl)) / n_ev,
             "false_alarms_per_hour": (weights @ per_cluster(fa, cl_runs))
             / (weights @ per_cluster(hours, cl_runs)),
-            "auc": (weights @ per_cluster(np.where(has_auc, auc, 0.0), cl_runs))
-            / (weights @ per_cluster(has_auc, cl_runs)),
+            "auc": (weights @ per_cluster(auc_sum, cl_runs))
+            / (weights @ per_cluster(auc_n, cl_runs)),
             "median_delay_s": weighted_medians(delay[hit], weights[:, ev_cl[hit]])
             if hit.any()
             else np.full(len(weights), np.nan),
@@ -272,7 +274,7 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
         "false_alarms_per_hour_hi": far[2],
         "false_alarm_time": fa_time,
         "carried": int(carried.sum()),
-        "auc": float(np.nanmean(auc)) if has_auc.any() else None,
+        "auc": float(auc_sum.sum() / auc_n.sum()) if auc_n.sum() else None,
         "us_per_sample": float(np.median(us)) if us else None,
         "events": int(len(ev_cl)),
         "runs": int(len(ok)),

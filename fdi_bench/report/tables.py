@@ -237,7 +237,7 @@ def _tradeoff_table(results: Results, calibration: str) -> pd.DataFrame:
 def targets_table(results: Results, calibration: str = "recalibrated") -> pd.DataFrame:
     """Rows calibrated for a false-alarm rate: the target (per motor: each motor's alarm is
     set for it), how the level was set, the alarms per motor-hour it gives on its own
-    calibration data, and those achieved over the suite's healthy time (quasi-Poisson
+    calibration data, and those achieved over the suite's healthy time (run-level
     95 % interval; ``met``: the target is inside it; ``below``/``above``: the whole
     interval is). Per-motor alarms come from the trade-off sweep at the row's own level;
     ``either_per_hour`` counts an alarm of either motor once, as the leaderboard does."""
@@ -259,10 +259,16 @@ def targets_table(results: Results, calibration: str = "recalibrated") -> pd.Dat
             else None
             for m in MOTORS
         ]
+        # A fitted tail's level: the rate it gives under the fit, 95 % (the widest motor).
+        ends = {end: [float(v) for m in MOTORS if f"evaluator_tail_rate_{end}_{m}" in r
+                      for v in r[f"evaluator_tail_rate_{end}_{m}"].dropna()]
+                for end in ("lo", "hi")}  # fmt: skip
         row = {
             "detector": det,
             "target_per_hour": target,
             "calibration": "/".join(sorted(set(r["evaluator_calibration"].astype(str)))),
+            "tail_rate_lo": min(ends["lo"]) if ends["lo"] else None,
+            "tail_rate_hi": max(ends["hi"]) if ends["hi"] else None,
             "calibration_hours": cal_hours,
             "calibration_per_hour": (
                 sum(cal_alarms) / (len(MOTORS) * cal_hours)

@@ -215,7 +215,7 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         f"{m.get('decision', {}).get('description', '')}; "
         f"calibration seeds {m.get('calibration_seeds')}; settling {m.get('settling')} s; "
         f"per-sample metrics skip {m.get('transition')} s after each fault change. "
-        "Intervals are 95 % (Wilson for rates, bootstrap for medians, quasi-Poisson for "
+        "Intervals are 95 % (Wilson for rates, bootstrap for medians, a negative binomial for "
         "false alarms per hour). `oracle` (score = truth) and `no-alarm` (never alarms) are "
         "references, not ranked.",
         "",
@@ -315,11 +315,16 @@ def _targets_section(results: Results, board: list[dict]) -> list[str]:
     return [
         "## False-alarm targets",
         "",
-        "Rows whose evaluator sets its level for a false-alarm rate, per motor: the level "
-        "was read off the calibration runs (`empirical`) or extrapolated from a Gumbel fit "
-        "of their block maxima (`gumbel`). `calibration_per_hour`: alarms per motor-hour "
-        "at that level on the calibration runs themselves; `achieved_per_hour`: over every "
-        "healthy second of the suite's evaluation runs, with a quasi-Poisson 95 % interval "
+        "Rows whose evaluator sets its level for a false-alarm rate, per motor (at its own "
+        "target): the level was read off the calibration runs (`empirical`: with a "
+        "allowed alarms, between the j-th and (j + 1)-th largest excursion for j <= a < "
+        "j + 1, so that fresh flight gives the target on average; the calibration runs "
+        "themselves then hold about a - 1) or extrapolated from a generalized Pareto tail "
+        "fitted to their 40 largest excursions (`gpd`; `tail_rate_lo`/`tail_rate_hi`: the "
+        "rate that level gives under the fit, 95 % bootstrap). `calibration_per_hour`: "
+        "alarms per motor-hour at that level on the calibration runs themselves; "
+        "`achieved_per_hour`: over every "
+        "healthy second of the suite's evaluation runs, with a run-level 95 % interval "
         "(`met`: the target is inside it; `below`/`above`: the whole interval is); "
         "`either_per_hour`: alarms of either motor, counted once, per hour.",
         "",

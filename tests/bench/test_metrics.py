@@ -399,3 +399,54 @@ def test_masked_gathers_give_numpys_values_and_so_the_same_means_bit_for_bit():
     ok = np.isfinite(want)
     assert np.mean(sq[ok]) == np.mean(want[ok])
     assert masked(col, np.zeros(n, dtype=bool), 0).size == 0
+
+
+def _clustered_runs(rng, rate, kind):
+    """A suite's healthy time as 60 runs of 0.3-2 minutes and 3 of 10 minutes (streamed
+    healthy flight), with false alarms that cluster: in bursts of a geometric number of
+    onsets (mean 3), or at rates that differ from run to run (gamma, shape 0.3)."""
+    t = np.concatenate([rng.uniform(0.3, 2.0, 60) / 60, np.full(3, 10 / 60)])
+    if kind == "bursts":
+        n = rng.poisson(rate * t / 3)
+        return np.array([rng.geometric(1 / 3, m).sum() if m else 0 for m in n]), t
+    return rng.poisson(rng.gamma(0.3, rate / 0.3, t.size) * t), t
+
+
+@pytest.mark.parametrize("kind", ["bursts", "rates"])
+@pytest.mark.parametrize("rate", [10.0, 50.0])
+def test_the_false_alarm_interval_covers_the_true_rate_95_percent_of_the_time(kind, rate):
+    """Coverage of the run-level interval over 500 simulated suites: between 92 and 98 %
+    (the binomial standard error of the estimate is about 1 %)."""
+    from fdi_bench.bench.metrics import rate_ci
+
+    rng = np.random.default_rng(int(rate) + (kind == "rates"))
+    hits = 0
+    for _ in range(500):
+        counts, hours = _clustered_runs(rng, rate, kind)
+        _, lo, hi, _ = rate_ci(counts, hours)
+        hits += lo <= rate <= hi
+    assert 0.92 <= hits / 500 <= 0.98, hits / 500
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_sample_counts_fed_in_pieces_equal_those_of_the_whole_run(seed):
+    """A long healthy flight is scored piece by piece: the counts, carried from one piece
+    to the next (the alarm on at a cut, a clearing deadline past it), are the whole run's."""
+    from fdi_bench.bench.scoring import SampleCounts
+
+    rng = np.random.default_rng(seed)
+    n = 30_000
+
+    def stretches(p):
+        return np.repeat(rng.random(n) < p, rng.integers(1, 400, n))[:n]
+
+    alarm = np.column_stack([stretches(0.3), stretches(0.2)])
+    truth = np.column_stack([stretches(0.3), stretches(0.1)])
+    mask = stretches(0.8)
+    healthy = mask & ~truth.any(axis=1)
+    whole = sample_metrics(np.arange(n) * DT, alarm, truth, 0.0, 0.0, DT, mask=mask,
+                           healthy=healthy, allowance=15 * DT)  # fmt: skip
+    counts = SampleCounts(15 * DT, DT)
+    for part in np.array_split(np.arange(n), [1, 5000, 5001, 17_777]):
+        counts.add(alarm[part], truth[part], mask[part], healthy[part])
+    assert counts.record() == whole and whole["false_alarms"] > 10

@@ -165,16 +165,33 @@ def test_the_delay_at_a_rate_is_read_at_the_lowest_level_from_which_the_rate_hol
     assert delay_at_rate(none, 1.0)[0] is None
 
 
-def test_the_pooled_rate_interval_is_garwood_without_and_wider_with_clustering():
+def test_the_pooled_rate_interval_is_the_poisson_ones_without_and_wider_with_clustering():
+    from scipy import stats
+
     hours = [0.5] * 6
     even = [3, 3, 3, 3, 3, 3]
     v, lo, hi, n = rate_ci(even, hours)
     assert v == pytest.approx(6.0) and n == 6
-    assert (lo, hi) == pytest.approx(poisson_interval(18, 3.0))
+
+    # No over-dispersion: the negative binomial's profile is Poisson's, whose likelihood
+    # ratio interval for 18 events in 3 h is [3.64, 9.20] per hour (solved here directly).
+    def deviance(r):
+        return 2 * (18 * np.log(18 / (r * 3.0)) - (18 - r * 3.0))
+
+    from scipy.optimize import brentq
+
+    crit = stats.chi2.ppf(0.95, 1)
+    want = (brentq(lambda r: deviance(r) - crit, 1.0, 6.0),
+            brentq(lambda r: deviance(r) - crit, 6.0, 30.0))  # fmt: skip
+    assert (lo, hi) == pytest.approx(want, rel=0.01)
+    garwood = poisson_interval(18, 3.0)
+    assert abs(lo - garwood[0]) < 0.1 * garwood[0] and abs(hi - garwood[1]) < 0.1 * garwood[1]
     clustered = [0, 0, 0, 0, 0, 18]
     _, lo2, hi2, _ = rate_ci(clustered, hours)
     assert lo2 < lo and hi2 > hi
+    # A zero count keeps Garwood's interval: [0, 3.69 / T] at 95 %.
     assert rate_ci([0, 0], [1.0, 1.0])[2] == pytest.approx(poisson_interval(0, 2.0)[1])
+    assert rate_ci([0, 0], [1.0, 1.0])[2] == pytest.approx(3.689 / 2.0, rel=1e-3)
     assert rate_ci([], [])[0] is None
 
 
@@ -271,3 +288,18 @@ def test_the_one_pass_curve_equals_the_separate_kernels_on_bucket_edges_and_sign
         assert c[f"false_alarms_{motor}"] == want.tolist()
     either = onsets_at_levels(stat.max(axis=1), healthy, TRADEOFF_FACTORS)
     assert c["false_alarms"] == either.tolist()
+
+
+@pytest.mark.parametrize("clear", [None, 0.2])
+def test_the_sweep_fed_in_pieces_counts_the_onsets_of_the_whole_record(walk, clear):
+    from fdi_bench.bench.scoring import SweepCounts
+
+    g, healthy = walk
+    stat = np.column_stack([g, g[::-1]])
+    thr = tuple(np.quantile(stat, 0.6, axis=0))
+    whole = tradeoff_curve(np.arange(g.size) * 0.01, stat, thr, clear, healthy, [], 0.01)
+    counts = SweepCounts(thr, clear, 0.01)
+    for part in np.array_split(np.arange(g.size), [3, 700, 701, 2100]):
+        counts.add(stat[part], healthy[part])
+    assert counts.curve() == whole and max(whole["false_alarms"]) >= 3
+    assert SweepCounts((0.0, 1.0), None, 0.01).curve() is None  # nothing to scale

@@ -18,12 +18,14 @@ def test_alarms_are_counted_at_onsets_and_cleared_at_the_clear_level():
     assert count_alarms(g, 10.0, -1.0) == 0
 
 
-def test_empirical_level_allows_exactly_the_target_number_of_alarms():
+def test_the_empirical_level_for_a_whole_number_of_alarms_is_that_largest_excursion():
+    """50 allowed alarms: the level is the 50th largest excursion (50 alarms expected on
+    fresh data), so the calibration data holds 49 alarms at it and 50 just below."""
     rng = np.random.default_rng(41)
     g = [np.abs(rng.standard_normal(360_000))]  # one hour at 0.01 s
     lv = rate_level(g, 0.01, 50.0)
     assert lv.method == "empirical" and lv.hours == pytest.approx(1.0)
-    assert lv.alarms <= 50 < count_alarms(g[0], lv.level - 1e-6, -1.0)
+    assert lv.alarms == 49 and count_alarms(g[0], lv.level - 1e-9, -1.0) == 50
 
 
 def test_poisson_interval_is_garwoods():
@@ -64,7 +66,12 @@ def test_the_streamed_level_is_the_exact_lowest_level_within_the_allowed_alarms(
     allowed = per_hour * sum(map(len, records)) * dt / 3600
     lv = rate_level(records, dt, per_hour, clear=clear)
     assert lv.method == "empirical" and lv.exact
-    assert lv.level == _brute_level(records, int(allowed), clear)
+    # Between the j-th and (j + 1)-th largest excursions, j = floor(a), by log(a / j) /
+    # log((j + 1) / j): found here by trying every level.
+    j = int(allowed)
+    top, below = _brute_level(records, j - 1, clear), _brute_level(records, j, clear)
+    w = np.log(allowed / j) / np.log((j + 1) / j)
+    assert lv.level == pytest.approx(top + w * (below - top), rel=1e-12, abs=1e-12)
     c = -1.0 if clear is None else clear
     assert lv.alarms == sum(count_alarms(g, lv.level, c) for g in records) <= allowed
     # Fed in pieces of any size, the finder gives the same answer.
@@ -116,3 +123,38 @@ def test_mean_std_equals_numpys_on_the_joined_records_bit_for_bit():
     assert np.array_equal(m0, [0.0, 0.0]) and np.array_equal(s0, [1.0, 1.0])
     with pytest.raises(ValueError, match="same columns"):
         mean_std([np.zeros((3, 2)), np.zeros((3, 3))])
+
+
+@pytest.mark.parametrize("allowed, draws", [(1.0, 1500), (2.0, 1000), (5.0, 600)])
+def test_the_empirical_level_gives_the_target_rate_on_fresh_data_on_average(allowed, draws):
+    """On i.i.d. noise (two hours of calibration at 1 s, eight fresh hours), the mean of
+    achieved / target over many calibrations is within 10 % of 1 at 1, 2 and 5 allowed
+    alarms (the level that allows them on the calibration data itself would give 2x,
+    1.5x and 1.2x). With 2 allowed alarms one calibration's achieved rate still varies by
+    about 70-80 % (the standard deviation of the ratio)."""
+    rng = np.random.default_rng(int(allowed * 10))
+    rate, ratios = allowed / 2.0, []
+    for _ in range(draws):
+        lv = rate_level([rng.standard_normal(7200)], 1.0, rate)
+        assert lv.method == "empirical"
+        fresh = rng.standard_normal(7200 * 4)
+        ratios.append(count_alarms(fresh, lv.level, -1.0) / 8.0 / rate)
+    assert np.mean(ratios) == pytest.approx(1.0, abs=0.10)
+    if allowed == 2.0:
+        assert 0.6 < np.std(ratios) < 0.95
+
+
+def test_short_data_gets_a_fitted_tail_with_the_interval_of_the_rate_it_gives():
+    """A quarter of an allowed alarm (0.125 per hour on 2 hours): a generalized Pareto
+    tail over the 40 largest excursions; over 200 calibrations on Laplace noise (an
+    exponential tail) the median achieved rate is the target, and the reported interval
+    of the rate the level gives holds it."""
+    rng = np.random.default_rng(5)
+    ratios = []
+    for _ in range(200):
+        lv = rate_level([rng.laplace(size=7200)], 1.0, 0.125)
+        assert lv.method == "gpd" and lv.rate_lo <= 0.125 <= lv.rate_hi
+        ratios.append(count_alarms(rng.laplace(size=7200 * 8), lv.level, -1.0) / 16 / 0.125)
+    assert 0.7 <= np.median(ratios) <= 1.4
+    tiny = rate_level([np.zeros(100)], 1.0, 0.1)  # nothing to fit: the largest value
+    assert tiny.method == "max" and tiny.level == 0.0

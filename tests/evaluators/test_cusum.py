@@ -106,12 +106,14 @@ def test_a_restarted_cusum_holds_its_alarm_through_a_fault_and_clears_a_hold_aft
     assert not ev.level_free and get_evaluator("cusum").level_free
 
 
-def test_a_restarted_cusum_is_calibrated_at_the_lowest_level_within_the_allowed_alarms():
+def test_a_restarted_cusum_is_calibrated_at_the_twentieth_largest_excursion_for_20_alarms():
+    """10 per hour on 2 hours: 20 allowed alarms; the unbiased level is the 20th largest
+    excursion (found by bisection): 19 onsets on the calibration data at it, more just
+    below."""
     rng = np.random.default_rng(7)
     cal = [rng.standard_normal((720_000, 2))]  # 2 hours at DT
     ev = get_evaluator("cusum[per_hour=10,restart=True,hold=0.05]").calibrate(cal, DT)
     assert ev.calibration_["method"] == "bisection"
-    allowed = 20
     for motor in (0, 1):
         level = ev.thresholds_[motor]
 
@@ -122,5 +124,5 @@ def test_a_restarted_cusum_is_calibrated_at_the_lowest_level_within_the_allowed_
             a = probe.run(cal[0]).alarms[:, motor].astype(np.int8)
             return int(a[0]) + int((np.diff(a) == 1).sum())
 
-        assert onsets(level) == ev.calibration_[f"alarms_{motor}"] <= allowed
-        assert onsets(level * 0.999) > allowed  # a little lower and it is over
+        assert onsets(level) == ev.calibration_[f"alarms_{motor}"] <= 19
+        assert onsets(level * 0.999) > 19  # a little lower and it is over

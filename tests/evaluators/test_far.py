@@ -43,19 +43,19 @@ def test_confirmation_means_the_window_minimum_exceeds_the_threshold():
 
 
 def test_too_short_a_record_for_the_rate_is_extrapolated_from_its_tail():
-    # 1 alarm per hour cannot be read off 20 minutes; the Gumbel fit of 10 s block maxima
-    # gives the level instead. For iid N(0,1) the exact level L solves
-    # P(max of 1000 samples > L) = 1 x 10 / 3600, i.e. Phi(L)^1000 = 1 - 1/360.
+    # 1 alarm per hour cannot be read off 20 minutes (a third of an allowed alarm): a
+    # generalized Pareto tail over the 40 largest excursions gives the level instead. For
+    # iid N(0,1), |x| exceeds L with probability 2 (1 - Phi(L)) per sample: the level for
+    # one alarm per hour of 360,000 samples solves that = 1 / 360,000.
     from scipy.stats import norm
 
     x = np.random.default_rng(14).standard_normal((120_000, 2))  # 20 minutes
     ev = get_evaluator("far[per_hour=1]").calibrate([x], DT)
-    assert ev.calibration_["method"] == "gumbel"
-    exact = norm.ppf((1 - 1 / 360) ** (1 / 1000))
-    # |x| doubles the tail: P(|x| > L) = 2 (1 - Phi(L)) per sample
-    exact_abs = norm.isf((1 - (1 - 1 / 360) ** (1 / 1000)) / 2)
-    assert exact < exact_abs
+    assert ev.calibration_["method"] == "gpd"
+    exact_abs = norm.isf(1 / 360_000 / 2)
     assert ev.thresholds_ == pytest.approx([exact_abs] * 2, rel=0.1)
+    for m in (0, 1):  # the rate its level gives under the fit, with the fit's interval
+        assert ev.calibration_[f"rate_lo_{m}"] <= 1.0 <= ev.calibration_[f"rate_hi_{m}"]
 
 
 @pytest.mark.parametrize("confirm, hold", [(0.0, 0.0), (0.03, 0.0), (0.0, 0.05), (0.02, 0.04)])

@@ -210,3 +210,21 @@ def test_a_row_over_the_budget_ranks_after_every_row_within_it():
     md = format_headline(h, markdown=True)
     assert md.count("| over |") == 1 and h.attrs["level"] == "budget"
     assert md.index("| one-alarm |") < md.index("| slow |") < md.index("| fast |")
+
+
+def test_the_auc_is_pooled_the_same_way_in_the_headline_and_the_group_table():
+    """The mean over every (run, motor) pair where it is defined, in both: here 16 runs of
+    one group, AUCs 0.5 to 1.0 with the back motor's undefined in half of them."""
+    from fdi_bench.report.tables import leaderboard
+
+    res = _results({"A": [0.1] * 8}, cases=("a",), seeds=range(8))
+    a_runs = [r for r in res.runs if r["detector"] == "A"]
+    for i, r in enumerate(a_runs):
+        r["auc_front"] = 0.5 + i / 14
+        r["auc_back"] = None if i % 2 else 1.0
+    pairs = [r["auc_front"] for r in a_runs] + [1.0] * 4
+    h = headline(res).set_index("detector")
+    board = leaderboard(res).set_index("detector")
+    assert h.loc["A", "auc"] == pytest.approx(np.mean(pairs), rel=1e-12)
+    assert board.loc["A", "auc"] == pytest.approx(np.mean(pairs), rel=1e-12)
+    assert board.loc["A", "auc_lo"] < board.loc["A", "auc"] < board.loc["A", "auc_hi"]
