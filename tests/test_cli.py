@@ -45,7 +45,7 @@ def test_list_shows_the_scenarios(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "paper" in out and "kf-model-0.4" in out
-    assert "suites:" in out and "20 cases x 3 seeds" in out
+    assert "suites:" in out and "21 cases x 3 seeds" in out
     assert "diff-residual" in out and "sm-uio" in out
 
 

@@ -379,11 +379,14 @@ def plan_evaluation(
     unit_of: dict[str, tuple[int | None, str]] = {}  # cl key -> (its task, first case)
     for case in suite.cases:
         content = scenario_content(case.scenario)
+        streamed = case.duration is not None  # a long healthy flight, in pieces
+        if streamed:  # its records are not those of a whole run of the same length
+            content.update(duration=case.duration, streamed=True)
         case_key = content_key("case", VERSION, code["series"], case.label, content)
         info = CaseInfo(case.label, case.group, case.sweep, tuple(case.sweep_values))
         for seed in suite.evaluation_seeds:
             cl_key = content_key("cl", VERSION, code["cl"], content, seed, settle)
-            want_series = seed == first_seed
+            want_series = seed == first_seed and not streamed
             stamp = _stamp(case, seed)
             jobs = []
             for d in entrants:
@@ -439,7 +442,7 @@ def plan_evaluation(
                         info, case.scenario, seed, jobs, settle, suite.transition, dec,
                         suite.id, want_closed_loop=want_cl, want_series=want_series,
                         timeout=timeout, salt=salt,
-                        clearing_allowance=suite.clearing_allowance,
+                        clearing_allowance=suite.clearing_allowance, duration=case.duration,
                     )
                 )  # fmt: skip
                 plan.task_keys.append((cl_key, (case_key,) if want_case_series else ()))
@@ -448,6 +451,6 @@ def plan_evaluation(
                 why = f"the run of {first}" if first else "cached"
                 plan.cached_units.append(f"{case.label} seed {seed} ({why})")
             unit_of.setdefault(cl_key, (task, case.label))
-            if seed == first_seed:
+            if seed == first_seed and not streamed:  # a streamed flight has no figures
                 plan.cases.append(CaseRef(case_key, case.label))
     return plan

@@ -636,14 +636,32 @@ def _restored(proto, fitted: dict):
     return ev
 
 
-def _evaluate(state: dict, fitted: dict, desc: dict) -> dict:
-    """Run the fitted evaluator (the base class's path) on one shared score record; its
-    alarms and statistic wait as (n, 4) float64 for ``put``."""
+_MAX_STREAMS = 1000  # records resumed in pieces that one evaluator process keeps
+
+
+def _evaluate(state: dict, fitted: dict, desc: dict, stream: str | None = None,
+              resume: bool = False) -> dict:  # fmt: skip
+    """Run the fitted evaluator (the base class's path) on one shared score record, or
+    (``resume``) on the next piece of the record ``stream`` (the harness's name for it:
+    one process may go over several records' pieces in turn), from the state its last
+    piece left; its alarms and statistic wait as (n, 4) float64 for ``put``."""
     from fdi_bench.evaluate.evaluator import Evaluator
 
     state.pop("scores", None)
     (scores,) = _attach_scores(desc)
-    res = Evaluator.run(_restored(state["det"], fitted), scores)
+    running = state.setdefault("running", {})
+    if resume:
+        if stream not in running:
+            return {"status": "error", "reason": "resume() of a record it has not begun"}
+        res = Evaluator.resume(running[stream], scores)
+    else:
+        ev = _restored(state["det"], fitted)
+        res = Evaluator.run(ev, scores)
+        if stream is not None:
+            running.pop(stream, None)
+            running[stream] = ev
+            while len(running) > _MAX_STREAMS:
+                running.pop(next(iter(running)))
     a, g = np.asarray(res.alarms), np.asarray(res.statistic)
     n = scores.shape[0]
     if a.shape != (n, 2) or g.shape != (n, 2):
@@ -1098,9 +1116,15 @@ class Sandbox:
         return _fitted_state(header)
 
     def evaluate(self, state: dict[str, np.ndarray], block: SharedScores,
-                 limit: float | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+                 limit: float | None = None, stream: str | None = None,
+                 resume: bool = False) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """Alarms (n, 2) bool and statistic (n, 2) of the fitted evaluator on ``block``'s
-        one record (raises DetectorFailure as :meth:`calibrate` does)."""
+        one record, or (``resume``) on the next piece of the record ``stream`` begun by an
+        earlier call with that name, from the state its last piece left (raises
+        DetectorFailure as :meth:`calibrate` does; a process replaced in between has no
+        state to resume: a failure)."""
+        if resume and not self._alive():  # a new process has nothing to continue
+            raise self.failure or DetectorFailure("crashed", "its process ended mid-record")
         self._ready(limit)
         fitted = {
             "state": {k: {"shape": list(v.shape), "data": v.ravel().tolist()}
@@ -1108,7 +1132,8 @@ class Sandbox:
             "calibration": json.loads(str(state["calibration_"])),
         }  # fmt: skip
         try:
-            header = self._ask(("evaluate", fitted, block.descriptor), limit, "", block)
+            msg = ("evaluate", fitted, block.descriptor, stream, bool(resume))
+            header = self._ask(msg, limit, "", block)
         finally:
             tampered = not block.intact()
         if tampered:

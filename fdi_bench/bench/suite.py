@@ -25,6 +25,10 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
     group = "paper"           # leaderboard row group (default: the scenario id)
     calibration = ["recalibrated", "nominal"]   # default ["recalibrated"]
 
+    [[cases]]                 # healthy flight: a fault-free case flown longer than its
+    scenario = "fault-free"   # scenario, streamed in pieces and scored for false alarms
+    duration = 620.0          # (its thresholds from the scenario's own calibration)
+
     [[sweeps]]                # one case per combination of the listed values
     name = "fault size"
     scenario = "back-persistent"
@@ -68,6 +72,9 @@ class Case:
     sweep: str = ""
     sweep_values: tuple[tuple[str, Any], ...] = ()
     calibrations: tuple[str, ...] = ("recalibrated",)
+    # A fault-free case's flight in seconds, longer than its scenario's and streamed in
+    # pieces (healthy flight to measure false alarms on); None: the scenario's duration.
+    duration: float | None = None
 
 
 @dataclass(frozen=True)
@@ -201,8 +208,15 @@ def _cases(r: TableReader, source: str) -> list[Case]:
     for _, ri, sc in _entries(r, "cases", source):
         group = ri.string("group", sc.id)
         cal = _calibrations(ri)
-        ri.finish(("scenario", "group", "calibration"))
-        out.append(Case(sc.id, sc, group, calibrations=cal))
+        duration = ri.number("duration", None, low=0.0, low_open=True,
+                             high=MAX_CALIBRATION_SECONDS)  # fmt: skip
+        if duration is not None and sc.faults:
+            ri.fail("duration", "streams a fault-free case only (healthy flight to measure "
+                    f"false alarms on): {sc.id!r} has faults")  # fmt: skip
+        ri.finish(("scenario", "group", "calibration", "duration"))
+        label = sc.id if duration is None else f"{sc.id} ({duration:g} s)"
+        out.append(Case(label, sc, group, calibrations=cal,
+                        duration=None if duration is None else float(duration)))  # fmt: skip
     for i, ri, base in _entries(r, "sweeps", source):
         name = ri.string("name", f"{base.id} sweep")
         sets_raw = ri.data.get("set")
@@ -322,6 +336,8 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
                 "settling",
                 f"{settling} s is not before the end of {c.label} ({c.scenario.duration} s)",
             )
+        if c.duration is not None and settling >= c.duration:
+            r.fail("settling", f"{settling} s is not before the end of {c.label}")
     if cal_duration is not None and cal_duration <= settling:
         r.fail("calibration_duration", f"{cal_duration} s is not after the settling time")
     r.finish(

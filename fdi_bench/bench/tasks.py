@@ -190,6 +190,8 @@ class EvaluationTask:
     timeout: float | None = None
     salt: int | None = None  # held-out draws; never leaves the harness's processes
     clearing_allowance: float = 0.0
+    # A fault-free flight this long (s), streamed in pieces (``fdi_bench.bench.healthy``).
+    duration: float | None = None
 
 
 # The running task's wall seconds per part, for ``--profile`` (per thread: a Dask worker
@@ -323,7 +325,7 @@ class _ScoreSink:
             self.parts[-1].append(a)
         else:
             with open(self.paths[-1], "ab") as f:
-                f.write(a.tobytes())
+                a.tofile(f)  # the bytes as they are in memory, not a copy of them first
 
     def records(self) -> list[np.ndarray]:
         if self.folder is None:
@@ -368,8 +370,13 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
             piece_samples) -> list[list[dict]]:  # fmt: skip
     """Per entrant, each evaluator's fitted state (or failure) on the collected scores."""
     fits = []
+    from fdi_bench.evaluate.calibration import CalibrationData
+
     for i in range(len(task.entrants)):
         records = None if failures[i] else sinks[i].records()
+        # One view of them for all its built-in evaluators: their fits share its passes
+        # (the mean and deviation of the scores, for one).
+        data = None if records is None else CalibrationData(records, piece_samples)
         shared = None  # the records in shared memory, once, for the plug-in evaluators
         row = []
         try:
@@ -382,7 +389,7 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
                     row.append({"failure": np.array(": ".join(ev.failure))})
                 elif ev.contestant is None:
                     with _Timed(f"evaluator {ev.key_label}"):
-                        row.append(_builtin_fit(ev.spec, records, piece_samples, dt))
+                        row.append(_builtin_fit(ev.spec, data, dt))
                 else:
                     shared = shared or SharedScores(records)
                     # The limit is per trace of 10^6 samples: a long calibration gets more.
@@ -403,11 +410,9 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
     return fits
 
 
-def _builtin_fit(spec: str, records, piece: int | None, dt: float) -> dict:
-    from fdi_bench.evaluate.calibration import CalibrationData
-
+def _builtin_fit(spec: str, data, dt: float) -> dict:
     try:
-        ev = _prototype(spec).clone().calibrate(CalibrationData(records, piece), dt)
+        ev = _prototype(spec).clone().calibrate(data, dt)
     except ValueError as exc:  # e.g. no settled samples
         return {"failure": np.array(f"error: {exc}")}
     return evaluator_state(ev)
@@ -619,20 +624,7 @@ class _Case:
                                (stat, ev.clear) if swept else None, shared,
                                evaluator=None if ev.rule else e.label,
                                level=ev.level)  # fmt: skip
-            cal = json.loads(str(e.state["calibration_"]))
-            # How the evaluator's levels were set: read off the data, a fitted tail, ...
-            rec["run"]["evaluator_calibration"] = str(cal.get("method", ""))[:40]
-            rec["run"]["evaluator_calibration_hours"] = _float(cal.get("hours"), 0.0)
-            for m, motor in enumerate(MOTORS):  # alarms at its level on its calibration data
-                n = cal.get(f"alarms_{m}")
-                if isinstance(n, int | float) and not isinstance(n, bool) and math.isfinite(n):
-                    rec["run"][f"evaluator_calibration_alarms_{motor}"] = int(n)
-                for end in ("lo", "hi"):  # a fitted tail: the rate its level gives, bounded
-                    v = cal.get(f"rate_{end}_{m}")
-                    if isinstance(v, int | float) and not isinstance(v, bool):
-                        rec["run"][f"evaluator_tail_rate_{end}_{motor}"] = float(v)
-            if ev.per_hour is not None:  # its false-alarm target
-                rec["run"]["evaluator_target_per_hour"] = ev.per_hour
+            rec["run"].update(evaluator_fields(e))
             out.append(rec)
         return out
 
@@ -641,24 +633,8 @@ class _Case:
         """The run record, event records, trade-off curve and series of one entrant, mode
         and alarm rule; ``statistic`` is (decision statistic (n, 2), its clear level) to
         sweep for the trade-off curve, or None for no curve."""
-        task, tr, sc = self.task, self.trace, self.task.scenario
-        rec = {
-            **self.base,
-            "detector": name,
-            "reference": isinstance(det, Reference),
-            "calibration": mode,
-            "level": level,
-            "status": "ok",
-            "reason": "",
-            "threshold_front": thr[0],
-            "threshold_back": thr[1],
-            "us_per_sample": us,
-            "model_K_f": sc.model.K_f,
-            "plant_K_f": sc.plant.K_f,
-            "model_tau_g_over_L_a": sc.model.tau_g / sc.model.L_a,
-        }
-        if evaluator is not None:
-            rec["evaluator"] = evaluator
+        task, tr = self.task, self.trace
+        rec = run_fields(self.base, name, det, mode, level, thr, us, task.scenario, evaluator)
         evs = scoring.event_metrics(
             tr.time, al, self.truth, self.events, task.settling, self.t_end, tr.diverged
         )
@@ -752,6 +728,51 @@ class _Case:
         return series
 
 
+def run_fields(base: dict, name: str, det, mode: str, level: str, thr, us, scenario,
+               evaluator: str | None = None) -> dict:  # fmt: skip
+    """The fields every ok run record starts with: who, at which level and thresholds,
+    how fast, and the model the detector was given against the true plant."""
+    rec = {
+        **base,
+        "detector": name,
+        "reference": isinstance(det, Reference),
+        "calibration": mode,
+        "level": level,
+        "status": "ok",
+        "reason": "",
+        "threshold_front": thr[0],
+        "threshold_back": thr[1],
+        "us_per_sample": us,
+        "model_K_f": scenario.model.K_f,
+        "plant_K_f": scenario.plant.K_f,
+        "model_tau_g_over_L_a": scenario.model.tau_g / scenario.model.L_a,
+    }
+    if evaluator is not None:
+        rec["evaluator"] = evaluator
+    return rec
+
+
+def evaluator_fields(job: EvaluatorJob) -> dict:
+    """How an evaluator row's levels were set (read off the data, a fitted tail, ...), the
+    alarms they give on its calibration data and its false-alarm target."""
+    cal = json.loads(str(job.state["calibration_"]))
+    rec = {
+        "evaluator_calibration": str(cal.get("method", ""))[:40],
+        "evaluator_calibration_hours": _float(cal.get("hours"), 0.0),
+    }
+    for m, motor in enumerate(MOTORS):
+        n = cal.get(f"alarms_{m}")
+        if isinstance(n, int | float) and not isinstance(n, bool) and math.isfinite(n):
+            rec[f"evaluator_calibration_alarms_{motor}"] = int(n)
+        for end in ("lo", "hi"):  # a fitted tail: the rate its level gives, bounded
+            v = cal.get(f"rate_{end}_{m}")
+            if isinstance(v, int | float) and not isinstance(v, bool):
+                rec[f"evaluator_tail_rate_{end}_{motor}"] = float(v)
+    if job.evaluator.per_hour is not None:
+        rec["evaluator_target_per_hour"] = job.evaluator.per_hour
+    return rec
+
+
 def _float(v, default: float) -> float:
     ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
     return float(v) if ok else default
@@ -770,6 +791,10 @@ def _evaluated(job: EvaluatorJob, scores: np.ndarray, timeout: float | None):
 
 
 def _evaluate(task: EvaluationTask) -> dict:
+    if task.duration is not None:
+        from fdi_bench.bench.healthy import evaluate_streamed  # it builds on this module
+
+        return evaluate_streamed(task)
     case = _Case(task, _simulated(task.scenario, task.seed, task.salt))
     with SharedRecord.of_trace(case.trace) as record:
         return _scored_case(task, case, record)

@@ -91,7 +91,14 @@ class CalibrationData(Sequence):
         return bool(self.piece) and any(n > self.piece for n in self.lengths)
 
     def mean_std(self) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`mean_std` over every sample, piece by piece when the records are long."""
+        """:func:`mean_std` over every sample, piece by piece when the records are long
+        (computed once: evaluators calibrated on the same records share it)."""
+        if getattr(self, "_mean_std", None) is None:
+            self._mean_std = self._compute_mean_std()
+        mean, std = self._mean_std
+        return mean.copy(), std.copy()
+
+    def _compute_mean_std(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.in_pieces:
             return mean_std(self.records)
         n, mean, m2 = 0, np.zeros(2), np.zeros(2)
@@ -100,8 +107,11 @@ class CalibrationData(Sequence):
                 k = p.shape[0]
                 if k == 0:
                     continue
-                pm = p.mean(axis=0)
-                pm2 = ((p - pm) ** 2).sum(axis=0)
+                total = np.zeros(2)
+                _add_rows(p, total)  # compiled passes: numpy's axis-0 ones are strided
+                pm = total / k
+                pm2 = np.zeros(2)
+                _add_square_deviations(p, pm, pm2)
                 delta = pm - mean
                 tot = n + k
                 mean = mean + delta * (k / tot)

@@ -149,6 +149,17 @@ class Evaluator(Parameterized):
         alarms, stat = self._run(a)
         return Evaluation(self.display_name, alarms, stat, dict(self.calibration_))
 
+    def resume(self, scores) -> Evaluation:
+        """The next piece of the record the last ``run`` or ``resume`` went over, from the
+        state it left (a long record in pieces): joined, the pieces' alarms and statistic
+        equal one ``run`` over the whole record (``_run`` continues the state)."""
+        self._need_calibration()
+        if getattr(self, "_state", None) is None:
+            raise NotCalibratedError(f"{self.display_name}: call run() before resume()")
+        (a,) = as_score_records([scores])
+        alarms, stat = self._run(a)
+        return Evaluation(self.display_name, alarms, stat, dict(self.calibration_))
+
     # -- to implement ------------------------------------------------------------------
 
     def _calibrate(self, records: CalibrationData, dt: float) -> np.ndarray:

@@ -213,9 +213,14 @@ def _of_mode(rows: list[dict], calibration: str) -> pd.DataFrame:
     return df[df["calibration"] == calibration] if not df.empty else df
 
 
+SUITE_GROUP = "the whole suite"  # the trade-off pooled over every group
+
+
 def tradeoff_table(results: Results, calibration: str = "recalibrated") -> pd.DataFrame:
     """Per group and detector row, the pooled trade-off curve over the sweep's factors:
-    false alarms per hour of healthy time, detection rate and mean delay (seconds)."""
+    false alarms per hour of healthy time, detection rate and mean delay (seconds); and
+    first, per row, the curve pooled over the whole suite (:data:`SUITE_GROUP`: every
+    event against every healthy hour, the long healthy flight included)."""
     key = ("tradeoff", calibration)
     return results.memoized(key, lambda: _tradeoff_table(results, calibration)).copy()
 
@@ -225,6 +230,13 @@ def _tradeoff_table(results: Results, calibration: str) -> pd.DataFrame:
     if curves.empty:
         return pd.DataFrame()
     parts = []
+    if curves["group"].nunique() > 1:
+        for det, c in curves.groupby("detector", sort=False):
+            curve = pooled_curve(c)
+            curve.insert(0, "detector", det)
+            curve.insert(0, "group", SUITE_GROUP)
+            curve.insert(2, "runs", len(c))
+            parts.append(curve)
     for (group, det), c in curves.groupby(["group", "detector"], sort=False):
         curve = pooled_curve(c)
         curve.insert(0, "detector", det)

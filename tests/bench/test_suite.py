@@ -57,7 +57,12 @@ def test_calibration_duration_is_read_and_survives_select(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text("calibration_duration = 3600\n[[cases]]\nscenario = 'paper'")
     assert load_suite(p).select(seeds=1).calibration_duration == 3600.0
-    assert load_suite("paper").calibration_duration is None
+    assert load_suite("dev").calibration_duration is None
+    # The default suite flies 2 x 730 s settled per calibration scenario: 2 allowed alarms
+    # at half its budget per motor, so that its levels need no fitted tail.
+    paper = load_suite("paper")
+    hours = paper.calibration_seeds * (paper.calibration_duration - paper.settling) / 3600
+    assert paper.false_alarm_budget / 2 * hours >= 2.0
 
 
 def test_select_filters_by_id_or_group_and_names_unknown_ones():
