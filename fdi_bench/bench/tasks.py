@@ -34,6 +34,7 @@ from fdi_bench.bench.entrants import (
 from fdi_bench.bench.metrics import METRICS
 from fdi_bench.bench.sandbox import SharedRecord, SharedScores, contestants_cpu, sandbox_for
 from fdi_bench.bench.scoring import RunData
+from fdi_bench.evaluate.calibration import CalibrationData
 from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
 from fdi_bench.sim.signals import HELICOPTER
@@ -370,8 +371,6 @@ def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], 
             piece_samples) -> list[list[dict]]:  # fmt: skip
     """Per entrant, each evaluator's fitted state (or failure) on the collected scores."""
     fits = []
-    from fdi_bench.evaluate.calibration import CalibrationData
-
     for i in range(len(task.entrants)):
         records = None if failures[i] else sinks[i].records()
         # One view of them for all its built-in evaluators: their fits share its passes
