@@ -81,16 +81,22 @@ def test_the_decision_rule_rows_are_unchanged_and_each_evaluator_adds_its_own(ru
     assert (cusum["status"] == "ok").all() and len(cusum) == 2
 
 
-def test_evaluator_levels_are_fitted_on_every_calibration_seeds_settled_scores(runs):
-    _, crossed, _ = runs
-    suite = _suite(["cusum"])
+def _calibration_scores(suite):
+    """The detector's settled scores on each calibration run, computed here directly, and
+    the sample period."""
     cs = calibration_scenario(suite.cases[0].scenario, "recalibrated")
     det = fdi_bench.get_detector(DET)
     parts = []
     for seed in suite.calibration_seed_list:
         tr = fdi_bench.simulate(cs, seed)
         parts.append(det.run(tr).scores[tr.time >= suite.settling])
-    ev = get_evaluator("cusum").calibrate(parts, tr.dt)
+    return parts, tr.dt
+
+
+def test_evaluator_levels_are_fitted_on_every_calibration_seeds_settled_scores(runs):
+    _, crossed, _ = runs
+    parts, dt = _calibration_scores(_suite(["cusum"]))
+    ev = get_evaluator("cusum").calibrate(parts, dt)
     row = crossed.runs[crossed.runs["evaluator"] == "cusum"].iloc[0]
     assert [row["threshold_front"], row["threshold_back"]] == pytest.approx(ev.thresholds_)
     assert row["evaluator_calibration"] == ev.calibration_["method"]
@@ -103,14 +109,9 @@ def test_the_rows_at_the_budget_are_fitted_for_half_of_it_per_motor_on_the_same_
     _, crossed, _ = runs
     suite = _suite(["cusum"])
     assert suite.false_alarm_budget == 10.0
-    cs = calibration_scenario(suite.cases[0].scenario, "recalibrated")
-    det = fdi_bench.get_detector(DET)
-    parts = []
-    for seed in suite.calibration_seed_list:
-        tr = fdi_bench.simulate(cs, seed)
-        parts.append(det.run(tr).scores[tr.time >= suite.settling])
+    parts, dt = _calibration_scores(suite)
     for name, spec in ((DET, "far[per_hour=5]"), (f"{DET} + cusum", "cusum[per_hour=5]")):
-        ev = get_evaluator(spec).calibrate(parts, tr.dt)
+        ev = get_evaluator(spec).calibrate(parts, dt)
         rows = crossed.budget[crossed.budget["detector"] == name]
         assert len(rows) == 2 and (rows["status"] == "ok").all()
         for _, row in rows.iterrows():
