@@ -14,7 +14,7 @@ from datetime import UTC
 
 import numpy as np
 
-from fdi_bench.cli_args import Parser, csv_list, job_count, seconds, seed, seed_count
+from fdi_bench.cli_args import Parser, csv_list, job_count, limit, seconds, seed, seed_count
 from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.validation import cut, did_you_mean
 
@@ -262,6 +262,7 @@ def _emit(text: str) -> None:
 def _cmd_run(args) -> int:
     from datetime import datetime
 
+    from fdi_bench.bench.containment import Limits
     from fdi_bench.bench.harness import run_suite
     from fdi_bench.bench.suite import load_suite
     from fdi_bench.report import format_table, render, save_results
@@ -270,6 +271,9 @@ def _cmd_run(args) -> int:
     from fdi_bench.scale.processes import keep_freed_memory, start_fork_server
 
     _check_sort(args.sort)
+    from fdi_bench.bench.containment import harden_harness
+
+    harden_harness()  # before the fork server starts: no contestant reads its memory
     start_fork_server()  # it boots while the suite and the contestants are looked up
     keep_freed_memory()  # this process scores the traces itself with --jobs 1
     suite = load_suite(args.suite).select(
@@ -306,6 +310,10 @@ def _cmd_run(args) -> int:
         progress=args.progress,
         timeout=args.timeout,
         held_out=args.held_out,
+        sandbox=args.sandbox,
+        limits=Limits(
+            args.memory_limit, args.process_limit, args.file_size_limit, args.cpu_limit
+        ),  # fmt: skip
     )
     from fdi_bench.bench.harness import own_cpu
 
@@ -350,7 +358,7 @@ def _cmd_run(args) -> int:
         f"fdi-bench run {suite.label}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
         f"x {len(m['detectors'])} detectors; records: {record_counts(m)}; "
         f"{m['total_wall_s']:.1f} s on "
-        f"{where}; wrote {out}",
+        f"{where}; sandbox: {m.get('sandbox_description', 'unknown')}; wrote {out}",
         file=sys.stderr,
     )
     if m.get("held_out_salt") is not None:
@@ -500,6 +508,43 @@ def _add_run(sub, formats) -> None:
         action="store_true",
         help="exit 1 if any detector failed (load, checks, errors, timeouts)",
     )
+    from fdi_bench.bench.containment import CHOICES, Limits
+
+    d = Limits()
+    p.add_argument(
+        "--sandbox",
+        choices=CHOICES,
+        default="best",
+        help="how contestants are contained: the best level this machine gives (best, the "
+        "default: user/pid/mount/net namespaces where it allows them, else seccomp), that "
+        "or refuse to run (strict), or a lower level (seccomp, process)",
+    )
+    p.add_argument(
+        "--memory-limit",
+        type=limit("GiB", 2**30, 1 << 20),
+        metavar="GIB",
+        default=d.memory,
+        help=f"address space (and memory, where a cgroup can be "
+        f"made) of each contestant process (default {d.memory / 2**30:g}; none)",
+    )
+    p.add_argument(
+        "--process-limit",
+        type=limit("processes", 1, 1 << 22),
+        metavar="N",
+        default=d.processes,
+        help="processes and threads each contestant process "
+        f"may have at once, where a pids cgroup can be made (default {d.processes})",
+    )
+    p.add_argument(
+        "--file-size-limit",
+        type=limit("GiB", 2**30, 1 << 20),
+        metavar="GIB",
+        default=d.file_size,
+        help=f"largest file a contestant may write (default {d.file_size / 2**30:g}; none)",
+    )
+    p.add_argument("--cpu-limit", type=limit("seconds", 1, 1e9), metavar="SECONDS",
+                   default=d.cpu_seconds, help="CPU seconds over a contestant process's life "
+                   f"(default {d.cpu_seconds}; none)")  # fmt: skip
     p.add_argument(
         "--dask", metavar="ADDRESS", help="send the work to a Dask scheduler, e.g. tcp://host:8786"
     )
@@ -636,6 +681,7 @@ def _add_plugin_paths(p) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fdi-bench``; returns the exit status."""
     try:
+        from fdi_bench.bench.containment import SandboxError
         from fdi_bench.detect.detector import MeasurementError
         from fdi_bench.detect.registry import DetectorSpecError
         from fdi_bench.report import RecordsError
@@ -654,6 +700,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             MeasurementError,
             RecordsError,
             ClusterError,
+            SandboxError,
         ) as exc:
             print(f"fdi-bench: error: {exc}", file=sys.stderr)
             return 2

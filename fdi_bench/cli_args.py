@@ -94,6 +94,28 @@ def job_count(text: str) -> int:
     return value
 
 
+def limit(unit: str, scale: float, largest: float):
+    """A resource limit in ``unit`` (``none`` for no limit), as the integer it counts in
+    (bytes, processes, seconds): ``scale`` per unit, at most ``largest`` units."""
+
+    def parse(text: str) -> int | None:
+        if text.strip().lower() == "none":
+            return None
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be a number of {unit} > 0 or 'none', got {text[:80]!r}"
+            ) from None
+        if not (0 < value <= largest):
+            raise argparse.ArgumentTypeError(
+                f"must be a number of {unit} in (0, {largest:g}] or 'none', got {text[:80]!r}"
+            )
+        return max(1, int(value * scale))
+
+    return parse
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with a one-line error message (and the same exit status 2)."""
 

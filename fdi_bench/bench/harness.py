@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fdi_bench.bench import containment
 from fdi_bench.bench.assemble import assemble, store_result
 from fdi_bench.bench.entrants import (
     NOT_APPLICABLE,
@@ -55,6 +56,7 @@ from fdi_bench.bench.sandbox import (
     close_all,
     contestants_cpu,
     sandbox_for,
+    sandbox_levels,
 )
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import CalibrationRunsTask
@@ -440,6 +442,8 @@ def run_suite(
     checks: bool = True,
     held_out: bool | int = False,
     log: Callable[[str], None] | None = None,
+    sandbox: str = "best",
+    limits: containment.Limits | None = None,
 ) -> Results:
     """Run every case x seed x detector of ``suite`` and score it.
 
@@ -471,6 +475,12 @@ def run_suite(
         salt instead of from the seeds alone: True for a random salt, an int for a given
         one (to reproduce a held-out run). The salt is recorded in ``meta``; contestants
         never see it.
+    sandbox : {"best", "strict", "seccomp", "process"}
+        How the contestant processes are contained (:mod:`fdi_bench.bench.containment`):
+        the best level the machine gives; that, or refuse the run (``strict``); or a
+        lower level by choice. The level reached is ``meta["sandbox"]``.
+    limits : Limits, optional
+        What each contestant process may use (default :class:`containment.Limits`).
 
     Each detector runs in a process of its own that sees measurements only
     (:mod:`fdi_bench.bench.sandbox`). One that fails to load, fails a check, raises, exits,
@@ -492,8 +502,12 @@ def run_suite(
                 checks=checks,
                 held_out=held_out,
                 log=log,
+                sandbox=sandbox,
+                limits=limits,
             )
     salt = _salt(held_out)
+    containment.harden_harness()  # no contestant reads or writes this process's memory
+    containment.configure(containment.wanted_level(sandbox), limits or containment.Limits())
     try:
         with Executor(jobs, dask) as ex:  # a cluster is reached (or refused) before any work
             t0, c0 = time.perf_counter(), own_cpu()
@@ -505,6 +519,13 @@ def run_suite(
             # need none of them (all cached, or only an edited plug-in's records).
             begin = None if store.holds_any("eval") else ex.start
             dets = _resolve(suite, detectors, timeout, begin=begin)
+            reached = containment.worst(sandbox_levels())
+            if sandbox == "strict" and reached != "namespaces":
+                raise containment.SandboxError(
+                    "--sandbox strict: this machine contains contestants only as "
+                    f"'{containment.level_name(reached)}' (user namespaces refused?); run "
+                    "without strict to accept that level"
+                )
             if checks:
                 dets = _conformance(dets, timeout)
             evaluators = _resolve_evaluators(suite, timeout, checks)
@@ -524,6 +545,9 @@ def run_suite(
                 log=log,
             )
             m = results.meta
+            m["sandbox"] = containment.worst(sandbox_levels() | {reached})
+            m["sandbox_description"] = containment.level_name(m["sandbox"])
+            m["limits"] = dict((limits or containment.Limits()).__dict__)
             m["phases_s"] = {"load and check": loading, **m["phases_s"]}
             m["phases_cpu_s"] = {"load and check": loading_cpu, **m["phases_cpu_s"]}
             return results

@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from fdi_bench.bench import containment
 from fdi_bench.bench.entrants import Contestant, DetectorFailure
 from fdi_bench.detect.measurements import OPAQUE_SOURCE
 from fdi_bench.scale.processes import context, start_process, watch_parent
@@ -61,7 +62,10 @@ __all__ = [
 MAX_COLUMNS = 64
 _HEADER_BYTES = 1 << 20
 _REASON_CHARS = 600
-_STATUSES = {"error", "exited", "wrong-shape", "wrong-type", "failed-to-load"}
+_STATUSES = {"error", "exited", "wrong-shape", "wrong-type", "failed-to-load", "memory-limit",
+             "process-limit"}  # fmt: skip
+# A contestant killed by a resource limit's signal: the status that names the limit.
+_LIMIT_SIGNALS = {signal.SIGXCPU: "cpu-limit", signal.SIGXFSZ: "file-size-limit"}
 
 
 def _block(nbytes: int) -> shared_memory.SharedMemory:
@@ -398,10 +402,9 @@ class _ScoresBlock:
     truncated block would kill the harness with SIGBUS as it copies), whose descriptor
     goes to that contestant with the first request for it; elsewhere a named block.
 
-    A known limit: the mappings keep a duplicate descriptor here and in the contestant
-    (Python's ``mmap``), which a process of the same user can reopen through
-    ``/proc/<pid>/fd`` and write into between the contestant's reply and the copy.
-    Running contestants as another user closes it."""
+    The mappings keep a duplicate descriptor here and in the contestant (Python's
+    ``mmap``): no other contestant reaches either, as the harness is not dumpable and each
+    contestant sees no other process (:mod:`~fdi_bench.bench.containment`)."""
 
     _made = 0
 
@@ -565,6 +568,7 @@ def _load(state: dict, target: str, params: dict, kind: str = "detector") -> dic
         "display_name": str(det.display_name),
         "params_repr": repr(sorted(det.get_params().items())),
         "code": source_hash(cls),
+        "sandbox": state.get("sandbox", "process"),
     }
     if kind == "evaluator":
         for name in ("clear", "per_hour"):  # plain numbers or None, checked by the harness
@@ -777,14 +781,34 @@ def _compile_notices(conn) -> dict:
     return sent
 
 
+def _hidden_dirs() -> list[str]:
+    """The harness's folders a contestant must not reach: multiprocessing's socket
+    folders (the fork server's listener: whoever connects gets a fork of a trusted process
+    that unpickles what it is sent) in the temporary folder."""
+    import glob
+    import tempfile
+
+    return sorted(set(glob.glob(os.path.join(tempfile.gettempdir(), "pymp-*"))))
+
+
 def _serve(conn) -> None:
-    """The contestant process: answer requests until told to quit or orphaned."""
+    """The contestant process: contained (:mod:`~fdi_bench.bench.containment`) before any
+    of its code is imported, then answer requests until told to quit or orphaned."""
     os.setsid()  # its own process group: the harness kills it with all it started
     os.dup2(2, 1)  # what a contestant prints never reaches the results on stdout
     sys.stdout = sys.stderr
+    import multiprocessing
+
+    parent = multiprocessing.parent_process()
+    keep = {conn.fileno()}
+    if parent is not None and parent.sentinel is not None:
+        keep.add(parent.sentinel)
+    limits = containment.Limits.from_env(os.environ.get(containment.LIMITS_ENV))
+    wanted = os.environ.get(containment.LEVEL_ENV) or "namespaces"
+    level = containment.enter(keep, _hidden_dirs(), limits, wanted)  # the inner process
     watch_parent()
     notice = _compile_notices(conn)
-    state: dict = {}
+    state: dict = {"sandbox": level, "limits": limits}
     while True:
         notice["sent"] = False
         try:
@@ -800,6 +824,14 @@ def _serve(conn) -> None:
             reply = _HANDLERS[msg[0]](state, *msg[1:])
         except SystemExit as exc:
             reply = {"status": "exited", "reason": f"called sys.exit({exc.code!r})"}
+        except MemoryError:
+            gib = (state["limits"].memory or 0) / 2**30
+            why = f"ran out of memory (its address space is limited to {gib:g} GiB)"
+            reply = {"status": "memory-limit", "reason": why}
+        except BlockingIOError as exc:  # EAGAIN: a fork or a thread past its limit
+            n = state["limits"].processes
+            why = f"a new process was refused ({_describe(exc)}): its limit of {n} processes"
+            reply = {"status": "process-limit", "reason": why}
         except BaseException as exc:
             reply = {"status": "error", "reason": _describe(exc)}
         try:
@@ -815,11 +847,17 @@ def _serve(conn) -> None:
 def _ended(code) -> str:
     if code is None:
         return "its process stopped answering"
+    if code is not None and code < 0 and -code in _LIMIT_SIGNALS:
+        return f"its process reached its {_LIMIT_SIGNALS[-code].replace('-', ' ')}"
     if code < 0:
         try:
             return f"its process was killed by {signal.Signals(-code).name}"
         except ValueError:
             return f"its process was killed by signal {-code}"
+    if code == containment.FAILED_EXIT:
+        return (
+            "its sandbox could not be set up (the machine refused a step; its stderr says which)"
+        )
     return f"its process ended with exit code {code}"
 
 
@@ -878,13 +916,22 @@ class Sandbox:
         return self._proc is not None and self._proc.is_alive()
 
     def discard(self) -> None:
-        """Kill the contestant process and everything it started."""
+        """Kill the contestant process and everything it started: its outer process is
+        asked first (a subreaper, it kills what its inner one left, a ``setsid`` daemon
+        included), then its group and its cgroups are killed."""
         proc, conn = self._proc, self._conn
         self._proc = self._conn = None
         self._pending = None
         self._drop_block()
         if proc is None:
             return
+        groups = containment.cgroups_of(proc.pid)
+        if proc.is_alive():
+            try:
+                os.kill(proc.pid, signal.SIGTERM)
+                proc.join(1.0)
+            except OSError:
+                pass
         try:
             os.killpg(proc.pid, signal.SIGKILL)
         except OSError:  # not yet its own group, or already gone
@@ -892,6 +939,7 @@ class Sandbox:
         proc.kill()
         proc.join(5)
         conn.close()
+        containment.remove_cgroup(groups)
 
     def close(self) -> None:
         """Ask the process to quit; kill it (and what it started) if it does not."""
@@ -907,11 +955,25 @@ class Sandbox:
     # requests ----------------------------------------------------------------------
 
     def _crashed(self, what: str) -> DetectorFailure:
-        """The failure of a process that is gone (or stopped answering); it is discarded."""
+        """The failure of a process that is gone (or stopped answering); it is discarded.
+        One that a resource limit ended has the status that names the limit."""
         self._proc.join(2)
         code = self._proc.exitcode
+        reached = containment.limit_reason(self._cgroups(), self._limits())
         self.discard()
+        if code is not None and code < 0 and -code in _LIMIT_SIGNALS:
+            return DetectorFailure(_LIMIT_SIGNALS[-code], f"{_ended(code)}{what}")
+        if reached is not None:
+            status = "process-limit" if "process" in reached else "memory-limit"
+            return DetectorFailure(status, f"{reached}{what}")
         return DetectorFailure("crashed", f"{_ended(code)}{what}")
+
+    def _limits(self) -> containment.Limits:
+        return containment.Limits.from_env(os.environ.get(containment.LIMITS_ENV))
+
+    def _cgroups(self) -> list[str]:
+        """The cgroups its process made for itself (named by its pid), if any."""
+        return containment.cgroups_of(self._proc.pid) if self._proc is not None else []
 
     def _header(self, limit: float | None, what: str) -> dict:
         """The reply to the last request, within ``limit`` seconds, and
@@ -1034,10 +1096,21 @@ class Sandbox:
                 self.failure = exc
                 raise
 
-    @staticmethod
-    def _failed(header: dict, what: str = ""):
+    def _failed(self, header: dict, what: str = ""):
+        """The failure a reply reports; one that came as its process reached a limit of its
+        cgroup (a fork refused past its processes, say) is named by that limit, and the
+        process is ended with everything it started."""
+        reached = containment.limit_reason(self._cgroups(), self._limits())
+        if reached is not None:
+            self.discard()
+            status = "process-limit" if "process" in reached else "memory-limit"
+            return DetectorFailure(status, f"{reached}{what}")
         status = header.get("status")
         status = status if status in _STATUSES else "error"
+        if status in ("process-limit", "memory-limit"):
+            # What it started holds the limit (at the seccomp level a normal user's
+            # processes share one count): gone at once, not when the run ends.
+            self.discard()
         return DetectorFailure(status, f"{str(header.get('reason', ''))[:_REASON_CHARS]}{what}")
 
     def load(self, limit: float | None = None) -> dict:
@@ -1307,15 +1380,25 @@ def contestants_cpu() -> float:
         proc = box._proc if pid == os.getpid() else None
         if proc is None or proc.pid is None:
             continue
-        try:
-            fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-            total += (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS  # utime, stime
-        except (OSError, IndexError, ValueError):
-            continue
+        # Its outer process and the inner one that serves (and what they reaped).
+        for p in (proc.pid, *containment.children_of(proc.pid)):
+            try:
+                fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+                total += sum(int(f) for f in fields[11:15]) / _CLOCK_TICKS
+            except (OSError, IndexError, ValueError):
+                continue
     return total
 
 
 _CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def sandbox_levels() -> set[str]:
+    """The containment levels this process's contestant processes reached (as each said
+    when it loaded)."""
+    return {str(box.description.get("sandbox", "process"))
+            for (pid, _), box in list(_SANDBOXES.items())
+            if pid == os.getpid() and box.description}  # fmt: skip
 
 
 def close_all() -> None:
@@ -1324,6 +1407,7 @@ def close_all() -> None:
         _SANDBOXES.pop(key).close()
     for key in [k for k in _SANDBOXES if k[0] != os.getpid()]:
         _SANDBOXES.pop(key)  # inherited entries of a parent: not ours to close
+    containment.sweep_cgroups()  # those of contestants killed with a worker
 
 
 _FITTED_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}_$")

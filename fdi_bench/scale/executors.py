@@ -61,6 +61,9 @@ def worker_start(env: dict | None = None, contestants: Sequence = ()) -> None:
     ``contestants`` given begin to load at once (see :meth:`Executor.start`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     watch_parent()
+    from fdi_bench.bench.containment import harden_harness
+
+    harden_harness()  # it holds traces and the truth: no contestant reads its memory
     keep_freed_memory()
     share_fork_server()
     if env is not None:

@@ -16,4 +16,14 @@ def _set_up() -> None:
         pass
 
 
+def _non_dumpable() -> None:
+    """The fork server holds the package's code and forks every worker and contestant:
+    no process of the same user may read or write its memory (nor its children's, who keep
+    the flag) through /proc."""
+    from fdi_bench.bench.containment import non_dumpable
+
+    non_dumpable()
+
+
+_non_dumpable()
 _set_up()

@@ -108,6 +108,8 @@ PROPAGATED = (
     "FDI_BENCH_SCENARIO_PATH",
     "FDI_BENCH_CACHE_DIR",
     "NUMBA_CACHE_DIR",
+    "FDI_BENCH_SANDBOX",  # the contestants' containment level to try, and their limits
+    "FDI_BENCH_LIMITS",
 )
 
 
