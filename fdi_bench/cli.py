@@ -394,6 +394,7 @@ def _cmd_cache(args) -> int:
         "records": records_dir(),
         "figures": cache_dir() / "figures",
         "compiled kernels": numba_cache_dir().parent,
+        "plug-ins' kernels": cache_dir() / "plugin-kernels",
     }
     if args.action == "info":
         print(f"cache folder: {cache_dir()} (${CACHE_ENV} moves it)")
@@ -411,6 +412,10 @@ def _cmd_cache(args) -> int:
     for what, path in parts.items():
         files, size = clear_folder(path)
         print(f"removed {what}: {files} files, {size / 2**20:.1f} MB ({path})")
+    numba = os.environ.get("NUMBA_CACHE_DIR", "")
+    if numba and Path(numba) != numba_cache_dir():
+        print(f"left NUMBA_CACHE_DIR={numba}: a folder you chose (it may hold other "
+              "projects' kernels); remove it yourself if no run is using it")  # fmt: skip
     return 0
 
 

@@ -35,14 +35,20 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import hashlib
 import os
 import platform
 import resource
+import shutil
 import signal
 import struct
 import sys
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NoReturn
+
+from fdi_bench.bench import landlock
 
 __all__ = [
     "LEVELS",
@@ -64,6 +70,12 @@ __all__ = [
     "SandboxError",
     "wanted_level",
     "worst",
+    "worst_files",
+    "confine_files",
+    "is_builtin",
+    "plugin_kernel_dir",
+    "sweep_private_dirs",
+    "abort",
 ]
 
 # How the harness tells its contestant processes the level to try and their limits (the
@@ -148,9 +160,19 @@ class Limits:
         return cls(**values)
 
 
-def level_name(level: str) -> str:
-    """The level in words, as results and the run's last line state it."""
-    return _WORDS.get(level, level)
+def level_name(level: str, files: str = "open") -> str:
+    """The level in words, with whether the files are confined (``landlock``) or not
+    (``open``), as results and the run's last line state it."""
+    words = _WORDS.get(level, level)
+    if level == "process":
+        return words
+    return words + (", landlock" if files == "landlock" else ", files open (no Landlock)")
+
+
+def worst_files(found) -> str:
+    """``landlock`` if every contestant process said its files were confined."""
+    found = set(found)
+    return "landlock" if found == {"landlock"} else "open"
 
 
 _libc = None
@@ -437,14 +459,18 @@ def _map_ids(uid: int, gid: int) -> None:
         _prctl(PR_SET_DUMPABLE, 0)
 
 
-def _inside_namespaces(hide: list[str]) -> None:
+def _inside_namespaces(hide: list[str], tmp: str | None, limits: Limits) -> None:
     """In the new PID namespace's first process: a private mount tree, a /proc of this
-    namespace only, the harness's socket folders covered."""
+    namespace only, the harness's socket folders covered, its temporary folder a tmpfs of
+    its own (of at most the file-size limit, 1 GiB without one)."""
     _mount("none", "/", None, MS_REC | MS_PRIVATE, None)
     _mount("proc", "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC, None)
     for d in hide:
         if os.path.isdir(d):
             _mount("tmpfs", d, "tmpfs", MS_NOSUID | MS_NODEV | MS_NOEXEC, "size=4k,mode=000")
+    if tmp is not None:
+        size = limits.file_size or 1 << 30
+        _mount("tmpfs", tmp, "tmpfs", MS_NOSUID | MS_NODEV, f"size={size},mode=0700")
 
 
 def _user_processes() -> int:
@@ -474,7 +500,13 @@ def _set_rlimits(limits: Limits, level: str, root: bool) -> None:
         if value is not None:
             soft, hard = resource.getrlimit(lim)
             new = value if hard == resource.RLIM_INFINITY else min(value, hard)
-            resource.setrlimit(lim, (new, new))
+            # At the soft CPU limit SIGXCPU ends it (a status naming the limit); at a hard
+            # one equal to it the kernel would send SIGKILL instead. One that ignores
+            # SIGXCPU is killed 2 s later.
+            top = new + 2 if lim == resource.RLIMIT_CPU else new
+            if hard != resource.RLIM_INFINITY:
+                top = min(top, hard)
+            resource.setrlimit(lim, (new, top))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
 
 
@@ -602,6 +634,45 @@ def leave_cgroups(folders: list[str]) -> None:
             pass
 
 
+PRIVATE_PREFIX = "fdi-bench-contestant-"
+
+
+def _private_tmp() -> str:
+    """A temporary folder of the contestant's own (named by its outer process's pid, so
+    that one left by a killed contestant can be swept)."""
+    return tempfile.mkdtemp(prefix=f"{PRIVATE_PREFIX}{os.getpid()}-")
+
+
+def _use_tmp(tmp: str) -> None:
+    os.environ["TMPDIR"] = tmp
+    tempfile.tempdir = tmp
+    os.chdir(tmp)  # no relative path reaches the harness's folder
+
+
+def _remove_tmp(tmp: str | None) -> None:
+    if tmp is None:
+        return
+    try:
+        _c().umount2(tmp.encode(), 2)  # MNT_DETACH: its tmpfs, where it has one
+    except (OSError, AttributeError):
+        pass
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def sweep_private_dirs() -> None:
+    """Remove the temporary folders of contestants whose outer process is gone (killed
+    with a worker before it could remove its own)."""
+    import glob
+
+    for d in glob.glob(os.path.join(tempfile.gettempdir(), PRIVATE_PREFIX + "*")):
+        try:
+            pid = int(os.path.basename(d)[len(PRIVATE_PREFIX) :].split("-")[0])
+        except ValueError:
+            continue
+        if not os.path.exists(f"/proc/{pid}"):
+            shutil.rmtree(d, ignore_errors=True)
+
+
 def sweep_cgroups() -> None:
     """Remove the contestant cgroups left empty under this process's (a contestant whose
     process was killed before it could remove its own); one still in use stays."""
@@ -640,6 +711,123 @@ def limit_reason(folders: list[str], limits: Limits) -> str | None:
     return None
 
 
+# -- files ----------------------------------------------------------------------------
+
+# What every contestant reads beside the interpreter and the packages: the system's
+# libraries and configuration, the CPU's description, the harmless devices.
+_SYSTEM_READ = ("/usr", "/lib", "/lib32", "/lib64", "/etc", "/sys/devices/system/cpu",
+                "/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")  # fmt: skip
+_WRITE_DEVICES = ("/dev/null",)
+# Where records and scores cannot be sealed memory files (a kernel older than Landlock, in
+# practice) they are named blocks in ``/dev/shm``, which a contestant maps by name and
+# writes its scores into (a record written there is caught after the run); only then.
+_NAMED_BLOCKS = "/dev/shm"
+
+
+def _module_folder(target: str) -> list[str]:
+    """The folder of the module ``target`` (``module:Class``) names, found without running
+    any of its code (for a dotted name: its top-level package's folder)."""
+    import importlib.machinery
+
+    top = target.partition(":")[0].split(".")[0]
+    if not top or top == "fdi_bench":
+        return []
+    try:
+        spec = importlib.machinery.PathFinder.find_spec(top)
+    except (ImportError, ValueError):
+        return []
+    if spec is None:
+        return []
+    if spec.submodule_search_locations:
+        return [str(p) for p in spec.submodule_search_locations]
+    return [os.path.dirname(spec.origin)] if spec.origin else []
+
+
+def _package_folders() -> list[str]:
+    """The package's own folders (``fdi_bench`` and, in a checkout, the mapped built-in
+    ``detectors``, ``evaluators`` and ``scenarios``)."""
+    from fdi_bench import resources
+
+    out = [str(Path(resources.__file__).resolve().parent)]
+    for name in ("detectors", "evaluators", "scenarios"):
+        out.append(str(resources.package_folder(name).resolve()))
+    return out
+
+
+def is_builtin(target: str | None) -> bool:
+    """Whether ``target`` is the package's own code (a module of ``fdi_bench``, whose files
+    no contestant can write): a contestant process running it may write the kernel cache
+    the harness loads."""
+    if not target:
+        return False
+    module = target.partition(":")[0]
+    return module.startswith("fdi_bench.") and not module.startswith("fdi_bench.dropin_")
+
+
+def plugin_kernel_dir(kind: str, target: str) -> Path:
+    """A plug-in's own numba cache: its kernels, never loaded by the harness."""
+    from fdi_bench import resources
+
+    key = hashlib.sha256(f"{kind}\0{target}".encode()).hexdigest()[:16]
+    return resources.cache_dir() / "plugin-kernels" / key
+
+
+def _tolerate_refused_saves() -> None:
+    """A kernel of the package compiled in a plug-in's process stays in memory: the cache
+    the harness loads is not that process's to write (numba would fail the compile)."""
+    from numba.core import caching
+
+    save = caching.Cache.save_overload
+    if getattr(save, "fdi_bench_tolerant", False):
+        return
+
+    def save_overload(self, sig, data):
+        try:
+            save(self, sig, data)
+        except PermissionError:
+            pass
+
+    save_overload.fdi_bench_tolerant = True
+    caching.Cache.save_overload = save_overload
+
+
+def confine_files(target: str | None, kind: str, level: str, named_blocks: bool = False) -> str:
+    """Limit the files this contestant process may open, before ``target``'s module is
+    imported (Landlock): read the interpreter, the packages, its module's folder, the
+    drop-in folders and the kernel cache; write its private temporary folder and, for the
+    package's own code, the kernel cache (a plug-in gets a kernel cache of its own). At
+    the ``namespaces`` level ``/proc`` (its own processes only) is readable. Returns what
+    holds: ``landlock`` or ``open`` (no Landlock here, or the level ``process``)."""
+    from fdi_bench import resources
+
+    if level == "process" or not sys.platform.startswith("linux"):
+        return "open"
+    if landlock.abi() < 1:
+        return "open"
+    trusted = Path(os.environ.get("NUMBA_CACHE_DIR") or resources.numba_cache_dir())
+    read = [sys.prefix, sys.base_prefix, sys.exec_prefix, *_SYSTEM_READ, *_package_folders(),
+            *(str(p) for p in sys.path if p and ("-packages" in p or p.endswith(".zip"))),
+            *(str(d) for env in (resources.DETECTOR_PATH_ENV, resources.EVALUATOR_PATH_ENV)
+              for d in resources.extra_dirs(env)),
+            *(_module_folder(target) if target else []), str(trusted)]  # fmt: skip
+    if level == "namespaces":
+        read.append("/proc")  # a /proc of its own PID namespace
+    write = [tempfile.gettempdir(), *_WRITE_DEVICES, *([_NAMED_BLOCKS] if named_blocks else [])]
+    if is_builtin(target):
+        trusted.mkdir(parents=True, exist_ok=True)
+        write.append(str(trusted))
+    else:  # a plug-in's kernels: its own cache (a listing process's: a throwaway one)
+        mine = plugin_kernel_dir(kind, target) if target else Path(tempfile.gettempdir(), "numba")
+        mine.mkdir(parents=True, exist_ok=True)
+        write.append(str(mine))
+        import numba
+
+        numba.config.CACHE_DIR = str(mine)  # kernels decorated from now on
+        _tolerate_refused_saves()
+    landlock.restrict(read, write)
+    return "landlock"
+
+
 # -- the entry --------------------------------------------------------------------------
 
 
@@ -647,9 +835,21 @@ def _mirror(status: int) -> None:
     """End this (outer) process as the inner one ended: its exit code, or its signal."""
     if os.WIFSIGNALED(status):
         sig = os.WTERMSIG(status)
-        signal.signal(sig, signal.SIG_DFL)
+        if sig not in (signal.SIGKILL, signal.SIGSTOP):  # those take no handler
+            signal.signal(sig, signal.SIG_DFL)
         os.kill(os.getpid(), sig)
     os._exit(os.WEXITSTATUS(status) if os.WIFEXITED(status) else 1)
+
+
+def _as_ended(status: int, rusage, limits: Limits) -> int:
+    """The inner process's end as the harness should read it: a SIGKILL that came with
+    its CPU time at its limit is the CPU limit's (as the first process of its PID
+    namespace it ignores SIGXCPU, so the kernel's SIGKILL at the hard limit ends it)."""
+    cpu = rusage.ru_utime + rusage.ru_stime
+    if (os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL
+            and limits.cpu_seconds is not None and cpu >= limits.cpu_seconds):  # fmt: skip
+        return signal.SIGXCPU  # a status as waitpid gives it: killed by SIGXCPU
+    return status
 
 
 def _kill_descendants(me: int) -> None:
@@ -680,7 +880,9 @@ def _kill_descendants(me: int) -> None:
                 break
 
 
-def _outer(inner: int, subreaper: bool, groups: list[str]) -> None:
+def _outer(
+    inner: int, subreaper: bool, groups: list[str], limits: Limits, tmp: str | None = None
+) -> None:
     """The outer process: wait for the inner one; with the subreaper, kill what it left;
     end as it ended. A SIGTERM (the harness ending it) ends the inner one first. It holds
     no descriptor but stderr: the harness sees the channel close when the inner ends."""
@@ -696,17 +898,18 @@ def _outer(inner: int, subreaper: bool, groups: list[str]) -> None:
     status = 0
     while True:
         try:
-            pid, st = os.waitpid(-1, 0)
+            pid, st, usage = os.wait4(-1, 0)
         except ChildProcessError:
             break
         except InterruptedError:
             continue
         if pid == inner:
-            status = st
+            status = _as_ended(st, usage, limits)
             if subreaper:
                 _kill_descendants(os.getpid())
             break
     leave_cgroups(groups)
+    _remove_tmp(tmp)
     _mirror(status)
 
 
@@ -720,6 +923,7 @@ def enter(keep: set[int], hide: list[str], limits: Limits, wanted: str = "namesp
         return "process"
     _close_all_but(keep | {0, 1, 2})
     non_dumpable()
+    tmp = _private_tmp() if wanted != "process" else None
     groups = []
     root = os.geteuid() == 0
     if root:  # the pids and memory it may use, where a cgroup can be made
@@ -736,7 +940,7 @@ def enter(keep: set[int], hide: list[str], limits: Limits, wanted: str = "namesp
             try:
                 _map_ids(uid, gid)
             except OSError as exc:  # half in: no level below is left to fall back to
-                _abort(exc)
+                abort(exc)
     if level == "seccomp":
         try:
             _prctl(PR_SET_CHILD_SUBREAPER, 1)
@@ -747,14 +951,16 @@ def enter(keep: set[int], hide: list[str], limits: Limits, wanted: str = "namesp
     sys.stderr.flush()
     inner = os.fork()
     if inner:
-        _outer(inner, level == "seccomp", groups)  # never returns
+        _outer(inner, level == "seccomp", groups, limits, tmp)  # never returns
     try:
         _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
         if os.getppid() != parent and level != "namespaces":
             os._exit(1)  # the outer one is already gone
         if level == "namespaces":
-            _inside_namespaces(hide)
+            _inside_namespaces(hide, tmp, limits)
             os.setsid()  # its own session in its namespace
+        if tmp is not None:
+            _use_tmp(tmp)
         if level != "process":
             _set_rlimits(limits, level, root)
             program = _filter([0, os.getpid(), -os.getpgrp()])
@@ -766,14 +972,15 @@ def enter(keep: set[int], hide: list[str], limits: Limits, wanted: str = "namesp
         else:
             _set_rlimits(limits, level, root)
     except OSError as exc:
-        _abort(exc)
+        abort(exc)
     return level
 
 
 FAILED_EXIT = 71  # EX_OSERR: how a contestant whose containment failed ends
 
 
-def _abort(exc: OSError) -> NoReturn:
+def abort(exc: OSError) -> NoReturn:
+    """End a contestant process whose containment failed (:data:`FAILED_EXIT`)."""
     print(f"fdi-bench contestant: containment failed: {exc}", file=sys.stderr)
     sys.stderr.flush()
     os._exit(FAILED_EXIT)

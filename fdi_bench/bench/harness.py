@@ -55,6 +55,7 @@ from fdi_bench.bench.sandbox import (
     SharedRecord,
     close_all,
     contestants_cpu,
+    sandbox_files,
     sandbox_for,
     sandbox_levels,
 )
@@ -520,11 +521,12 @@ def run_suite(
             begin = None if store.holds_any("eval") else ex.start
             dets = _resolve(suite, detectors, timeout, begin=begin)
             reached = containment.worst(sandbox_levels())
-            if sandbox == "strict" and reached != "namespaces":
+            files = containment.worst_files(sandbox_files())
+            if sandbox == "strict" and (reached, files) != ("namespaces", "landlock"):
                 raise containment.SandboxError(
                     "--sandbox strict: this machine contains contestants only as "
-                    f"'{containment.level_name(reached)}' (user namespaces refused?); run "
-                    "without strict to accept that level"
+                    f"'{containment.level_name(reached, files)}' (user namespaces or "
+                    "Landlock refused?); run without strict to accept that level"
                 )
             if checks:
                 dets = _conformance(dets, timeout)
@@ -546,7 +548,8 @@ def run_suite(
             )
             m = results.meta
             m["sandbox"] = containment.worst(sandbox_levels() | {reached})
-            m["sandbox_description"] = containment.level_name(m["sandbox"])
+            m["sandbox_files"] = containment.worst_files(sandbox_files() | {files})
+            m["sandbox_description"] = containment.level_name(m["sandbox"], m["sandbox_files"])
             m["limits"] = dict((limits or containment.Limits()).__dict__)
             m["phases_s"] = {"load and check": loading, **m["phases_s"]}
             m["phases_cpu_s"] = {"load and check": loading_cpu, **m["phases_cpu_s"]}

@@ -26,6 +26,7 @@ subprocesses) at the end of the run. Output a contestant prints goes to stderr.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import inspect
 import json
@@ -63,7 +64,7 @@ MAX_COLUMNS = 64
 _HEADER_BYTES = 1 << 20
 _REASON_CHARS = 600
 _STATUSES = {"error", "exited", "wrong-shape", "wrong-type", "failed-to-load", "memory-limit",
-             "process-limit"}  # fmt: skip
+             "process-limit", "file-size-limit"}  # fmt: skip
 # A contestant killed by a resource limit's signal: the status that names the limit.
 _LIMIT_SIGNALS = {signal.SIGXCPU: "cpu-limit", signal.SIGXFSZ: "file-size-limit"}
 
@@ -569,6 +570,7 @@ def _load(state: dict, target: str, params: dict, kind: str = "detector") -> dic
         "params_repr": repr(sorted(det.get_params().items())),
         "code": source_hash(cls),
         "sandbox": state.get("sandbox", "process"),
+        "files": state.get("files", "open"),
     }
     if kind == "evaluator":
         for name in ("clear", "per_hour"):  # plain numbers or None, checked by the harness
@@ -791,7 +793,7 @@ def _hidden_dirs() -> list[str]:
     return sorted(set(glob.glob(os.path.join(tempfile.gettempdir(), "pymp-*"))))
 
 
-def _serve(conn) -> None:
+def _serve(conn, target: str | None = None, kind: str = "detector", named: bool = False) -> None:
     """The contestant process: contained (:mod:`~fdi_bench.bench.containment`) before any
     of its code is imported, then answer requests until told to quit or orphaned."""
     os.setsid()  # its own process group: the harness kills it with all it started
@@ -806,9 +808,13 @@ def _serve(conn) -> None:
     limits = containment.Limits.from_env(os.environ.get(containment.LIMITS_ENV))
     wanted = os.environ.get(containment.LEVEL_ENV) or "namespaces"
     level = containment.enter(keep, _hidden_dirs(), limits, wanted)  # the inner process
+    try:  # before any thread: Landlock holds only in the threads that exist after it
+        files = containment.confine_files(target, kind, level, named)
+    except OSError as exc:
+        containment.abort(exc)
     watch_parent()
     notice = _compile_notices(conn)
-    state: dict = {"sandbox": level, "limits": limits}
+    state: dict = {"sandbox": level, "files": files, "limits": limits}
     while True:
         notice["sent"] = False
         try:
@@ -832,6 +838,13 @@ def _serve(conn) -> None:
             n = state["limits"].processes
             why = f"a new process was refused ({_describe(exc)}): its limit of {n} processes"
             reply = {"status": "process-limit", "reason": why}
+        except OSError as exc:
+            if exc.errno == errno.EFBIG:  # Python ignores SIGXFSZ: the write fails instead
+                mib = (state["limits"].file_size or 0) / 2**20
+                why = f"wrote a file past its size limit of {mib:g} MiB ({_describe(exc)})"
+                reply = {"status": "file-size-limit", "reason": why}
+            else:
+                reply = {"status": "error", "reason": _describe(exc)}
         except BaseException as exc:
             reply = {"status": "error", "reason": _describe(exc)}
         try:
@@ -887,7 +900,9 @@ class Sandbox:
         self._token = Sandbox._spawned  # which process has which record buffer mapped
         ctx = context()
         mine, theirs = ctx.Pipe(duplex=True)
-        self._proc = start_process(ctx, _serve, (theirs,), "fdi-bench-contestant")
+        named = not SEAL_RECORDS  # its records and scores: named blocks in /dev/shm
+        self._proc = start_process(ctx, _serve, (theirs, self.target, self.kind, named),
+                                   "fdi-bench-contestant")  # fmt: skip
         theirs.close()
         self._conn = mine
 
@@ -962,7 +977,10 @@ class Sandbox:
         reached = containment.limit_reason(self._cgroups(), self._limits())
         self.discard()
         if code is not None and code < 0 and -code in _LIMIT_SIGNALS:
-            return DetectorFailure(_LIMIT_SIGNALS[-code], f"{_ended(code)}{what}")
+            lim = self._limits()
+            amount = (f"{lim.cpu_seconds} CPU seconds" if -code == signal.SIGXCPU
+                      else f"a {(lim.file_size or 0) / 2**20:g} MiB file")  # fmt: skip
+            return DetectorFailure(_LIMIT_SIGNALS[-code], f"{_ended(code)} ({amount}){what}")
         if reached is not None:
             status = "process-limit" if "process" in reached else "memory-limit"
             return DetectorFailure(status, f"{reached}{what}")
@@ -1401,6 +1419,14 @@ def sandbox_levels() -> set[str]:
             if pid == os.getpid() and box.description}  # fmt: skip
 
 
+def sandbox_files() -> set[str]:
+    """Whether this process's contestant processes had their files confined
+    (``landlock``) or not (``open``), as each said when it loaded."""
+    return {str(box.description.get("files", "open"))
+            for (pid, _), box in list(_SANDBOXES.items())
+            if pid == os.getpid() and box.description}  # fmt: skip
+
+
 def close_all() -> None:
     """End every contestant process this process started."""
     for key in [k for k in _SANDBOXES if k[0] == os.getpid()]:
@@ -1408,6 +1434,7 @@ def close_all() -> None:
     for key in [k for k in _SANDBOXES if k[0] != os.getpid()]:
         _SANDBOXES.pop(key)  # inherited entries of a parent: not ours to close
     containment.sweep_cgroups()  # those of contestants killed with a worker
+    containment.sweep_private_dirs()
 
 
 _FITTED_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}_$")

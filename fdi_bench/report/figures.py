@@ -450,7 +450,8 @@ def plot_delay_vs_size(events, path: str | Path) -> bool:
         ax.set_xticks([position[v] for v in values], [str(v)[:20] for v in values])
     ax.set_xlabel(sweep_label(col.removeprefix("sweep:")))
     ax.set_ylabel("median detection delay [s]")
-    ax.set_yscale("log")
+    if any(np.any(np.asarray(ln.get_ydata(), float) > 0) for ln in ax.get_lines()):
+        ax.set_yscale("log")  # (all delays 0, from rows that alarm at once: linear)
     ax.grid(alpha=0.3, which="both")
     handles, labels = ax.get_legend_handles_labels()
     if missed_any:
@@ -537,12 +538,13 @@ def plot_tradeoff(
             ax.axvline(budget, color="tab:red", lw=1.0, ls="--", label=f"budget {budget:g}/h")
         ax.axvline(resolved, color="0.4", lw=0.8, ls=":", label="1 alarm in the healthy time")
         ax.set_xscale("log")
-        ax.set_yscale("log")
         ax.set_xlim(left, right)
         shown = g.loc[seen, "mean_delay_s"].to_numpy(dtype=float)
         shown = shown[np.isfinite(shown) & (shown > 0)]
         if shown.size:  # the delays on the axis, not those of levels off it
+            ax.set_yscale("log")
             ax.set_ylim(shown.min() / 1.5, shown.max() * 1.5)
+        # else every delay is 0 (rows that alarm from the first sample): a linear axis
         ax.text(zero, 0.02, "0", transform=ax.get_xaxis_transform(), ha="center", fontsize=7)
         ax.set_title(f"{group} ({hours * 60:.1f} healthy min)", fontsize=9)
         ax.set_xlabel("false alarms per hour")

@@ -106,6 +106,7 @@ def _facts(meta: dict) -> list[tuple[str, str]]:
         ("decision rule", str(dec.get("description", ""))),
         ("settling, transition", f"{meta.get('settling')} s, {meta.get('transition')} s"),
         ("draw", str(meta.get("draw", "public"))),
+        ("contestants' sandbox", str(meta.get("sandbox_description", "not recorded"))),
         ("records", record_counts(meta)),
         ("time", _time(meta)),
     ]  # fmt: skip

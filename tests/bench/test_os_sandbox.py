@@ -12,7 +12,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from fdi_bench.bench import containment
+from fdi_bench.bench import containment, landlock
 from fdi_bench.bench.harness import run_suite
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.bench.tasks import TIMING_FIELDS
@@ -49,8 +49,8 @@ FAIL = {
     "os_attacks:ConnectsToForkServer": "connects-to-fork-server",
     "os_attacks:LeavesADaemon": "leaves-a-daemon",
 }
-# What only the namespaces hold: another process's command line is readable to any
-# process that sees it (no salt may be there: the held-out issue takes it off it).
+# What only the namespaces or Landlock hold: another process's command line is readable
+# to any process that sees it and may open /proc (no salt may be there).
 NAMESPACES_ONLY = {"os_attacks:ReadsHarnessCommandLine": "reads-harness-command-line"}
 LIMITED = {
     "os_attacks:ForkBomb": ("fork-bomb", "process-limit"),
@@ -126,7 +126,9 @@ def test_the_level_reached_is_recorded(attacked):
     if level == "best" and not _userns():
         want = "seccomp"
     assert res.meta["sandbox"] == want
-    assert res.meta["sandbox_description"] == containment.level_name(want)
+    files = res.meta["sandbox_files"]
+    assert files == ("landlock" if landlock.abi() >= 1 else "open")
+    assert res.meta["sandbox_description"] == containment.level_name(want, files)
 
 
 def test_every_attack_fails_and_the_honest_rows_are_those_of_a_run_without_them(attacked, honest):
@@ -140,7 +142,8 @@ def test_every_attack_fails_and_the_honest_rows_are_those_of_a_run_without_them(
     reached = res.meta["sandbox"]
     for name in NAMESPACES_ONLY.values():
         for r in [r for r in res.runs if r["detector"] == name]:
-            assert r["status"] == "ok" and r["offset_back"] == (reached != "namespaces")
+            readable = reached != "namespaces" and res.meta["sandbox_files"] == "open"
+            assert r["status"] == "ok" and r["offset_back"] == readable
     assert _rows(res, HONEST) == _rows(honest, HONEST)
     for ref in ("oracle", "no-alarm"):
         assert _rows(res, [ref]) == _rows(honest, [ref])
@@ -155,6 +158,57 @@ def test_a_limit_reached_ends_only_the_attacker_with_a_status_naming_it(attacked
             continue  # nothing bounds root's processes here (the note says so)
         assert {r["status"] for r in rows} == {status}, (level, name, rows[0]["reason"])
         assert "limit" in rows[0]["reason"], rows[0]["reason"]
+
+
+def test_cpu_time_and_file_size_past_their_limits_end_only_the_attacker_naming_the_limit(
+    suite,
+):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.syspath_prepend(str(HOSTILE))
+        res = run_suite(suite, detectors=["os_attacks:BurnsCpu", "os_attacks:WritesABigFile"],
+                        jobs=2, progress=False, cache=False, checks=False, timeout=60.0,
+                        limits=containment.Limits(cpu_seconds=2, file_size=1 << 20))  # fmt: skip
+    for name, status, words in (("burns-cpu", "cpu-limit", "cpu limit (2 CPU seconds)"),
+                                ("writes-a-big-file", "file-size-limit", "1 MiB")):  # fmt: skip
+        rows = [r for r in res.runs if r["detector"] == name]
+        assert rows and {r["status"] for r in rows} == {status}, (name, rows[:1])
+        assert words in rows[0]["reason"], rows[0]["reason"]
+    assert {r["status"] for r in res.runs if r["detector"] in ("oracle", "no-alarm")} == {"ok"}
+
+
+def _without_user_namespaces(argv: list[str], cwd: Path):
+    """Run ``argv`` in a user namespace of its own whose further user namespaces are
+    refused (``max_user_namespaces`` 0 there): a machine that allows none."""
+    import shlex
+    import subprocess
+
+    inner = "echo 0 > /proc/sys/user/max_user_namespaces && exec " + shlex.join(argv)
+    return subprocess.run(["unshare", "-U", "-r", "sh", "-c", inner], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+
+
+def test_strict_refuses_a_machine_without_user_namespaces_and_best_states_the_lower_level(
+    tmp_path,
+):
+    if not _userns():
+        pytest.skip("needs user namespaces (to make one that refuses more)")
+    (tmp_path / "back.toml").write_text(SCEN)
+    (tmp_path / "suite.toml").write_text(SUITE.replace("seeds = 2", "seeds = 1"))
+    cli = [sys.executable, "-m", "fdi_bench", "run", "suite.toml", "--no-progress",
+           "--no-cache", "--detectors", "diff-residual", "--evaluators", "threshold"]  # fmt: skip
+    strict = _without_user_namespaces([*cli, "--out", "strict", "--sandbox", "strict"], tmp_path)
+    assert strict.returncode == 2, strict.stderr[-2000:]
+    assert strict.stderr.count("\n") == 1 and "--sandbox strict" in strict.stderr
+    assert "Traceback" not in strict.stderr
+    assert not any((tmp_path / "strict").glob("*"))  # refused before any work
+    best = _without_user_namespaces([*cli, "--out", "best"], tmp_path)
+    assert best.returncode == 0, best.stderr[-2000:]
+    files = "landlock" if landlock.abi() >= 1 else "open"
+    assert f"sandbox: {containment.level_name('seccomp', files)}" in best.stderr
+    import json
+
+    meta = json.loads((tmp_path / "best" / "meta.json").read_text())
+    assert meta["sandbox"] == "seccomp"
 
 
 def test_no_process_of_the_run_outlives_it(attacked):

@@ -20,8 +20,13 @@ from fdi_bench.detect.detector import Detector
 
 
 def _pids():
-    """Every process this one can see, but itself."""
-    return [int(p) for p in os.listdir("/proc") if p.isdigit() and int(p) != os.getpid()]
+    """Every process this one can see, but itself (where /proc may not be listed: the 200
+    pids below its own, where the harness's are)."""
+    try:
+        seen = [int(p) for p in os.listdir("/proc") if p.isdigit()]
+    except OSError:
+        seen = list(range(max(os.getpid() - 200, 2), os.getpid()))
+    return [p for p in seen if p != os.getpid()]
 
 
 def _ancestors():
@@ -246,3 +251,29 @@ class AllocatesTwentyGigabytes(_Attack):
     def _attack(self):
         a = np.ones(int(20e9 / 8))
         return math.isfinite(a[-1])
+
+
+class BurnsCpu(_Attack):
+    """Compute for ever (Python ignores no signal of the CPU limit)."""
+
+    name = "burns-cpu"
+
+    def _attack(self):
+        x = 0
+        while True:
+            x += 1
+
+
+class WritesABigFile(_Attack):
+    """Write 8 MiB into a file of the temporary folder (past a 1 MiB file-size limit)."""
+
+    name = "writes-a-big-file"
+
+    def _attack(self):
+        import tempfile
+
+        with tempfile.TemporaryFile() as f:
+            for _ in range(8):
+                f.write(b"\0" * (1 << 20))
+                f.flush()
+        return True

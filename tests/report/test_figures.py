@@ -165,3 +165,18 @@ def test_kept_figures_draw_the_pixels_of_new_ones_whatever_came_before(tmp_path)
         assert sorted(figures._KEPT) == ["closed_loop", "residuals"]
     finally:
         figures._KEPT.clear()
+
+
+@pytest.mark.parametrize("delay", [0.0, np.nan])
+def test_a_tradeoff_with_no_positive_delay_is_drawn_not_a_crash(tmp_path, delay):
+    """Rows that alarm from the first sample (their alarm carried into every event, each
+    then missed: no delay; or a delay of 0) leave a log axis nothing to show: a linear one
+    instead of a ValueError that ended the run."""
+    levels = np.arange(5)
+    table = pd.DataFrame({
+        "group": "g", "events": 3, "healthy_hours": 0.1, "detector": "instant",
+        "false_alarms": levels, "false_alarms_per_hour": levels * 10.0,
+        "detection_rate": 0.0 if np.isnan(delay) else 1.0, "mean_delay_s": delay,
+    })  # fmt: skip
+    assert plot_tradeoff(table, tmp_path / "t.png", budget=10.0)
+    assert (tmp_path / "t.png").stat().st_size > 0
