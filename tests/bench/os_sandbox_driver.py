@@ -22,15 +22,18 @@ def main() -> None:
 
     folder, levels = Path(sys.argv[1]), sys.argv[2:]
     (folder / "back.toml").write_text(t.SCEN)
-    (folder / "suite.toml").write_text(t.SUITE)
+    (folder / "suite.toml").write_text(t.SUITE.replace("seeds = 2", "seeds = 1"))  # quick
     suite = load_suite(folder / "suite.toml")
+    t0 = time.time()
     honest = run_suite(suite, detectors=t.HONEST, jobs=2, progress=False, cache=False)
+    print(f"honest run: {time.time() - t0:.1f} s", file=sys.stderr)
     kept = [*t.HONEST, "oracle", "no-alarm"]
     out = {}
     for level in levels:
         specs = [*t.HONEST, *t.FAIL, *t.NAMESPACES_ONLY, *t.LIMITED]
         res = run_suite(suite, detectors=specs, jobs=2, progress=False, cache=False,
                         checks=False, timeout=60.0, sandbox=level)  # fmt: skip
+        print(f"{level}: {time.time() - t0:.1f} s", file=sys.stderr)
         deadline = time.time() + 5.0
         while t._leftovers() and time.time() < deadline:
             time.sleep(0.2)

@@ -94,8 +94,9 @@ def world(tmp_path_factory):
     cache, home = d / "cache", d / "home"
     home.mkdir()
     kernels = cache / "numba" / resources.kernel_fingerprint()
-    if resources.numba_cache_dir().is_dir():
-        shutil.copytree(resources.numba_cache_dir(), kernels)
+    compiled = Path(os.environ.get("NUMBA_CACHE_DIR") or resources.numba_cache_dir())
+    if compiled.is_dir():  # numba's folder, set when fdi_bench was imported
+        shutil.copytree(compiled, kernels)
     (cache / "records").mkdir(parents=True)
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     listener = _Listener()

@@ -298,7 +298,7 @@ def _as_nobody_script(scratch: Path, needed: list[Path], argv: list[str], env: d
     return "\n".join(lines) + "\n"
 
 
-def test_as_a_normal_user_every_attack_fails_and_the_limits_hold(tmp_path):
+def test_as_a_normal_user_every_attack_fails_and_the_limits_hold(tmp_path, honest):
     """The harness started by a normal user (no cgroups to make: the process limit is
     RLIMIT_NPROC, counted in the contestant's user namespace or over the user's every
     process at the seccomp level), at both levels: the attacks fail, the fork bomb and the
@@ -320,8 +320,12 @@ def test_as_a_normal_user_every_attack_fails_and_the_limits_hold(tmp_path):
     home, work, kernels = scratch / "home", scratch / "work", scratch / "numba"
     home.mkdir()
     work.mkdir()
-    if resources.numba_cache_dir().is_dir():  # the kernels this run compiled: not again
-        shutil.copytree(resources.numba_cache_dir(), kernels)
+    # The kernels the honest run (``honest``) compiled here, copied: not compiled again
+    # (numba's folder, set when fdi_bench was imported: each test has a user cache of
+    # its own).
+    compiled = Path(os.environ.get("NUMBA_CACHE_DIR") or resources.numba_cache_dir())
+    if compiled.is_dir():
+        shutil.copytree(compiled, kernels)
     else:
         kernels.mkdir()
     for p in [scratch, *scratch.rglob("*")]:
