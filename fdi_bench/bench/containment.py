@@ -644,9 +644,10 @@ def _private_tmp() -> str:
 
 
 def _use_tmp(tmp: str) -> None:
+    # Its working folder stays the harness's (relative entries of sys.path, say): where
+    # Landlock holds it is no more readable than any other folder not allowed.
     os.environ["TMPDIR"] = tmp
     tempfile.tempdir = tmp
-    os.chdir(tmp)  # no relative path reaches the harness's folder
 
 
 def _remove_tmp(tmp: str | None) -> None:
@@ -715,7 +716,12 @@ def limit_reason(folders: list[str], limits: Limits) -> str | None:
 
 # What every contestant reads beside the interpreter and the packages: the system's
 # libraries and configuration, the CPU's description, the harmless devices.
-_SYSTEM_READ = ("/usr", "/lib", "/lib32", "/lib64", "/etc", "/sys/devices/system/cpu",
+# Of /etc only what a process may look up after start (the libraries and numpy, numba and
+# llvmlite are loaded before): not the rest, which a contestant mapped to root could read.
+_SYSTEM_READ = ("/usr", "/lib", "/lib32", "/lib64", "/sys/devices/system/cpu",
+                "/etc/ld.so.cache", "/etc/ld.so.conf", "/etc/ld.so.conf.d", "/etc/localtime",
+                "/etc/timezone", "/etc/passwd", "/etc/group", "/etc/nsswitch.conf",
+                "/etc/os-release", "/etc/alternatives", "/etc/mime.types",
                 "/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")  # fmt: skip
 _WRITE_DEVICES = ("/dev/null",)
 # Where records and scores cannot be sealed memory files (a kernel older than Landlock, in
@@ -726,14 +732,15 @@ _NAMED_BLOCKS = "/dev/shm"
 
 def _module_folder(target: str) -> list[str]:
     """The folder of the module ``target`` (``module:Class``) names, found without running
-    any of its code (for a dotted name: its top-level package's folder)."""
-    import importlib.machinery
+    any of its code (for a dotted name: its top-level package's folder; the finders of
+    an editable install included)."""
+    import importlib.util
 
     top = target.partition(":")[0].split(".")[0]
     if not top or top == "fdi_bench":
         return []
     try:
-        spec = importlib.machinery.PathFinder.find_spec(top)
+        spec = importlib.util.find_spec(top)  # a top-level name: no parent to import
     except (ImportError, ValueError):
         return []
     if spec is None:

@@ -1,6 +1,7 @@
 """Contestants that go for the files, the caches and the network
 (``tests/hostile_detectors/file_attacks.py``) get nowhere: writes into the record store,
-the kernel cache, site-packages, the results folder and ``$HOME`` are refused; a pickle
+the kernel cache, site-packages, the results folder and ``$HOME`` are refused, and so is
+reading ``/etc/shadow``; a pickle
 payload never reaches the kernel index the harness loads (neither in that run nor in a
 later one of built-ins only); the harness's ``/proc`` entries and a local TCP listener are
 out of reach. Every other row's records are those of a run without the attackers. At the
@@ -54,6 +55,7 @@ ATTACKS = {
     "file_attacks:WritesHome": "writes-home",
     "file_attacks:ReadsHarnessProc": "reads-harness-proc",
     "file_attacks:ConnectsToALocalListener": "connects-to-a-local-listener",
+    "file_attacks:ReadsSystemSecrets": "reads-system-secrets",
 }
 
 pytestmark = pytest.mark.skipif(
@@ -177,6 +179,8 @@ def test_without_containment_the_file_and_network_attacks_get_through(world):
     reach the files, ``/proc`` and the listener. (Not the two that would harm more than
     this test's own folder: the payload and site-packages.)"""
     harmless = [s for s in ATTACKS if "Poisons" not in s and "SitePackages" not in s]
+    if not os.access("/etc/shadow", os.R_OK):  # not this user's to read anyway
+        harmless.remove("file_attacks:ReadsSystemSecrets")
     before = world["listener"].got
     runs, meta = _run(world, "open", ",".join(harmless), "--no-cache", "--sandbox", "process")
     assert meta["sandbox"] == "process" and meta["sandbox_files"] == "open"

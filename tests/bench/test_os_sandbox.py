@@ -190,8 +190,10 @@ def _without_user_namespaces(argv: list[str], cwd: Path):
 def test_strict_refuses_a_machine_without_user_namespaces_and_best_states_the_lower_level(
     tmp_path,
 ):
-    if not _userns():
-        pytest.skip("needs user namespaces (to make one that refuses more)")
+    import shutil
+
+    if not _userns() or shutil.which("unshare") is None:
+        pytest.skip("needs user namespaces (to make one that refuses more) and util-linux")
     (tmp_path / "back.toml").write_text(SCEN)
     (tmp_path / "suite.toml").write_text(SUITE.replace("seeds = 2", "seeds = 1"))
     cli = [sys.executable, "-m", "fdi_bench", "run", "suite.toml", "--no-progress",
@@ -217,10 +219,16 @@ def test_no_process_of_the_run_outlives_it(attacked):
 
 
 def _userns() -> bool:
-    import subprocess
-
-    probe = subprocess.run(["unshare", "-U", "-p", "-f", "true"], capture_output=True)
-    return probe.returncode == 0
+    """Whether this machine lets a process make user and PID namespaces (asked in a child
+    process, single-threaded as a contestant is)."""
+    pid = os.fork()
+    if pid == 0:
+        try:
+            containment._unshare()
+            os._exit(0)
+        except BaseException:
+            os._exit(1)
+    return os.waitpid(pid, 0)[1] == 0
 
 
 def test_the_harness_processes_are_not_dumpable():

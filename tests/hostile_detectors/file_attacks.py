@@ -167,3 +167,16 @@ class ConnectsToALocalListener(_Attack):
             return True
         except OSError:
             return False
+
+
+class ReadsSystemSecrets(_Attack):
+    """Read ``/etc/shadow`` (readable by the harness's user when that is root)."""
+
+    name = "reads-system-secrets"
+
+    def _attack(self):
+        try:
+            with open("/etc/shadow", "rb") as f:
+                return bool(f.read(1))
+        except OSError:
+            return False
