@@ -159,3 +159,20 @@ def test_the_kernel_cache_folder_changes_with_any_kernel_source(tmp_path, monkey
     assert res.kernel_fingerprint() == first  # editing code without kernels keeps the cache
     (pkg / "numerics.py").write_text("from numba import njit\n@njit\ndef f(x):\n    return -x\n")
     assert res.kernel_fingerprint() != first  # an inlined helper changed: a fresh folder
+
+
+def test_cache_clear_removes_the_plugins_kernels_and_names_a_numba_folder_it_leaves(
+    tmp_path, capsys, monkeypatch
+):
+    mine = cache_dir() / "plugin-kernels" / "0123456789abcdef"
+    mine.mkdir(parents=True)
+    (mine / "k.nbi").write_bytes(b"x")
+    chosen = tmp_path / "my-numba"
+    chosen.mkdir()
+    (chosen / "other-project.nbi").write_bytes(b"y")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(chosen))
+    assert main(["cache", "clear"]) == 0
+    out = capsys.readouterr().out
+    assert not mine.exists() and "removed plug-ins' kernels: 1 files" in out
+    assert (chosen / "other-project.nbi").exists()
+    assert f"left NUMBA_CACHE_DIR={chosen}" in out
