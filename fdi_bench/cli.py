@@ -521,8 +521,9 @@ def _add_run(sub, formats) -> None:
         choices=CHOICES,
         default="best",
         help="how contestants are contained: the best level this machine gives (best, the "
-        "default: user/pid/mount/net namespaces where it allows them, else seccomp), that "
-        "or refuse to run (strict), or a lower level (seccomp, process)",
+        "default: user/pid/mount/net namespaces where it allows them, else seccomp; and "
+        "Landlock for the files where the kernel has it), that or refuse to run (strict), "
+        "or a lower level (seccomp, process)",
     )
     p.add_argument(
         "--memory-limit",
@@ -537,8 +538,8 @@ def _add_run(sub, formats) -> None:
         type=limit("processes", 1, 1 << 22),
         metavar="N",
         default=d.processes,
-        help="processes and threads each contestant process "
-        f"may have at once, where a pids cgroup can be made (default {d.processes})",
+        help="processes and threads each contestant process may have at once (a pids "
+        f"cgroup as root, RLIMIT_NPROC for a normal user; default {d.processes})",
     )
     p.add_argument(
         "--file-size-limit",

@@ -152,3 +152,15 @@ def test_simulate_out_refuses_an_unknown_format_and_parquet_without_its_library(
     assert main(["simulate", "fault-free", "--out", str(tmp_path / "t.parquet")]) == 2
     assert "needs pyarrow" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())  # refused before simulating or writing
+
+
+def test_limit_flags_count_in_bytes_processes_and_seconds_and_none_lifts_one():
+    from fdi_bench.cli import build_parser
+
+    args = build_parser().parse_args(["run", "paper", "--memory-limit", "0.5",
+                                      "--process-limit", "64", "--file-size-limit", "none",
+                                      "--cpu-limit", "90"])  # fmt: skip
+    assert (args.memory_limit, args.process_limit) == (2**29, 64)
+    assert (args.file_size_limit, args.cpu_limit) == (None, 90)
+    default = build_parser().parse_args(["run", "paper"])
+    assert default.memory_limit == 4 * 2**30 and default.sandbox == "best"

@@ -145,6 +145,11 @@ def test_a_diverging_run_is_reported_with_its_time_and_scored_as_missed(tmp_path
         (["run", "paper", "--timeout", "-1"], "--timeout: must be a number of seconds"),
         (["run", "paper", "--jobs", "0"], "--jobs: must be a whole number"),
         (["run", "paper", "--format", "xml"], "--format: invalid choice"),
+        (["run", "paper", "--sandbox", "docker"], "--sandbox: invalid choice"),
+        (["run", "paper", "--memory-limit", "abc"], "--memory-limit: must be a number of GiB"),
+        (["run", "paper", "--process-limit", "0"], "--process-limit: must be a number of"),
+        (["run", "paper", "--cpu-limit", "-5"], "--cpu-limit: must be a number of seconds"),
+        (["run", "paper", "--file-size-limit", "1e9"], "--file-size-limit: must be a number"),
         (["run", "paper", "--detectors", "nope"], "unknown detector 'nope'"),
         (["run", "paper", "--detectors", "diff-residual[mu_F=x]"], "literal"),
         (
