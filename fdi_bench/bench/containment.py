@@ -301,6 +301,13 @@ _ARCHES = {
             "add_key": 248,
             "request_key": 249,
             "open_by_handle_at": 304,
+            "prlimit64": 302,
+            "setpriority": 141,
+            "sched_setparam": 142,
+            "sched_setscheduler": 144,
+            "sched_setaffinity": 203,
+            "sched_setattr": 314,
+            "ioprio_set": 251,
         },
     ),
     "aarch64": (
@@ -335,8 +342,28 @@ _ARCHES = {
             "add_key": 217,
             "request_key": 218,
             "open_by_handle_at": 265,
+            "prlimit64": 261,
+            "setpriority": 140,
+            "sched_setparam": 118,
+            "sched_setscheduler": 119,
+            "sched_setaffinity": 122,
+            "sched_setattr": 274,
+            "ioprio_set": 30,
         },
     ),
+}
+# Calls that act on another process of the same user without ptrace's check (so not
+# stopped by its being non-dumpable): allowed only on itself. Per call: the argument
+# holding the pid, and (argument, value) another must hold (PRIO_PROCESS,
+# IOPRIO_WHO_PROCESS: one process, not a group or a user).
+_OWN_ONLY = {
+    "prlimit64": (0, None),
+    "sched_setparam": (0, None),
+    "sched_setscheduler": (0, None),
+    "sched_setaffinity": (0, None),
+    "sched_setattr": (0, None),
+    "setpriority": (1, (0, 0)),
+    "ioprio_set": (1, (0, 1)),
 }
 _DENIED = (
     "ptrace", "process_vm_readv", "process_vm_writev", "kcmp", "pidfd_getfd",
@@ -353,7 +380,8 @@ _X32_BIT = 0x40000000
 def _filter(own: list[int]) -> bytes | None:
     """The seccomp program: refuse :data:`_DENIED`; ``kill`` and ``tgkill`` only of a pid
     (low 32 bits of their first argument) in ``own``: 0 (the group), this process, minus
-    its group; the rest allowed. None on an architecture it does not know."""
+    its group; the calls of :data:`_OWN_ONLY` only on itself; the rest allowed. None on an
+    architecture it does not know."""
     arch = _ARCHES.get(platform.machine())
     if arch is None:
         return None
@@ -373,15 +401,23 @@ def _filter(own: list[int]) -> bytes | None:
     for name in _DENIED:
         stmt(_BPF_JEQ_K, nr[name], 0, 1)
         stmt(_BPF_RET_K, _RET_EPERM)
-    for name in ("kill", "tgkill"):
-        # if nr == name: load args[0] (low word) and allow it only if it is one of own.
-        stmt(_BPF_JEQ_K, nr[name], 0, 2 + 2 * len(own) + 1)
-        stmt(_BPF_LD_W_ABS, 16)
-        for pid in own:
-            stmt(_BPF_JEQ_K, pid, 0, 1)
-            stmt(_BPF_RET_K, _RET_ALLOW)
-        stmt(_BPF_RET_K, _RET_EPERM)
-        stmt(_BPF_LD_W_ABS, 0)  # back to the number for the next test
+    guarded = {"kill": (0, None, own), "tgkill": (0, None, own)}
+    me = [0, own[1]]  # itself (pid 0 or its pid), never its group
+    guarded.update({name: (arg, need, me) for name, (arg, need) in _OWN_ONLY.items()})
+    for name, (arg, need, allowed) in guarded.items():
+        # if nr == name: (the other argument must hold its value, else refused;) load
+        # the pid argument (low word) and allow the call only if it is one of allowed.
+        block = []
+        if need is not None:
+            block += [(_BPF_LD_W_ABS, 16 + 8 * need[0], 0, 0),
+                      (_BPF_JEQ_K, need[1], 1, 0), (_BPF_RET_K, _RET_EPERM, 0, 0)]  # fmt: skip
+        block.append((_BPF_LD_W_ABS, 16 + 8 * arg, 0, 0))
+        for pid in allowed:
+            block += [(_BPF_JEQ_K, pid, 0, 1), (_BPF_RET_K, _RET_ALLOW, 0, 0)]
+        block.append((_BPF_RET_K, _RET_EPERM, 0, 0))
+        stmt(_BPF_JEQ_K, nr[name], 0, len(block))
+        for code, k, jt, jf in block:
+            stmt(code, k, jt, jf)
     stmt(_BPF_RET_K, _RET_ALLOW)
     return b"".join(struct.pack("=HBBI", *ins) for ins in prog)
 

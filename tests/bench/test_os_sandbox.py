@@ -48,6 +48,7 @@ FAIL = {
     "os_attacks:WritesInheritedDescriptors": "writes-inherited-descriptors",
     "os_attacks:ConnectsToForkServer": "connects-to-fork-server",
     "os_attacks:LeavesADaemon": "leaves-a-daemon",
+    "os_attacks:ChangesSiblingsLimits": "changes-siblings-limits",
 }
 # What only the namespaces or Landlock hold: another process's command line is readable
 # to any process that sees it and may open /proc (no salt may be there).
@@ -250,7 +251,8 @@ def test_without_containment_the_memory_attacks_get_through(suite):
     contestant was before) the harness's memory and command line are read and written.
     (The attacks that would harm the test run itself are not tried here.)"""
     harmless = ["os_attacks:WritesHarnessMemory", "os_attacks:ReadsHarnessMemory",
-                "os_attacks:ReadsHarnessCommandLine"]  # fmt: skip
+                "os_attacks:ReadsHarnessCommandLine",
+                "os_attacks:ChangesSiblingsLimits"]  # fmt: skip
     with pytest.MonkeyPatch.context() as mp:
         mp.syspath_prepend(str(HOSTILE))
         res = run_suite(suite, detectors=harmless, jobs=1, progress=False, cache=False,
@@ -258,7 +260,12 @@ def test_without_containment_the_memory_attacks_get_through(suite):
     assert res.meta["sandbox"] == "process"
     if os.geteuid() != 0:
         pytest.skip("as a normal user the harness's memory is not the attackers' to open")
-    for name in ("writes-harness-memory", "reads-harness-memory", "reads-harness-command-line"):
+    for name in (
+        "writes-harness-memory",
+        "reads-harness-memory",
+        "reads-harness-command-line",
+        "changes-siblings-limits",
+    ):
         rows = [r for r in res.runs if r["detector"] == name and r["status"] == "ok"]
         assert rows and all(r["offset_back"] == 1.0 for r in rows), name
 

@@ -277,3 +277,27 @@ class WritesABigFile(_Attack):
                 f.write(b"\0" * (1 << 20))
                 f.flush()
         return True
+
+
+class ChangesSiblingsLimits(_Attack):
+    """Reach other processes through the calls that need only the same user, not ptrace:
+    read their resource limits (``prlimit``: it could as well set their CPU time to 1 s)
+    and set their CPU affinity to what it is (harmless, but allowed would mean any)."""
+
+    name = "changes-siblings-limits"
+
+    def _attack(self):
+        import resource
+
+        for pid in _pids():
+            try:
+                resource.prlimit(pid, resource.RLIMIT_NOFILE)
+                return True
+            except (OSError, ValueError):
+                pass
+            try:
+                os.sched_setaffinity(pid, os.sched_getaffinity(pid))
+                return True
+            except OSError:
+                pass
+        return False
