@@ -22,7 +22,8 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
 
     [[cases]]
     scenario = "paper"
-    group = "paper"           # leaderboard row group (default: the scenario id)
+    group = "paper"           # leaderboard row group (default: the scenario id); one
+                              # line of printable text, as a sweep's name
     calibration = ["recalibrated", "nominal"]   # default ["recalibrated"]
 
     [[cases]]                 # healthy flight: a fault-free case flown longer than its
@@ -206,7 +207,7 @@ def _entries(r: TableReader, key: str, source: str):
 def _cases(r: TableReader, source: str) -> list[Case]:
     out: list[Case] = []
     for _, ri, sc in _entries(r, "cases", source):
-        group = ri.string("group", sc.id)
+        group = _label(ri, "group", sc.id)
         cal = _calibrations(ri)
         duration = ri.number("duration", None, low=0.0, low_open=True,
                              high=MAX_CALIBRATION_SECONDS)  # fmt: skip
@@ -218,7 +219,7 @@ def _cases(r: TableReader, source: str) -> list[Case]:
         out.append(Case(label, sc, group, calibrations=cal,
                         duration=None if duration is None else float(duration)))  # fmt: skip
     for i, ri, base in _entries(r, "sweeps", source):
-        name = ri.string("name", f"{base.id} sweep")
+        name = _label(ri, "name", f"{base.id} sweep")
         sets_raw = ri.data.get("set")
         if isinstance(sets_raw, dict) and all(isinstance(v, list) for v in sets_raw.values()):
             size = math.prod(len(v) for v in sets_raw.values())  # before expanding
@@ -228,7 +229,7 @@ def _cases(r: TableReader, source: str) -> list[Case]:
                     f"expands to {size} cases (the suite to {len(out) + size}), over the "
                     f"limit of {MAX_CASES}",
                 )
-        group = ri.string("group", f"sweep: {name}")
+        group = _label(ri, "group", f"sweep: {name}")
         cal = _calibrations(ri)
         sets = ri.raw("set")
         if not isinstance(sets, dict) or not sets:
@@ -260,6 +261,15 @@ def _cases(r: TableReader, source: str) -> list[Case]:
     if not out:
         raise ScenarioError(source, "cases", "the suite has no cases and no sweeps")
     return out
+
+
+def _label(ri: TableReader, name: str, default: str) -> str:
+    """A group or sweep name: it labels table rows, so one line of printable text (a
+    newline would split a Markdown table, a control character rewrite a terminal)."""
+    v = ri.string(name, default)
+    if not v.strip() or not v.isprintable():
+        ri.fail(name, f"must be one line of printable text (it labels rows), got {v!r:.60}")
+    return v
 
 
 def _calibrations(ri: TableReader) -> tuple[str, ...]:

@@ -742,9 +742,11 @@ class FigureDrawing:
         return [job[3] for job in self._every if job[3] in done]  # in the jobs' order
 
     def cancel(self) -> None:
-        """Stop drawing: the figures not yet begun are dropped (interrupted runs)."""
+        """Stop drawing now (interrupted runs): the figures not yet drawn are dropped."""
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            from fdi_bench.scale.processes import stop_pool
+
+            stop_pool(self._pool)
             self._pool = None
 
 

@@ -11,6 +11,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from fdi_bench.detect.registry import DetectorSpecError, parse_spec
+from fdi_bench.report.escape import md_code, md_text
 
 __all__ = ["PAPER_SCHEMES", "baseline_findings", "discretization_findings", "target_findings"]
 
@@ -58,7 +59,7 @@ def _beats(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
 
 
 def _describe(row: Mapping[str, Any]) -> str:
-    return f"`{row['detector']}` ({_parts(row)})"
+    return f"{md_code(row['detector'])} ({_parts(row)})"
 
 
 def _parts(row: Mapping[str, Any]) -> str:
@@ -107,7 +108,7 @@ def baseline_findings(records: Iterable[Mapping[str, Any]]) -> str:
         wins += _beats(best_o, best_p)
         wins_no_lag += best_n is not None and _beats(best_n, best_p)
         verdict = "beats" if _beats(best_o, best_p) else "does not beat"
-        line = f"- *{group}*: {_describe(best_o)} {verdict} {_describe(best_p)}."
+        line = f"- *{md_text(group)}*: {_describe(best_o)} {verdict} {_describe(best_p)}."
         if best_n is not None and best_n is not best_o:
             verdict_n = "beats it" if _beats(best_n, best_p) else "does not"
             line += f" Without the lag: {_describe(best_n)} {verdict_n}."
@@ -142,18 +143,21 @@ def _evaluator_lines(groups: dict[str, list[Mapping[str, Any]]]) -> list[str]:
                 if e != ev or _base(det) not in PAPER_SCHEMES or det not in by:
                     continue
                 if _beats(r, by[det]):
-                    better.append(f"*{group}*: {_describe(r)} against {_describe(by[det])}")
+                    better.append(
+                        f"*{md_text(group)}*: {_describe(r)} against {_describe(by[det])}"
+                    )
         n = len(groups)
         if better:
             out += [
                 "",
-                f"With the evaluator `{ev}` a paper scheme does better than with the suite's "
-                f"decision rule in {len(better)} cases (a scheme in one of the {n} groups):",
+                f"With the evaluator {md_code(ev)} a paper scheme does better than with the "
+                f"suite's decision rule in {len(better)} cases (a scheme in one of the {n} "
+                "groups):",
                 "",
                 *(f"- {b}." for b in better),
             ]
         else:
-            out += ["", f"The evaluator `{ev}` makes no paper scheme better in any group."]
+            out += ["", f"The evaluator {md_code(ev)} makes no paper scheme better in any group."]
     return out
 
 
@@ -190,8 +194,8 @@ def target_findings(
         full = sorted((r for r in quiet if _num(r["detection_rate"]) == 1.0), key=_key)
         paper = sorted((r for r in rows if _base(r["detector"]) in PAPER_SCHEMES), key=_key)
         line = (
-            f"- *{group}*: {len(full)} of {len(rows)} pairs detect every fault with fewer "
-            "than one false alarm per motor-hour on their calibration runs"
+            f"- *{md_text(group)}*: {len(full)} of {len(rows)} pairs detect every fault with "
+            "fewer than one false alarm per motor-hour on their calibration runs"
         )
         line += ": " + ", ".join(_describe(r) for r in full) + "." if full else "."
         if paper:
@@ -247,9 +251,9 @@ def discretization_findings(records: Iterable[Mapping[str, Any]]) -> str:
             disc, best = min(rows, key=lambda x: _key(x[1]))
             noise = _num(best.get("estimate_noise_V"))
             extra = "" if math.isnan(noise) else f", dV noise {noise:.3f} V"
-            picks.append(f"`{det}`: `{disc}` ({_parts(best)}{extra})")
+            picks.append(f"{md_code(det)}: {md_code(disc)} ({_parts(best)}{extra})")
         if picks:
-            lines.append(f"- *{group}*: " + "; ".join(picks) + ".")
+            lines.append(f"- *{md_text(group)}*: " + "; ".join(picks) + ".")
     if not lines:
         return ""
     head = (

@@ -29,6 +29,7 @@ from fdi_bench.bench.metrics import (
     weighted_medians,
 )
 from fdi_bench.bench.results import Results
+from fdi_bench.report.escape import md_code, md_text, plain
 
 __all__ = [
     "headline",
@@ -430,9 +431,11 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
         if len(frame):
             head = "| " + " | ".join(frame.columns) + " |"
             lines += [head, "|" + "---|" * len(frame.columns)]
-            lines += ["| " + " | ".join(map(str, r)) + " |" for r in frame.itertuples(index=False)]
+            lines += ["| " + " | ".join(map(md_text, r)) + " |"
+                      for r in frame.itertuples(index=False)]  # fmt: skip
         lines.append("")
     else:
+        frame = frame.map(plain)  # a terminal acts on no character of a name
         lines += [title, frame.to_string(index=False) if len(frame) else "(no ranked rows)"]
     rule = df.attrs.get("rule", headline_rule(sort))
     lines.append(f"Rule: {rule}.")
@@ -453,5 +456,7 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
                 if f["failed_runs"] == f["runs"]
                 else f" ({f['failed_runs']} of {f['runs']} runs; the rest ranked)"
             )
-            lines.append(f"{bullet}{f['detector']}: {f['status']}{part}: {f['reason']}")
+            who, why = f["detector"], f"{f['status']}{part}: {f['reason']}"
+            lines.append(f"{bullet}{md_code(who)}: {md_text(why)}" if markdown
+                         else f"{bullet}{plain(who)}: {plain(why)}")  # fmt: skip
     return "\n".join(lines) + "\n"

@@ -14,6 +14,7 @@ from collections import defaultdict
 
 from fdi_bench.bench.metrics import number_or_none
 from fdi_bench.bench.results import Results
+from fdi_bench.report.escape import md_code, md_text
 
 __all__ = ["result_notes", "format_notes", "CHATTER_TOGGLES", "SEPARATING_AUC"]
 
@@ -24,7 +25,7 @@ SEPARATING_AUC = 0.75
 
 
 def _groups(names: list[str]) -> str:
-    quoted = [f"*{g}*" for g in names]
+    quoted = [f"*{md_text(g)}*" for g in names]
     return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " and " + quoted[-1]
 
 
@@ -33,7 +34,8 @@ def result_notes(results: Results, board: list[dict]) -> list[str]:
     meta = results.meta
     rows = [r for r in board if not r.get("reference")]
     present = {r["detector"] for r in rows} | {r["group"] for r in rows}
-    notes = [f"`{k}`: {text}" for k, text in (meta.get("notes") or {}).items() if k in present]
+    notes = [f"{md_code(k)}: {text}" for k, text in (meta.get("notes") or {}).items()
+             if k in present]  # fmt: skip
     explained = set(meta.get("notes") or {})
 
     def noted(row_name: str) -> bool:  # a note on "sm-uio" covers "sm-uio + cusum" too
@@ -53,7 +55,8 @@ def result_notes(results: Results, board: list[dict]) -> list[str]:
             lo, hi = min(a for _, a in separating), max(a for _, a in separating)
             auc = f"{lo:.2f}" if f"{lo:.2f}" == f"{hi:.2f}" else f"{lo:.2f}-{hi:.2f}"
             notes.append(
-                f"`{det}` detects no fault in {_groups([g for g, _ in separating])} although "
+                f"{md_code(det)} detects no fault in {_groups([g for g, _ in separating])} "
+                "although "
                 f"its scores separate faulty from healthy samples there (AUC {auc}): its "
                 "calibrated threshold lies above its residual during those faults."
             )
@@ -61,7 +64,8 @@ def result_notes(results: Results, board: list[dict]) -> list[str]:
             aucs = [a for _, a in flat if a is not None]
             auc = f" (AUC {max(aucs):.2f} at best)" if aucs else ""
             notes.append(
-                f"`{det}` detects no fault in {_groups([g for g, _ in flat])}, and its scores "
+                f"{md_code(det)} detects no fault in {_groups([g for g, _ in flat])}, and its "
+                "scores "
                 f"barely respond to them{auc}."
             )
 
@@ -85,7 +89,7 @@ def result_notes(results: Results, board: list[dict]) -> list[str]:
                     "threshold toggles: a hold time or a latched evaluator steadies it"
                 )
             notes.append(
-                f"`{det}`: its alarm rises a median of {med:g} times per detected fault "
+                f"{md_code(det)}: its alarm rises a median of {med:g} times per detected fault "
                 f"event (up to {max(ts)}) while the fault lasts{why}."
             )
     return notes

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from fdi_bench.bench.results import Results, SeriesKey
+from fdi_bench.report.escape import csv_text
 from fdi_bench.storage import atomic_path, write_text
 
 __all__ = ["save_results", "save_meta", "load_results", "RecordsError"]
@@ -60,7 +61,7 @@ def save_results(results: Results, out: str | Path) -> Path:
         ("closed_loop", results.closed_loop),
         ("thresholds", results.thresholds),
     ):
-        write_text(out / f"{name}.csv", pd.DataFrame(rows).to_csv(index=False))
+        write_text(out / f"{name}.csv", csv_text(pd.DataFrame(rows)))
         if name in ("runs", "events"):
             write_text(out / f"{name}.json", _json(rows))
     write_text(out / "curves.json", json.dumps(results.curves, separators=(",", ":")) + "\n")

@@ -10,6 +10,7 @@ import pandas as pd
 
 from fdi_bench.bench.metrics import METRICS
 from fdi_bench.bench.results import Results
+from fdi_bench.report.escape import csv_text, md_code, md_text, plain
 from fdi_bench.report.findings import (
     baseline_findings,
     discretization_findings,
@@ -91,7 +92,7 @@ def _markdown(df: pd.DataFrame, floatfmt: str = "{:.4g}") -> str:
             return "-"
         if isinstance(v, float):
             return floatfmt.format(v)
-        return str(v).replace("|", "\\|")
+        return md_text(v)
 
     head = "| " + " | ".join(map(str, df.columns)) + " |"
     sep = "|" + "|".join("---" for _ in df.columns) + "|"
@@ -102,6 +103,7 @@ def _markdown(df: pd.DataFrame, floatfmt: str = "{:.4g}") -> str:
 def _text(df: pd.DataFrame) -> str:
     if df.empty:
         return "(empty)\n"
+    df = df.map(lambda v: plain(v) if isinstance(v, str) else v)  # nothing a terminal acts on
     return df.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.4g}") + "\n"
 
 
@@ -118,7 +120,7 @@ def format_table(
         if both:
             parts.append(leaderboard(results, sort=sort, level="own").assign(level="own"))
         parts = [p for p in parts if len(p)]
-        return pd.concat(parts, ignore_index=True).to_csv(index=False) if parts else "\n"
+        return csv_text(pd.concat(parts, ignore_index=True)) if parts else "\n"
     if fmt == "json":
         own = leaderboard(results, sort=sort, level="own") if both else pd.DataFrame()
         payload = {
@@ -206,7 +208,7 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
     allowance = m.get("clearing_allowance")
     at_budget = resolve_level(results, None) == "budget" and budget is not None
     lines = [
-        f"# fdi-bench leaderboard: suite `{m.get('suite')}`{_version(m)}",
+        f"# fdi-bench leaderboard: suite {md_code(m.get('suite'))}{_version(m)}",
         "",
         f"{m.get('description', '')}",
         "",
@@ -349,7 +351,7 @@ def render(
         written.append(out / f"leaderboard.{ext}")
     trade = tradeoff_table(results)
     if not trade.empty:
-        write_text(out / "tradeoff.csv", trade.to_csv(index=False))
+        write_text(out / "tradeoff.csv", csv_text(trade))
         written.append(out / "tradeoff.csv")
     if figures:
         from fdi_bench.report.figures import make_figures

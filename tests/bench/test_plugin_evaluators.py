@@ -27,6 +27,7 @@ scenario = "back.toml"
 
 FAR = "far[per_hour=100]"
 WRITER = "plugins:WritesTheScores[per_hour=100]"  # tries to write into the scores it gets
+TAKES_FAR = "plugins:TakesFarsName[per_hour=100]"  # reports the label far[per_hour=100]
 # spec -> (row label, status, a fragment of the reason)
 BREAKERS = {
     "plugins:ExitsInCalibrate": ("exits-in-calibrate", "crashed", "exit code 3"),
@@ -57,7 +58,8 @@ def runs(suite):
     with pytest.MonkeyPatch.context() as mp:
         mp.syspath_prepend(str(HOSTILE))
         alone = run_suite(_with(suite, [FAR]), timeout=2.0, progress=False)
-        specs = [FAR, "plugins:CopyOfFar[per_hour=100]", WRITER, *BREAKERS]
+        # The plug-in reporting far's own label is listed first: the built-in keeps it.
+        specs = [TAKES_FAR, FAR, "plugins:CopyOfFar[per_hour=100]", WRITER, *BREAKERS]
         beside = run_suite(_with(suite, specs), timeout=2.0, progress=False, checks=False)
     return alone, beside
 
@@ -120,6 +122,13 @@ def test_the_builtin_rows_are_identical_with_the_plugins_beside_them(runs):
     alone, beside = runs
     for name in ("diff-residual", f"diff-residual + {FAR}", "oracle", "no-alarm"):
         assert _rows(beside, name) == _rows(alone, name), name
+
+
+def test_a_plugin_reporting_a_builtins_label_is_renamed_and_the_run_goes_on(runs):
+    _, beside = runs
+    rows = _rows(beside, f"diff-residual + {FAR}~2")
+    assert {r["level"] for r in rows} == {"own", "budget"}  # its copy at the budget too
+    assert all(r["status"] == "ok" for r in rows)
 
 
 def test_with_the_checks_on_a_plugin_that_breaks_the_contract_is_not_run(suite, monkeypatch):

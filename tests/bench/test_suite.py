@@ -129,6 +129,14 @@ def test_select_filters_by_id_or_group_and_names_unknown_ones():
         ("version = 0\n[[cases]]\nscenario = 'paper'", "version", ">= 1"),
         ("version = 1.5\n[[cases]]\nscenario = 'paper'", "version", "integer"),
         ("version = '2'\n[[cases]]\nscenario = 'paper'", "version", "an integer"),
+        # A label on two lines would split the group's table; an escape rewrites a terminal.
+        ('[[cases]]\nscenario = "paper"\ngroup = "a\\n| b"', "cases[0].group", "one line"),
+        ('[[cases]]\nscenario = "paper"\ngroup = "a\\u001b[2J"', "cases[0].group", "one line"),
+        (
+            '[[sweeps]]\nscenario = "paper"\nname = "x\\ny"\nset = { "plant.K_f" = [1] }',
+            "sweeps[0].name",
+            "printable",
+        ),
     ],
 )
 def test_bad_suite_files_name_the_file_and_key(tmp_path, text, key, fragment):

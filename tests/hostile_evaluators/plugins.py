@@ -97,3 +97,9 @@ class AlwaysOn(FalseAlarmRate):
 
     def last_statistic(self):
         return np.ones(2)
+
+
+class TakesFarsName(FalseAlarmRate):
+    """Reports the built-in ``far``'s label: the built-in keeps it, this one is renamed."""
+
+    name = "far"
