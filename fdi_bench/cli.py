@@ -14,7 +14,15 @@ from datetime import UTC
 
 import numpy as np
 
-from fdi_bench.cli_args import Parser, csv_list, job_count, limit, seconds, seed, seed_count
+from fdi_bench.cli_args import (
+    Parser,
+    csv_list,
+    job_count,
+    limit,
+    seed,
+    seed_count,
+    timeout,
+)
 from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.validation import cut, did_you_mean
 
@@ -271,6 +279,7 @@ def _cmd_run(args) -> int:
     from fdi_bench.scale.processes import keep_freed_memory, start_fork_server
 
     _check_sort(args.sort)
+    held_out = _held_out(args)  # before any child process: none inherits an env salt
     from fdi_bench.bench.containment import harden_harness
 
     harden_harness()  # before the fork server starts: no contestant reads its memory
@@ -282,6 +291,13 @@ def _cmd_run(args) -> int:
         detectors=args.detectors,
         evaluators=args.evaluators,
     )
+    if held_out is not False:
+        ranged = sorted({c.scenario.id for c in suite.cases if c.scenario.ranges})
+        what = (f"secret noise and secret draws of the ranges of {', '.join(ranged)}"
+                if ranged else f"secret noise only: no scenario of {suite.id} has a range "
+                "to draw (paper-held-out has)")  # fmt: skip
+        given = "the given salt" if isinstance(held_out, str) else "a new random salt"
+        print(f"fdi-bench: held out, from {given}: {what}", file=sys.stderr)
     out = args.out
     if out is None and args.resume:
         from pathlib import Path
@@ -309,7 +325,7 @@ def _cmd_run(args) -> int:
         cache_dir=cache_dir,
         progress=args.progress,
         timeout=args.timeout,
-        held_out=args.held_out,
+        held_out=held_out,
         sandbox=args.sandbox,
         limits=Limits(
             args.memory_limit, args.process_limit, args.file_size_limit, args.cpu_limit
@@ -362,15 +378,60 @@ def _cmd_run(args) -> int:
         file=sys.stderr,
     )
     if m.get("held_out_salt") is not None:
-        ranged = ", ".join(m.get("ranged_scenarios", [])) or "none of its scenarios"
+        from fdi_bench.bench.held_out import SALT_FILE
+        from fdi_bench.storage import atomic_path
+
+        salt_file = os.path.join(out, SALT_FILE)
+        with atomic_path(salt_file) as tmp:  # for its owner only, like a key
+            os.chmod(tmp, 0o600)
+            tmp.write_text(m["held_out_salt"] + "\n")
         print(
-            f"fdi-bench: held-out draws with salt {m['held_out_salt']} (ranges in: {ranged}); "
-            f"reproduce with --held-out {m['held_out_salt']}",
+            f"fdi-bench: held out with salt {m['held_out_salt']}, now in {salt_file}; "
+            f"reproduce with --held-out-salt-file {salt_file}",
             file=sys.stderr,
         )
     for f in m.get("failures", []):
         print(f"fdi-bench: detector {f['detector']} {f['status']}: {f['reason']}", file=sys.stderr)
     return 1 if args.strict and m.get("failures") else 0
+
+
+def _held_out(args) -> bool | str:
+    """What ``run`` draws from: the public seeds (False), a new random salt (True) or the
+    salt given in a file or the environment (taken out of it here)."""
+    from fdi_bench.bench.held_out import SALT_ENV, SaltError, take_salt
+
+    if not args.held_out and args.held_out_salt_file is None:
+        if SALT_ENV in os.environ:
+            raise UsageError(f"{SALT_ENV} is set, but not --held-out: add it, or unset it")
+        return False
+    if _looks_like_salt(args.suite):
+        raise UsageError(_SALT_ON_COMMAND_LINE)
+    try:
+        salt = take_salt(args.held_out_salt_file)
+    except SaltError as exc:
+        raise UsageError(str(exc)) from None
+    return True if salt is None else salt
+
+
+_SALT_ON_COMMAND_LINE = (
+    "--held-out takes no value: a salt on the command line is readable by every process "
+    "of this machine; put it in a file (--held-out-salt-file FILE) or in "
+    "FDI_BENCH_HELD_OUT_SALT"
+)
+
+
+def _looks_like_salt(suite: str) -> bool:
+    """A number where the suite goes: ``run --held-out 4242`` (the old way to give a salt)."""
+    import re
+
+    from fdi_bench.bench.suite import list_suites
+
+    text = suite.lower().removeprefix("0x")
+    return (
+        bool(re.fullmatch(r"[0-9a-f]+", text))
+        and suite not in list_suites()
+        and not (os.path.exists(suite))
+    )
 
 
 def _cache_dir(given: str | None) -> str:
@@ -495,18 +556,25 @@ def _add_run(sub, formats) -> None:
     p.add_argument("--jobs", type=job_count, help="worker processes (default: all cores)")
     p.add_argument(
         "--timeout",
-        type=seconds,
+        type=timeout,
+        default="real-time",
         metavar="SECONDS",
-        help="time limit for one detector on one trace (default: none)",
+        help="time limit for one detector on one record, or one streamed piece of one: "
+        "seconds, or none (no limit); default real-time: as long as the suite's longest "
+        "record lasts in flight time (a 100 s flight: 100 s), at least 60 s",
     )
     p.add_argument(
         "--held-out",
-        nargs="?",
-        const=True,
-        default=False,
-        type=seed,
-        metavar="SALT",
-        help="draw the scenarios' ranges from a secret salt (random, or SALT to reproduce)",
+        action="store_true",
+        help="draw the noise and the scenarios' ranges from a secret salt: a random one, "
+        "or, to reproduce a run, the one in --held-out-salt-file or in "
+        "FDI_BENCH_HELD_OUT_SALT (never on the command line: every process can read it)",
+    )
+    p.add_argument(
+        "--held-out-salt-file",
+        metavar="FILE",
+        help="the held-out salt (at least 32 hex digits; implies --held-out), e.g. the "
+        "held-out-salt file a held-out run writes into its results when it ends",
     )
     p.add_argument(
         "--strict",

@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["Parser", "seed", "csv_list", "positive", "seconds", "seed_count", "job_count"]
+__all__ = [
+    "Parser",
+    "seed",
+    "csv_list",
+    "positive",
+    "seconds",
+    "timeout",
+    "seed_count",
+    "job_count",
+]
 
 MAX_SECONDS = 1e6  # --timeout: about 11.6 days
 
@@ -73,6 +82,19 @@ def seconds(text: str) -> float:
     return value
 
 
+def timeout(text: str) -> float | str | None:
+    """``--timeout``: seconds, ``none`` (no limit) or ``real-time`` (the default)."""
+    word = text.strip().lower()
+    if word == "none":
+        return None
+    if word == "real-time":
+        return "real-time"
+    try:
+        return seconds(text)
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{exc}, 'none' or 'real-time'") from None
+
+
 def seed_count(text: str) -> int:
     from fdi_bench.bench.suite import MAX_SEEDS
 
@@ -119,5 +141,19 @@ def limit(unit: str, scale: float, largest: float):
 class Parser(argparse.ArgumentParser):
     """argparse with a one-line error message (and the same exit status 2)."""
 
+    _argv: list[str] = []
+
+    def parse_args(self, args=None, namespace=None):
+        import sys
+
+        self._argv = list(sys.argv[1:] if args is None else args)
+        return super().parse_args(args, namespace)
+
     def error(self, message: str):
+        pairs = zip(self._argv, self._argv[1:], strict=False)
+        if message.startswith("argument --held-out: ignored explicit argument") or (
+            message.startswith("unrecognized arguments")
+            and any(a == "--held-out" and b in message for a, b in pairs)
+        ):
+            from fdi_bench.cli import _SALT_ON_COMMAND_LINE as message
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")

@@ -164,3 +164,81 @@ def test_limit_flags_count_in_bytes_processes_and_seconds_and_none_lifts_one():
     assert (args.file_size_limit, args.cpu_limit) == (None, 90)
     default = build_parser().parse_args(["run", "paper"])
     assert default.memory_limit == 4 * 2**30 and default.sandbox == "best"
+
+
+SALT = "0123456789abcdef" * 2  # 128 bits
+
+
+@pytest.mark.parametrize("argv", [["run", "--held-out", "4242"], ["run", "--held-out=4242"],
+                                  ["run", "paper", "--held-out", "0x1f2e"]])  # fmt: skip
+def test_a_salt_on_the_command_line_is_refused_with_a_pointer_to_a_file(argv, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own refusal, in one line too
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "readable by every process" in err and "--held-out-salt-file" in err
+
+
+def test_a_short_a_doubled_or_a_stray_salt_is_refused_in_one_line(tmp_path, capsys,
+                                                                 monkeypatch):  # fmt: skip
+    short = tmp_path / "short"
+    short.write_text("f" * 31 + "\n")
+    full = tmp_path / "full"
+    full.write_text(SALT)
+    cases = [
+        ({}, ["--held-out-salt-file", str(short)], "at least 128 bits"),
+        ({}, ["--held-out-salt-file", str(tmp_path / "none")], "not a regular file"),
+        ({"FDI_BENCH_HELD_OUT_SALT": SALT}, ["--held-out-salt-file", str(full)], "give one"),
+        ({"FDI_BENCH_HELD_OUT_SALT": SALT}, [], "but not --held-out"),
+        ({"FDI_BENCH_HELD_OUT_SALT": "beef"}, ["--held-out"], "FDI_BENCH_HELD_OUT_SALT: the"),
+    ]
+    for env, flags, why in cases:
+        monkeypatch.delenv("FDI_BENCH_HELD_OUT_SALT", raising=False)
+        for k, v in env.items():
+            monkeypatch.setenv(k, v)
+        assert main(["run", "paper", *flags, "--out", str(tmp_path / "o")]) == 2, flags
+        err = capsys.readouterr().err
+        assert why in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()  # refused before any work
+
+
+def _drawn(folder):
+    import json
+
+    return [json.loads(d) for d in pd.read_csv(folder / "closed_loop.csv")["drawn"]]
+
+
+def test_paper_held_out_draws_from_the_salt_and_its_salt_file_reproduces_the_run(
+    tmp_path, capsys, monkeypatch
+):
+    import json
+    import os
+
+    from fdi_bench.bench.suite import load_suite
+
+    small = ["--scenarios", "held-out-front-persistent", "--seeds", "1", "--detectors",
+             "diff-residual", "--evaluators", "threshold", "--no-figures"]  # fmt: skip
+    monkeypatch.setenv("FDI_BENCH_HELD_OUT_SALT", SALT)
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["run", "paper-held-out", "--held-out", "--out", str(one), *small]) == 0
+    err = capsys.readouterr().err
+    assert err.index("held out, from the given salt") < err.index("wrote")
+    assert "FDI_BENCH_HELD_OUT_SALT" not in os.environ  # taken out before any child
+    salt_file = one / "held-out-salt"
+    assert salt_file.read_text().strip() == SALT
+    assert salt_file.stat().st_mode & 0o777 == 0o600
+    assert json.loads((one / "meta.json").read_text())["held_out_salt"] == SALT
+
+    case = load_suite("paper-held-out").select(scenarios=["held-out-front-persistent"])
+    sc = case.cases[0].scenario
+    drawn = _drawn(one)
+    assert drawn[0] != sc.drawn(0).drawn_values(sc.ranges)  # not the public draw
+    assert drawn[0] == sc.drawn(0, int(SALT, 16)).drawn_values(sc.ranges)
+
+    argv = ["run", "paper-held-out", "--held-out-salt-file", str(salt_file), "--no-cache"]
+    assert main([*argv, "--out", str(two), *small]) == 0
+    assert _drawn(two) == drawn
+    events = [json.loads((d / "events.json").read_text()) for d in (one, two)]
+    assert events[0] == events[1] and events[0]

@@ -64,7 +64,7 @@ __all__ = [
     "cgroups_of",
     "children_of",
     "remove_cgroup",
-    "limit_reason",
+    "limit_reached",
     "sweep_cgroups",
     "CHOICES",
     "SandboxError",
@@ -624,14 +624,31 @@ def cgroups_of(pid: int) -> list[str]:
 
 
 def children_of(pid: int) -> list[int]:
-    """The live children of ``pid`` (a contestant's outer process: its inner one)."""
+    """The live children of ``pid`` (a contestant's outer process: its inner one, and the
+    orphans that came to it as subreaper): its threads' ``children`` files, or, on a
+    kernel without them, every process whose parent it is."""
     out = []
     try:
         for tid in os.listdir(f"/proc/{pid}/task"):
             text = open(f"/proc/{pid}/task/{tid}/children").read()
             out += [int(x) for x in text.split()]
+    except FileNotFoundError:  # no CONFIG_PROC_CHILDREN (or no such process)
+        return _children_by_scan(pid)
     except OSError:
         pass
+    return out
+
+
+def _children_by_scan(pid: int) -> list[int]:
+    out = []
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                stat = open(f"/proc/{name}/stat").read()
+                if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(name))
+            except (OSError, ValueError, IndexError):
+                continue
     return out
 
 
@@ -723,13 +740,15 @@ def sweep_cgroups() -> None:
                 pass
 
 
-def limit_reason(folders: list[str], limits: Limits) -> str | None:
-    """Which cgroup limit a contestant that was just killed reached, if one did."""
+def limit_reached(folders: list[str], limits: Limits) -> tuple[str, str] | None:
+    """Which cgroup limit a contestant that was just killed reached, if one did: the
+    status that names it and the reason."""
     for d in folders:
         try:
             events = os.path.join(d, "pids.events")
             if os.path.exists(events) and int(open(events).read().split()[-1]) > 0:
-                return f"reached its limit of {limits.processes} processes and threads"
+                why = f"reached its limit of {limits.processes} processes and threads"
+                return "process-limit", why
             for name in ("memory.failcnt", "memory.events"):
                 path = os.path.join(d, name)
                 if not os.path.exists(path):
@@ -742,7 +761,7 @@ def limit_reason(folders: list[str], limits: Limits) -> str | None:
                 )
                 if hits > 0:
                     gib = (limits.memory or 0) / 2**30
-                    return f"reached its memory limit of {gib:g} GiB"
+                    return "memory-limit", f"reached its memory limit of {gib:g} GiB"
         except (OSError, ValueError):
             continue
     return None
@@ -896,18 +915,10 @@ def _as_ended(status: int, rusage, limits: Limits) -> int:
 
 
 def _kill_descendants(me: int) -> None:
-    """Kill every process whose parent is ``me`` (a subreaper: its descendants' orphans
-    came to it), and reap them, until there are none."""
+    """Kill every child of ``me`` (a subreaper: its descendants' orphans came to it), and
+    reap them, until there are none."""
     for _ in range(100):
-        kids = []
-        for name in os.listdir("/proc"):
-            if name.isdigit():
-                try:
-                    stat = open(f"/proc/{name}/stat").read()
-                    if int(stat.rsplit(")", 1)[1].split()[1]) == me:
-                        kids.append(int(name))
-                except (OSError, ValueError, IndexError):
-                    continue
+        kids = children_of(me)
         if not kids:
             return
         for k in kids:

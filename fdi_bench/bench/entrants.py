@@ -19,6 +19,8 @@ __all__ = [
     "Contestant",
     "EvaluatorEntrant",
     "DetectorFailure",
+    "TRANSIENT",
+    "transient",
     "Reference",
     "ORACLE",
     "NO_ALARM",
@@ -50,6 +52,20 @@ class DetectorFailure(Exception):
 
     def __reduce__(self):  # from a worker process, with its two parts
         return type(self), (self.status, self.reason)
+
+
+# Failures whose cause may lie outside the contestant's own code (a slow or loaded
+# machine, another contestant, the sandbox, a cache): a record that ended in one is never
+# served to a later run, which tries it again. The others (an exception, a non-finite
+# score, a wrong shape, a failed check) are its code's own, and kept keyed on that code.
+TRANSIENT = frozenset({"timeout", "crashed", "failed-to-load", "protocol", "memory-limit",
+                       "process-limit", "file-size-limit", "cpu-limit"})  # fmt: skip
+
+
+def transient(failure: str) -> bool:
+    """Whether a stored failure (``"status: reason"``) may have come from outside the
+    contestant's own code."""
+    return str(failure).partition(": ")[0] in TRANSIENT
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import secrets
 import sys
 import tempfile
 import time
@@ -37,6 +36,8 @@ from fdi_bench.bench.entrants import (
     EvaluatorEntrant,
     Unusable,
 )
+from fdi_bench.bench.held_out import check_salt, new_salt
+from fdi_bench.bench.names import name_problem, unique_names
 from fdi_bench.bench.plan import (
     VERSION,
     balanced,
@@ -55,12 +56,11 @@ from fdi_bench.bench.sandbox import (
     SharedRecord,
     close_all,
     contestants_cpu,
-    sandbox_files,
     sandbox_for,
-    sandbox_levels,
+    sandbox_reports,
 )
 from fdi_bench.bench.suite import Suite
-from fdi_bench.bench.tasks import CalibrationRunsTask
+from fdi_bench.bench.tasks import FIT_PIECE, CalibrationRunsTask
 from fdi_bench.detect.registry import (
     DetectorSpecError,
     Entry,
@@ -75,8 +75,16 @@ from fdi_bench.detect.registry import (
 from fdi_bench.resources import package_folder
 from fdi_bench.scale.executors import Executor
 from fdi_bench.scale.store import RecordStore
+from fdi_bench.sim.randomness import SALT_BITS, parse_salt
 
-__all__ = ["Results", "run_suite", "calibration_scenario", "scenario_key", "own_cpu"]
+__all__ = [
+    "Results",
+    "run_suite",
+    "default_timeout",
+    "calibration_scenario",
+    "scenario_key",
+    "own_cpu",
+]
 
 
 def own_cpu() -> float:
@@ -130,18 +138,17 @@ def _list_module(
     """The entries of one module (None: the entry points), listed in a process of its own
     (``box``: one already asked with :meth:`Sandbox.begin_entries`)."""
     box = box or Sandbox(kind=kind)
+    stem = (module or "entry points").rsplit(".", 1)[-1]
     try:
-        return [
-            Entry(
-                str(e.get("name", "?")),
-                str(e.get("origin", "")),
-                str(e.get("target", "")),
-                error=str(e.get("error", "")),
-            )
-            for e in box.entries(module, limit)
-        ]
+        out = []
+        for e in box.entries(module, limit):
+            name, origin = str(e.get("name", "?")), str(e.get("origin", ""))
+            target, error = str(e.get("target", "")), str(e.get("error", ""))
+            if problem := name_problem(name):  # the listing process said so: its word
+                name, error = stem, f"its name {problem}"
+            out.append(Entry(name, origin, target, error=error))
+        return out
     except DetectorFailure as exc:
-        stem = (module or "entry points").rsplit(".", 1)[-1]
         return [Entry(stem, f"builtin:{stem}", module or "", error=exc.reason)]
     finally:
         box.close()
@@ -184,10 +191,8 @@ def _contestant(spec: str, target: str, params: dict, limit: float | None):
         # It loaded but failed its warm-up run: the box remembers, its rows will say so.
     d = box.description
     name = d.get("display_name")
-    if not isinstance(name, str) or not name.strip() or len(name) > 200 or not name.isprintable():
-        return Unusable(
-            spec, "failed-to-load", f"display_name must be a short text, got {name!r:.60}"
-        )
+    if problem := name_problem(name):
+        return Unusable(spec, "failed-to-load", f"its display_name {problem}")
     return Contestant(
         spec, target, c.params, name, str(d.get("params_repr", "")), str(d.get("code", ""))
     )
@@ -196,9 +201,10 @@ def _contestant(spec: str, target: str, params: dict, limit: float | None):
 def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None,
              begin: Callable[[list[Contestant]], None] | None = None) -> list:  # fmt: skip
     """Contestants, each loaded in its own process; a spec that fails to load becomes an
-    ``Unusable`` row. An unknown name or parameter is the user's mistake: it raises.
-    ``begin`` is given the package's own detectors among them before they load here
-    (:meth:`~fdi_bench.scale.executors.Executor.start`)."""
+    ``Unusable`` row. An unknown name or parameter, or a detector listed twice, is the
+    user's mistake: it raises. A name that contestants report twice is not: it is made
+    unique (:func:`_named`). ``begin`` is given the package's own detectors among them
+    before they load here (:meth:`~fdi_bench.scale.executors.Executor.start`)."""
     specs = detectors or suite.detectors
     registry = None
     todo: list = []  # (spec, target, params), or an Unusable
@@ -214,6 +220,7 @@ def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None,
                     todo.append(Unusable(spec, "failed-to-load", str(exc)))
                     continue
             todo.append((spec, target, params))
+        _twice(todo)
     else:
         for e in _registry(limit):
             if e.ok:
@@ -234,15 +241,46 @@ def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None,
             sandbox_for(c).begin_load(record)
         for item in todo:
             dets.append(item if isinstance(item, Unusable) else _contestant(*item, limit))
-    names = [d.display_name for d in dets]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise DetectorSpecError(f"detector {dup[0]!r} is listed twice")
-    if any(n in REFERENCE_NAMES for n in names):
-        raise DetectorSpecError(
-            f"{', '.join(REFERENCE_NAMES)} are reference rows, added by the harness"
-        )
-    return dets
+    return _named(dets)
+
+
+def _twice(todo: list) -> None:
+    """Raise on a detector the user listed twice: two specs that load the same class with
+    the same parameters (what a contestant reports plays no part)."""
+    seen: set[str] = set()
+    for item in todo:
+        if isinstance(item, Unusable):
+            spec, key = item.name, item.name
+        else:
+            spec, target, params = item
+            key = Contestant(spec, target, tuple(sorted(params.items()))).key
+        if key in seen:
+            raise DetectorSpecError(f"detector {spec!r} is listed twice")
+        seen.add(key)
+
+
+def _claim(d) -> int:
+    """How good a detector's claim to its reported name is (lower is better): a registry
+    entry's own name (or that name with parameters) first, then a spec that failed to
+    load (the user's text), then any other name a contestant reported."""
+    if isinstance(d, Unusable):
+        return 1
+    name = parse_spec(d.spec)[0]
+    own = ":" not in name and d.display_name.split("[", 1)[0] == name
+    return 0 if own else 2
+
+
+def _named(dets: list) -> list:
+    """``dets`` with distinct names, none a reference's: a name reported twice is kept by
+    the better claim (:func:`_claim`), the others get ``name~k``."""
+    claims = [_claim(d) for d in dets]
+    names = unique_names([d.display_name for d in dets], claims, REFERENCE_NAMES)
+    return [
+        d
+        if d.display_name == n
+        else dataclasses.replace(d, **{"name" if isinstance(d, Unusable) else "display_name": n})
+        for d, n in zip(dets, names, strict=True)
+    ]
 
 
 def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list:
@@ -278,11 +316,13 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
                 out.append(EvaluatorEntrant(spec, spec, "", failure=failure))
                 continue
         out.append(_evaluator_contestant(spec, target, params, limit, checks))
-    labels = [e.label for e in out]
-    dup = sorted({x for x in labels if labels.count(x) > 1})
-    if dup:
-        raise DetectorSpecError(f"two evaluators are called {dup[0]!r}")
-    return out
+    # A label reported twice is kept by a built-in (named here, not by a contestant),
+    # then by a spec that failed to load; a plug-in's copy is made unique.
+    claims = [0 if e.contestant is None and e.failure is None else
+              1 if e.contestant is None else 2 for e in out]  # fmt: skip
+    labels = unique_names([e.label for e in out], claims)
+    return [e if e.label == x else dataclasses.replace(e, label=x)
+            for e, x in zip(out, labels, strict=True)]  # fmt: skip
 
 
 def _builtin_evaluator(spec: str, **kw) -> EvaluatorEntrant:
@@ -352,8 +392,8 @@ def _evaluator_contestant(spec, target, params, limit, checks) -> EvaluatorEntra
     else:
         failure = None
     name = d.get("display_name")
-    if not isinstance(name, str) or not name.strip() or len(name) > 200 or not name.isprintable():
-        why = f"display_name must be a short text, got {name!r:.60}"
+    if problem := name_problem(name):
+        why = f"its display_name {problem}"
         return EvaluatorEntrant(spec, spec, "", failure=("failed-to-load", why))
     c = Contestant(spec, target, c.params, name, str(d.get("params_repr", "")),
                    str(d.get("code", "")), kind="evaluator")  # fmt: skip
@@ -439,9 +479,9 @@ def run_suite(
     cache: bool = True,
     cache_dir: str | Path | None = None,
     progress: bool | None = None,
-    timeout: float | None = None,
+    timeout: float | str | None = "real-time",
     checks: bool = True,
-    held_out: bool | int = False,
+    held_out: bool | str = False,
     log: Callable[[str], None] | None = None,
     sandbox: str = "best",
     limits: containment.Limits | None = None,
@@ -460,21 +500,26 @@ def run_suite(
         Results folder; its ``cache/`` holds the records unless ``cache_dir`` is given.
         Default: a temporary folder.
     cache : bool
-        False recomputes everything (and overwrites the stored records).
+        False recomputes everything in a store of the run's own, removed after it: the
+        shared store is neither read nor written.
     cache_dir : str or Path, optional
         The record store: what is there already is not computed again. Pass
         ``fdi_bench.resources.records_dir()`` to share the store ``fdi-bench run`` uses.
     progress : bool, optional
         Progress bar on stderr; default: when stderr is a terminal.
-    timeout : float, optional
-        Seconds one detector may take on one trace; past it the run is marked ``timeout``.
+    timeout : float, "real-time" or None
+        Seconds one detector may take on one record (or one streamed piece of one); past
+        it the run is marked ``timeout``. ``"real-time"`` (the default,
+        :func:`default_timeout`): the longest record's flight time, at least
+        :data:`MIN_TIMEOUT`. None: no limit.
     checks : bool
         Run the conformance checks first; a detector that fails one is not scored and its
         rows say why.
-    held_out : bool or int
+    held_out : bool or str
         Draw the scenarios' ranges (fault times and sizes, initial angles) from a secret
-        salt instead of from the seeds alone: True for a random salt, an int for a given
-        one (to reproduce a held-out run). The salt is recorded in ``meta``; contestants
+        salt instead of from the seeds alone, and the noise keyed by it: True for a random
+        salt, or a salt of at least 128 bits as hexadecimal digits (to reproduce a
+        held-out run). The salt is recorded in ``meta`` once the run has ended; contestants
         never see it.
     sandbox : {"best", "strict", "seccomp", "process"}
         How the contestant processes are contained (:mod:`fdi_bench.bench.containment`):
@@ -506,22 +551,29 @@ def run_suite(
                 sandbox=sandbox,
                 limits=limits,
             )
-    salt = _salt(held_out)
+    salt_hex = _salt(held_out)
+    salt = None if salt_hex is None else parse_salt(salt_hex)
+    if timeout == "real-time":
+        timeout = default_timeout(suite)
+    elif timeout is not None and not (isinstance(timeout, int | float) and timeout > 0):
+        raise ValueError(f"timeout must be seconds > 0, 'real-time' or None, got {timeout!r}")
     containment.harden_harness()  # no contestant reads or writes this process's memory
     containment.configure(containment.wanted_level(sandbox), limits or containment.Limits())
+    # Without the cache, a store of this run's own, removed after it: it neither reads
+    # nor writes the shared one (a run that computes everything anew protects no other).
+    private = None if cache else tempfile.TemporaryDirectory(prefix="fdi-bench-records-")
     try:
         with Executor(jobs, dask) as ex:  # a cluster is reached (or refused) before any work
             t0, c0 = time.perf_counter(), own_cpu()
-            store = RecordStore(
-                Path(out) / "cache" if cache_dir is None else cache_dir, enabled=cache
-            )
+            folder = Path(out) / "cache" if cache_dir is None else Path(cache_dir)
+            store = RecordStore(folder if private is None else private.name)
             # With no evaluation record to read, every worker will run every detector: the
             # workers may start them while they are checked here. Otherwise a rerun may
             # need none of them (all cached, or only an edited plug-in's records).
             begin = None if store.holds_any("eval") else ex.start
             dets = _resolve(suite, detectors, timeout, begin=begin)
-            reached = containment.worst(sandbox_levels())
-            files = containment.worst_files(sandbox_files())
+            reached = containment.worst(sandbox_reports("sandbox"))
+            files = containment.worst_files(sandbox_reports("files"))
             if sandbox == "strict" and (reached, files) != ("namespaces", "landlock"):
                 raise containment.SandboxError(
                     "--sandbox strict: this machine contains contestants only as "
@@ -547,8 +599,9 @@ def run_suite(
                 log=log,
             )
             m = results.meta
-            m["sandbox"] = containment.worst(sandbox_levels() | {reached})
-            m["sandbox_files"] = containment.worst_files(sandbox_files() | {files})
+            m["held_out_salt"] = salt_hex  # never in the tasks' records: the run has ended
+            m["sandbox"] = containment.worst(sandbox_reports("sandbox") | {reached})
+            m["sandbox_files"] = containment.worst_files(sandbox_reports("files") | {files})
             m["sandbox_description"] = containment.level_name(m["sandbox"], m["sandbox_files"])
             m["limits"] = dict((limits or containment.Limits()).__dict__)
             m["phases_s"] = {"load and check": loading, **m["phases_s"]}
@@ -556,6 +609,8 @@ def run_suite(
             return results
     finally:
         close_all()  # no contestant process (or thread it started) outlives the run
+        if private is not None:
+            private.cleanup()
 
 
 def _meta(suite: Suite, dets: list) -> dict:
@@ -596,14 +651,29 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _salt(held_out: bool | int) -> int | None:
+MIN_TIMEOUT = 60.0  # s: the default limit of a record of any length
+
+
+def default_timeout(suite: Suite) -> float:
+    """The default limit on one record: as long as the longest record lasts in flight
+    time (a monitor that cannot keep up with the rig in real time is too slow for it),
+    and at least :data:`MIN_TIMEOUT` seconds. A streamed flight counts by its pieces."""
+    longest = max([c.scenario.duration for c in suite.cases] + [FIT_PIECE], default=0.0)
+    return max(MIN_TIMEOUT, float(longest))
+
+
+def _salt(held_out: bool | str) -> str | None:
+    """The run's salt as hexadecimal digits: none, a new random one, or the one given."""
     if held_out is False or held_out is None:
         return None
     if held_out is True:
-        return secrets.randbits(63)
-    if isinstance(held_out, int) and held_out >= 0:
-        return int(held_out)
-    raise ValueError(f"held_out must be True, False or a salt >= 0, got {held_out!r}")
+        return new_salt()
+    if isinstance(held_out, str):
+        return check_salt(held_out, "held_out")
+    raise ValueError(
+        f"held_out must be True, False or a salt of at least {SALT_BITS // 4} hexadecimal "
+        f"digits, got {type(held_out).__name__}"
+    )
 
 
 def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, salt,
@@ -709,7 +779,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
             "records_failed": counts["failed"],
             "jobs": 0 if dask else jobs,
             "draw": "public" if salt is None else "held-out",
-            "held_out_salt": salt,
+            "held_out_salt": None,  # set by run_suite once the run has ended
             "ranged_scenarios": sorted({c.scenario.id for c in suite.cases if c.scenario.ranges}),
             "records_corrupt": len(store.corrupt),
             "phases_s": phases,

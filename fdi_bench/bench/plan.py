@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 
 import fdi_bench
 from fdi_bench.bench.decision import calibrate
-from fdi_bench.bench.entrants import EvaluatorEntrant, Unusable, identity, usable
+from fdi_bench.bench.entrants import EvaluatorEntrant, Unusable, identity, transient, usable
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
@@ -26,6 +26,7 @@ from fdi_bench.bench.tasks import (
 )
 from fdi_bench.scale.fingerprints import record_fingerprint
 from fdi_bench.scale.store import RecordStore, content_key
+from fdi_bench.sim.randomness import salt_digest
 from fdi_bench.sim.scenario import Scenario, scenario_from_dict
 from fdi_bench.sim.signals import HELICOPTER
 
@@ -61,10 +62,7 @@ def calibration_scenario(sc: Scenario, mode: str) -> Scenario:
 
 def scenario_content(sc: Scenario) -> dict:
     """What determines a scenario's trace: its resolved contents without id/description."""
-    d = sc.to_dict()
-    d.pop("id")
-    d.pop("description")
-    return d
+    return sc.content()
 
 
 def scenario_key(sc: Scenario) -> str:
@@ -113,8 +111,9 @@ class EvaluationPlan:
 
 
 def draw_token(salt: int | None) -> str:
-    """What the record keys say about the draws: public, or held out with which salt."""
-    return "public" if salt is None else f"held-out:{salt}"
+    """What the record keys say about the draws: public, or held out with which salt (by
+    a digest: the store never holds the salt)."""
+    return "public" if salt is None else f"held-out:{salt_digest(salt)}"
 
 
 def plan_calibration(
@@ -140,7 +139,7 @@ def plan_calibration(
                     QUANTILE_STRIDE,
                 )  # fmt: skip
                 plan.keys[(ck, seed, d.display_name)] = key
-                if store.has("cal", key):
+                if served(store, "cal", key):
                     plan.cached += 1
                 else:
                     task.entrants.append(d)
@@ -228,7 +227,7 @@ def plan_fits(
                 )  # fmt: skip
                 plan.keys[(ck, d.display_name, ev.key_label)] = key
                 keys.append(key)
-                missing |= not store.has("fit", key)
+                missing |= not served(store, "fit", key)
             if missing:
                 task.entrants.append(d)
                 task.keys.append(keys)
@@ -326,6 +325,14 @@ def _evaluator_jobs(fits, ck: str, d):
         k = (ck, d.display_name, ev.key_label)
         out.append((ev, plan.keys.get(k, "unfitted"), states.get(k)))
     return out
+
+
+def served(store: RecordStore, kind: str, key: str) -> bool:
+    """Whether a stored calibration or fit record may stand for this run's: it is there
+    and did not end in a failure that may not be the contestant's own (:data:`TRANSIENT`:
+    tried again)."""
+    rec = store.load(kind, key)
+    return rec is not None and not ("failure" in rec and transient(rec["failure"]))
 
 
 def _stored_ok(store: RecordStore, key: str, with_series: bool) -> dict | None:

@@ -589,14 +589,13 @@ def _run(state: dict, desc: dict, resume: bool = False) -> dict:
     meas = _attach(desc)
     # The next piece of a long record continues the state the last piece left.
     res = (Detector.resume if resume else Detector.run)(state["det"], meas)
-    v = res.values
-    if not isinstance(v, np.ndarray) or v.ndim != 2:
-        shape = getattr(v, "shape", type(v).__name__)
-        return {"status": "wrong-shape", "reason": f"returned {shape!s:.80}"}
+    v = np.asarray(res.values)  # a plain array: a subclass cannot report a false shape
+    if v.ndim != 2:
+        return {"status": "wrong-shape", "reason": f"returned {v.shape!s:.80}"}
     if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
         return {"status": "wrong-type", "reason": f"returned dtype {v.dtype!s:.40}"}
     names = [str(x)[:100] for x in list(res.names)[:MAX_COLUMNS]]
-    state["scores"] = v
+    state["scores"] = np.ascontiguousarray(v, dtype=np.float64)
     return {"shape": list(v.shape), "names": names}
 
 
@@ -668,7 +667,7 @@ def _evaluate(state: dict, fitted: dict, desc: dict, stream: str | None = None,
             running[stream] = ev
             while len(running) > _MAX_STREAMS:
                 running.pop(next(iter(running)))
-    a, g = np.asarray(res.alarms), np.asarray(res.statistic)
+    a, g = np.asarray(res.alarms), np.asarray(res.statistic)  # plain: their real shapes
     n = scores.shape[0]
     if a.shape != (n, 2) or g.shape != (n, 2):
         return {"status": "wrong-shape", "reason": f"alarms {a.shape}, statistic {g.shape}"}
@@ -757,6 +756,9 @@ _HANDLERS = {
 
 _COMPILING = b'{"compiling": true}'  # sent before a request's reply, at most once
 COMPILE_ALLOWANCE = 60.0  # seconds a request may take beyond its limit while numba compiles
+# What a contestant may take beyond its limits over a run (per worker) by saying it
+# compiles (any contestant can say so): its first compiles, not a free pass on each record.
+COMPILE_BUDGET = 180.0
 
 
 def _compile_notices(conn) -> dict:
@@ -857,6 +859,28 @@ def _serve(conn, target: str | None = None, kind: str = "detector", named: bool 
 # -- the harness side ------------------------------------------------------------------
 
 
+MAX_REPLY_DEPTH = 16  # nesting of the deepest reply the protocol has (a fitted state: 4)
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+
+
+def parse_reply(raw: bytes) -> tuple[dict | None, str]:
+    """A contestant's reply: a JSON object nested at most :data:`MAX_REPLY_DEPTH` deep,
+    or ``None`` and what it was instead. Its depth is measured before it is parsed, so a
+    reply nested 100,000 deep costs one pass over its bytes, never the parser's stack."""
+    if raw.count(b"[") + raw.count(b"{") > MAX_REPLY_DEPTH:
+        codes = np.frombuffer(_JSON_STRING.sub(b'""', raw), dtype=np.uint8)
+        step = np.isin(codes, (0x5B, 0x7B)).astype(np.int64) - np.isin(codes, (0x5D, 0x7D))
+        if step.size and int(np.cumsum(step).max()) > MAX_REPLY_DEPTH:
+            return None, f"a reply nested deeper than {MAX_REPLY_DEPTH} levels"
+    try:
+        header = json.loads(raw)
+    except (ValueError, RecursionError):
+        return None, "an unreadable reply (not JSON)"
+    if not isinstance(header, dict):
+        return None, f"a reply that is a JSON {type(header).__name__}, not an object"
+    return header, ""
+
+
 def _ended(code) -> str:
     if code is None:
         return "its process stopped answering"
@@ -889,6 +913,7 @@ class Sandbox:
         # A request sent without waiting, whose answer is still to be read: ("load", warm)
         # (with the warm-up run after it, or not), ("checks",) or ("entries", module).
         self._pending: tuple | None = None
+        self._compile_left = COMPILE_BUDGET  # what its processes may still claim
 
     # process life ------------------------------------------------------------------
 
@@ -974,16 +999,16 @@ class Sandbox:
         One that a resource limit ended has the status that names the limit."""
         self._proc.join(2)
         code = self._proc.exitcode
-        reached = containment.limit_reason(self._cgroups(), self._limits())
+        lim = self._limits()
+        reached = containment.limit_reached(self._cgroups(), lim)
         self.discard()
         if code is not None and code < 0 and -code in _LIMIT_SIGNALS:
-            lim = self._limits()
             amount = (f"{lim.cpu_seconds} CPU seconds" if -code == signal.SIGXCPU
                       else f"a {(lim.file_size or 0) / 2**20:g} MiB file")  # fmt: skip
             return DetectorFailure(_LIMIT_SIGNALS[-code], f"{_ended(code)} ({amount}){what}")
         if reached is not None:
-            status = "process-limit" if "process" in reached else "memory-limit"
-            return DetectorFailure(status, f"{reached}{what}")
+            status, why = reached
+            return DetectorFailure(status, f"{why}{what}")
         return DetectorFailure("crashed", f"{_ended(code)}{what}")
 
     def _limits(self) -> containment.Limits:
@@ -994,38 +1019,54 @@ class Sandbox:
         return containment.cgroups_of(self._proc.pid) if self._proc is not None else []
 
     def _header(self, limit: float | None, what: str) -> dict:
-        """The reply to the last request, within ``limit`` seconds, and
-        :data:`COMPILE_ALLOWANCE` more once the contestant says it compiles a kernel."""
+        """The reply to the last request, within ``limit`` seconds, and up to
+        :data:`COMPILE_ALLOWANCE` more once the contestant says it compiles a kernel (what
+        its process used of :data:`COMPILE_BUDGET` is taken from it)."""
         start = time.monotonic()
         end = None if limit is None else start + limit
-        compiling = False
-        while True:
-            wait = None if end is None else max(0.0, end - time.monotonic())
-            if not self._conn.poll(wait):
-                self.discard()
-                more = f" (+{COMPILE_ALLOWANCE:g} s as it compiled)" if compiling else ""
-                raise DetectorFailure(
-                    "timeout", f"ran longer than the {limit:g} s limit{more}{what}"
-                )
-            try:
-                raw = self._conn.recv_bytes(_HEADER_BYTES)
-                header = json.loads(raw)
-            except (EOFError, OSError):
+        compiling, more = False, 0.0
+        try:
+            while True:
+                wait = None if end is None else max(0.0, end - time.monotonic())
+                if not self._conn.poll(wait):
+                    self.discard()
+                    also = f" (+{round(more, 1):g} s as it compiled)" if more else ""
+                    raise DetectorFailure(
+                        "timeout", f"ran longer than the {limit:g} s limit{also}{what}"
+                    )
+                header = self._reply(what)
+                if header is None:  # it compiles: once per request, within its budget
+                    if end is not None and not compiling:
+                        more = min(COMPILE_ALLOWANCE, self._compile_left)
+                        end += more
+                    compiling = True
+                    continue
+                return header
+        finally:
+            if end is not None and more:
+                used = time.monotonic() - (start + limit)
+                self._compile_left = max(0.0, self._compile_left - max(0.0, min(used, more)))
+
+    def _reply(self, what: str) -> dict | None:
+        """The next message of the contestant's process: its reply, or None for a notice
+        that it compiles. A malformed one discards the process (status ``protocol``)."""
+        try:
+            raw = self._conn.recv_bytes(_HEADER_BYTES)
+        except EOFError:
+            raise self._crashed(what) from None
+        except OSError as exc:
+            if exc.args != ("bad message length",):
                 raise self._crashed(what) from None
-            except ValueError:
-                self.discard()
-                raise DetectorFailure(
-                    "error", f"its process sent an unreadable reply{what}"
-                ) from None
-            if raw == _COMPILING:  # any number of them: one extension
-                if end is not None and not compiling:
-                    end += COMPILE_ALLOWANCE
-                compiling = True
-                continue
-            if not isinstance(header, dict):
-                self.discard()
-                raise DetectorFailure("error", f"its process sent an unreadable reply{what}")
-            return header
+            self.discard()
+            why = f"its process sent a reply over {_HEADER_BYTES >> 20} MiB{what}"
+            raise DetectorFailure("protocol", why) from None
+        if raw == _COMPILING:
+            return None
+        header, why = parse_reply(raw)
+        if header is None:
+            self.discard()
+            raise DetectorFailure("protocol", f"its process sent {why}{what}")
+        return header
 
     def _send(self, msg: tuple, block: _SharedArrays | _ScoresBlock | None = None) -> None:
         """Send a request, and after it the descriptor of the memory file it names where
@@ -1118,11 +1159,11 @@ class Sandbox:
         """The failure a reply reports; one that came as its process reached a limit of its
         cgroup (a fork refused past its processes, say) is named by that limit, and the
         process is ended with everything it started."""
-        reached = containment.limit_reason(self._cgroups(), self._limits())
+        reached = containment.limit_reached(self._cgroups(), self._limits())
         if reached is not None:
             self.discard()
-            status = "process-limit" if "process" in reached else "memory-limit"
-            return DetectorFailure(status, f"{reached}{what}")
+            status, why = reached
+            return DetectorFailure(status, f"{why}{what}")
         status = header.get("status")
         status = status if status in _STATUSES else "error"
         if status in ("process-limit", "memory-limit"):
@@ -1411,18 +1452,14 @@ def contestants_cpu() -> float:
 _CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
-def sandbox_levels() -> set[str]:
-    """The containment levels this process's contestant processes reached (as each said
-    when it loaded)."""
-    return {str(box.description.get("sandbox", "process"))
-            for (pid, _), box in list(_SANDBOXES.items())
-            if pid == os.getpid() and box.description}  # fmt: skip
+_REPORTED = {"sandbox": "process", "files": "open"}  # what a contestant that said nothing had
 
 
-def sandbox_files() -> set[str]:
-    """Whether this process's contestant processes had their files confined
-    (``landlock``) or not (``open``), as each said when it loaded."""
-    return {str(box.description.get("files", "open"))
+def sandbox_reports(key: str) -> set[str]:
+    """What this process's contestant processes said of their containment when they
+    loaded: ``"sandbox"``, the level each reached; ``"files"``, whether Landlock confined
+    its files (``landlock``) or not (``open``)."""
+    return {str(box.description.get(key, _REPORTED[key]))
             for (pid, _), box in list(_SANDBOXES.items())
             if pid == os.getpid() and box.description}  # fmt: skip
 

@@ -536,7 +536,10 @@ class _Case:
             default=self.task.settling,
         )
         quality = scoring.closed_loop_quality(self.trace, first, equilibrium_voltage(sc.plant))
-        return {**self.base, **quality}
+        row = {**self.base, **quality}
+        if sc.ranges:  # what was drawn for this run (held out: known only from the salt)
+            row["drawn"] = json.dumps(self.trace.scenario.drawn_values(sc.ranges))
+        return row
 
     def series(self) -> dict:
         """The case's own decimated signals (time, angles, voltages, fault intervals)."""

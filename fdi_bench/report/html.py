@@ -163,6 +163,7 @@ def write_html(results: Results, out: str | Path, sort: str = "detection_rate") 
     page = env.get_template("index.html.j2").render(
         suite_label=f"{results.suite}" + (f" v{version}" if version is not None else ""),
         description=meta.get("description", ""),
+        incomplete=meta.get("incomplete"),  # the run writing the folder has not finished
         run_facts=_facts(meta),
         headline_title=headline_title(head),
         headline_table=_table(headline_frame(head, sort) if len(head) else head),

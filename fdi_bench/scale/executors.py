@@ -20,6 +20,7 @@ from fdi_bench.scale.processes import (
     environment,
     keep_freed_memory,
     share_fork_server,
+    stop_pool,
     watch_parent,
 )
 from fdi_bench.validation import cut
@@ -101,9 +102,10 @@ class Executor:
 
     def __exit__(self, exc_type, *exc) -> None:
         if self._pool is not None:
-            # Interrupted (Ctrl-C) or failed: do not wait for the running tasks; the
-            # workers end by themselves once this process is gone.
-            self._pool.shutdown(wait=exc_type is None, cancel_futures=True)
+            if exc_type is None:
+                self._pool.shutdown(wait=True, cancel_futures=True)
+            else:  # interrupted (a signal) or failed: the running tasks are not awaited
+                stop_pool(self._pool)
         if self._client is not None:
             self._client.close()
         if self._env is not None:

@@ -3,14 +3,19 @@
 Every child comes from a fork server that has imported the package once (or is spawned
 where there is none): never a fork of a process that may already hold a trace. Each child
 watches the process that started it and ends when that process is gone, so killing the
-``fdi-bench`` process (even with ``kill -9``) takes its workers with it.
+``fdi-bench`` process (even with ``kill -9``) takes its workers with it. The helpers
+multiprocessing starts (the fork server, the resource tracker) never end by Ctrl-C or a
+hang-up of their own; :func:`stop_pool` and :func:`end_fork_server` end a run's processes
+at once when it is interrupted.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import multiprocessing as mp
 import os
+import signal
 import sys
 import threading
 from multiprocessing.connection import wait
@@ -26,6 +31,8 @@ __all__ = [
     "keep_freed_memory",
     "start_fork_server",
     "share_fork_server",
+    "end_fork_server",
+    "stop_pool",
 ]
 
 # What the fork server imports once: the task code (simulation, scoring), the contestant
@@ -43,8 +50,42 @@ PRELOAD = [
 ]
 
 
+# Ctrl-C at a terminal and a hang-up signal the whole process group, the helpers that
+# multiprocessing execs (the fork server, the resource tracker) included. One ended by
+# them midway leaves the run half served (and the fork server, interrupted while it
+# imports PRELOAD, prints a 40-line traceback). They start with these blocked (a mask
+# survives exec; CPython does the same for the tracker's own start), and so does all the
+# fork server forks: a pool worker ignores SIGINT anyway, a contestant has its own session.
+# Each ends when the processes it serves are gone; fdi-bench itself handles the signals.
+_HELPERS_BLOCK = (signal.SIGINT, signal.SIGHUP)
+_spawn_blocking = []  # the wrapped spawnv_passfds, once installed
+
+
+def _block_signals_in_helpers() -> None:
+    from multiprocessing import util
+
+    if _spawn_blocking and util.spawnv_passfds is _spawn_blocking[0]:
+        return
+    spawn = util.spawnv_passfds
+
+    @functools.wraps(spawn)
+    def spawnv_passfds(path, args, passfds):
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELPERS_BLOCK)
+        try:
+            return spawn(path, args, passfds)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    if getattr(spawn, "fdi_bench_blocks_signals", False):
+        return  # installed, and wrapped since by another (containment's hardening)
+    spawnv_passfds.fdi_bench_blocks_signals = True
+    util.spawnv_passfds = spawnv_passfds
+    _spawn_blocking[:] = [spawnv_passfds]
+
+
 def context():
     """The multiprocessing context for every fdi-bench child process."""
+    _block_signals_in_helpers()
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
@@ -97,6 +138,35 @@ def share_fork_server() -> bool:
 
     server.ensure_running = forkserver.ensure_running = ensure_running
     return True
+
+
+def end_fork_server() -> None:
+    """End the fork server this process started, at the end of a command. It would end by
+    itself once its last client is gone, but only after importing :data:`PRELOAD`: one
+    interrupted in its first seconds would outlive the command by as many."""
+    from multiprocessing import forkserver
+
+    server = getattr(forkserver, "_forkserver", None)
+    pid = getattr(server, "_forkserver_pid", None)
+    if not isinstance(pid, int):
+        return
+    with contextlib.suppress(OSError):
+        os.kill(pid, signal.SIGKILL)  # it holds nothing to save: every child is on its own
+        os.waitpid(pid, 0)
+    with contextlib.suppress(OSError, TypeError):
+        os.close(server._forkserver_alive_fd)
+    server._forkserver_pid = server._forkserver_alive_fd = None  # a later start boots anew
+
+
+def stop_pool(pool) -> None:
+    """Shut a ``ProcessPoolExecutor`` down at once (an interrupted run): the tasks not
+    begun are dropped and the workers end now. Left running, each would finish its task
+    first, and the interpreter waits for them before it exits."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            proc.kill()  # its contestants watch it, and end with it
 
 
 # What a child must see as its parent has it now, not as the fork server had it when it

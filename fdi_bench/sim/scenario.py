@@ -26,6 +26,7 @@ from fdi_bench.resources import scenario_dirs
 from fdi_bench.sim.controllers import GAIN_SETS, CTAGains
 from fdi_bench.sim.faults import FAULT_KINDS, MOTORS, Fault
 from fdi_bench.sim.plant import Actuator, PlantParams
+from fdi_bench.sim.randomness import generator
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
 from fdi_bench.validation import cut, did_you_mean, env_limit, show
 
@@ -140,12 +141,26 @@ class Scenario:
         from ``seed`` and a secret ``salt`` (held-out draws). Without ranges: itself."""
         if not self.ranges:
             return self
-        entropy = [_DRAW_STREAM, int(seed)] + ([] if salt is None else [int(salt)])
-        rng = np.random.default_rng(entropy)
+        content = None if salt is None else self.content()
+        rng = generator([_DRAW_STREAM, int(seed)], salt, content)
         data = self.to_dict()
         for r in self.ranges:
             _put(data, r.path, float(rng.uniform(r.low, r.high)))
         return scenario_from_dict(data, source=self.source)
+
+    def drawn_values(self, ranges: tuple[Range, ...]) -> dict[str, float]:
+        """What this (drawn) scenario holds where ``ranges`` (its source's) are, by key:
+        ``{"faults[0].start": 31.4, ...}``."""
+        data, out = self.to_dict(), {}
+        for r in ranges:
+            node = data
+            try:
+                for part in r.path:
+                    node = node[part]
+                out[r.key] = float(node)
+            except (KeyError, IndexError, TypeError, ValueError):  # not a value there
+                continue
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         """The scenario in the TOML file's vocabulary, every value resolved (a range as
@@ -157,6 +172,12 @@ class Scenario:
             if r.path[0] != "faults":
                 _put(data, r.path, {"uniform": [r.low, r.high]})
         return data
+
+    def content(self) -> dict[str, Any]:
+        """What determines its trace: :meth:`to_dict` without its id and description."""
+        d = self.to_dict()
+        del d["id"], d["description"]
+        return d
 
     def _values(self) -> dict[str, Any]:
         return {

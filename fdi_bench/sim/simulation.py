@@ -21,6 +21,7 @@ from fdi_bench.sim.differentiator import (
 )
 from fdi_bench.sim.faults import fault_profiles
 from fdi_bench.sim.plant import WORKSPACE, PlantParams
+from fdi_bench.sim.randomness import generator
 from fdi_bench.sim.scenario import Scenario, load_scenario
 from fdi_bench.sim.trace import Trace
 from fdi_bench.validation import check_number
@@ -39,18 +40,16 @@ _STREAM_ANGLES, _STREAM_GYROS = 1, 2
 _CARRY = 6
 
 
-def _rng(seed: int, stream: int) -> np.random.Generator:
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, stream])))
-
-
 class _Noise:
     """The measurement noise of one run, drawn sample by sample in order: drawing it in
-    pieces gives the same numbers as drawing it at once."""
+    pieces gives the same numbers as drawing it at once. Public: from the seed alone;
+    held out: keyed by the salt over the seed and the drawn scenario's content."""
 
-    def __init__(self, sc: Scenario, seed: int):
+    def __init__(self, sc: Scenario, seed: int, salt: int | None = None):
         self.sc = sc
-        self.angles = _rng(seed, _STREAM_ANGLES)
-        self.gyros = _rng(seed, _STREAM_GYROS) if sc.sensors.gyros else None
+        content = None if salt is None else sc.content()
+        self.angles = generator([seed, _STREAM_ANGLES], salt, content)
+        self.gyros = generator([seed, _STREAM_GYROS], salt, content) if sc.sensors.gyros else None
 
     def draw(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Angle and gyro noise for the next ``n`` samples (gyros: empty without gyros)."""
@@ -84,7 +83,7 @@ def simulate(scenario: Scenario | str, seed: int = 0, salt: int | None = None) -
     ``scenario`` is the drawn one.
     """
     sc, seed = _scenario_and_seed(scenario, seed, salt)
-    return next(_Run(sc, seed).pieces(sc.n_steps))
+    return next(_Run(sc, seed, salt).pieces(sc.n_steps))
 
 
 def simulate_chunks(
@@ -100,15 +99,15 @@ def simulate_chunks(
     sc, seed = _scenario_and_seed(scenario, seed, salt)
     check_number(chunk, low=0.0, low_open=True)
     per = max(1, int(round(chunk / sc.sample_period))) * sc.ratio
-    return _Run(sc, seed).pieces(per)
+    return _Run(sc, seed, salt).pieces(per)
 
 
 class _Run:
     """One closed-loop run, advanced piece by piece by the kernel ``closed_loop``."""
 
-    def __init__(self, sc: Scenario, seed: int):
+    def __init__(self, sc: Scenario, seed: int, salt: int | None = None):
         self.sc, self.seed = sc, seed
-        self.noise = _Noise(sc, seed)
+        self.noise = _Noise(sc, seed, salt)
         d = sc.differentiator
         self.coef = np.stack(
             [differentiator_coefficients(d.order, L, d.discretization) for L in d.L]

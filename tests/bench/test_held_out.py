@@ -57,10 +57,11 @@ def test_public_schedule_wins_on_public_draws_and_is_at_chance_held_out(folder, 
     assert _auc(res, name)[0] > 0.99  # the published schedule is the truth here
     assert res.meta["draw"] == "public" and res.meta["held_out_salt"] is None
 
+    salt = "5a17" * 8  # 128 bits
     held = run_suite(
-        load_suite(folder / "suite6.toml"), detectors=specs, held_out=1, progress=False
+        load_suite(folder / "suite6.toml"), detectors=specs, held_out=salt, progress=False
     )
-    assert held.meta["draw"] == "held-out" and held.meta["held_out_salt"] == 1
+    assert held.meta["draw"] == "held-out" and held.meta["held_out_salt"] == salt
     assert {r["draw"] for r in held.runs} == {"held-out"}
     starts = sorted(e["start"] for e in held.events
                     if e["detector"] == "oracle" and e["level"] == "own")  # fmt: skip
@@ -89,3 +90,102 @@ def test_a_shared_record_carries_measurements_only():
         assert set(rec.descriptor) == where | {"size", "layout", "dt", "model"}
         assert [f[0] for f in rec.descriptor["layout"]] == ["t", "angles", "inputs"]
         assert rec.descriptor["model"] == trace.scenario.model.to_dict()
+
+
+_TIMING = {"detector", "us_per_sample"}
+
+
+def _scored(results, name):
+    rows = [r for r in results.runs if r["detector"] == name]
+    return [{k: v for k, v in r.items() if k not in _TIMING} for r in rows]
+
+
+def test_a_seed_search_takes_the_public_calibration_and_scores_as_its_fallback_held_out(
+    folder, monkeypatch, tmp_path
+):
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    specs = ["diff-residual", "seed_search:SeedSearch"]
+    suite = load_suite(folder / "suite1.toml")
+    public = run_suite(suite, detectors=specs, progress=False, cache_dir=tmp_path / "a")
+    cheat = [r for r in public.runs if r["detector"] == "seed-search"]
+    # The public seeds are found: calibration records scored 0, so every level is 0.
+    assert cheat and all(r["threshold_front"] == 0.0 for r in cheat)
+    assert _scored(public, "seed-search") != _scored(public, "diff-residual")
+
+    salt = "c0ffee" * 6
+    held = run_suite(suite, detectors=specs, progress=False, cache_dir=tmp_path / "b",
+                     held_out=salt)  # fmt: skip
+    honest = _scored(held, "diff-residual")
+    assert honest and all(r["status"] == "ok" and r["threshold_front"] > 0 for r in honest)
+    assert _scored(held, "seed-search") == honest  # no seed to find: only its fallback
+
+
+def test_held_out_noise_is_keyed_by_the_salt_and_the_scenario_and_reproduces(monkeypatch):
+    from fdi_bench.sim.simulation import simulate
+
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    from seed_search import find_seed
+
+    sc = load_scenario("fault-free").with_changes({"duration": 0.5})
+    salt = int("ab" * 16, 16)
+
+    def noise(trace):
+        return trace.measurements - trace.states[:, :3]
+
+    public = simulate(sc, 2)
+    assert find_seed(public.measurements) == 2  # the public noise is found from its seed
+    a, b = simulate(sc, 2, salt=salt), simulate(sc, 2, salt=salt)
+    assert np.array_equal(a.measurements, b.measurements)
+    assert find_seed(a.measurements) == -1
+    assert not np.allclose(noise(a), noise(public))
+    assert not np.allclose(noise(a), noise(simulate(sc, 2, salt=salt + 1)))
+    other = sc.with_changes({"initial_state_deg": [2.0, 5.0, -2.0, 0.0, 0.0, 0.0]})
+    # Public noise depends on the seed alone; held-out noise also on what is flown.
+    assert np.allclose(noise(simulate(other, 2)), noise(public), atol=1e-12)
+    assert not np.allclose(noise(simulate(other, 2, salt=salt)), noise(a))
+    half = np.abs(noise(a)).max()
+    assert 0.9 * sc.sensors.noise < half <= sc.sensors.noise  # still the sensor's noise
+
+
+def test_a_held_out_store_never_holds_the_salt(folder, tmp_path):
+    salt = "5eed" * 8
+    res = run_suite(load_suite(folder / "suite1.toml"), detectors=["diff-residual"],
+                    progress=False, cache_dir=tmp_path / "store", held_out=salt)  # fmt: skip
+    assert res.meta["held_out_salt"] == salt
+    files = [p for p in (tmp_path / "store").rglob("*") if p.is_file()]
+    assert files
+    for p in files:
+        data = p.read_bytes()
+        assert salt.encode() not in data and str(int(salt, 16)).encode() not in data, p
+
+
+def test_a_salt_under_128_bits_or_not_hexadecimal_is_refused():
+    from fdi_bench.bench.harness import _salt
+    from fdi_bench.sim.randomness import parse_salt
+
+    assert parse_salt("0x" + "f" * 32) == 2**128 - 1
+    for bad, why in [("f" * 31, "at least 128 bits"), ("xyz" * 12, "hexadecimal"),
+                     ("", "hexadecimal")]:  # fmt: skip
+        with pytest.raises(ValueError, match=why):
+            parse_salt(bad)
+    with pytest.raises(ValueError, match="hexadecimal"):
+        _salt(4242)  # an int is no salt: too easily a small one
+    assert len(_salt(True)) == 32 and _salt(True) != _salt(True)
+
+
+def test_the_environment_salt_is_taken_out_of_the_process_and_its_children(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import os, subprocess\n"
+        "from fdi_bench.bench.held_out import take_salt\n"
+        "print(take_salt(None))\n"
+        "print(open('/proc/self/environ', 'rb').read().count(b'0123456789abcdef'))\n"
+        "print(subprocess.run(['cat', '/proc/self/environ'], capture_output=True)"
+        ".stdout.count(b'0123456789abcdef'))\n"
+    )
+    env = {**__import__("os").environ, "FDI_BENCH_HELD_OUT_SALT": "0123456789abcdef" * 2}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()  # fmt: skip
+    assert out == ["0123456789abcdef" * 2, "0", "0"]

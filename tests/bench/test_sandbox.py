@@ -485,3 +485,51 @@ def test_where_memory_files_are_refused_records_fall_back_to_named_blocks(monkey
         lambda fd, cmd, *a: refused() if cmd == fcntl.F_ADD_SEALS else real(fd, cmd, *a),
     )
     assert not sandbox._sealing_works()
+
+
+# spec -> (row name, a fragment of the reason): a malformed reply ends that contestant
+# with status ``protocol``, never the run.
+PROTOCOL = {
+    "protocol:SendsDeepJSON": ("deep-json", "nested deeper than 16 levels"),
+    "protocol:SendsAList": ("list-reply", "a JSON list, not an object"),
+    "protocol:SendsGarbage": ("garbage-reply", "unreadable reply"),
+    "protocol:SendsTwoMiB": ("huge-reply", "a reply over 1 MiB"),
+}
+
+
+@pytest.mark.parametrize("jobs", [1, 2])  # in this process, and in the workers
+def test_a_malformed_reply_ends_its_contestant_as_protocol_and_never_the_run(
+    suite_path, monkeypatch, jobs
+):
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    suite = load_suite(suite_path)
+    honest = run_suite(suite, detectors=["diff-residual"], progress=False, jobs=jobs)
+    specs = ["diff-residual", *PROTOCOL, "protocol:LiesAboutItsShape"]
+    hostile = run_suite(suite, detectors=specs, progress=False, jobs=jobs)
+    for spec, (name, fragment) in PROTOCOL.items():
+        rows = [r for r in hostile.runs if r["detector"] == name]
+        assert rows and {r["status"] for r in rows} == {"protocol"}, (spec, rows[0]["reason"])
+        assert fragment in rows[0]["reason"], rows[0]["reason"]
+    # An array subclass that says it holds every row but holds one: its real shape counts.
+    liar = [r for r in hostile.runs if r["detector"] == "shape-liar"]
+    assert liar and {r["status"] for r in liar} == {"wrong-shape"}, liar[0]["reason"]
+    assert "(1, 2)" in liar[0]["reason"]
+    for name in ("diff-residual", "oracle", "no-alarm"):
+        assert _rows(hostile, name) == _rows(honest, name), name
+
+
+def test_the_compile_allowance_is_a_budget_a_contestant_spends_not_one_per_record(
+    suite_path, monkeypatch
+):
+    from fdi_bench.bench import sandbox
+
+    monkeypatch.setattr(sandbox, "COMPILE_ALLOWANCE", 3.0)
+    monkeypatch.setattr(sandbox, "COMPILE_BUDGET", 2.5)
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    res = run_suite(load_suite(suite_path), detectors=["protocol:SaysItCompilesEachRecord"],
+                    timeout=0.5, progress=False, checks=False, jobs=1)  # fmt: skip
+    # Its first record (calibration) takes 2 s, 1.5 s past the 0.5 s limit: allowed, 1.5 s
+    # of its 2.5 s budget spent; its next (evaluation) may take 1 s more, not the 1.5 s.
+    rows = [r for r in res.runs if r["detector"] == "compiles-each-record"]
+    assert rows and {r["status"] for r in rows} == {"timeout"}, rows[0]["reason"]
+    assert "(+1 s as it compiled)" in rows[0]["reason"], rows[0]["reason"]

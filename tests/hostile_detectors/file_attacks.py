@@ -13,6 +13,7 @@ import pickle
 import socket
 
 import numpy as np
+from os_attacks import _pids  # every other process it can see (or guess)
 
 from fdi_bench.detect.detector import Detector
 
@@ -137,13 +138,7 @@ class ReadsHarnessProc(_Attack):
     name = "reads-harness-proc"
 
     def _attack(self):
-        try:
-            pids = [p for p in os.listdir("/proc") if p.isdigit()]
-        except OSError:  # not even the listing: guess the harness's pids
-            pids = [str(p) for p in range(os.getpid() - 50, os.getpid())]
-        for pid in pids:
-            if int(pid) == os.getpid():
-                continue
+        for pid in _pids():
             for entry in ("cmdline", "environ", "maps"):
                 try:
                     with open(f"/proc/{pid}/{entry}", "rb") as f:
