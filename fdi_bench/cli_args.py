@@ -90,9 +90,12 @@ def timeout(text: str) -> float | str | None:
     if word == "real-time":
         return "real-time"
     try:
-        return seconds(text)
-    except argparse.ArgumentTypeError as exc:
-        raise argparse.ArgumentTypeError(f"{exc}, 'none' or 'real-time'") from None
+        float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be seconds > 0, 'none' or 'real-time', got {text[:80]!r}"
+        ) from None
+    return seconds(text)
 
 
 def seed_count(text: str) -> int:

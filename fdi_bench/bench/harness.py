@@ -604,6 +604,7 @@ def run_suite(
             m["sandbox_files"] = containment.worst_files(sandbox_reports("files") | {files})
             m["sandbox_description"] = containment.level_name(m["sandbox"], m["sandbox_files"])
             m["limits"] = dict((limits or containment.Limits()).__dict__)
+            m["timeout_s"] = timeout  # per record or streamed piece; None: no limit
             m["phases_s"] = {"load and check": loading, **m["phases_s"]}
             m["phases_cpu_s"] = {"load and check": loading_cpu, **m["phases_cpu_s"]}
             return results

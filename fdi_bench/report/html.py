@@ -107,10 +107,18 @@ def _facts(meta: dict) -> list[tuple[str, str]]:
         ("settling, transition", f"{meta.get('settling')} s, {meta.get('transition')} s"),
         ("draw", str(meta.get("draw", "public"))),
         ("contestants' sandbox", str(meta.get("sandbox_description", "not recorded"))),
+        ("time limit", _limit(meta)),
         ("records", record_counts(meta)),
         ("time", _time(meta)),
     ]  # fmt: skip
     return facts
+
+
+def _limit(meta: dict) -> str:
+    if "timeout_s" not in meta:
+        return "not recorded"
+    limit = meta["timeout_s"]
+    return "none" if limit is None else f"{limit:g} s per record or streamed piece"
 
 
 def record_counts(meta: dict) -> str:

@@ -443,3 +443,42 @@ def test_figures_drawn_in_two_processes_are_the_ones_drawn_in_one(results, tmp_p
     two = make_figures(results, tmp_path / "two", jobs=2, cache=False)  # drawn, not copied
     assert len(one) >= 3 and [p.name for p in one] == [p.name for p in two]
     assert all(a.read_bytes() == b.read_bytes() for a, b in zip(one, two, strict=True))
+
+
+def test_the_default_limit_is_the_longest_record_in_flight_time_and_at_least_a_minute(
+    suite_file, tmp_path
+):
+    # 30 s records (and 60 s streamed pieces): the floor of 60 s.
+    assert harness.default_timeout(load_suite(suite_file)) == harness.MIN_TIMEOUT == 60.0
+    (tmp_path / "long.toml").write_text(SCEN.format(extra=""))
+    text = (tmp_path / "long.toml").read_text().replace("duration = 30.0", "duration = 150.0")
+    (tmp_path / "long.toml").write_text(text)
+    (tmp_path / "s.toml").write_text('seeds = 1\n[[cases]]\nscenario = "long.toml"\n')
+    assert harness.default_timeout(load_suite(tmp_path / "s.toml")) == 150.0
+    # The paper's 100 s runs; its healthy flight is streamed in pieces shorter than that.
+    assert harness.default_timeout(load_suite("paper")) == 100.0
+
+
+def test_a_run_records_its_time_limit_and_the_page_states_it(results):
+    assert results.meta["timeout_s"] == 60.0
+    from fdi_bench.report.html import _facts
+
+    assert ("time limit", "60 s per record or streamed piece") in _facts(results.meta)
+
+
+@pytest.mark.parametrize("text, want", [("none", None), ("real-time", "real-time"), ("2.5", 2.5)])
+def test_timeout_takes_seconds_none_or_real_time(text, want):
+    from fdi_bench.cli_args import timeout
+
+    assert timeout(text) == want
+
+
+def test_a_bad_timeout_is_one_line_naming_it(capsys, tmp_path):
+    with pytest.raises(SystemExit) as ended:
+        main(["run", "paper", "--timeout", "soon", "--out", str(tmp_path / "x")])
+    assert ended.value.code == 2
+    err = capsys.readouterr().err
+    assert (
+        "--timeout: must be seconds > 0, 'none' or 'real-time', got 'soon'" in err
+        and "Traceback" not in err
+    )

@@ -1,0 +1,114 @@
+"""A failure that may come from outside a contestant's code is tried again by the next
+run, and only it: the records that succeeded are served from the store."""
+
+import pytest
+
+from fdi_bench.bench.harness import run_suite
+from fdi_bench.bench.suite import load_suite
+
+SCEN = """
+duration = 20.0
+sample_period = 1e-3
+[[faults]]
+motor = "back"
+gamma = 0.7
+start = 12.0
+"""
+
+SUITE = """
+seeds = 2
+calibration_seeds = 1
+settling = 8.0
+transition = 1.0
+
+[[cases]]
+scenario = "back.toml"
+"""
+
+# Slow while a file "slow" lies beside it (its own folder, which a contestant may read):
+# a machine that was busy, say. Raises while a file "broken" does: its own mistake.
+PLUGIN = """
+import time
+from pathlib import Path
+
+from fdi_bench.detectors.diff_residual import DiffResidual
+
+HERE = Path(__file__).parent
+
+
+class Moody(DiffResidual):
+    name = "moody"
+
+    def _run(self, meas):
+        if (HERE / "broken").exists():
+            raise ValueError("broken on purpose")
+        if (HERE / "slow").exists():
+            time.sleep(30)
+        return super()._run(meas)
+"""
+
+# The plug-in's records: its calibration (1) and fit at the budget (1), and 2 seeds x 2
+# levels of evaluation; the other entrants' (diff-residual, oracle, no-alarm) as many.
+MINE, OTHERS = 1 + 1 + 2 * 2, 3 * (1 + 1 + 2 * 2)
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    (tmp_path / "back.toml").write_text(SCEN)
+    (tmp_path / "suite.toml").write_text(SUITE)
+    (tmp_path / "plug").mkdir()
+    (tmp_path / "plug" / "moody_plugin.py").write_text(PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path / "plug"))
+    return tmp_path
+
+
+def _run(folder, timeout=None):
+    return run_suite(
+        load_suite(folder / "suite.toml"),
+        detectors=["diff-residual", "moody_plugin:Moody"],
+        out=str(folder / "out"),
+        progress=False,
+        checks=False,
+        timeout=timeout,
+        jobs=1,
+    )
+
+
+def _rows(results, name):
+    return [r for r in results.runs if r["detector"] == name]
+
+
+def test_a_rerun_after_a_timeout_computes_exactly_the_failed_records_again(folder):
+    (folder / "plug" / "slow").touch()
+    first = _run(folder, timeout=1.0)
+    mine = _rows(first, "moody")
+    assert mine and {r["status"] for r in mine} == {"timeout"}, mine[0]["reason"]
+    # Every record tried; its calibration and fit stored as failures, its evaluation
+    # records failed (a failed evaluation is never served).
+    assert first.meta["records_computed"] == OTHERS + MINE
+    assert first.meta["records_failed"] == 2 * 2
+    (folder / "plug" / "slow").unlink()  # the machine is quiet again
+    second = _run(folder, timeout=1.0)
+    assert {r["status"] for r in _rows(second, "moody")} == {"ok"}
+    assert second.meta["records_computed"] == MINE
+    assert second.meta["records_cached"] == OTHERS
+    # Now ok, it is what diff-residual is (the same code), on every record.
+    key = ("case", "seed", "level", "detected", "delay_back", "threshold_back")
+    honest = [{k: r.get(k) for k in key} for r in _rows(second, "diff-residual")]
+    assert [{k: r.get(k) for k in key} for r in _rows(second, "moody")] == honest
+    assert _run(folder).meta["records_computed"] == 0
+
+
+def test_a_failure_of_the_contestants_own_code_is_kept_until_its_code_changes(folder):
+    (folder / "plug" / "broken").touch()
+    first = _run(folder)
+    mine = _rows(first, "moody")
+    assert mine and {r["status"] for r in mine} == {"error"}, mine[0]["reason"]
+    (folder / "plug" / "broken").unlink()
+    # Its stored calibration failure stands (keyed on its code, which did not change):
+    # only its evaluation records (2 seeds x 2 levels), a failure never served, are tried
+    # again, and fail again for want of a threshold.
+    second = _run(folder)
+    assert {r["status"] for r in _rows(second, "moody")} == {"error"}
+    assert second.meta["records_computed"] == second.meta["records_failed"] == 2 * 2
+    assert second.meta["records_cached"] == OTHERS + 1 + 1
