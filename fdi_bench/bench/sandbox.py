@@ -27,6 +27,7 @@ subprocesses) at the end of the run. Output a contestant prints goes to stderr.
 from __future__ import annotations
 
 import errno
+import functools
 import hashlib
 import inspect
 import json
@@ -881,6 +882,31 @@ def parse_reply(raw: bytes) -> tuple[dict | None, str]:
     return header, ""
 
 
+# What reading a reply of the right syntax but the wrong types raises (``{"shape": 5}``).
+_READING_ERRORS = (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError)
+
+
+def _replies_checked(method):
+    """``method`` of :class:`Sandbox`, where a reply it cannot read (a well-formed object
+    with values of the wrong types) ends the contestant with status ``protocol``, never
+    the run. Its own refusals (DetectorFailure, a spec error) pass through."""
+
+    @functools.wraps(method)
+    def checked(self, *args, **kwargs):
+        from fdi_bench.detect.registry import DetectorSpecError
+
+        try:
+            return method(self, *args, **kwargs)
+        except (DetectorFailure, DetectorSpecError):
+            raise
+        except _READING_ERRORS as exc:
+            self.discard()
+            why = f"its process sent a reply the harness cannot read ({type(exc).__name__})"
+            raise DetectorFailure("protocol", why) from None
+
+    return checked
+
+
 def _ended(code) -> str:
     if code is None:
         return "its process stopped answering"
@@ -1165,18 +1191,24 @@ class Sandbox:
             status, why = reached
             return DetectorFailure(status, f"{why}{what}")
         status = header.get("status")
-        status = status if status in _STATUSES else "error"
+        if not (isinstance(status, str) and status in _STATUSES):  # not the serving loop's
+            self.discard()
+            return DetectorFailure(
+                "protocol", f"its process sent a reply with neither a result nor a status{what}"
+            )
         if status in ("process-limit", "memory-limit"):
             # What it started holds the limit (at the seccomp level a normal user's
             # processes share one count): gone at once, not when the run ends.
             self.discard()
         return DetectorFailure(status, f"{str(header.get('reason', ''))[:_REASON_CHARS]}{what}")
 
+    @_replies_checked
     def load(self, limit: float | None = None) -> dict:
         """Start the process and load the detector: what it says about itself."""
         self._ready(limit)
         return dict(self.description or {})
 
+    @_replies_checked
     def run(self, record: SharedRecord, limit: float | None = None, resume: bool = False):
         """Scores (n, 2) as float64, estimates and microseconds per sample on ``record``
         (with ``resume``: the next piece of the record the last call scored).
@@ -1203,16 +1235,17 @@ class Sandbox:
             raise self._failed(header)
         n = record.n
         shape, names = header.get("shape"), header.get("names")
-        if (
-            not isinstance(shape, list)
-            or len(shape) != 2
-            or not all(isinstance(x, int) for x in shape)
-            or shape[0] != n
-            or not 2 <= shape[1] <= MAX_COLUMNS
-        ):
+        if not (
+            isinstance(shape, list)
+            and len(shape) == 2
+            and all(isinstance(x, int) and not isinstance(x, bool) for x in shape)
+        ):  # the serving loop sends the shape of a real array: a forged reply
+            self.discard()
             raise DetectorFailure(
-                "wrong-shape", f"returned {tuple(shape or ())}, expected ({n}, >=2)"
+                "protocol", f"its process sent a shape that is not two integers: {shape!s:.40}"
             )
+        if shape[0] != n or not 2 <= shape[1] <= MAX_COLUMNS:
+            raise DetectorFailure("wrong-shape", f"returned {tuple(shape)}, expected ({n}, >=2)")
         scores, columns, bad = self._collect(n, shape[1], limit)
         if bad >= 0:
             raise DetectorFailure(
@@ -1222,6 +1255,7 @@ class Sandbox:
         est = {nm: columns[i] for i, nm in enumerate(names[2 : shape[1]])}
         return scores, est, wall / max(n, 1) * 1e6
 
+    @_replies_checked
     def calibrate(
         self, block: SharedScores, dt: float, piece: int | None, limit: float | None = None
     ) -> dict[str, np.ndarray]:
@@ -1247,6 +1281,7 @@ class Sandbox:
             raise self._failed(header, " in calibrate()")
         return _fitted_state(header)
 
+    @_replies_checked
     def evaluate(self, state: dict[str, np.ndarray], block: SharedScores,
                  limit: float | None = None, stream: str | None = None,
                  resume: bool = False) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
@@ -1326,6 +1361,7 @@ class Sandbox:
             except OSError:
                 pass
 
+    @_replies_checked
     def checks(self, limit: float | None = None) -> list[tuple[str, str]]:
         """The conformance checks that fail, as (name, message)."""
         if self._pending == ("checks",):
@@ -1350,6 +1386,7 @@ class Sandbox:
             pass
         self._pending = ("entries", module)
 
+    @_replies_checked
     def entries(self, module: str | None, limit: float | None = None) -> list[dict]:
         """Registry entries of one built-in module (or of the entry points; for an
         evaluator sandbox, those of the evaluators)."""

@@ -494,6 +494,8 @@ PROTOCOL = {
     "protocol:SendsAList": ("list-reply", "a JSON list, not an object"),
     "protocol:SendsGarbage": ("garbage-reply", "unreadable reply"),
     "protocol:SendsTwoMiB": ("huge-reply", "a reply over 1 MiB"),
+    "protocol:SendsAShapeOfNoInts": ("int-shape", "a shape that is not two integers: 5"),
+    "protocol:SendsNothingKnown": ("empty-reply", "neither a result nor a status"),
 }
 
 
@@ -533,3 +535,25 @@ def test_the_compile_allowance_is_a_budget_a_contestant_spends_not_one_per_recor
     rows = [r for r in res.runs if r["detector"] == "compiles-each-record"]
     assert rows and {r["status"] for r in rows} == {"timeout"}, rows[0]["reason"]
     assert "(+1 s as it compiled)" in rows[0]["reason"], rows[0]["reason"]
+
+
+def test_a_reply_the_harness_cannot_read_is_protocol_and_ends_only_its_process():
+    from fdi_bench.bench import sandbox
+    from fdi_bench.bench.entrants import DetectorFailure
+
+    class Box:
+        discarded = False
+
+        def discard(self):
+            self.discarded = True
+
+        @sandbox._replies_checked
+        def run(self, header):
+            return header["shape"][0] + 1  # as a reader of a reply would
+
+    box = Box()
+    assert box.run({"shape": [1, 2]}) == 2
+    for header in ({"shape": "x"}, {"shape": {}}, {}):
+        with pytest.raises(DetectorFailure) as failed:
+            box.run(header)
+        assert failed.value.status == "protocol" and box.discarded, header

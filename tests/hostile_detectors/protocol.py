@@ -51,6 +51,18 @@ class SendsTwoMiB(_Speaks):
     message = b" " * (2 << 20)
 
 
+class SendsAShapeOfNoInts(_Speaks):
+    """A well-formed object whose values have the wrong types."""
+
+    name = "int-shape"
+    message = b'{"shape": 5, "names": 3}'
+
+
+class SendsNothingKnown(_Speaks):
+    name = "empty-reply"
+    message = b'{"status": ["error"]}'
+
+
 class _Liar(np.ndarray):
     """Holds one row and says it holds as many as asked."""
 
