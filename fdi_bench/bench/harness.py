@@ -47,7 +47,9 @@ from fdi_bench.bench.plan import (
     plan_calibration,
     plan_evaluation,
     plan_fits,
+    plan_showings,
     scenario_key,
+    showing_key,
     thresholds_from,
 )
 from fdi_bench.bench.results import Results
@@ -60,7 +62,7 @@ from fdi_bench.bench.sandbox import (
     sandbox_reports,
 )
 from fdi_bench.bench.suite import Suite
-from fdi_bench.bench.tasks import FIT_PIECE, CalibrationRunsTask
+from fdi_bench.bench.tasks import FIT_PIECE, CalibrationRunsTask, ShowingTask
 from fdi_bench.detect.registry import (
     DetectorSpecError,
     Entry,
@@ -75,7 +77,7 @@ from fdi_bench.detect.registry import (
 from fdi_bench.resources import package_folder
 from fdi_bench.scale.executors import Executor
 from fdi_bench.scale.store import RecordStore
-from fdi_bench.sim.randomness import SALT_BITS, parse_salt
+from fdi_bench.sim.randomness import SALT_BITS, generator, parse_salt
 
 __all__ = [
     "Results",
@@ -743,17 +745,30 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
     phase("calibrate and fit" if joint and fit.rows else "calibrate thresholds")
 
     scored = [broken.get(d.display_name, d) for d in entrants]
+    shown: dict = {}
     if not joint:
         fit = plan_fits(suite, scored, evaluators, cal, store, timeout, salt)
         counts["cached"] += fit.cached
-        if fit.tasks:
-            bar.total += len(fit.tasks)
-        for i, res in ex.map(fit.tasks):
-            store_fit(fit.tasks[i], done(res))
-            bar.step(f"fit evaluators on {fit.tasks[i].scenario.id}")
+        # Held out: the healthy flights among the calibration flights, in a secret order.
+        showings = plan_showings(suite, scored, timeout, salt)
+        tasks = [*fit.tasks, *showings]
+        if showings:
+            order = generator([0x5E0], salt).permutation(len(tasks))
+            tasks = [tasks[i] for i in order]
+        bar.total += len(tasks)
+        for i, res in ex.map(tasks):
+            task, res = tasks[i], done(res)
+            if isinstance(task, ShowingTask):
+                for seed, digests in zip(task.seeds, res["shown"], strict=True):
+                    names = [d.display_name for d in task.entrants]
+                    key = showing_key(task.scenario, task.duration, seed)
+                    shown[key] = dict(zip(names, digests, strict=True))
+            else:
+                store_fit(task, res)
+            bar.step(f"fit evaluators on {task.scenario.id}")
         phase("fit evaluators")
     fits = (fit, fits_from(fit, store)) if fit.rows else None
-    ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout, salt, fits)
+    ev = plan_evaluation(suite, scored, thresholds, cal, store, timeout, salt, fits, shown)
     counts["cached"] += ev.cached
     counts["shared"] += ev.shared
     for what in ev.cached_units:

@@ -14,6 +14,7 @@ run's (no event, no AUC: nothing is faulty; metrics computed on whole runs are l
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 
 import numpy as np
@@ -26,6 +27,7 @@ from fdi_bench.bench.tasks import (
     FIT_PIECE,
     MOTORS,
     EvaluationTask,
+    ShowingTask,
     _pieces,
     _Timed,
     evaluator_fields,
@@ -35,7 +37,53 @@ from fdi_bench.bench.tasks import (
 )
 from fdi_bench.detect.registry import spec_with
 
-__all__ = ["evaluate_streamed"]
+__all__ = ["evaluate_streamed", "show_flights", "scores_digest"]
+
+
+def scores_digest() -> hashlib._Hash:
+    """The running digest of a contestant's scores over a flight's pieces."""
+    return hashlib.sha256(b"fdi-bench flight scores")
+
+
+def _digest_add(digest, scores: np.ndarray) -> None:
+    digest.update(np.ascontiguousarray(scores[:, :2], dtype=np.float64).tobytes())
+
+
+def show_flights(task: ShowingTask) -> dict:
+    """Each contestant's scores on the flights of ``task``, as the evaluation will stream
+    them: per seed, per entrant, their digest (hex) or its failure as [status, reason]."""
+    sc = dataclasses.replace(task.scenario, duration=float(task.duration))
+    shown = []
+    for seed in task.seeds:
+        digests = [scores_digest() for _ in task.entrants]
+        failures: list[list[str] | None] = [None] * len(task.entrants)
+        for k, piece in enumerate(_pieces(sc, seed, FIT_PIECE, task.salt)):
+            with SharedRecord.of_trace(piece, reuse=False) as record:
+                for i, det in enumerate(task.entrants):
+                    if failures[i] is not None:
+                        continue
+                    try:
+                        scores, _, _ = scores_of(det, piece, record, task.timeout, resume=k > 0)
+                    except DetectorFailure as exc:
+                        failures[i] = [exc.status, exc.reason]
+                        continue
+                    _digest_add(digests[i], scores)
+        shown.append([f or d.hexdigest() for d, f in zip(digests, failures, strict=True)])
+    return {"shown": shown}
+
+
+def _as_shown(shown, digest) -> DetectorFailure | None:
+    """Why a contestant's evaluation on a flight does not stand against its showing."""
+    if isinstance(shown, list):  # it failed when the flight was shown
+        status, reason = shown
+        return DetectorFailure(status, f"{reason} (on this flight among the calibration flights)")
+    if shown != digest.hexdigest():
+        return DetectorFailure(
+            "inconsistent",
+            "scored this healthy flight otherwise than when it was shown among the "
+            "calibration flights (the same measurements, pieces and resumes)",
+        )
+    return None
 
 
 class _Statistic:
@@ -175,11 +223,15 @@ def evaluate_streamed(task: EvaluationTask) -> dict:
     ``task.duration`` seconds, simulated, scored and counted piece by piece."""
     sc = dataclasses.replace(task.scenario, duration=float(task.duration))
     entrants: list = []  # (job, its rows, its sums, its failure)
+    digests: dict = {}  # per contestant shown the flight before: its scores' digest
     diverged, diverged_at = False, None
     for k, piece in enumerate(_pieces(sc, task.seed, FIT_PIECE, task.salt)):
         dt = piece.dt
         if not entrants and k == 0:
             entrants = [[job, _rows_of(task, job, dt), _Sums(), None] for job in task.jobs]
+            shown = task.shown or {}
+            digests = {job.entrant.display_name: scores_digest() for job in task.jobs
+                       if job.entrant.display_name in shown}  # fmt: skip
         diverged |= bool(piece.diverged)
         diverged_at = diverged_at if diverged_at is not None else piece.diverged_at
         settled = scoring.from_time(piece.time, task.settling)
@@ -199,9 +251,15 @@ def evaluate_streamed(task: EvaluationTask) -> dict:
                 except DetectorFailure as exc:
                     entry[3] = exc
                     continue
+                if (digest := digests.get(job.entrant.display_name)) is not None:
+                    _digest_add(digest, scores)
                 sums.add(scores, est, us, settled, dv_true)
                 for row in rows:
                     _add(row, scores, start, healthy, truth)
+    for entry in entrants:
+        name = entry[0].entrant.display_name
+        if entry[3] is None and name in digests:
+            entry[3] = _as_shown(task.shown[name], digests[name])
     base = {
         "suite": task.suite, "case": task.case.label, "scenario": task.scenario.id,
         "group": task.case.group, "sweep": task.case.sweep, "seed": task.seed,

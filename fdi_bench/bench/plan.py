@@ -11,7 +11,14 @@ from dataclasses import dataclass, field, replace
 
 import fdi_bench
 from fdi_bench.bench.decision import calibrate
-from fdi_bench.bench.entrants import EvaluatorEntrant, Unusable, identity, transient, usable
+from fdi_bench.bench.entrants import (
+    EvaluatorEntrant,
+    Reference,
+    Unusable,
+    identity,
+    transient,
+    usable,
+)
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
@@ -23,6 +30,7 @@ from fdi_bench.bench.tasks import (
     FitTask,
     ModeJob,
     ScoreJob,
+    ShowingTask,
 )
 from fdi_bench.scale.fingerprints import record_fingerprint
 from fdi_bench.scale.store import RecordStore, content_key
@@ -42,6 +50,8 @@ __all__ = [
     "joint_calibration_tasks",
     "fits_from",
     "plan_evaluation",
+    "plan_showings",
+    "showing_key",
     "calibration_scenario",
     "scenario_key",
 ]
@@ -238,6 +248,34 @@ def plan_fits(
     return plan
 
 
+def showing_key(scenario: Scenario, duration: float, seed: int) -> tuple:
+    """Which healthy flight a showing's digests belong to."""
+    return scenario_key(scenario), float(duration), int(seed)
+
+
+def plan_showings(suite: Suite, entrants: list, timeout, salt: int | None) -> list:
+    """The healthy flights to show the contestants among the calibration flights: under
+    held-out draws with a long calibration only (a public draw can be told apart by its
+    seed anyway, and short calibration runs by their length). One task per flight
+    scenario and as many evaluation seeds as a calibration scenario has seeds, so that a
+    showing looks like a calibration scenario's task."""
+    if salt is None or suite.calibration_duration is None:
+        return []
+    shown = [d for d in entrants if usable(d) and not isinstance(d, Reference)]
+    per = max(1, len(suite.calibration_seed_list))
+    seeds = list(suite.evaluation_seeds)
+    tasks, seen = [], set()
+    for case in suite.cases:
+        key = (scenario_key(case.scenario), case.duration)
+        if case.duration is None or key in seen or not shown:
+            continue
+        seen.add(key)
+        for i in range(0, len(seeds), per):
+            tasks.append(ShowingTask(case.scenario, seeds[i : i + per], float(case.duration),
+                                     shown, timeout=timeout, salt=salt))  # fmt: skip
+    return tasks
+
+
 def joint_calibration_tasks(suite: Suite, cal: CalibrationPlan, fit: FitPlan) -> list:
     """The calibration and fit tasks with each fault-free run simulated and scored once: a
     :class:`CalibrationRunsTask` per calibration scenario that has a fit to compute (its
@@ -369,13 +407,16 @@ def plan_evaluation(
     timeout,
     salt: int | None = None,
     fits: tuple[FitPlan, dict] | None = None,
+    shown: dict | None = None,
 ) -> EvaluationPlan:
     """One task per case x seed with the records it still has to compute.
 
     Records are keyed by content, so two cases of the same content (a sweep's point that
     is another case, say) have the same keys: the first case's task computes them once,
     and the other case's rows share them (``shared``), as they would share them from the
-    store in a later run. Its own signals come from that task's trace too."""
+    store in a later run. Its own signals come from that task's trace too. ``shown``
+    (:func:`showing_key` -> per contestant, its digest) what the contestants scored on
+    the healthy flights they were shown among the calibration flights."""
     dec, settle = suite.decision, suite.settling
     settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list,
                 suite.clearing_allowance]  # fmt: skip
@@ -450,6 +491,8 @@ def plan_evaluation(
                         suite.id, want_closed_loop=want_cl, want_series=want_series,
                         timeout=timeout, salt=salt,
                         clearing_allowance=suite.clearing_allowance, duration=case.duration,
+                        shown=(shown or {}).get(showing_key(case.scenario, case.duration, seed))
+                        if streamed else None,
                     )
                 )  # fmt: skip
                 plan.task_keys.append((cl_key, (case_key,) if want_case_series else ()))

@@ -175,6 +175,22 @@ class CalibrationRunsTask:
 
 
 @dataclass
+class ShowingTask:
+    """Healthy evaluation flights of ``scenario`` (``duration`` s, per seed) shown to the
+    contestants among the calibration flights of a held-out run, streamed in the same
+    pieces: each contestant's scores are digested, and its evaluation on the flight must
+    give the same (``fdi_bench.bench.healthy``). So a contestant cannot score calibration
+    flights one way and the healthy flights that count its false alarms another."""
+
+    scenario: Scenario
+    seeds: list[int]
+    duration: float
+    entrants: list
+    timeout: float | None = None
+    salt: int | None = None  # held-out draws; never leaves the harness's processes
+
+
+@dataclass
 class EvaluationTask:
     """One case x seed: every listed entrant scored on the same trace."""
 
@@ -193,6 +209,9 @@ class EvaluationTask:
     clearing_allowance: float = 0.0
     # A fault-free flight this long (s), streamed in pieces (``fdi_bench.bench.healthy``).
     duration: float | None = None
+    # Per contestant, the digest of its scores when the flight was shown among the
+    # calibration flights (a ShowingTask), or its failure there as [status, reason].
+    shown: dict | None = None
 
 
 # The running task's wall seconds per part, for ``--profile`` (per thread: a Dask worker
@@ -252,6 +271,10 @@ def run_task(task):
         res = _fit(task)
     elif isinstance(task, CalibrationRunsTask):
         res = _calibrate_and_fit(task)
+    elif isinstance(task, ShowingTask):
+        from fdi_bench.bench.healthy import show_flights  # it builds on this module
+
+        res = show_flights(task)
     else:
         res = _evaluate(task)
     res["cpu_s"] = time.process_time() - t0 + contestants_cpu() - c0

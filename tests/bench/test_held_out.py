@@ -189,3 +189,59 @@ def test_the_environment_salt_is_taken_out_of_the_process_and_its_children(tmp_p
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True).stdout.split()  # fmt: skip
     assert out == ["0123456789abcdef" * 2, "0", "0"]
+
+
+FLIGHT_SUITE = """
+seeds = 2
+calibration_seeds = 2
+settling = 8.0
+transition = 0.5
+calibration_duration = 40.0
+
+[[cases]]
+scenario = "ranged.toml"
+
+[[cases]]
+scenario = "ff.toml"
+group = "healthy flight"
+duration = 40.0
+"""
+
+
+def _flight_rows(results, name):
+    return [r for r in results.runs if r["detector"] == name and r["group"] == "healthy flight"]
+
+
+def test_a_healthy_flight_shown_among_the_calibration_flights_must_be_scored_the_same_again(
+    folder, monkeypatch, tmp_path
+):
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    (tmp_path / "ranged.toml").write_text((folder / "ranged.toml").read_text())
+    # Started elsewhere: flown 40 s, its calibration flight is not the ranged one's.
+    (tmp_path / "ff.toml").write_text(
+        "duration = 20.0\nsample_period = 1e-3\n"
+        "initial_state_deg = [2.0, 4.0, -1.0, 0.0, 0.0, 0.0]\n"
+    )
+    (tmp_path / "suite.toml").write_text(FLIGHT_SUITE)
+    suite = load_suite(tmp_path / "suite.toml")
+    specs = ["diff-residual", "seen_before:QuietWhenSeenBefore"]
+    # Public: each long flight is flown once, so the cheat has nothing it saw before.
+    public = run_suite(suite, detectors=specs, progress=False, jobs=1, cache=False)
+    assert {r["status"] for r in _flight_rows(public, "quiet-when-seen")} == {"ok"}
+    strip = [{**r, "detector": "x"} for r in _scored(public, "quiet-when-seen")]
+    assert strip == [{**r, "detector": "x"} for r in _scored(public, "diff-residual")]
+    # Held out: the healthy flights are shown among the calibration flights first; quiet
+    # when one comes again, its scores differ from those it gave it then.
+    salt = "5eed" * 8
+    held = run_suite(suite, detectors=specs, progress=False, jobs=1, cache=False,
+                     held_out=salt)  # fmt: skip
+    cheat = _flight_rows(held, "quiet-when-seen")
+    assert cheat and {r["status"] for r in cheat} == {"inconsistent"}, cheat[0]["reason"]
+    assert "shown among the calibration flights" in cheat[0]["reason"]
+    faulty = [r for r in _scored(held, "quiet-when-seen") if r["group"] != "healthy flight"]
+    assert faulty and {r["status"] for r in faulty} == {"ok"}
+    # The honest residual is consistent, and its rows are those of a run without the cheat.
+    assert {r["status"] for r in _flight_rows(held, "diff-residual")} == {"ok"}
+    alone = run_suite(suite, detectors=["diff-residual"], progress=False, jobs=1, cache=False,
+                      held_out=salt)  # fmt: skip
+    assert _scored(held, "diff-residual") == _scored(alone, "diff-residual")
