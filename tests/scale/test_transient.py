@@ -112,3 +112,31 @@ def test_a_failure_of_the_contestants_own_code_is_kept_until_its_code_changes(fo
     assert {r["status"] for r in _rows(second, "moody")} == {"error"}
     assert second.meta["records_computed"] == second.meta["records_failed"] == 2 * 2
     assert second.meta["records_cached"] == OTHERS + 1 + 1
+
+
+def test_with_no_limit_given_a_sleeping_contestant_ends_at_the_default_real_time_limit(
+    tmp_path, monkeypatch
+):
+    from fdi_bench.bench import harness
+
+    monkeypatch.setattr(harness, "MIN_TIMEOUT", 1.0)  # the floor and the piece, below a
+    monkeypatch.setattr(harness, "FIT_PIECE", 1.0)  # record's 3 s, so that 3 s is the limit
+    (tmp_path / "short.toml").write_text(
+        'duration = 3.0\nsample_period = 1e-3\n[[faults]]\nmotor = "back"\ngamma = 0.7\n'
+        "start = 2.0\n"
+    )
+    (tmp_path / "suite.toml").write_text(
+        "seeds = 1\ncalibration_seeds = 1\nsettling = 1.0\ntransition = 0.5\n"
+        '[[cases]]\nscenario = "short.toml"\n'
+    )
+    (tmp_path / "plug").mkdir()
+    (tmp_path / "plug" / "moody_plugin.py").write_text(PLUGIN)
+    (tmp_path / "plug" / "slow").touch()  # it sleeps 30 s on every record
+    monkeypatch.syspath_prepend(str(tmp_path / "plug"))
+    res = run_suite(load_suite(tmp_path / "suite.toml"), progress=False, checks=False,
+                    detectors=["diff-residual", "moody_plugin:Moody"], jobs=1)  # fmt: skip
+    assert res.meta["timeout_s"] == 3.0
+    mine = _rows(res, "moody")
+    assert mine and {r["status"] for r in mine} == {"timeout"}, mine[0]["reason"]
+    assert "ran longer than the 3 s limit" in mine[0]["reason"]
+    assert {r["status"] for r in _rows(res, "diff-residual")} == {"ok"}
