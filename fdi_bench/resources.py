@@ -8,6 +8,7 @@ numba's compiled kernels) lives in one user cache folder, never in the package.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -30,6 +31,7 @@ __all__ = [
     "numba_cache_dir",
     "kernel_fingerprint",
     "use_numba_cache_dir",
+    "kernels_keyed_by_module",
 ]
 
 CACHE_ENV = "FDI_BENCH_CACHE_DIR"
@@ -133,6 +135,33 @@ def use_numba_cache_dir() -> None:
     config = getattr(sys.modules.get("numba"), "config", None)
     if config is not None and not getattr(config, "CACHE_DIR", ""):
         config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+
+
+def kernels_keyed_by_module() -> None:
+    """Name a plug-in's cached kernels by its module as well as its file.
+
+    numba names a kernel's cache files by the file's stem and the function, not by the
+    module that imported it, so one plug-in file loaded as a drop-in
+    (``fdi_bench.dropin_detectors.eso``) and as ``eso:Class`` would share them; loading the
+    other route's entry then imports a module this process does not have (``No module
+    named ...``). The package's own kernels keep numba's names (one route each)."""
+    from numba.core import caching
+
+    init = caching.CacheImpl.__init__
+    if getattr(init, "fdi_bench_keyed", False):
+        return
+
+    @functools.wraps(init)
+    def keyed(self, py_func):
+        init(self, py_func)
+        module = str(getattr(py_func, "__module__", "") or "")
+        if module.startswith("fdi_bench.") and not module.startswith("fdi_bench.dropin_"):
+            return
+        tag = hashlib.sha256(module.encode()).hexdigest()[:8]
+        self._filename_base = f"{tag}-{self._filename_base}"
+
+    keyed.fdi_bench_keyed = True
+    caching.CacheImpl.__init__ = keyed
 
 
 def builtin_package(folder: str = "detectors"):

@@ -119,7 +119,11 @@ DETECTORS = Kind("detector", Detector, "detectors", ENTRY_POINT_GROUP, DETECTOR_
 @contextlib.contextmanager
 def _importing():
     """Plug-in code at import: its output goes to stderr; ``sys.exit`` or a bare
-    ``BaseException`` becomes an ordinary error (Ctrl-C still stops the program)."""
+    ``BaseException`` becomes an ordinary error (Ctrl-C still stops the program). Its
+    kernels are cached under its module's name (one file may come by two routes)."""
+    from fdi_bench.resources import kernels_keyed_by_module
+
+    kernels_keyed_by_module()
     try:
         with contextlib.redirect_stdout(sys.stderr):
             yield
