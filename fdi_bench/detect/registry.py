@@ -55,6 +55,7 @@ __all__ = [
     "entry_point_entries",
     "merge_entries",
     "find_entry",
+    "summary",
 ]
 
 ENTRY_POINT_GROUP = "fdi_bench.detectors"
@@ -137,6 +138,23 @@ def _importing():
 
 class _ImportFailed(Exception):
     pass
+
+
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")  # :class:`x` (numpydoc's roles): x
+_LITERAL = re.compile(r"``([^`]+)``|`([^`]+)`")
+_EMPHASIS = re.compile(r"(?<![\w*])\*([^*\s][^*]*?)\*(?![\w*])")
+_SENTENCE_END = re.compile(r"[.!?](?=\s+[A-Z]|$)")
+
+
+def summary(doc: str | None) -> str:
+    """The first sentence of a docstring, whole, as plain text (no reST markup): what a
+    listing shows of a class."""
+    paragraph = " ".join((doc or "").strip().split("\n\n", 1)[0].split())
+    text = _ROLE.sub(r"\1", paragraph)
+    text = _LITERAL.sub(lambda m: m.group(1) or m.group(2), text)
+    text = _EMPHASIS.sub(r"\1", text)
+    end = _SENTENCE_END.search(text)
+    return text[: end.end()] if end else text
 
 
 def _short_error(exc: BaseException) -> str:

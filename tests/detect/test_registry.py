@@ -270,3 +270,22 @@ def test_a_drop_in_or_a_current_folder_module_named_like_a_library_shadows_nothi
     assert main(["check", "numpy:Evil"]) == 2
     assert "Evil" in capsys.readouterr().err
     assert sys.modules["numpy"] is real_numpy
+
+
+@pytest.mark.parametrize(
+    "doc, want",
+    [
+        ("``river.drift.PageHinkley`` per motor (needs\n    ``pip install x``).\n\nMore.",
+         "river.drift.PageHinkley per motor (needs pip install x)."),
+        ("Page's CUSUM (Basseville & Nikiforov, *Detection of Abrupt Changes*, 1993).",
+         "Page's CUSUM (Basseville & Nikiforov, Detection of Abrupt Changes, 1993)."),
+        ("FDI (Perez-Ventura et al., Section 4). Then more.",
+         "FDI (Perez-Ventura et al., Section 4)."),
+        (":class:`~fdi_bench.Detector` with |r| > h", "fdi_bench.Detector with |r| > h"),
+        (None, ""),
+    ],
+)  # fmt: skip
+def test_a_listing_shows_the_first_sentence_whole_and_without_markup(doc, want):
+    from fdi_bench.detect.registry import summary
+
+    assert summary(doc) == want
