@@ -35,7 +35,7 @@ from fdi_bench.report.tables import (
     suite_budget,
     targets_table,
 )
-from fdi_bench.report.text import board_legend, display_frame
+from fdi_bench.report.text import board_legend, display_frame, run_time
 from fdi_bench.storage import write_text
 
 __all__ = ["write_html", "figure_caption", "record_counts", "RECORD_FILES"]
@@ -132,15 +132,8 @@ def record_counts(meta: dict) -> str:
 
 
 def _time(meta: dict) -> str:
-    computed = meta.get("wall_time_s")
-    total = meta.get("total_wall_s")
-    parts = []
-    if isinstance(computed, int | float):
-        parts.append(f"simulating and scoring {computed:.1f} s")
-    if isinstance(total, int | float):
-        parts.append(f"the whole command {total:.1f} s")
     jobs = meta.get("jobs")
-    return "; ".join(parts) + (f" on {jobs} job(s)" if jobs else "") if parts else "-"
+    return run_time(meta) + (f", on {jobs} job(s)" if jobs else "")
 
 
 def write_html(results: Results, out: str | Path, sort: str = "detection_rate") -> Path:

@@ -301,12 +301,24 @@ def _own_view(results: Results, sort: str) -> list[str]:
     ]
 
 
-def _footer_time(m: dict) -> str:
-    computed = f"simulating and scoring took {m.get('wall_time_s', float('nan')):.1f} s"
+def run_time(m: dict) -> str:
+    """A run's wall time in the words of ``meta.json``: each phase of ``phases_s`` by its
+    name, then the whole command (``total_wall_s``, with writing and figures)."""
+    phases = m.get("phases_s")
+    parts = []
+    if isinstance(phases, dict) and phases:
+        parts += [f"{name} {sec:.1f} s" for name, sec in phases.items()
+                  if isinstance(sec, int | float)]  # fmt: skip
+    elif isinstance(m.get("wall_time_s"), int | float):  # records from before the phases
+        parts.append(f"calibrate, simulate and score {m['wall_time_s']:.1f} s")
     total = m.get("total_wall_s")
     if isinstance(total, int | float):
-        return f"{computed}, the whole command {total:.1f} s (as it printed)"
-    return computed
+        parts.append(f"the whole command {total:.1f} s")
+    return ", ".join(parts) if parts else "not recorded"
+
+
+def _footer_time(m: dict) -> str:
+    return f"wall time: {run_time(m)}"
 
 
 def _targets_section(results: Results, board: list[dict]) -> list[str]:

@@ -129,3 +129,17 @@ def test_names_from_contestants_are_escaped_on_the_page(tmp_path):
     text = (tmp_path / "index.html").read_text()
     assert evil not in text and "&lt;img src=x onerror=alert(1)&gt;" in text
     assert _page(tmp_path).images == []
+
+
+def test_the_page_and_the_leaderboard_name_each_phase_as_meta_json_does():
+    from fdi_bench.report.html import _facts
+    from fdi_bench.report.text import run_time
+
+    meta = {"phases_s": {"load and check": 6.29, "calibrate thresholds": 0.12,
+                         "simulate and score": 157.6, "assemble": 0.08},
+            "wall_time_s": 186.75, "total_wall_s": 443.5, "jobs": 2}  # fmt: skip
+    words = run_time(meta)
+    assert words == ("load and check 6.3 s, calibrate thresholds 0.1 s, simulate and score "
+                     "157.6 s, assemble 0.1 s, the whole command 443.5 s")  # fmt: skip
+    assert ("time", f"{words}, on 2 job(s)") in _facts(meta)
+    assert run_time({}) == "not recorded"
