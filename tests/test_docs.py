@@ -1,5 +1,9 @@
-"""docs/writing-a-detector.md: its worked example is a working drop-in detector, and its
-Python example runs a suite."""
+"""The code in docs/: the detector guide's worked example is a working drop-in detector and
+its Python example runs a suite; every other Python example of the README and docs/ runs.
+
+A Python block after a ``<!-- example: NAME.py -->`` line is a file its page's tests save
+and run (here, and the README's plug-in in ``test_readme.py``); every other ``python``
+block runs as it stands, in a fresh namespace."""
 
 from __future__ import annotations
 
@@ -14,7 +18,9 @@ import pytest
 
 from fdi_bench.cli import main
 
-DOC = Path(__file__).resolve().parent.parent / "docs" / "writing-a-detector.md"
+ROOT = Path(__file__).resolve().parent.parent
+DOC = ROOT / "docs" / "writing-a-detector.md"
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 SCEN = """
 duration = 8.0
@@ -36,16 +42,29 @@ scenario = "back.toml"
 """
 
 
-def _blocks(text: str) -> list[str]:
-    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+def _blocks(text: str) -> list[tuple[str | None, str]]:
+    """Every ``python`` block of a page: (the file it is an example of, or None; code)."""
+    pattern = r"(?:<!-- example: (\S+) -->\n)?```python\n(.*?)```"
+    return [(name or None, code) for name, code in re.findall(pattern, text, flags=re.S)]
+
+
+def _example(text: str, name: str) -> str:
+    (code,) = [c for n, c in _blocks(text) if n == name]
+    return code
+
+
+def _runnable() -> list[tuple[str, int, str]]:
+    return [
+        (str(page.relative_to(ROOT)), i, code)
+        for page in PAGES
+        for i, (name, code) in enumerate(_blocks(page.read_text()))
+        if name is None
+    ]
 
 
 @pytest.fixture
 def dropins(tmp_path) -> Path:
-    text = DOC.read_text()
-    marker = "<!-- example: svf_residual.py -->\n```python\n"
-    assert marker in text
-    code = text.split(marker, 1)[1].split("```", 1)[0]
+    code = _example(DOC.read_text(), "svf_residual.py")
     folder = tmp_path / "my-detectors"
     folder.mkdir()
     (folder / "svf_residual.py").write_text(code)
@@ -89,7 +108,8 @@ def test_no_drop_in_is_found_without_its_folder(dropins, capsys):
 
 
 def test_the_python_example_runs_a_suite_with_the_drop_in(dropins, tmp_path):
-    script = next(b for b in _blocks(DOC.read_text()) if "run_suite" in b)
+    script = _example(DOC.read_text(), "run_it.py")
+    assert "run_suite" in script
     (tmp_path / "run_it.py").write_text(script)
     env = {**os.environ, "FDI_BENCH_DETECTOR_PATH": str(dropins)}
     proc = subprocess.run(
@@ -101,3 +121,16 @@ def test_the_python_example_runs_a_suite_with_the_drop_in(dropins, tmp_path):
     runs = json.loads((tmp_path / "results" / "from-python" / "runs.json").read_text())
     assert {r["detector"] for r in runs} >= {"svf-residual", "diff-residual"}
     assert all(r["status"] == "ok" for r in runs)
+
+
+def test_the_docs_have_python_examples_to_run():
+    pages = {page for page, _, _ in _runnable()}
+    assert {"docs/scenarios.md", "docs/detectors.md", "docs/evaluators.md"} <= pages
+
+
+@pytest.mark.parametrize(
+    "page,index,code", _runnable(), ids=[f"{p}:{i}" for p, i, _ in _runnable()]
+)
+def test_every_python_example_runs(page, index, code, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # whatever it writes goes here
+    exec(compile(code, f"{page} block {index}", "exec"), {"__name__": "__doc_example__"})

@@ -1,7 +1,8 @@
 """The comparison in words: where the baselines beat the paper's schemes.
 
 Generated from the leaderboard records (``leaderboard.json``), so the paragraph in the
-results page, and the README's copy of it, cannot drift from the numbers.
+results page, and its copies in the README and ``docs/`` (``report.doc_blocks``), cannot
+drift from the numbers.
 """
 
 from __future__ import annotations

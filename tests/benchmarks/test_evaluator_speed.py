@@ -39,7 +39,7 @@ def test_evaluator_batch_run(benchmark, scores, spec):
 
 
 def test_page_hinkley_through_river(benchmark, scores):
-    """river's pure-Python loop, on 10^5 rows: for the README's note on its speed."""
+    """river's pure-Python loop, on 10^5 rows: for docs/evaluators.md's note on its speed."""
     cal, x = scores
     x = x[:100_000]
     ev = get_evaluator("page-hinkley").calibrate([cal], 1e-4)
