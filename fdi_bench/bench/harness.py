@@ -57,6 +57,7 @@ from fdi_bench.bench.sandbox import (
     Sandbox,
     SharedRecord,
     close_all,
+    compile_seconds,
     contestants_cpu,
     sandbox_for,
     sandbox_reports,
@@ -96,18 +97,31 @@ def own_cpu() -> float:
 
 
 class _Progress:
-    """Progress bar and ETA on stderr, only when asked (default: stderr is a terminal)."""
+    """Progress on stderr: a bar with its ETA on a terminal, else (``enabled`` None) a
+    line every :data:`PROGRESS_EVERY` seconds, so that a run piped to a file or a CI log
+    says what it is doing; ``enabled`` False: nothing."""
 
-    def __init__(self, total: int, enabled: bool):
-        self.total, self.done, self.enabled = total, 0, enabled
-        self.start = time.perf_counter()
+    def __init__(self, total: int, enabled: bool | None):
+        self.total, self.done = total, 0
+        self.mode = "off" if enabled is False else "bar" if enabled else "lines"
+        self.start = self.last = time.perf_counter()
 
     def step(self, what: str) -> None:
         self.done += 1
-        if not self.enabled or self.total == 0:
+        if self.mode == "off" or self.total == 0:
             return
-        el = time.perf_counter() - self.start
+        now = time.perf_counter()
+        el = now - self.start
         eta = el / self.done * (self.total - self.done)
+        if self.mode == "lines":
+            if now - self.last >= PROGRESS_EVERY:
+                self.last = now
+                last = "".join(c if c.isprintable() else "?" for c in what)[:60]
+                sys.stderr.write(f"fdi-bench: {self.done}/{self.total} units done, "
+                                 f"{el:.0f} s elapsed, about {eta:.0f} s left "
+                                 f"(last: {last})\n")  # fmt: skip
+                sys.stderr.flush()
+            return
         width = 28
         fill = int(width * self.done / self.total)
         bar = "#" * fill + "-" * (width - fill)
@@ -115,9 +129,12 @@ class _Progress:
         sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled and self.total:
+        if self.mode == "bar" and self.total:
             sys.stderr.write("\n")
             sys.stderr.flush()
+
+
+PROGRESS_EVERY = 10.0  # seconds between progress lines where stderr is no terminal
 
 
 # Built-in modules listed in this process, by (module, file size and mtime): a second run
@@ -508,7 +525,8 @@ def run_suite(
         The record store: what is there already is not computed again. Pass
         ``fdi_bench.resources.records_dir()`` to share the store ``fdi-bench run`` uses.
     progress : bool, optional
-        Progress bar on stderr; default: when stderr is a terminal.
+        Progress on stderr: True a bar, False nothing; default a bar on a terminal, else
+        a line every :data:`PROGRESS_EVERY` seconds (units done and total, elapsed).
     timeout : float, "real-time" or None
         Seconds one detector may take on one record (or one streamed piece of one); past
         it the run is marked ``timeout``. ``"real-time"`` (the default,
@@ -587,6 +605,9 @@ def run_suite(
             evaluators = _resolve_evaluators(suite, timeout, checks)
             evaluators += _budget_rows(suite, evaluators, timeout, checks)
             loading, loading_cpu = time.perf_counter() - t0, own_cpu() - c0
+            if compiled := compile_seconds():  # said when it began (sandbox)
+                print(f"fdi-bench: the contestants' kernels compiled in {compiled:.0f} s "
+                      "(cached now)", file=sys.stderr, flush=True)  # fmt: skip
             results = _run(
                 ex,
                 suite,
@@ -717,7 +738,7 @@ def _run(ex, suite, dets, evaluators, store, *, jobs, dask, timeout, progress, s
         counts["cached"] += fit.cached
     n_eval_units = len(suite.cases) * len(suite.evaluation_seeds)
     bar = _Progress(
-        len(tasks) + n_eval_units, sys.stderr.isatty() if progress is None else progress
+        len(tasks) + n_eval_units, (sys.stderr.isatty() or None) if progress is None else progress
     )
 
     def store_calibration(task, res) -> None:

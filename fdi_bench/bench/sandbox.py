@@ -907,6 +907,29 @@ def _replies_checked(method):
     return checked
 
 
+# This process's contestants' compiles: [said so on stderr, seconds of requests that
+# compiled]. The first run after an install or an edit compiles for a minute or more.
+_COMPILED = [False, 0.0]
+
+
+def _compiling_noticed(target: str | None) -> None:
+    import multiprocessing
+
+    # Said by the command's own process (a worker compiles the same kernels meanwhile).
+    if _COMPILED[0] or not sys.stderr or multiprocessing.parent_process() is not None:
+        return
+    _COMPILED[0] = True
+    who = (target or "").rpartition(":")[2] or "a contestant"
+    print(f"fdi-bench: compiling numba kernels ({who} first): the first run after an "
+          "install or an edit of a kernel; they are cached on disk after", file=sys.stderr,
+          flush=True)  # fmt: skip
+
+
+def compile_seconds() -> float:
+    """Wall seconds this process's contestant requests took while they compiled."""
+    return _COMPILED[1]
+
+
 def _ended(code) -> str:
     if code is None:
         return "its process stopped answering"
@@ -1065,10 +1088,14 @@ class Sandbox:
                     if end is not None and not compiling:
                         more = min(COMPILE_ALLOWANCE, self._compile_left)
                         end += more
+                    if not compiling:
+                        _compiling_noticed(self.target)
                     compiling = True
                     continue
                 return header
         finally:
+            if compiling:
+                _COMPILED[1] += time.monotonic() - start
             if end is not None and more:
                 used = time.monotonic() - (start + limit)
                 self._compile_left = max(0.0, self._compile_left - max(0.0, min(used, more)))

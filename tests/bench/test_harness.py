@@ -482,3 +482,16 @@ def test_a_bad_timeout_is_one_line_naming_it(capsys, tmp_path):
         "--timeout: must be seconds > 0, 'none' or 'real-time', got 'soon'" in err
         and "Traceback" not in err
     )
+
+
+def test_without_a_terminal_progress_is_a_line_every_few_seconds_on_stderr(
+    suite_file, monkeypatch, capsys
+):
+    monkeypatch.setattr(harness, "PROGRESS_EVERY", 0.0)  # a line at every unit
+    harness.run_suite(load_suite(suite_file), progress=None, checks=False, jobs=1)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "units done" in ln]
+    assert lines and "\r" not in "".join(lines)
+    done, total = lines[-1].split(": ", 1)[1].split(" units", 1)[0].split("/")
+    assert done == total and "s elapsed, about" in lines[-1]
+    harness.run_suite(load_suite(suite_file), progress=False, checks=False, jobs=1)
+    assert "units done" not in capsys.readouterr().err

@@ -557,3 +557,13 @@ def test_a_reply_the_harness_cannot_read_is_protocol_and_ends_only_its_process()
         with pytest.raises(DetectorFailure) as failed:
             box.run(header)
         assert failed.value.status == "protocol" and box.discarded, header
+
+
+def test_the_command_says_once_that_kernels_compile(capsys, monkeypatch):
+    from fdi_bench.bench import sandbox
+
+    monkeypatch.setattr(sandbox, "_COMPILED", [False, 0.0])
+    sandbox._compiling_noticed("fdi_bench.detectors.sm_uio:SlidingModeUIO")
+    sandbox._compiling_noticed("fdi_bench.detectors.kalman:Kalman")
+    err = capsys.readouterr().err
+    assert err.count("compiling numba kernels") == 1 and "SlidingModeUIO first" in err
