@@ -2,6 +2,10 @@
 
 import sys
 
-from fdi_bench.cli import main
+try:
+    from fdi_bench.cli import main
+except KeyboardInterrupt:  # Ctrl-C in its first tenth of a second: no traceback either
+    sys.stderr.write("fdi-bench: interrupted\n")
+    sys.exit(130)
 
 sys.exit(main())

@@ -12,11 +12,12 @@ halfway; one ignored when the command starts (``nohup``, a background job) stays
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["SIGNALS", "Stopped", "ending_on_signals", "exit_status", "describe"]
+__all__ = ["SIGNALS", "Stopped", "ending_on_signals", "deferred", "exit_status", "describe"]
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -27,6 +28,32 @@ class Stopped(KeyboardInterrupt):
     def __init__(self, signum: int):
         super().__init__(signum)
         self.signum = signum
+
+
+def _interrupt(signum: int) -> KeyboardInterrupt:
+    return KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)
+
+
+# A signal that came within a deferred() block, raised at its end.
+_deferring = [0]
+_pending: list[int] = []
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """Within the block, a signal that ends the command (within :func:`ending_on_signals`)
+    is raised only at its end: a step that must not stop halfway (a lock taken and its
+    holder recorded, a folder made and remembered for its removal) completes first."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals are handled in the main thread only
+        return
+    _deferring[0] += 1
+    try:
+        yield
+    finally:
+        _deferring[0] -= 1
+        if not _deferring[0] and _pending:
+            raise _interrupt(_pending.pop())
 
 
 def _signum(exc: KeyboardInterrupt) -> int:
@@ -49,13 +76,15 @@ def describe(exc: KeyboardInterrupt) -> str:
 
 
 @contextlib.contextmanager
-def ending_on_signals(*, then_ignore: bool = False) -> Iterator[None]:
+def ending_on_signals(*, then_exit: str | None = None) -> Iterator[None]:
     """Within the block, :data:`SIGNALS` raise KeyboardInterrupt (:class:`Stopped`) once.
 
-    Afterwards the handlers are restored, or with ``then_ignore`` (the process is the
-    command and only exits after the block) the signals are ignored: the results are
-    written, and a signal then would only print a traceback from the interpreter's exit.
-    Outside the main thread (where Python runs no handler) nothing changes.
+    Afterwards the handlers are restored, or with ``then_exit`` (the process is the
+    command, which only returns its status after the block; the value is the command's
+    name) a signal ends the process at once with 128 + its number: nothing is left to
+    clean up, and Python's own exit, interrupted, would print a traceback or go on
+    waiting for its children. Outside the main thread (where Python runs no handler)
+    nothing changes.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -67,9 +96,17 @@ def ending_on_signals(*, then_ignore: bool = False) -> Iterator[None]:
         if raised:  # already ending: let the cleanup finish
             return
         raised.append(signum)
-        if signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        raise Stopped(signum)
+        if _deferring[0]:
+            _pending[:] = [signum]
+            return
+        raise _interrupt(signum)
+
+    def exit_now(signum, frame):
+        if not raised:  # the command has said nothing about a signal yet
+            line = f"{then_exit}: {describe(Stopped(signum))}\n"
+            with contextlib.suppress(OSError):
+                os.write(2, line.encode())
+        os._exit(128 + (raised[0] if raised else signum))
 
     for s in SIGNALS:
         if saved[s] is not signal.SIG_IGN:
@@ -77,8 +114,11 @@ def ending_on_signals(*, then_ignore: bool = False) -> Iterator[None]:
     try:
         yield
     finally:
+        _pending.clear()
         for s in SIGNALS:
-            if then_ignore:
-                signal.signal(s, signal.SIG_IGN)
+            if saved[s] is signal.SIG_IGN:
+                continue
+            if then_exit is not None:
+                signal.signal(s, exit_now)
             elif saved[s] is not None:  # None: set outside Python; left as it is now
                 signal.signal(s, saved[s])

@@ -19,12 +19,11 @@ import math
 
 import numpy as np
 
-from fdi_bench.bench import scoring
+from fdi_bench.bench import scoring, tasks
 from fdi_bench.bench.entrants import DetectorFailure, row_name
 from fdi_bench.bench.metrics import METRICS
 from fdi_bench.bench.sandbox import SharedRecord, SharedScores, sandbox_for
 from fdi_bench.bench.tasks import (
-    FIT_PIECE,
     MOTORS,
     EvaluationTask,
     ShowingTask,
@@ -57,7 +56,7 @@ def show_flights(task: ShowingTask) -> dict:
     for seed in task.seeds:
         digests = [scores_digest() for _ in task.entrants]
         failures: list[list[str] | None] = [None] * len(task.entrants)
-        for k, piece in enumerate(_pieces(sc, seed, FIT_PIECE, task.salt)):
+        for k, piece in enumerate(_pieces(sc, seed, tasks.FIT_PIECE, task.salt)):
             with SharedRecord.of_trace(piece, reuse=False) as record:
                 for i, det in enumerate(task.entrants):
                     if failures[i] is not None:
@@ -225,7 +224,8 @@ def evaluate_streamed(task: EvaluationTask) -> dict:
     entrants: list = []  # (job, its rows, its sums, its failure)
     digests: dict = {}  # per contestant shown the flight before: its scores' digest
     diverged, diverged_at = False, None
-    for k, piece in enumerate(_pieces(sc, task.seed, FIT_PIECE, task.salt)):
+    # The piece as tasks says now (a study or a test may set it), as the calibration does.
+    for k, piece in enumerate(_pieces(sc, task.seed, tasks.FIT_PIECE, task.salt)):
         dt = piece.dt
         if not entrants and k == 0:
             entrants = [[job, _rows_of(task, job, dt), _Sums(), None] for job in task.jobs]

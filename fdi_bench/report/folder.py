@@ -1,13 +1,17 @@
 """A results folder being written: never read half-written, never written by two runs.
 
 A new folder is written under a temporary name beside it (``.NAME.XXXXXXXX.partial``)
-and renamed to NAME once its records, tables and page are complete; the figures drawn
-after that go into the renamed folder. A run that ends before leaves no folder (its
-temporary one is removed, or, after ``kill -9``, by the next run into NAME). An existing
-folder (``--resume``, or ``--out`` on an earlier run's folder) is written in place: from
+and renamed to NAME once its records, tables and page are complete; the figures, drawn
+meanwhile into a temporary folder of their own (:meth:`ResultsFolder.scratch`), go into
+the renamed folder after that. A run that ends before leaves no folder (its temporary
+ones are removed, or, after ``kill -9``, by the next run into NAME). An existing folder
+(``--resume``, or ``--out`` on an earlier run's folder) is written in place: from before
 its first changed file until the run completes, its ``meta.json`` and its page say that
-it is incomplete (:data:`INCOMPLETE`). One run at a time writes a folder: each holds an
-exclusive ``flock`` on ``.NAME.lock`` beside it, and a second is refused.
+it is incomplete (:data:`INCOMPLETE`); so do those of a new folder between its rename and
+its figures. One run at a time writes a folder: each holds an exclusive ``flock`` on
+``.NAME.lock`` beside it, and a second is refused (:class:`FolderLocked`). A signal
+(:mod:`fdi_bench.interrupts`) never stops a step halfway: the lock taken and recorded,
+a temporary folder made and remembered, the rename done.
 """
 
 from __future__ import annotations
@@ -24,9 +28,11 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from fdi_bench.interrupts import deferred
 from fdi_bench.storage import check_writable, write_text
+from fdi_bench.validation import cut
 
-__all__ = ["ResultsFolder", "FolderBusy", "INCOMPLETE"]
+__all__ = ["ResultsFolder", "FolderBusy", "FolderLocked", "INCOMPLETE", "mark_incomplete"]
 
 # What ``meta.json`` (key ``incomplete``) and the page say while a run writes the folder.
 INCOMPLETE = (
@@ -38,6 +44,10 @@ INCOMPLETE = (
 
 class FolderBusy(Exception):
     """Another run is writing the folder, or it cannot be written; one line says which."""
+
+
+class FolderLocked(FolderBusy):
+    """Another run is writing the folder (it holds its lock)."""
 
 
 def _stem(name: str) -> str:
@@ -57,20 +67,34 @@ class ResultsFolder:
 
     def __init__(self, target: str | Path):
         final = Path(os.path.abspath(target))
+        self._shown = shown = cut(str(target))  # in messages: a path may be any length
         if final.parent == final:
-            raise FolderBusy(f"{target}: a file system's root is not a results folder")
+            raise FolderBusy(f"{shown}: a file system's root is not a results folder")
+        for part in final.parts:  # before any look at it: the system would refuse it
+            if len(part.encode()) > 255:
+                raise FolderBusy(
+                    f"{shown}: a name of {len(part.encode())} bytes, over the 255 a file "
+                    "system allows"
+                )
         if final.exists() and not final.is_dir():
             raise FolderBusy(
-                f"{target}: cannot write there ({final} exists and is not a directory)"
+                f"{shown}: cannot write there ({cut(str(final))} exists and is not a directory)"
             )
         why = check_writable(final if final.is_dir() else final.parent, directory=True)
         if why:
-            raise FolderBusy(f"{target}: cannot write there ({why})")
+            raise FolderBusy(f"{shown}: cannot write there ({why})")
         self.target, self.final = str(target), final
         self._tmp: Path | None = None
+        self._scratch: list[Path] = []
         self._lock_path = final.parent / f".{_stem(final.name)}.lock"
-        self._lock = self._acquire()
-        self._sweep()
+        self._lock: int | None = None
+        with deferred():  # a signal meanwhile: raised once the lock is held or released
+            self._lock = self._acquire()
+            try:
+                self._sweep()
+            except BaseException:
+                self._release()
+                raise
 
     # the lock -----------------------------------------------------------------------
 
@@ -83,8 +107,8 @@ class ResultsFolder:
                 holder = os.read(fd, 32).decode(errors="replace").strip()
                 os.close(fd)
                 who = f" (pid {holder})" if holder.isdigit() else ""
-                raise FolderBusy(
-                    f"{self.target}: another fdi-bench run{who} is writing this folder; wait "
+                raise FolderLocked(
+                    f"{self._shown}: another fdi-bench run{who} is writing this folder; wait "
                     "for it to end, or give another --out"
                 ) from None
             except OSError:  # a file system without locks: the run goes on unlocked
@@ -124,40 +148,66 @@ class ResultsFolder:
         if self.final.is_dir():
             mark_incomplete(self.final)
             return self.final
-        self._tmp = Path(
+        with deferred():  # made and remembered (for its removal) at once
+            self._tmp = self._mkdtemp()
+        return self._tmp
+
+    def _mkdtemp(self) -> Path:
+        tmp = Path(
             tempfile.mkdtemp(prefix=f".{_stem(self.final.name)}.", suffix=".partial",
                              dir=self.final.parent)
         )  # fmt: skip
         umask = os.umask(0)  # mkdtemp makes it 0700; a results folder is as mkdir makes it
         os.umask(umask)
-        os.chmod(self._tmp, 0o777 & ~umask)
-        return self._tmp
+        os.chmod(tmp, 0o777 & ~umask)
+        return tmp
+
+    def scratch(self) -> Path:
+        """A temporary folder beside ``target`` for files that join it once it is
+        published (:meth:`bring`): the figures, drawn while the tables are written."""
+        with deferred():
+            tmp = self._mkdtemp()
+            self._scratch.append(tmp)
+        return tmp
+
+    def bring(self, paths) -> list[Path]:
+        """Move ``paths`` (files in a :meth:`scratch` folder) into the published folder,
+        each at once; returns where they are now."""
+        moved = []
+        for p in paths:
+            dest = self.final / Path(p).name
+            os.replace(p, dest)
+            moved.append(dest)
+        return moved
 
     def publish(self) -> Path:
         """Put what was written under ``target``; returns it."""
-        tmp, self._tmp = self._tmp, None
-        if tmp is None:
-            return self.final
-        try:
-            os.rename(tmp, self.final)  # atomic: the whole folder appears at once
-        except OSError as exc:
-            if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
-                self._tmp = tmp
-                raise
-            # Made meanwhile (a --cache-dir inside it): the files join it one by one.
-            for f in sorted(tmp.iterdir()):
-                os.replace(f, self.final / f.name)
-            tmp.rmdir()
+        with deferred():  # published, or still the temporary folder to remove
+            tmp = self._tmp
+            if tmp is None:
+                return self.final
+            try:
+                os.rename(tmp, self.final)  # atomic: the whole folder appears at once
+            except OSError as exc:
+                if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                    raise
+                # Made meanwhile (a --cache-dir inside it): the files join it one by one.
+                for f in sorted(tmp.iterdir()):
+                    os.replace(f, self.final / f.name)
+                tmp.rmdir()
+            self._tmp = None
         return self.final
 
     def close(self) -> None:
         """Remove what was not published and release the lock."""
-        try:
-            if self._tmp is not None:
-                shutil.rmtree(self._tmp, ignore_errors=True)
-                self._tmp = None
-        finally:
-            self._release()
+        with deferred():
+            try:
+                for tmp in [self._tmp, *self._scratch]:
+                    if tmp is not None:
+                        shutil.rmtree(tmp, ignore_errors=True)
+                self._tmp, self._scratch = None, []
+            finally:
+                self._release()
 
     def __enter__(self) -> ResultsFolder:
         return self

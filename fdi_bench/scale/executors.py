@@ -16,6 +16,7 @@ from collections.abc import Iterator, Sequence
 from fdi_bench.bench.tasks import run_task
 from fdi_bench.scale.processes import (
     apply_environment,
+    close_on_exec,
     context,
     environment,
     keep_freed_memory,
@@ -61,6 +62,7 @@ def worker_start(env: dict | None = None, contestants: Sequence = ()) -> None:
     processes come from the fork server it came from (no second one to boot). The
     ``contestants`` given begin to load at once (see :meth:`Executor.start`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    close_on_exec()  # nothing it executes keeps the run's helpers alive
     watch_parent()
     from fdi_bench.bench.containment import harden_harness
 

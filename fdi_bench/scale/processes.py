@@ -6,7 +6,10 @@ watches the process that started it and ends when that process is gone, so killi
 ``fdi-bench`` process (even with ``kill -9``) takes its workers with it. The helpers
 multiprocessing starts (the fork server, the resource tracker) never end by Ctrl-C or a
 hang-up of their own; :func:`stop_pool` and :func:`end_fork_server` end a run's processes
-at once when it is interrupted.
+at once when it is interrupted. No program a child executes inherits the helpers' pipes
+(:func:`close_on_exec`), and the ``fdi-bench`` command, the subreaper of all it starts,
+ends whatever of it is left when it exits (:func:`end_descendants`): nothing it started
+holds its stdout or stderr after it.
 """
 
 from __future__ import annotations
@@ -32,7 +35,10 @@ __all__ = [
     "start_fork_server",
     "share_fork_server",
     "end_fork_server",
+    "adopt_orphans",
+    "end_descendants",
     "stop_pool",
+    "close_on_exec",
 ]
 
 # What the fork server imports once: the task code (simulation, scoring), the contestant
@@ -158,6 +164,48 @@ def end_fork_server() -> None:
     server._forkserver_pid = server._forkserver_alive_fd = None  # a later start boots anew
 
 
+_PR_SET_CHILD_SUBREAPER = 36
+
+
+def adopt_orphans() -> None:
+    """Make this process (the command) the subreaper of every process it starts (Linux):
+    one whose parent ends before it comes to this process rather than to init, so that
+    :func:`end_descendants` finds it."""
+    if not sys.platform.startswith("linux"):  # pragma: no cover
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no prctl
+        pass
+
+
+def end_descendants() -> None:
+    """At the end of the command: end its fork server and every process it started (or
+    that came to it, :func:`adopt_orphans`) still running, and reap them; none then holds
+    the command's stdout and stderr. The resource tracker ends by itself once no process
+    holds its pipe (it first removes the shared memory a killed process left)."""
+    end_fork_server()
+    if not sys.platform.startswith("linux"):  # pragma: no cover
+        return
+    from multiprocessing import resource_tracker
+
+    from fdi_bench.bench.containment import children_of
+
+    tracker = getattr(getattr(resource_tracker, "_resource_tracker", None), "_pid", None)
+    for _ in range(50):  # each killed one's own children come to this process
+        kids = [k for k in children_of(os.getpid()) if k != tracker]
+        if not kids:
+            return
+        for k in kids:
+            with contextlib.suppress(OSError):
+                os.kill(k, signal.SIGKILL)
+        for k in kids:
+            with contextlib.suppress(OSError):
+                os.waitpid(k, 0)
+
+
 def stop_pool(pool) -> None:
     """Shut a ``ProcessPoolExecutor`` down at once (an interrupted run): the tasks not
     begun are dropped and the workers end now. Left running, each would finish its task
@@ -224,7 +272,33 @@ def keep_freed_memory() -> None:
     mallopt(_M_TRIM_THRESHOLD, 1 << 30)
 
 
+def close_on_exec() -> None:
+    """In a child of the fork server: no descriptor but 0-2 passes to a program it (or a
+    library it calls) executes. The fork server hands each child, as inheritable
+    descriptors, a write end of its "alive" pipe and of the resource tracker's: a program
+    holding one (a fork server booted with them, a helper a library starts) would keep
+    both helpers, and with them the run's stdout and stderr, alive after the run ends.
+    A descriptor given to ``subprocess`` with ``pass_fds`` is still passed."""
+    try:
+        fds = [int(x) for x in os.listdir("/proc/self/fd")]
+    except OSError:  # no /proc: those that multiprocessing handed over
+        from multiprocessing import forkserver, resource_tracker
+
+        server = getattr(forkserver, "_forkserver", None)
+        tracker = getattr(resource_tracker, "_resource_tracker", None)
+        fds = [
+            getattr(server, "_forkserver_alive_fd", None),
+            getattr(tracker, "_fd", None),
+            *(getattr(server, "_inherited_fds", None) or []),
+        ]
+    for fd in fds:
+        if isinstance(fd, int) and fd > 2:
+            with contextlib.suppress(OSError):
+                os.set_inheritable(fd, False)
+
+
 def _child(env, target, args) -> None:
+    close_on_exec()
     apply_environment(env)
     keep_freed_memory()
     target(*args)

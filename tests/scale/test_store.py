@@ -288,7 +288,9 @@ def test_temporaries_of_a_live_writer_are_kept_and_those_of_a_dead_one_removed(t
     assert not dead.exists() and not old.exists()
 
 
-def test_two_runs_started_on_one_folder_both_finish_with_the_clean_results(pristine, tmp_path):
+def test_two_runs_started_on_one_store_both_finish_with_the_clean_results(pristine, tmp_path):
+    # Two results folders (one run at a time writes a folder: tests/test_interrupts.py),
+    # one record store written by both at once.
     suite_path, _, clean = pristine
     folder = tmp_path / "shared"
     cmd = [
@@ -297,8 +299,6 @@ def test_two_runs_started_on_one_folder_both_finish_with_the_clean_results(prist
         "fdi_bench.cli",
         "run",
         str(suite_path),
-        "--out",
-        str(folder),
         "--cache-dir",
         str(folder / "cache"),
         "--jobs",
@@ -308,13 +308,15 @@ def test_two_runs_started_on_one_folder_both_finish_with_the_clean_results(prist
         "--format",
         "json",
     ]
-    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = subprocess.Popen([*cmd, "--out", str(tmp_path / "one")], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     deadline = time.time() + 120
     while time.time() < deadline and first.poll() is None:
         if any((folder / "cache" / "cal").glob("*.npz")):
             break
         time.sleep(0.02)
-    second = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    second = subprocess.run([*cmd, "--out", str(tmp_path / "two")], capture_output=True,
+                            text=True, timeout=300)  # fmt: skip
     out1, err1 = first.communicate(timeout=300)
     assert first.returncode == 0, err1[-2000:]
     assert second.returncode == 0, second.stderr[-2000:]
