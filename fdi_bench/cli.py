@@ -12,8 +12,6 @@ import time
 from collections.abc import Sequence
 from datetime import UTC
 
-import numpy as np
-
 from fdi_bench.cli_args import (
     Parser,
     csv_list,
@@ -33,11 +31,18 @@ class UsageError(Exception):
     """A mistake in what the user asked for: reported in one line, exit status 2."""
 
 
+def _check_named(path: str, flag: str) -> None:
+    """An empty (or blank) path names no file: never the current folder by accident."""
+    if not path.strip():
+        raise UsageError(f"{flag} {path!r}: an empty path names no file or folder")
+
+
 def _check_out(path: str | None, flag: str) -> None:
     from fdi_bench.storage import check_writable
 
     if path is None:
         return
+    _check_named(path, flag)
     why = check_writable(path)
     if why:
         raise UsageError(f"{flag} {cut(str(path))}: cannot write there ({why})")
@@ -91,42 +96,76 @@ MAX_LOG_BYTES = 4 << 30  # a measurement CSV for ``detect``
 
 
 def _cmd_detect(args) -> int:
+    import io
+
+    import numpy as np
     import pandas as pd
 
     from fdi_bench.detect.detector import as_measurements
     from fdi_bench.detect.registry import get_detector
+    from fdi_bench.evaluate.episodes import alarm_episodes, episodes_path
+    from fdi_bench.tomlfile import read_text_safely
 
     _check_out(args.out, "--out")
     _check_out(args.plot, "--plot")
-    det = get_detector(args.detector)
-    import io
-
-    from fdi_bench.tomlfile import read_text_safely
-
-    try:  # a regular, readable file of bounded size: never a FIFO, folder or device
-        data = read_text_safely(args.log, MAX_LOG_BYTES)
-    except ValueError as exc:
-        raise UsageError(f"{args.log}: {exc}") from None
-    try:
-        frame = pd.read_csv(io.BytesIO(data))
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{args.log}: cannot read it as CSV ({str(exc)[:120]})") from None
-    frame.attrs["source"] = args.log
-    meas = as_measurements(frame)
-    start = time.perf_counter()
-    try:
-        res = det.run(meas)
-    except ValueError as exc:  # the detector's own parameter checks
-        raise UsageError(f"{args.detector}: {exc}") from None
-    wall = time.perf_counter() - start
-    out = res.to_frame()
-    bad = ~np.isfinite(out.to_numpy(dtype=np.float64))
-    if bad.any():  # never statistics of NaN with exit 0
-        k = int(np.flatnonzero(bad.any(axis=1))[0])
+    healthy = args.calibrate_on or []
+    spec = args.evaluator or ("threshold" if healthy else None)  # the suites' [decision]
+    if spec and not healthy:
         raise UsageError(
-            f"{res.detector} on {args.log}: NaN or inf in its output from t = "
-            f"{out['t'].iloc[k]:g} s; check the log's units and values"
+            f"--evaluator {cut(spec)}: give it fault-free logs to calibrate on "
+            "(--calibrate-on HEALTHY.csv, of the same sample period)"
         )
+    alarms_out = episodes_path(args.out) if spec and args.out else None
+    _check_out(alarms_out, "--out")
+    det = get_detector(args.detector)
+    ev = None
+    if spec:
+        from fdi_bench.evaluate.registry import get_evaluator
+
+        ev = get_evaluator(spec)
+
+    def read(path: str):
+        try:  # a regular, readable file of bounded size: never a FIFO, folder or device
+            data = read_text_safely(path, MAX_LOG_BYTES)
+        except ValueError as exc:
+            raise UsageError(f"{path}: {exc}") from None
+        try:
+            frame = pd.read_csv(io.BytesIO(data))
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+            raise UsageError(f"{path}: cannot read it as CSV ({str(exc)[:120]})") from None
+        frame.attrs["source"] = path
+        return as_measurements(frame)
+
+    def scored(meas, path: str):
+        try:
+            res = det.run(meas)
+        except ValueError as exc:  # the detector's own parameter checks
+            raise UsageError(f"{args.detector}: {exc}") from None
+        out = res.to_frame()
+        bad = ~np.isfinite(out.to_numpy(dtype=np.float64))
+        if bad.any():  # never statistics of NaN with exit 0
+            k = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise UsageError(
+                f"{res.detector} on {path}: NaN or inf in its output from t = "
+                f"{out['t'].iloc[k]:g} s; check the log's units and values"
+            )
+        return res, out
+
+    def settled(meas, path: str) -> int:
+        """The first sample ``--settling`` seconds after the log's start."""
+        k = int(np.searchsorted(meas.t, meas.t[0] + args.settling - 0.5 * meas.dt))
+        if k >= len(meas):
+            raise UsageError(
+                f"{path}: nothing left after --settling {args.settling:g} s (it lasts "
+                f"{len(meas) * meas.dt:g} s); give a shorter --settling"
+            )
+        return k
+
+    meas = read(args.log)
+    k = settled(meas, args.log) if ev is not None else 0
+    start = time.perf_counter()
+    res, out = scored(meas, args.log)
+    wall = time.perf_counter() - start
     print(
         f"{res.detector} on {args.log}: {len(meas)} samples, dt = {meas.dt:g} s, "
         f"{wall:.3f} s ({wall / max(len(meas), 1) * 1e6:.3f} us/sample)"
@@ -134,11 +173,50 @@ def _cmd_detect(args) -> int:
     for col in out.columns[1:]:
         v = out[col].to_numpy()
         print(f"  {col:10s} mean {v.mean():+9.4f}  min {v.min():+9.4f}  max {v.max():+9.4f}")
+    episodes = None
+    if ev is not None:
+        records = []
+        for path in healthy:
+            cal = read(path)
+            if not math.isclose(cal.dt, meas.dt, rel_tol=1e-6):
+                raise UsageError(
+                    f"--calibrate-on {path}: its sample period ({cal.dt:g} s) is not the "
+                    f"log's ({meas.dt:g} s)"
+                )
+            records.append(scored(cal, path)[0].scores[settled(cal, path) :])
+        try:
+            ev.calibrate(records, meas.dt)
+            evaluation = ev.run(res.scores[k:])
+        except ValueError as exc:  # the evaluator's own checks (they name it)
+            named = str(exc).startswith(ev.display_name)
+            raise UsageError(str(exc) if named else f"{ev.display_name}: {exc}") from None
+        episodes = alarm_episodes(meas.t[k:], evaluation.alarms)
+        levels = ", ".join(f"{x:.4g}" for x in ev.thresholds_)
+        method = ev.calibration_.get("method")
+        print(
+            f"{ev.display_name}: calibrated on {len(records)} fault-free "
+            f"log{'s' if len(records) != 1 else ''} ({ev.calibration_['hours'] * 3600:.4g} s "
+            f"after --settling {args.settling:g} s), levels {levels}"
+            + (f" ({method})" if method else "")
+        )
+        print(f"alarm episodes from t = {meas.t[k]:g} s on: {len(episodes)}")
+        if len(episodes):
+            print(f"  {'onset [s]':>12s}  {'end [s]':>12s}  motor")
+        shown = 20
+        for e in episodes.head(shown).itertuples():
+            end = "(still on)" if math.isnan(e.end) else f"{e.end:.4f}"
+            print(f"  {e.onset:12.4f}  {end:>12s}  {e.motor}")
+        if len(episodes) > shown:
+            where = f"in {alarms_out}" if alarms_out else "with --out"
+            print(f"  ... and {len(episodes) - shown} more (all of them {where})")
     if args.out:
         from fdi_bench.storage import write_frame_csv
 
         write_frame_csv(args.out, out)
         print(f"wrote {args.out}")
+        if episodes is not None:
+            write_frame_csv(alarms_out, episodes)
+            print(f"wrote {alarms_out}")
     if args.plot:
         from fdi_bench.report.figures import plot_residuals
 
@@ -189,6 +267,8 @@ BIG_TRACE_MB = 100.0  # a written trace above this gets a hint on making it smal
 
 
 def _cmd_simulate(args) -> int:
+    import numpy as np
+
     from fdi_bench.sim.scenario import load_scenario
     from fdi_bench.sim.simulation import simulate
 
@@ -254,9 +334,10 @@ def _cmd_simulate(args) -> int:
 
 
 def _check_out_dir(path: str, flag: str = "--out") -> None:
-    """Create the folder now, so that a bad --out fails before any work."""
+    """Create the folder now, so that a bad one fails before any work."""
     from fdi_bench.storage import check_writable
 
+    _check_named(path, flag)
     why = check_writable(path, directory=True)
     if why:
         raise UsageError(f"{flag} {cut(path)}: cannot write there ({why})")
@@ -268,16 +349,13 @@ def _emit(text: str) -> None:
 
 
 def _cmd_run(args) -> int:
-    from datetime import datetime
-
     from fdi_bench.bench.containment import Limits
     from fdi_bench.bench.harness import run_suite
     from fdi_bench.bench.suite import load_suite
-    from fdi_bench.report import format_table, render, save_results
-    from fdi_bench.report.html import record_counts
-    from fdi_bench.report.text import finish_page
     from fdi_bench.scale.processes import keep_freed_memory, start_fork_server
 
+    if args.out is not None:
+        _check_named(args.out, "--out")  # never the current folder by accident
     _check_sort(args.sort)
     held_out = _held_out(args)  # before any child process: none inherits an env salt
     from fdi_bench.bench.containment import harden_harness
@@ -298,60 +376,118 @@ def _cmd_run(args) -> int:
                 "to draw (paper-held-out has)")  # fmt: skip
         given = "the given salt" if isinstance(held_out, str) else "a new random salt"
         print(f"fdi-bench: held out, from {given}: {what}", file=sys.stderr)
-    out = args.out
-    if out is None and args.resume:
-        from pathlib import Path
-
-        previous = sorted(p for p in Path("results").glob(f"{suite.id}-*") if p.is_dir())
-        if not previous:
-            raise UsageError(f"--resume: no earlier results/{suite.id}-*/ folder to resume")
-        out = str(previous[-1])
-    if out is None:
-        out = f"results/{suite.id}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
-    _check_out_dir(out)
     cache_dir = _cache_dir(args.cache_dir)
     if args.jobs is not None and args.dask:
         raise UsageError("--jobs and --dask exclude each other: the cluster has its workers")
     from fdi_bench.scale.executors import default_jobs
 
     jobs = args.jobs or default_jobs()
-    start = time.perf_counter()
-    results = run_suite(
-        suite,
-        jobs=jobs,
-        dask=args.dask,
-        out=out,
-        cache=not args.no_cache,
-        cache_dir=cache_dir,
-        progress=args.progress,
-        timeout=args.timeout,
-        held_out=held_out,
-        sandbox=args.sandbox,
-        limits=Limits(
-            args.memory_limit, args.process_limit, args.file_size_limit, args.cpu_limit
-        ),  # fmt: skip
-    )
-    from fdi_bench.bench.harness import own_cpu
+    from fdi_bench.interrupts import deferred
 
+    folder = None
+    try:
+        with deferred():  # a signal meanwhile: raised once the folder is known, to close
+            folder = _results_folder(args, suite.id)  # locked: no other run writes it
+        work = folder.begin()  # a temporary folder, or the existing one marked incomplete
+        start = time.perf_counter()
+        results = run_suite(
+            suite,
+            jobs=jobs,
+            dask=args.dask,
+            out=str(work),
+            cache=not args.no_cache,
+            cache_dir=cache_dir,
+            progress=args.progress,
+            timeout=args.timeout,
+            held_out=held_out,
+            sandbox=args.sandbox,
+            limits=Limits(
+                args.memory_limit, args.process_limit, args.file_size_limit, args.cpu_limit
+            ),  # fmt: skip
+        )
+        return _write_run(args, results, folder, work, jobs, start, suite.label)
+    finally:
+        if folder is not None:
+            folder.close()  # what was not published removed, the lock released
+
+
+def _results_folder(args, suite_id: str):
+    """The results folder of ``run``, locked for it: ``--out``, the latest one of the
+    suite (``--resume``), or a new one named by the time (one of its own if another run
+    took that name in the same second)."""
+    from datetime import datetime
+    from pathlib import Path
+
+    from fdi_bench.report.folder import FolderBusy, FolderLocked, ResultsFolder
+
+    out = args.out
+    if out is None and args.resume:
+        previous = sorted(p for p in Path("results").glob(f"{suite_id}-*") if p.is_dir())
+        if not previous:
+            raise UsageError(f"--resume: no earlier results/{suite_id}-*/ folder to resume")
+        out = str(previous[-1])
+    flag = "--out" if args.out is not None else "--resume" if args.resume else "--out"
+    try:
+        if out is not None:
+            return ResultsFolder(out)
+        stamp = f"results/{suite_id}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
+        for n in range(1, 100):
+            name = stamp if n == 1 else f"{stamp}-{n}"
+            if os.path.lexists(name):
+                continue
+            try:
+                folder = ResultsFolder(name)
+            except FolderLocked:
+                continue
+            if not os.path.lexists(name):  # not published meanwhile by the lock's holder
+                return folder
+            folder.close()
+        raise FolderBusy(f"{stamp}: 99 runs took this name; give --out")
+    except FolderBusy as exc:
+        raise UsageError(f"{flag} {exc}") from None
+
+
+def _write_run(args, results, folder, work, jobs: int, start: float, label: str) -> int:
+    """Write the results of ``run`` into ``work`` and publish them (``folder``): the
+    records, tables and page first, then the figures, drawn meanwhile, join them."""
+    from fdi_bench.bench.harness import own_cpu
+    from fdi_bench.report import format_table, render, save_results
+    from fdi_bench.report.folder import INCOMPLETE
+    from fdi_bench.report.html import record_counts
+    from fdi_bench.report.text import finish_page
+
+    out = folder.target
     phases = dict(results.meta.get("phases_s", {}))
     cpus = dict(results.meta.get("phases_cpu_s", {}))
     t0, c0 = time.perf_counter(), own_cpu()
     results.meta["command"] = shlex.join(["fdi-bench", *args.argv])
+    m = results.meta
+    salt_file = None
     figures = None
     if not args.no_figures:  # drawn by worker processes while this one writes the tables
         from fdi_bench.report.figures import start_figures
 
-        figures = start_figures(results, out, jobs=1 if args.dask else jobs,
+        figures = start_figures(results, folder.scratch(), jobs=1 if args.dask else jobs,
                                 cache=not args.no_cache)  # fmt: skip
     try:
-        save_results(results, out)
-        render(results, out, sort=args.sort, figures=False)
+        m["incomplete"] = INCOMPLETE  # on the page and in meta.json until the figures join
+        save_results(results, work)
+        render(results, work, sort=args.sort, figures=False)
+        if m.get("held_out_salt") is not None:
+            from fdi_bench.bench.held_out import SALT_FILE
+            from fdi_bench.storage import atomic_path
+
+            salt_file = os.path.join(out, SALT_FILE)
+            with atomic_path(work / SALT_FILE) as tmp:  # for its owner only, like a key
+                os.chmod(tmp, 0o600)
+                tmp.write_text(m["held_out_salt"] + "\n")
+        final = folder.publish()  # the records, tables and page appear at once
         _emit(format_table(results, args.format, args.sort))  # the table before the figures
         phases["write records and tables"] = time.perf_counter() - t0
         cpus["write records and tables"] = own_cpu() - c0
         if figures is not None:
             t0, c0, drawing = time.perf_counter(), own_cpu(), {}
-            figures.result(drawing)
+            folder.bring(figures.result(drawing))
             # The wall time the figures add after the tables (they began beside them).
             phases["draw figures"] = time.perf_counter() - t0
             cpus["draw figures"] = own_cpu() - c0 + drawing["cpu_s"]
@@ -359,32 +495,25 @@ def _cmd_run(args) -> int:
         if figures is not None:
             figures.cancel()
         raise
+    del m["incomplete"]
     wall = time.perf_counter() - start
-    results.meta["total_wall_s"] = round(wall, 1)
-    finish_page(results, out, args.sort)  # the figures on the page, the time in the footer
+    m["total_wall_s"] = round(wall, 1)
+    finish_page(results, final, args.sort)  # the figures on the page, the time in the footer
     if args.profile:
         _print_phases(phases, cpus, wall)
-        parts = dict(results.meta.get("parts_s", {}))
+        parts = dict(m.get("parts_s", {}))
         if figures is not None:
             parts["draw figures (CPU)"] = cpus.get("draw figures", 0.0)
         _print_parts(parts)
-    m = results.meta
     where = f"Dask at {args.dask}" if args.dask else f"{jobs} job{'s' * (jobs > 1)}"
     print(
-        f"fdi-bench run {suite.label}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
+        f"fdi-bench run {label}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
         f"x {len(m['detectors'])} detectors; records: {record_counts(m)}; "
         f"{m['total_wall_s']:.1f} s on "
         f"{where}; sandbox: {m.get('sandbox_description', 'unknown')}; wrote {out}",
         file=sys.stderr,
     )
-    if m.get("held_out_salt") is not None:
-        from fdi_bench.bench.held_out import SALT_FILE
-        from fdi_bench.storage import atomic_path
-
-        salt_file = os.path.join(out, SALT_FILE)
-        with atomic_path(salt_file) as tmp:  # for its owner only, like a key
-            os.chmod(tmp, 0o600)
-            tmp.write_text(m["held_out_salt"] + "\n")
+    if salt_file is not None:
         print(
             f"fdi-bench: held out with salt {m['held_out_salt']}, now in {salt_file}; "
             f"reproduce with --held-out-salt-file {salt_file}",
@@ -541,8 +670,10 @@ def _add_run(sub, formats) -> None:
     p.add_argument(
         "--evaluators",
         type=csv_list,
-        help="comma-separated built-in evaluator specs crossed with every detector, e.g. "
-        "threshold,cusum[k=0.5] (bare threshold: the suite's [decision])",
+        help="comma-separated evaluator specs crossed with every detector: built-ins, e.g. "
+        "threshold,cusum[k=0.5] (bare threshold: the suite's [decision]), the names of "
+        "drop-ins (--evaluator-path DIR), package.module:Class, or installed entry points "
+        "(group fdi_bench.evaluators)",
     )
     p.add_argument("--scenarios", type=csv_list, help="comma-separated scenario ids or groups")
     p.add_argument("--seeds", type=seed_count, help="number of evaluation seeds")
@@ -628,7 +759,10 @@ def _add_run(sub, formats) -> None:
         help="write into the latest results/SUITE-* folder (same as --out on it)",
     )
     p.add_argument(
-        "--no-cache", action="store_true", help="recompute every record, even those stored"
+        "--no-cache",
+        action="store_true",
+        help="recompute every record, in a store of this run's own: the shared one is "
+        "neither read nor written",
     )
     p.add_argument(
         "--cache-dir",
@@ -673,11 +807,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true", help="exit 1 if the run diverged")
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("detect", help="run a detector on a recorded measurement table")
+    from fdi_bench.cli_args import settling
+
+    p = sub.add_parser(
+        "detect", help="run a detector (and an evaluator) on a recorded measurement table"
+    )
     p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
     p.add_argument("log", help="CSV with columns t, eps_meas, rho_meas, theta_meas, V_f, V_b")
-    p.add_argument("--out", metavar="FILE.csv", help="write t, r_front, r_back, estimates")
+    p.add_argument(
+        "--out",
+        metavar="FILE.csv",
+        help="write t, r_front, r_back, estimates; with an evaluator, its alarm episodes "
+        "(onset, end, motor) to FILE-alarms.csv as well",
+    )
     p.add_argument("--plot", metavar="FILE.png", help="plot the residuals")
+    p.add_argument(
+        "--evaluator",
+        metavar="SPEC",
+        help="turn the scores into alarms and print their episodes (onset, end, motor): a "
+        "built-in (threshold, far[per_hour=1], cusum[k=0.5], ...), a drop-in's name "
+        "(--evaluator-path DIR), package.module:Class or an installed entry point "
+        "(fdi_bench.evaluators); calibrated on the --calibrate-on logs (default with "
+        "them: threshold, the suites' [decision] rule)",
+    )
+    p.add_argument(
+        "--calibrate-on",
+        action="append",
+        metavar="HEALTHY.csv",
+        help="a fault-free log of the same sample period to calibrate the evaluator on; "
+        "may be given more than once",
+    )
+    p.add_argument(
+        "--settling",
+        type=settling,
+        default=20.0,
+        metavar="SECONDS",
+        help="seconds at the start of each log (its transient) that the evaluator neither "
+        "calibrates on nor evaluates (default 20, the suites')",
+    )
     _add_plugin_paths(p)
     p.set_defaults(func=_cmd_detect)
 
@@ -748,12 +915,58 @@ def _add_plugin_paths(p) -> None:
         "--evaluator-path",
         action="append",
         metavar="DIR",
-        help="a folder of drop-in evaluator modules (*.py), as --detector-path",
+        help="a folder of drop-in evaluator modules (*.py), searched before "
+        "$FDI_BENCH_EVALUATOR_PATH; may be given more than once; their evaluators are then "
+        "named as built-ins are",
     )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``fdi-bench``; returns the exit status."""
+    """Entry point of ``fdi-bench``; returns the exit status.
+
+    SIGINT, SIGTERM and SIGHUP end every command at any moment as Ctrl-C does
+    (:mod:`fdi_bench.interrupts`): its cleanups run, one line says so, and the status is
+    128 + the signal's number, with no traceback. Without ``argv`` this process is the
+    command: no process it started (its fork server included) outlives it.
+    """
+    from fdi_bench.interrupts import describe, ending_on_signals, exit_status
+
+    command = argv is None
+    interrupted = False
+    try:
+        with ending_on_signals(then_exit="fdi-bench" if command else None):
+            try:
+                if command:
+                    from fdi_bench.scale.processes import adopt_orphans
+
+                    adopt_orphans()
+                return _main(argv)
+            except KeyboardInterrupt:
+                interrupted = True
+                raise
+            finally:
+                if command or interrupted:
+                    _end_children(command)
+    except KeyboardInterrupt as exc:  # at any moment, workers included: no traceback
+        print(f"fdi-bench: {describe(exc)}", file=sys.stderr)
+        return exit_status(exc)
+
+
+def _end_children(command: bool) -> None:
+    """End the fork server this process started, if any (it would end by itself only
+    once every process it forked has, and, booting, only after its imports); as the
+    command, every other process it started that is still running too."""
+    if command:
+        from fdi_bench.scale.processes import end_descendants
+
+        end_descendants()
+    elif "multiprocessing.forkserver" in sys.modules:
+        from fdi_bench.scale.processes import end_fork_server
+
+        end_fork_server()
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         from fdi_bench.bench.containment import SandboxError
         from fdi_bench.detect.detector import MeasurementError
@@ -792,9 +1005,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
-    except KeyboardInterrupt:  # at any moment, workers included: no traceback
-        print("fdi-bench: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

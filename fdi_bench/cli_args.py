@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 __all__ = [
     "Parser",
@@ -10,6 +11,7 @@ __all__ = [
     "csv_list",
     "positive",
     "seconds",
+    "settling",
     "timeout",
     "seed_count",
     "job_count",
@@ -78,6 +80,19 @@ def seconds(text: str) -> float:
     if not (value > 0 and value <= MAX_SECONDS):
         raise argparse.ArgumentTypeError(
             f"must be a number of seconds in (0, {MAX_SECONDS:g}], got {text[:80]!r}"
+        )
+    return value
+
+
+def settling(text: str) -> float:
+    """Seconds from a log's start to skip (a transient): a number in [0, MAX_SECONDS]."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (0 <= value <= MAX_SECONDS):
+        raise argparse.ArgumentTypeError(
+            f"must be a number of seconds in [0, {MAX_SECONDS:g}], got {text[:80]!r}"
         )
     return value
 

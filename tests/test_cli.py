@@ -242,3 +242,89 @@ def test_paper_held_out_draws_from_the_salt_and_its_salt_file_reproduces_the_run
     assert _drawn(two) == drawn
     events = [json.loads((d / "events.json").read_text()) for d in (one, two)]
     assert events[0] == events[1] and events[0]
+
+
+@pytest.fixture(scope="module")
+def rig_logs(tmp_path_factory):
+    """A rig log with a back-motor fault from 30 s and two fault-free ones, 40 s at 1 kHz."""
+    import fdi_bench
+
+    d = tmp_path_factory.mktemp("rig-logs")
+    short = {"duration": 40.0, "sample_period": 1e-3}
+    logs = (("rig", "back-persistent", 0), ("healthy", "fault-free", 1), ("more", "fault-free", 2))
+    for name, scenario, seed in logs:
+        sc = fdi_bench.load_scenario(scenario).with_changes(short)
+        fdi_bench.simulate(sc, seed=seed).measured_frame().to_csv(d / f"{name}.csv", index=False)
+    return d / "rig.csv", d / "healthy.csv", d / "more.csv"
+
+
+def test_detect_with_an_evaluator_prints_the_alarm_episodes_and_writes_them_beside_out(
+    rig_logs, tmp_path, capsys
+):
+    rig, healthy, more = rig_logs
+    out = tmp_path / "r.csv"
+    args = ["detect", "diff-residual", str(rig), "--evaluator", "far[hold=0.5]", "--out", str(out)]
+    assert main([*args, "--calibrate-on", str(healthy), "--calibrate-on", str(more)]) == 0
+    text = capsys.readouterr().out
+    assert "far[hold=0.5]: calibrated on 2 fault-free logs (40 s after --settling 20 s)" in text
+    assert "alarm episodes from t = 20 s on: 1" in text
+    line = next(ln for ln in text.splitlines() if ln.rstrip().endswith("back"))
+    assert "(still on)" in line and 30 < float(line.split()[0]) < 31
+    assert f"wrote {tmp_path / 'r-alarms.csv'}" in text
+    episodes = pd.read_csv(tmp_path / "r-alarms.csv")
+    assert list(episodes.columns) == ["onset", "end", "motor"]
+    assert episodes.motor.tolist() == ["back"] and episodes.end.isna().all()
+    assert list(pd.read_csv(out).columns[:3]) == ["t", "r_front", "r_back"]  # as before
+
+
+def test_detect_calibrated_without_an_evaluator_uses_the_threshold_rule(rig_logs, capsys):
+    rig, healthy, _ = rig_logs
+    assert main(["detect", "diff-residual", str(rig), "--calibrate-on", str(healthy)]) == 0
+    text = capsys.readouterr().out
+    assert "threshold: calibrated on 1 fault-free log" in text and "(max)" in text
+    rows = [ln.split() for ln in text.split("alarm episodes")[1].splitlines()]
+    motors = {r[-1] for r in rows if len(r) >= 3 and r[-1] in ("front", "back")}
+    assert motors == {"back"}  # the back fault, on the back motor only
+
+
+def test_detect_refuses_an_evaluator_it_cannot_calibrate_in_one_line(rig_logs, tmp_path, capsys):
+    import fdi_bench
+
+    rig, healthy, _ = rig_logs
+    assert main(["detect", "diff-residual", str(rig), "--evaluator", "cusum"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--calibrate-on" in err
+    other = tmp_path / "other-rate.csv"  # the same flight at 500 Hz
+    sc = fdi_bench.load_scenario("fault-free").with_changes(
+        {"duration": 25.0, "sample_period": 2e-3}
+    )
+    fdi_bench.simulate(sc).measured_frame().to_csv(other, index=False)
+    assert main(["detect", "diff-residual", str(rig), "--calibrate-on", str(other)]) == 2
+    assert "sample period" in capsys.readouterr().err
+    args = ["detect", "diff-residual", str(rig), "--calibrate-on", str(healthy)]
+    assert main([*args, "--settling", "40"]) == 2
+    assert "--settling 40" in capsys.readouterr().err
+    assert main([*args, "--evaluator", "cusm"]) == 2
+    assert "did you mean 'cusum'" in capsys.readouterr().err
+
+
+def test_run_and_detect_help_name_every_route_to_an_evaluator(capsys):
+    for command in ("run", "detect"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "built-in" in text and "--evaluator-path DIR" in text, command
+        assert "package.module:Class" in text and "entry point" in text, command
+        assert "$FDI_BENCH_EVALUATOR_PATH" in text, command
+
+
+def test_run_takes_a_drop_in_evaluator_by_name_only_with_its_folder(tmp_path, monkeypatch, capsys):
+    from fdi_bench.bench.suite import check_evaluators
+
+    assert main(["run", "--evaluators", "ewma", "--scenarios", "paper"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown evaluator 'ewma'" in err and "--evaluator-path DIR" in err
+    (tmp_path / "ewma.py").write_text("")
+    monkeypatch.setenv("FDI_BENCH_EVALUATOR_PATH", str(tmp_path))
+    # Found by name when the run loads its drop-ins (each in a contestant process).
+    assert check_evaluators(["threshold", "ewma[tau=0.1]"]) == ("threshold", "ewma[tau=0.1]")

@@ -788,7 +788,8 @@ _NAMED_BLOCKS = "/dev/shm"
 def _module_folder(target: str) -> list[str]:
     """The folder of the module ``target`` (``module:Class``) names, found without running
     any of its code (for a dotted name: its top-level package's folder; the finders of
-    an editable install included)."""
+    an editable install included; the current folder for a module found there only, as
+    the registry imports it)."""
     import importlib.util
 
     top = target.partition(":")[0].split(".")[0]
@@ -799,7 +800,9 @@ def _module_folder(target: str) -> list[str]:
     except (ImportError, ValueError):
         return []
     if spec is None:
-        return []
+        cwd = os.getcwd()  # the console script does not search it: the registry does
+        here = (os.path.join(cwd, f"{top}.py"), os.path.join(cwd, top, "__init__.py"))
+        return [cwd] if any(os.path.isfile(p) for p in here) else []
     if spec.submodule_search_locations:
         return [str(p) for p in spec.submodule_search_locations]
     return [os.path.dirname(spec.origin)] if spec.origin else []

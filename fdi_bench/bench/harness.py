@@ -304,9 +304,11 @@ def _named(dets: list) -> list:
 
 def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list:
     """The suite's evaluators that add rows (all but a bare ``threshold``, the suite's
-    [decision] whose rows exist anyway). Built-ins are instantiated here; a plug-in
-    (``module:Class`` or an installed entry point) is loaded, warmed up and checked in its
-    own process, and one that fails there becomes an entrant whose rows say why."""
+    [decision] whose rows exist anyway). Built-ins are instantiated here; a plug-in (a
+    drop-in, ``module:Class`` or an installed entry point) is loaded, warmed up and
+    checked in its own process, and one that fails there becomes an entrant whose rows
+    say why."""
+    from fdi_bench.detect.registry import builtin_entries
     from fdi_bench.evaluate.registry import EVALUATORS, builtin_names
 
     builtin = builtin_names()
@@ -328,8 +330,9 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
                     for e in _list_module(module, limit, "evaluator")
                 ]
                 points = merge_entries([*found, *_list_module(None, limit, "evaluator")])
-            try:
-                target = find_entry(name, points, "evaluator").target
+            try:  # with the built-ins: an unknown name is told the closest of them all
+                known = [*points, *builtin_entries(EVALUATORS)]
+                target = find_entry(name, known, "evaluator").target
             except PluginLoadError as exc:
                 failure = ("failed-to-load", str(exc))
                 out.append(EvaluatorEntrant(spec, spec, "", failure=failure))

@@ -411,31 +411,35 @@ def _notes(r: TableReader) -> tuple[tuple[str, str], ...]:
 
 def check_evaluators(specs: list[str]) -> tuple[str, ...]:
     """The evaluator specs as given: built-ins with valid parameters, ``module:Class``
-    plug-ins, or the names of installed entry points (``fdi_bench.evaluators``).
+    plug-ins, the names of installed entry points (``fdi_bench.evaluators``) or, when
+    drop-in folders are given (``$FDI_BENCH_EVALUATOR_PATH``, ``--evaluator-path``), any
+    other name: one of theirs.
 
     Plug-in code is not imported here: it is loaded and checked in a contestant process
-    when the suite runs.
+    when the suite runs (a drop-in name that no drop-in has is an error then).
     """
     if not specs:
         return ()  # nothing to check: the evaluator modules need not be imported
     import importlib.metadata
 
-    from fdi_bench.detect.registry import DetectorSpecError, parse_spec
+    from fdi_bench.detect.registry import DetectorSpecError, dropin_modules, parse_spec
     from fdi_bench.evaluate.registry import EVALUATORS, builtin_names, get_evaluator
 
     builtin = builtin_names()
     installed = {ep.name for ep in importlib.metadata.entry_points(group=EVALUATORS.group)}
+    dropins = bool(dropin_modules(EVALUATORS))  # their names are known once they load
     out = []
     for spec in specs:
         try:
             name, _ = parse_spec(spec)
         except DetectorSpecError as exc:
             raise ValueError(str(exc)) from None
-        if ":" not in name and name not in builtin | installed:
+        if ":" not in name and name not in builtin | installed and not dropins:
             close = did_you_mean(name, builtin | installed)
             raise ValueError(
                 f"unknown evaluator {name!r}{close}; built-in: {', '.join(sorted(builtin))}"
-                " (a plug-in is given as package.module:Class)"
+                " (a plug-in is a drop-in found with --evaluator-path DIR, package.module:"
+                "Class, or an installed entry point of fdi_bench.evaluators)"
             )
         if name in builtin:
             try:

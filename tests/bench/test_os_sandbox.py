@@ -380,3 +380,13 @@ def test_as_a_normal_user_every_attack_fails_and_the_limits_hold(tmp_path, hones
         for name, status in LIMITED.values():
             mine = [r for r in rows if r["detector"] == name]
             assert mine and {r["status"] for r in mine} == {status}, (level, name, mine[:1])
+
+
+def test_a_plugin_only_in_the_current_folder_gets_that_folder_to_read(tmp_path, monkeypatch):
+    # The console script, unlike ``python``, does not put the current folder on the path;
+    # the registry then imports ``module:Class`` from there, so Landlock must allow it.
+    (tmp_path / "only_here_plugin.py").write_text("")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    assert containment._module_folder("only_here_plugin:Thing") == [str(tmp_path)]
+    assert containment._module_folder("nowhere_plugin_at_all:Thing") == []
