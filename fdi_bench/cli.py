@@ -78,12 +78,14 @@ def _cmd_list(args) -> int:
 
 
 def _print_entries(title: str, entries) -> None:
-    """A registry listing: name, origin, the docstring's first line or what went wrong."""
+    """A registry listing: name, origin, the docstring's first sentence or what went
+    wrong."""
     print(f"{title}:")
     for e in entries:
         if e.status == "ok":
-            doc = (e.cls.__doc__ or "").strip().splitlines()
-            print(f"  {e.name:22s} {e.origin:28s} {doc[0] if doc else ''}")
+            from fdi_bench.detect.registry import summary
+
+            print(f"  {e.name:22s} {e.origin:28s} {summary(e.cls.__doc__)}")
         elif e.status == "duplicate":
             print(
                 f"  {e.name:22s} {e.origin:28s} DUPLICATE: ignored, {e.duplicate_of} has this name"
@@ -363,10 +365,11 @@ def _cmd_run(args) -> int:
     harden_harness()  # before the fork server starts: no contestant reads its memory
     start_fork_server()  # it boots while the suite and the contestants are looked up
     keep_freed_memory()  # this process scores the traces itself with --jobs 1
-    suite = load_suite(args.suite).select(
+    suite = load_suite(args.suite)
+    suite = suite.select(
         scenarios=args.scenarios,
         seeds=args.seeds,
-        detectors=args.detectors,
+        detectors=_detector_list(args.detectors, args.without, suite.detectors),
         evaluators=args.evaluators,
     )
     if held_out is not False:
@@ -524,6 +527,35 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
     return 1 if args.strict and m.get("failures") else 0
 
 
+def _detector_list(given, without, listed) -> list[str] | None:
+    """``--detectors`` (a list, or ``+NAME`` items added to the suite's) less ``--without``
+    (None: the suite's own, unchanged)."""
+    if not given and not without:
+        return None
+    given = given or []
+    adds = [g.startswith("+") for g in given]
+    if any(adds) and not all(adds):
+        raise UsageError("--detectors: a list, or +NAME items added to the suite's list, "
+                         "not both (drop the + signs, or give only + items)")  # fmt: skip
+    if given and not any(adds):
+        base = list(given)
+    else:
+        if listed is None:  # every registered detector: the built-ins among them (no
+            from fdi_bench.detect.registry import builtin_entries  # plug-in code runs here)
+
+            listed = [e.name for e in builtin_entries() if e.ok]
+        base = [*listed, *(g[1:].strip() for g in given)]
+    for name in without or []:
+        if name not in base:
+            hint = did_you_mean(name, base)
+            raise UsageError(f"--without: {name!r} is not among the detectors "
+                             f"({', '.join(base)}){hint}")  # fmt: skip
+        base = [b for b in base if b != name]
+    if not base:
+        raise UsageError("--without: no detector would be left")
+    return base
+
+
 def _held_out(args) -> bool | str:
     """What ``run`` draws from: the public seeds (False), a new random salt (True) or the
     salt given in a file or the environment (taken out of it here)."""
@@ -666,7 +698,19 @@ def _cmd_report(args) -> int:
 def _add_run(sub, formats) -> None:
     p = sub.add_parser("run", help="run a benchmark suite and print the leaderboard")
     p.add_argument("suite", nargs="?", default="paper", help="suite id or TOML path (paper)")
-    p.add_argument("--detectors", type=csv_list, help="comma-separated detector specs")
+    p.add_argument(
+        "--detectors",
+        type=csv_list,
+        help="comma-separated detector specs instead of the suite's; or +NAME items "
+        "added to the suite's (--detectors +my-detector; to the built-ins for a suite "
+        "that lists none)",
+    )
+    p.add_argument(
+        "--without",
+        type=csv_list,
+        metavar="NAMES",
+        help="comma-separated detector specs left out of the list (the suite's, or --detectors')",
+    )
     p.add_argument(
         "--evaluators",
         type=csv_list,
@@ -785,6 +829,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fault detection and isolation benchmark on the 3-DoF helicopter "
         "(Perez-Ventura et al., 2020).",
     )
+    from fdi_bench import __version__
+
+    parser.add_argument("--version", action="version", version=f"fdi-bench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 

@@ -328,3 +328,30 @@ def test_run_takes_a_drop_in_evaluator_by_name_only_with_its_folder(tmp_path, mo
     monkeypatch.setenv("FDI_BENCH_EVALUATOR_PATH", str(tmp_path))
     # Found by name when the run loads its drop-ins (each in a contestant process).
     assert check_evaluators(["threshold", "ewma[tau=0.1]"]) == ("threshold", "ewma[tau=0.1]")
+
+
+def test_version_prints_the_package_version(capsys):
+    import fdi_bench
+
+    with pytest.raises(SystemExit) as ended:
+        main(["--version"])
+    assert ended.value.code == 0
+    assert capsys.readouterr().out.strip() == f"fdi-bench {fdi_bench.__version__}"
+
+
+def test_plus_names_add_to_the_suites_detectors_and_without_leaves_some_out():
+    from fdi_bench.bench.suite import load_suite
+    from fdi_bench.cli import UsageError, _detector_list
+
+    listed = list(load_suite("paper").detectors)
+    assert _detector_list(["+my-det"], None, listed) == [*listed, "my-det"]
+    assert _detector_list(None, ["sto"], ["sto", "kalman"]) == ["kalman"]
+    assert _detector_list(["a", "b"], ["b"], listed) == ["a"]
+    assert _detector_list(None, None, listed) is None  # the suite's own
+    for given, without, fragment in [
+        (["+a", "b"], None, "not both"),
+        (None, ["stoo"], "did you mean 'sto'"),
+        (["a"], ["a"], "no detector would be left"),
+    ]:
+        with pytest.raises(UsageError, match=fragment):
+            _detector_list(given, without, ["sto", "kalman"])
