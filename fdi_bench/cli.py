@@ -485,7 +485,7 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
                 os.chmod(tmp, 0o600)
                 tmp.write_text(m["held_out_salt"] + "\n")
         final = folder.publish()  # the records, tables and page appear at once
-        _emit(format_table(results, args.format, args.sort))  # the table before the figures
+        _emit(format_table(results, args.format, args.sort, groups=args.groups))  # before figures
         phases["write records and tables"] = time.perf_counter() - t0
         cpus["write records and tables"] = own_cpu() - c0
         if figures is not None:
@@ -684,7 +684,7 @@ def _cmd_report(args) -> int:
     _check_sort(args.sort)
     results = load_results(args.dir)
     render(results, args.dir, sort=args.sort, figures=False)
-    _emit(format_table(results, args.format, args.sort))
+    _emit(format_table(results, args.format, args.sort, groups=args.groups))
     if not args.no_figures:
         from fdi_bench.report.figures import make_figures
         from fdi_bench.report.html import write_html
@@ -724,6 +724,12 @@ def _add_run(sub, formats) -> None:
     p.add_argument("--out", help="results folder (default results/SUITE-TIMESTAMP)")
     p.add_argument("--format", choices=formats, default="table")
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
+    p.add_argument(
+        "--groups",
+        action="store_true",
+        help="print the per-group leaderboard under the headline (--format table; it is "
+        "in leaderboard.md either way)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument(
         "--profile", action="store_true", help="print each phase's wall and CPU time on stderr"
@@ -902,6 +908,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="a folder written by 'fdi-bench run'")
     p.add_argument("--format", choices=formats, default="table")
     p.add_argument("--sort", default="detection_rate", help="metric to rank by")
+    p.add_argument(
+        "--groups",
+        action="store_true",
+        help="print the per-group leaderboard under the headline (--format table; it is "
+        "in leaderboard.md either way)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_report)
 

@@ -62,3 +62,15 @@ def test_on_encoders_a_pair_detects_every_fault_under_one_false_alarm_per_hour_o
     ]
     assert good, "no pair detects every encoder fault under 1 false alarm per hour"
     assert data["meta"]["calibration_duration"] >= 3600.0
+
+
+def test_the_default_suites_terminal_output_fits_120_columns_headline_first():
+    from fdi_bench.report import format_table, load_results
+
+    text = format_table(load_results(RESULTS), "table", groups=False)
+    lines = text.splitlines()
+    assert lines[0].startswith("Headline at the false-alarm budget")
+    assert max(len(ln) for ln in lines) <= 120, max(lines, key=len)
+    # Every ranked row of the full headline is there (fewer columns, not fewer rows).
+    board = json.loads((RESULTS / "leaderboard.json").read_text())
+    assert all(f" {r['detector']} " in text for r in board["headline"])

@@ -13,6 +13,7 @@ compared on the same runs.
 from __future__ import annotations
 
 import math
+import textwrap
 
 import numpy as np
 import pandas as pd
@@ -418,12 +419,24 @@ def headline_title(df: pd.DataFrame) -> str:
     return f"Headline{at}: every fault event of the suite ({events} events, {runs} runs)"
 
 
-def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bool = False) -> str:
+# The headline's columns on a terminal (lines of at most TERMINAL_WIDTH characters: the
+# default suite's fit), an over-budget row's FA/h followed by "over"; the others are in
+# leaderboard.md.
+TERMINAL_COLUMNS = ("rank", "detector", "detection", "median delay [s]", "isolation", "FA/h")
+TERMINAL_WIDTH = 120
+
+
+def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bool = False,
+                    terminal: bool = False) -> str:  # fmt: skip
     """The headline as a text table (or markdown), with its rule, column notes and the
-    failed detectors under it."""
+    failed detectors under it. ``terminal``: the columns of :data:`TERMINAL_COLUMNS`,
+    the text wrapped at :data:`TERMINAL_WIDTH` (the rest is in leaderboard.md)."""
     if df.empty and not df.attrs.get("failed"):
         return ""
     frame = headline_frame(df, sort)
+    if terminal and len(frame):
+        over = frame["budget"].eq("over").map({True: " over", False: ""})
+        frame = frame[list(TERMINAL_COLUMNS)].assign(**{"FA/h": frame["FA/h"] + over})
     title = headline_title(df)
     lines = []
     if markdown:
@@ -440,6 +453,9 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
     rule = df.attrs.get("rule", headline_rule(sort))
     lines.append(f"Rule: {rule}.")
     notes = COLUMN_NOTES
+    if terminal:
+        shown = {*frame.columns, "budget"} if len(frame) else set()
+        notes = {k: v for k, v in notes.items() if k in shown}
     bullet = "- " if markdown else "  "
     if markdown:
         lines.append("")
@@ -459,4 +475,20 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
             who, why = f["detector"], f"{f['status']}{part}: {f['reason']}"
             lines.append(f"{bullet}{md_code(who)}: {md_text(why)}" if markdown
                          else f"{bullet}{plain(who)}: {plain(why)}")  # fmt: skip
+    if terminal:
+        return wrapped(lines) + "\n"
     return "\n".join(lines) + "\n"
+
+
+def wrapped(lines: list[str], width: int = TERMINAL_WIDTH) -> str:
+    """``lines`` for a terminal: a text line longer than ``width`` wrapped, continued
+    under its indent and four spaces; a table's line (of many columns) left whole."""
+    out = []
+    for line in lines:
+        if len(line) <= width or "  " in line.strip():
+            out.append(line)
+            continue
+        indent = line[: len(line) - len(line.lstrip())]
+        out.append(textwrap.fill(line, width, subsequent_indent=indent + "    ",
+                                 break_on_hyphens=False))  # fmt: skip
+    return "\n".join(out)

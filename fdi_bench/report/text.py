@@ -16,7 +16,7 @@ from fdi_bench.report.findings import (
     discretization_findings,
     target_findings,
 )
-from fdi_bench.report.headline import format_headline, headline
+from fdi_bench.report.headline import format_headline, headline, wrapped
 from fdi_bench.report.notes import format_notes, result_notes
 from fdi_bench.report.records import save_meta
 from fdi_bench.report.tables import (
@@ -108,10 +108,13 @@ def _text(df: pd.DataFrame) -> str:
 
 
 def format_table(
-    results: Results, fmt: str = "table", sort: str = "detection_rate", level: str | None = None
-) -> str:
+    results: Results, fmt: str = "table", sort: str = "detection_rate", level: str | None = None,
+    groups: bool = True,
+) -> str:  # fmt: skip
     """The leaderboard as ``table``, ``markdown``, ``csv`` or ``json`` text: at the
-    suite's false-alarm budget (``level``; the CSV and JSON hold both levels)."""
+    suite's false-alarm budget (``level``; the CSV and JSON hold both levels). A ``table``
+    is for a terminal: the headline and its notes first, in lines of at most 120
+    characters, then (``groups``) the per-group table, whose rows are wider."""
     level = resolve_level(results, level)
     board = leaderboard(results, sort=sort, level=level)
     both = level != "own"  # records with rows at the budget have the own ones too
@@ -146,10 +149,14 @@ def format_table(
     if fmt == "markdown":
         return _markdown(disp) + "\n" + board_legend(sort, True, budget, level)
     if fmt == "table":
-        head = format_headline(headline(results, sort), sort)
+        head = format_headline(headline(results, sort), sort, terminal=True)
         notes = format_notes(result_notes(results, _records(board)))
-        text = _text(disp) + board_legend(sort, False, budget, level)
-        return text + ("\n" + head if head else "") + ("\n" + notes if notes else "")
+        text = head + ("\n" + wrapped(notes.splitlines()) + "\n" if notes else "")
+        if groups:
+            return text + "\n" + _text(disp) + board_legend(sort, False, budget, level)
+        return text + ("\nThe per-group leaderboard and every column of the headline: "
+                       "leaderboard.md in the results folder\n(--groups prints the "
+                       "groups here).\n")  # fmt: skip
     raise ValueError(f"format must be table, markdown, csv or json, got {fmt!r}")
 
 

@@ -107,10 +107,13 @@ def test_a_detector_with_no_usable_run_is_listed_not_ranked():
     assert "Not ranked:" in text and "broken: failed-to-load" in text
 
 
-def test_the_headline_is_printed_after_the_groups_and_leads_the_markdown_report():
+def test_the_headline_leads_the_terminal_table_and_the_markdown_report():
     res = _results({"A": [0.1] * 8, "B": [0.2] * 8})
     text = format_table(res, "table")
-    assert text.index("Headline:") > text.index("Rule: within each group")
+    assert text.index("Headline:") < text.index("Rule: within each group")
+    alone = format_table(res, "table", groups=False)
+    assert "Rule: within each group" not in alone and "--groups prints" in alone
+    assert max(map(len, alone.splitlines())) <= 120
     assert "Rule: ranked by detection rate over every fault event" in text
     md = markdown_report(res)
     assert md.index("## Headline") < md.index("## Leaderboard (recalibrated thresholds)")
