@@ -197,7 +197,7 @@ def module_entries(modname: str, kind: Kind = DETECTORS, origin: str = "builtin"
         with _importing():
             builtin_package(kind.folder)
             if origin == "dropin":
-                dropin_package(kind.folder, kind.path_env)
+                _forget_if_moved(modname, dropin_package(kind.folder, kind.path_env))
             module = importlib.import_module(modname)
     except Exception as exc:  # a broken module must not break listing
         return [Entry(stem, f"{origin}:{stem}", modname, error=_short_error(exc))]
@@ -205,6 +205,22 @@ def module_entries(modname: str, kind: Kind = DETECTORS, origin: str = "builtin"
         Entry(cls.name, f"{origin}:{stem}", f"{modname}:{cls.__name__}", cls=cls)
         for cls in _classes_in(module, kind.base)
     ]
+
+
+def _forget_if_moved(modname: str, package) -> None:
+    """Drop a drop-in module imported earlier in this process from a file that is no
+    longer the one its folders give (another ``--detector-path``, a folder removed), so
+    that it is imported again from the right one."""
+    mod = sys.modules.get(modname)
+    if mod is None:
+        return
+    stem = modname.rsplit(".", 1)[-1]
+    current = next((os.path.join(d, f"{stem}.py") for d in package.__path__
+                    if os.path.isfile(os.path.join(d, f"{stem}.py"))), None)  # fmt: skip
+    if current is None or os.path.realpath(getattr(mod, "__file__", "") or "") != (
+        os.path.realpath(current)
+    ):
+        del sys.modules[modname]
 
 
 def builtin_entries(kind: Kind = DETECTORS) -> list[Entry]:
@@ -234,7 +250,7 @@ def _load_target(target: str, kind: Kind = DETECTORS) -> type:
     if not modname or not attr:
         raise DetectorSpecError(f"{target!r} is not of the form 'package.module:Class'")
     if modname.startswith(kind.dropin_package + "."):
-        dropin_package(kind.folder, kind.path_env)
+        _forget_if_moved(modname, dropin_package(kind.folder, kind.path_env))
     with _importing():
         module = _import_module(modname)
     obj = module

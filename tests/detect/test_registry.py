@@ -289,3 +289,32 @@ def test_a_listing_shows_the_first_sentence_whole_and_without_markup(doc, want):
     from fdi_bench.detect.registry import summary
 
     assert summary(doc) == want
+
+
+def test_a_dropin_imported_from_one_folder_is_imported_again_from_another(tmp_path, monkeypatch):
+    from fdi_bench.detect.registry import dropin_entries
+    from fdi_bench.resources import DETECTOR_PATH_ENV, refresh_dropins
+
+    one, two = tmp_path / "one", tmp_path / "two"
+    for folder, body in ((one, ""), (two, PLUGIN_MOVED)):
+        folder.mkdir()
+        (folder / "moved_det.py").write_text(body)
+    try:
+        monkeypatch.setenv(DETECTOR_PATH_ENV, str(one))
+        refresh_dropins()
+        assert [e.name for e in dropin_entries() if e.ok] == []  # no class in the first
+        monkeypatch.setenv(DETECTOR_PATH_ENV, str(two))
+        refresh_dropins()
+        assert [e.name for e in dropin_entries() if e.ok] == ["moved-det"]
+    finally:
+        monkeypatch.delenv(DETECTOR_PATH_ENV)
+        refresh_dropins()
+
+
+PLUGIN_MOVED = """
+from fdi_bench.detectors.diff_residual import DiffResidual
+
+
+class Moved(DiffResidual):
+    name = "moved-det"
+"""
