@@ -566,19 +566,14 @@ def _held_out(args) -> bool | str:
             raise UsageError(f"{SALT_ENV} is set, but not --held-out: add it, or unset it")
         return False
     if _looks_like_salt(args.suite):
-        raise UsageError(_SALT_ON_COMMAND_LINE)
+        from fdi_bench.bench.held_out import SALT_ON_COMMAND_LINE
+
+        raise UsageError(SALT_ON_COMMAND_LINE)
     try:
         salt = take_salt(args.held_out_salt_file)
     except SaltError as exc:
         raise UsageError(str(exc)) from None
     return True if salt is None else salt
-
-
-_SALT_ON_COMMAND_LINE = (
-    "--held-out takes no value: a salt on the command line is readable by every process "
-    "of this machine; put it in a file (--held-out-salt-file FILE) or in "
-    "FDI_BENCH_HELD_OUT_SALT"
-)
 
 
 def _looks_like_salt(suite: str) -> bool:

@@ -173,5 +173,5 @@ class Parser(argparse.ArgumentParser):
             message.startswith("unrecognized arguments")
             and any(a == "--held-out" and b in message for a, b in pairs)
         ):
-            from fdi_bench.cli import _SALT_ON_COMMAND_LINE as message
+            from fdi_bench.bench.held_out import SALT_ON_COMMAND_LINE as message
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")

@@ -188,6 +188,24 @@ class Run:
             assert self.proc.poll() is None and time.monotonic() < end, "no fork server"
             time.sleep(0.005)
 
+    def wait_for_handlers(self, limit: float = 60.0) -> None:
+        """Until the command catches SIGINT, SIGTERM and SIGHUP (its handlers are in
+        place a tenth of a second or so after start; before, Python's default ends it)."""
+        want = (
+            (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1)) | (1 << (signal.SIGHUP - 1))
+        )
+        end = time.monotonic() + limit
+        while True:
+            try:
+                with open(f"/proc/{self.proc.pid}/status") as f:
+                    caught = next(int(ln.split()[1], 16) for ln in f if ln.startswith("SigCgt"))
+            except (OSError, StopIteration):
+                caught = 0
+            if caught & want == want:
+                return
+            assert self.proc.poll() is None and time.monotonic() < end, "no handlers"
+            time.sleep(0.005)
+
     def signal(self, signum: int, group: bool) -> None:
         (os.killpg if group else os.kill)(self.proc.pid, signum)
 
@@ -294,8 +312,9 @@ def test_a_signal_in_the_first_seconds_ends_the_run_cleanly(suite, tmp_path):
             runs.append((Run(suite, "--out", str(out)), signum, group, when, out))
     start = time.monotonic()
     for run, signum, _, when, _ in runs:
-        if when == "0.5 s":
+        if when == "0.5 s":  # or later on a loaded machine: once it handles signals
             time.sleep(max(0.0, start + 0.5 - time.monotonic()))
+            run.wait_for_handlers()
             run.signal(signum, group=False)
     for run, signum, group, when, _ in runs:
         if when == "fork server":

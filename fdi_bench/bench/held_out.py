@@ -16,11 +16,27 @@ from pathlib import Path
 
 from fdi_bench.sim.randomness import SALT_BITS, parse_salt
 
-__all__ = ["SALT_ENV", "SALT_FILE", "SaltError", "new_salt", "take_salt", "check_salt"]
+__all__ = [
+    "SALT_ENV",
+    "SALT_FILE",
+    "SALT_ON_COMMAND_LINE",
+    "SaltError",
+    "new_salt",
+    "take_salt",
+    "check_salt",
+]
 
 SALT_ENV = "FDI_BENCH_HELD_OUT_SALT"
 SALT_FILE = "held-out-salt"  # in the results folder, once the run has ended
 _MAX_SALT_FILE = 4096
+
+
+# What a salt given as an argument is told (``run --held-out 4242``).
+SALT_ON_COMMAND_LINE = (
+    "--held-out takes no value: a salt on the command line is readable by every process "
+    "of this machine; put it in a file (--held-out-salt-file FILE) or in "
+    "FDI_BENCH_HELD_OUT_SALT"
+)
 
 
 class SaltError(ValueError):
