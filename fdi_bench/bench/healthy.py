@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import time
 
 import numpy as np
 
@@ -132,6 +133,7 @@ class _Row:
     failure: DetectorFailure | None = None
     part: str = ""  # where its time goes in --profile ("": the harness's scoring)
     swept_on_scores: bool = False  # the rule's sweep scales |score|, not its statistic
+    evaluated: list = dataclasses.field(default_factory=lambda: [0.0, 0])  # [s, samples]
 
 
 class _Sums:
@@ -279,9 +281,14 @@ def _add(row: _Row, scores, start: int, healthy, truth) -> None:
     if row.failure is not None:
         return
     try:
-        if row.part:
+        if row.part:  # an evaluator's row: its own time, apart from the detector's
+            st = row.statistic
+            first = start if st.settled_only and not st.begun else 0  # as step() does
+            t0 = time.perf_counter()
             with _Timed(row.part):
-                al, stat = row.statistic.step(scores, start)
+                al, stat = st.step(scores, start)
+            row.evaluated[0] += time.perf_counter() - t0
+            row.evaluated[1] += max(0, len(scores) - first)
         else:
             al, stat = row.statistic.step(scores, start)
     except DetectorFailure as exc:
@@ -309,5 +316,8 @@ def _record(task, base, det, row: _Row, sums: _Sums, failure) -> dict:
         if m.compute is not None:
             rec[m.name] = None
     rec.update(row.extra)
+    if row.part:
+        seconds, samples = row.evaluated
+        rec["evaluator_us_per_sample"] = seconds / samples * 1e6 if samples else None
     curve = row.sweep.curve() if row.sweep is not None else None
     return {"key": row.key, "run": rec, "events": [], "curve": curve, "series": {}}

@@ -343,6 +343,12 @@ for _m in (
     Metric("us_per_sample", "us/sample", "us", False, values=_column("us_per_sample"),
            interval=False, fmt="{:.3f}", fields=("us_per_sample",), tiebreak=False,
            description="the detector's median run time per sample, in microseconds"),
+    Metric("evaluator_us_per_sample", "eval us/sample", "us", False,
+           values=_column("evaluator_us_per_sample"), interval=False, fmt="{:.3f}",
+           fields=("evaluator_us_per_sample",), tiebreak=False,
+           description="an evaluator row's median evaluator time per settled sample, in "
+           "microseconds, apart from the detector's (-: the suite's rule at its own "
+           "thresholds)"),
     Metric("detection_at_1_per_hour", "detected @1 FA/h", source="curves",
            values=lambda c: delay_at_rate(c, 1.0, "detection"), aggregate="pooled",
            fmt="{:.2f}", tiebreak=False,

@@ -58,7 +58,7 @@ AUC_STRIDE = 10
 SERIES_POINTS = 4000
 FIT_PIECE = 60.0  # seconds of a long calibration run simulated and scored at a time
 # Fields that measure the machine rather than the method: left out of comparisons.
-TIMING_FIELDS = ("us_per_sample",)
+TIMING_FIELDS = ("us_per_sample", "evaluator_us_per_sample")
 
 
 def scores_of(
@@ -634,6 +634,7 @@ class _Case:
             al = np.empty(scores.shape, dtype=np.bool_)
             stat = np.empty(scores.shape)
             al[:start], stat[:start] = False, 0.0  # before settling: no alarm, statistic 0
+            t0 = time.perf_counter()
             try:
                 if start < len(scores):
                     al[start:], stat[start:] = _evaluated(e, scores[start:], task.timeout)
@@ -650,6 +651,11 @@ class _Case:
                                evaluator=None if ev.rule else e.label,
                                level=ev.level)  # fmt: skip
             rec["run"].update(evaluator_fields(e))
+            # Its own time, apart from the detector's (us_per_sample): per settled sample.
+            evaluated = len(scores) - start
+            rec["run"]["evaluator_us_per_sample"] = (
+                (time.perf_counter() - t0) / evaluated * 1e6 if evaluated > 0 else None
+            )
             out.append(rec)
         return out
 

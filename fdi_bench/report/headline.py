@@ -75,7 +75,9 @@ COLUMN_NOTES = {
     "alarm episodes, and alarms carried out of a fault past the suite's clearing allowance)",
     "budget": "over: the whole FA/h interval lies above the suite's false-alarm budget (such "
     "rows are ranked after all others)",
-    "us/sample": "median time the detector took per sample",
+    "us/sample": "median time the detector took per sample (its scores, for every row of it)",
+    "eval us/sample": "median time the evaluator took per settled sample, apart from the "
+    "detector's (-: the suite's decision rule at its own thresholds, the harness's)",
     "vs #1": "paired difference to the first row, on the same resampled runs (95 % "
     "bootstrap interval), in the ranking metric or, where that is the same on every "
     "resample, in the tie-break; an interval that holds 0 means the two rows are within "
@@ -259,6 +261,8 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
         fa_time = None  # records from before false-alarm time was measured
     us = [number_or_none(v) for v in ok.get("us_per_sample", [])]
     us = [v for v in us if v is not None]
+    ev_us = [number_or_none(v) for v in ok.get("evaluator_us_per_sample", [])]
+    ev_us = [v for v in ev_us if v is not None]
     row = {
         "detector": det,
         "reference": bool(ok["reference"].iloc[0]) if "reference" in ok else False,
@@ -278,6 +282,7 @@ def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
         "carried": int(carried.sum()),
         "auc": float(auc_sum.sum() / auc_n.sum()) if auc_n.sum() else None,
         "us_per_sample": float(np.median(us)) if us else None,
+        "evaluator_us_per_sample": float(np.median(ev_us)) if ev_us else None,
         "events": int(len(ev_cl)),
         "runs": int(len(ok)),
     }
@@ -396,6 +401,7 @@ def headline_frame(df: pd.DataFrame, sort: str = "detection_rate") -> pd.DataFra
                 "budget": ("over" if row.get("over_budget") else "ok") if ranked else "-",
                 "AUC": _num(row["auc"], "{:.3f}"),
                 "us/sample": _num(row["us_per_sample"], "{:.3f}"),
+                "eval us/sample": _num(row.get("evaluator_us_per_sample"), "{:.3f}"),
                 "vs #1": _versus(row, primary, secondary) if ranked else "-",
                 "rank 95 %": f"{int(row['rank_lo'])}-{int(row['rank_hi'])}" if ranked else "-",
                 "P(rank)": f"{row['rank_p']:.2f}" if ranked else "-",

@@ -257,3 +257,19 @@ def test_two_simultaneous_faults_are_isolated_with_the_restarted_cusum():
         assert (ev["clearing_delay"] < 1.5).all()  # the hold and the last re-signal
     curves = res.curves
     assert not curves["detector"].str.contains("restart").any()  # not swept: level-bound
+
+
+def test_an_evaluator_rows_time_is_its_own_and_its_detector_time_that_of_the_detector(runs):
+    _, crossed, _ = runs
+    rows = crossed.runs
+    rule = rows[rows["detector"] == DET]
+    cusum = rows[rows["detector"] == f"{DET} + cusum"]
+    assert len(rule) and len(cusum)
+    assert rule["evaluator_us_per_sample"].isna().all()  # the harness's own rule
+    assert (cusum["evaluator_us_per_sample"] > 0).all()
+    # The detector's time is the same measurement on each of its rows.
+    by_run = ["case", "seed", "calibration"]
+    pair = rule.merge(cusum, on=by_run, suffixes=("", "_cusum"))
+    assert (pair["us_per_sample"] == pair["us_per_sample_cusum"]).all()
+    # At the budget every row, the rule's included, is an evaluator's.
+    assert (crossed.budget["evaluator_us_per_sample"] > 0).all()

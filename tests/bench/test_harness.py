@@ -367,7 +367,7 @@ def test_a_case_of_the_same_content_shares_the_runs_and_has_the_records_of_its_o
     assert again.meta["records_shared"] == rows and again.runs == both.runs
 
     def point(res, g):  # the sweep's rows at g, without what says which case they are
-        drop = {"us_per_sample", "suite"}
+        drop = {*tasks.TIMING_FIELDS, "suite"}
         return [{k: v for k, v in r.items() if k not in drop} for r in res.runs
                 if r.get("sweep:faults[0].gamma") == g]  # fmt: skip
 

@@ -106,3 +106,11 @@ def test_a_streamed_case_must_be_fault_free(tmp_path):
     (tmp_path / "s.toml").write_text('[[cases]]\nscenario = "f.toml"\nduration = 60.0\n')
     with pytest.raises(ScenarioError, match="duration: streams a fault-free case only"):
         load_suite(tmp_path / "s.toml")
+
+
+def test_a_streamed_evaluator_row_times_its_evaluator_over_every_piece(results):
+    streamed = [r for r in results.runs if r["group"] == "streamed" and r["status"] == "ok"]
+    evaluated = [r for r in streamed if r.get("evaluator") or r["level"] == "budget"]
+    assert evaluated and all(r["evaluator_us_per_sample"] > 0 for r in evaluated)
+    own_rule = [r for r in streamed if r not in evaluated]
+    assert own_rule and all(r.get("evaluator_us_per_sample") is None for r in own_rule)

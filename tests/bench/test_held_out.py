@@ -92,7 +92,7 @@ def test_a_shared_record_carries_measurements_only():
         assert rec.descriptor["model"] == trace.scenario.model.to_dict()
 
 
-_TIMING = {"detector", "us_per_sample"}
+_TIMING = {"detector", "us_per_sample", "evaluator_us_per_sample"}
 
 
 def _scored(results, name):

@@ -89,6 +89,8 @@ def test_two_jobs_give_the_serial_leaderboard_files_row_order_included(
     for res in (serial, parallel):
         for r in res.runs:
             r["us_per_sample"] = rng.uniform(0.01, 10.0)
+            if r.get("evaluator_us_per_sample") is not None:
+                r["evaluator_us_per_sample"] = rng.uniform(0.01, 10.0)
         res.memo.clear()
 
     def untimed(res, fmt):
@@ -99,11 +101,13 @@ def test_two_jobs_give_the_serial_leaderboard_files_row_order_included(
             import pandas as pd
 
             df = pd.read_csv(io.StringIO(text))
-            return df.drop(columns=["us_per_sample"]).to_csv(index=False)
+            timed = [c for c in ("us_per_sample", "evaluator_us_per_sample") if c in df]
+            return df.drop(columns=timed).to_csv(index=False)
         data = json.loads(text)
         for table in ("leaderboard", "leaderboard_own_level", "headline", "headline_own_level"):
             for row in data[table]:
                 row.pop("us_per_sample", None)
+                row.pop("evaluator_us_per_sample", None)
         return json.dumps({k: data[k] for k in ("leaderboard", "leaderboard_own_level",
                                                  "headline", "headline_own_level")})  # fmt: skip
 

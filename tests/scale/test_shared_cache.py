@@ -64,7 +64,7 @@ def _clear() -> int:
 
 
 def _rows(out: Path) -> list[dict]:
-    drop = ("us_per_sample",)
+    drop = ("us_per_sample", "evaluator_us_per_sample")
     rows = json.loads((out / "runs.json").read_text())
     return [{k: v for k, v in r.items() if not k.startswith(drop)} for r in rows]
 

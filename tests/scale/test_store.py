@@ -322,7 +322,8 @@ def test_two_runs_started_on_one_store_both_finish_with_the_clean_results(pristi
     assert second.returncode == 0, second.stderr[-2000:]
     assert "corrupt" not in err1 + second.stderr
     board1, board2 = json.loads(out1)["leaderboard"], json.loads(second.stdout)["leaderboard"]
-    drop = {"us_per_sample", "us_per_sample_ci_low", "us_per_sample_ci_high"}
+    drop = {"us_per_sample", "us_per_sample_ci_low", "us_per_sample_ci_high",
+            "evaluator_us_per_sample"}  # fmt: skip
     assert [{k: v for k, v in r.items() if k not in drop} for r in board1] == [
         {k: v for k, v in r.items() if k not in drop} for r in board2
     ]
