@@ -642,6 +642,7 @@ class _Case:
                 exc = DetectorFailure(exc.status, f"{exc.reason} (in the evaluator)")
                 out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc, ev.level))
                 continue
+            took = time.perf_counter() - t0  # the evaluator's, not the scoring's below
             thr = tuple(float(x) for x in e.state["thresholds_"])
             # The sweep scales the level on the statistic: only where it does not depend
             # on the level, and once per statistic (the rows at the budget repeat it).
@@ -654,7 +655,7 @@ class _Case:
             # Its own time, apart from the detector's (us_per_sample): per settled sample.
             evaluated = len(scores) - start
             rec["run"]["evaluator_us_per_sample"] = (
-                (time.perf_counter() - t0) / evaluated * 1e6 if evaluated > 0 else None
+                took / evaluated * 1e6 if evaluated > 0 else None
             )
             out.append(rec)
         return out
