@@ -33,6 +33,7 @@ from fdi_bench.bench.tasks import (
     evaluator_fields,
     fitted_evaluator,
     run_fields,
+    scored_pieces,
     scores_of,
 )
 from fdi_bench.detect.registry import spec_with
@@ -56,19 +57,13 @@ def show_flights(task: ShowingTask) -> dict:
     shown = []
     for seed in task.seeds:
         digests = [scores_digest() for _ in task.entrants]
-        failures: list[list[str] | None] = [None] * len(task.entrants)
-        for k, piece in enumerate(_pieces(sc, seed, tasks.FIT_PIECE, task.salt)):
-            with SharedRecord.of_trace(piece, reuse=False) as record:
-                for i, det in enumerate(task.entrants):
-                    if failures[i] is not None:
-                        continue
-                    try:
-                        scores, _, _ = scores_of(det, piece, record, task.timeout, resume=k > 0)
-                    except DetectorFailure as exc:
-                        failures[i] = [exc.status, exc.reason]
-                        continue
-                    _digest_add(digests[i], scores)
-        shown.append([f or d.hexdigest() for d, f in zip(digests, failures, strict=True)])
+        failures: list[DetectorFailure | None] = [None] * len(task.entrants)
+        pieces = _pieces(sc, seed, tasks.FIT_PIECE, task.salt)
+        for _, _, i, scores in scored_pieces(task.entrants, pieces, task.timeout, failures,
+                                             reuse=False):  # fmt: skip
+            _digest_add(digests[i], scores)
+        shown.append([d.hexdigest() if f is None else [f.status, f.reason]
+                      for d, f in zip(digests, failures, strict=True)])  # fmt: skip
     return {"shown": shown}
 
 

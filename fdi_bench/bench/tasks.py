@@ -251,6 +251,25 @@ def _pieces(scenario, seed, chunk, salt):
         yield piece
 
 
+def scored_pieces(entrants: list, pieces, timeout: float | None, failures: list,
+                  reuse: bool = True):  # fmt: skip
+    """Each piece of one record (``pieces``: whole, or resumed piece after piece) scored
+    by each entrant that has not failed on it: ``(k, piece, i, scores)`` in order, while
+    the piece is shared. An entrant's failure goes into ``failures[i]`` (a streamed
+    record cannot resume past it) and it gets no further piece."""
+    for k, piece in enumerate(pieces):
+        with SharedRecord.of_trace(piece, reuse=reuse) as record:
+            for i, det in enumerate(entrants):
+                if failures[i] is not None:
+                    continue
+                try:
+                    scores = scores_of(det, piece, record, timeout, resume=k > 0)[0]
+                except DetectorFailure as exc:
+                    failures[i] = exc
+                    continue
+                yield k, piece, i, scores
+
+
 def _part_of(entrant) -> str:
     return f"detector {entrant.display_name}"
 
@@ -363,7 +382,7 @@ class _ScoreSink:
 def _fit_in(task: FitTask, folder: Path) -> dict:
     long = task.duration is not None
     sinks = [_ScoreSink(folder if long else None, str(i)) for i in range(len(task.entrants))]
-    failures: list[str | None] = [None] * len(task.entrants)
+    failures: list[DetectorFailure | None] = [None] * len(task.entrants)
     dt = None
     piece_samples = None
     for seed in task.seeds:
@@ -373,21 +392,16 @@ def _fit_in(task: FitTask, folder: Path) -> dict:
         for sink in sinks:
             sink.new_run()
         chunk = FIT_PIECE if long else sc.duration
-        for k, trace in enumerate(_pieces(sc, seed, chunk, task.salt)):
-            dt = trace.dt
-            piece_samples = piece_samples or len(trace)
-            w = scoring.from_time(trace.time, task.settling)
-            with SharedRecord.of_trace(trace, reuse=not long) as record:
-                for i, det in enumerate(task.entrants):
-                    if failures[i] is not None:
-                        continue
-                    try:
-                        sc_, _, _ = scores_of(det, trace, record, task.timeout, resume=k > 0)
-                    except DetectorFailure as exc:
-                        failures[i] = str(exc)
-                        continue
-                    sinks[i].add(sc_[w])
-    return {"fits": _fitted(task, sinks, failures, dt, piece_samples)}
+        pieces = _pieces(sc, seed, chunk, task.salt)
+        last = None
+        for _, trace, i, scores in scored_pieces(task.entrants, pieces, task.timeout,
+                                                 failures, reuse=not long):  # fmt: skip
+            if trace is not last:  # the piece's own quantities, once
+                last, w = trace, scoring.from_time(trace.time, task.settling)
+                dt, piece_samples = trace.dt, piece_samples or len(trace)
+            sinks[i].add(scores[w])
+    why = [None if f is None else str(f) for f in failures]
+    return {"fits": _fitted(task, sinks, why, dt, piece_samples)}
 
 
 def _fitted(task: FitTask, sinks: list[_ScoreSink], failures: list[str | None], dt,
