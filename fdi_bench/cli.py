@@ -6,7 +6,6 @@ import argparse
 import contextlib
 import math
 import os
-import shlex
 import sys
 import time
 from collections.abc import Sequence
@@ -457,14 +456,18 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
     from fdi_bench.report import format_table, render, save_results
     from fdi_bench.report.folder import INCOMPLETE
     from fdi_bench.report.html import record_counts
+    from fdi_bench.report.paths import shown_command, shown_path
     from fdi_bench.report.text import finish_page
 
     out = folder.target
     phases = dict(results.meta.get("phases_s", {}))
     cpus = dict(results.meta.get("phases_cpu_s", {}))
     t0, c0 = time.perf_counter(), own_cpu()
-    results.meta["command"] = shlex.join(["fdi-bench", *args.argv])
     m = results.meta
+    # Recorded as the folder's files hold paths: none of this machine's (report.paths).
+    m["command"] = shown_command(args.argv, out)
+    if isinstance(m.get("source"), str):
+        m["source"] = shown_path(m["source"], out)
     salt_file = None
     figures = None
     if not args.no_figures:  # drawn by worker processes while this one writes the tables
@@ -501,7 +504,13 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
     del m["incomplete"]
     wall = time.perf_counter() - start
     m["total_wall_s"] = round(wall, 1)
-    finish_page(results, final, args.sort)  # the figures on the page, the time in the footer
+    # The figures on the page, the time in the footer.
+    finish_page(results, final, args.sort, cache=not args.no_cache)
+    kept = ""
+    if not args.no_cache:  # unchanged records and reused figures cost no space on disk
+        from fdi_bench.report.shared_files import SharedFiles, shared_files_dir
+
+        kept = f" ({SharedFiles(shared_files_dir()).share_folder(final).describe()})"
     if args.profile:
         _print_phases(phases, cpus, wall)
         parts = dict(m.get("parts_s", {}))
@@ -513,7 +522,7 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
         f"fdi-bench run {label}: {m['runs']} runs (+{m['calibration_runs']} calibration) "
         f"x {len(m['detectors'])} detectors; records: {record_counts(m)}; "
         f"{m['total_wall_s']:.1f} s on "
-        f"{where}; sandbox: {m.get('sandbox_description', 'unknown')}; wrote {out}",
+        f"{where}; sandbox: {m.get('sandbox_description', 'unknown')}; wrote {out}{kept}",
         file=sys.stderr,
     )
     if salt_file is not None:
@@ -602,6 +611,7 @@ def _cache_dir(given: str | None) -> str:
 def _cmd_cache(args) -> int:
     from pathlib import Path
 
+    from fdi_bench.report.shared_files import shared_files_dir
     from fdi_bench.resources import CACHE_ENV, cache_dir, numba_cache_dir, records_dir
     from fdi_bench.scale.store import clear_folder, folder_usage
 
@@ -610,6 +620,7 @@ def _cmd_cache(args) -> int:
     parts = {
         "records": records_dir(),
         "figures": cache_dir() / "figures",
+        "result files": shared_files_dir(),
         "compiled kernels": numba_cache_dir().parent,
         "plug-ins' kernels": cache_dir() / "plugin-kernels",
     }

@@ -7,7 +7,10 @@ renames it over the target (``os.replace`` is atomic on POSIX and Windows).
 from __future__ import annotations
 
 import contextlib
+import errno
+import hashlib
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +22,8 @@ __all__ = [
     "write_frame",
     "frame_format",
     "check_writable",
+    "link_or_copy",
+    "file_sha256",
 ]
 
 
@@ -122,3 +127,30 @@ def check_writable(target: str | Path, *, directory: bool = False) -> str | None
     except OSError as exc:
         return exc.strerror or str(exc)
     return None
+
+
+# Why a hard link could not be made where a copy can: another file system, a file system
+# without links (FAT, some network mounts), too many links to one file, no permission.
+_NO_LINK = {errno.EXDEV, errno.EPERM, errno.EMLINK, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EACCES}
+
+
+def link_or_copy(src: str | Path, dest: str | Path) -> bool:
+    """Make ``dest`` the file ``src``, atomically: a hard link where the file system allows
+    (True; no new space on disk), a copy otherwise (False). Never a symbolic link: a copy of
+    a folder holding one, or a commit of it, would lose the file."""
+    with atomic_path(dest) as tmp:
+        try:
+            os.unlink(tmp)
+            os.link(src, tmp)
+            return True
+        except OSError as exc:
+            if exc.errno not in _NO_LINK:
+                raise
+            shutil.copyfile(src, tmp)
+            return False
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes, in hex."""
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()

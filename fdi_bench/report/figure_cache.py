@@ -3,22 +3,22 @@
 A figure is a pure function of what it is drawn from, so it is keyed by a hash of the
 drawing function's name, its inputs (arrays, tables, labels; never the output path), the
 source of the figure code and the matplotlib version. A rerun whose records are all in the
-store then copies its figures instead of drawing them; a figure whose inputs changed (a
-new detector's residuals) is drawn again. An entry that is not a regular PNG file is
-drawn again and replaced.
+store then links its figures (hard links: no new space on disk; copies where the file
+system has none) instead of drawing them; a figure whose inputs changed (a new detector's
+residuals) is drawn again. An entry that is not a regular PNG file with the content its
+``KEY.sha256`` names is drawn again and replaced.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from fdi_bench.storage import atomic_path
+from fdi_bench.storage import file_sha256, link_or_copy, write_text
 
 __all__ = ["FigureCache", "figure_key"]
 
@@ -82,7 +82,8 @@ class FigureCache:
         return self.folder / f"{key}.png"
 
     def fetch(self, key: str, dest: str | Path) -> bool:
-        """Copy the figure ``key`` to ``dest`` if it is stored and sound."""
+        """Make ``dest`` the figure ``key`` if it is stored and sound: a hard link to the
+        store's file where the file system allows, a copy otherwise."""
         path = self._path(key)
         try:
             if path.is_symlink() or not path.is_file():
@@ -90,20 +91,27 @@ class FigureCache:
             with open(path, "rb") as fh:
                 if fh.read(len(_PNG)) != _PNG:
                     return False
-            with atomic_path(dest) as tmp:
-                shutil.copyfile(path, tmp)
+            # A results folder shares the file: one edited there in place (an editor that
+            # keeps the links) must not be handed to the next run as this figure.
+            if self._sum(key).read_text().strip() != file_sha256(path):
+                return False
+            link_or_copy(path, dest)
         except OSError:
             return False
         return True
 
+    def _sum(self, key: str) -> Path:
+        return self.folder / f"{key}.sha256"
+
     def store(self, key: str, src: str | Path) -> None:
-        """Keep the figure drawn at ``src`` (a failure to store is not an error)."""
+        """Keep the figure drawn at ``src``, by a hard link where the file system allows
+        (a failure to store is not an error)."""
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             dest = self._path(key)
             if dest.is_symlink():
                 dest.unlink()
-            with atomic_path(dest) as tmp:
-                shutil.copyfile(src, tmp)
+            write_text(self._sum(key), file_sha256(src) + "\n")
+            link_or_copy(src, dest)
         except OSError:
             pass

@@ -10,7 +10,9 @@ once they are drawn (``fdi-bench report DIR`` draws what a run skipped).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import shlex
 from pathlib import Path
 
 import pandas as pd
@@ -26,6 +28,7 @@ from fdi_bench.report.headline import (
     headline_title,
 )
 from fdi_bench.report.notes import result_notes
+from fdi_bench.report.paths import PACKAGE, shown_command, shown_path
 from fdi_bench.report.tables import (
     closed_loop_table,
     intermittent_table,
@@ -36,6 +39,7 @@ from fdi_bench.report.tables import (
     targets_table,
 )
 from fdi_bench.report.text import board_legend, display_frame, run_time
+from fdi_bench.report.thumbnails import thumbnail
 from fdi_bench.storage import write_text
 
 __all__ = ["write_html", "figure_caption", "record_counts", "RECORD_FILES"]
@@ -76,12 +80,18 @@ def figure_caption(name: str, cases: dict[str, str]) -> str:
     }.get(stem, stem)
 
 
+_PER_CASE = ("residuals_", "closed_loop_")  # the gallery's figures: one of each per case
+# A table of more rows than this is folded (<details>) until the reader opens it.
+OPEN_ROWS = 25
+
+
 def _order(name: str) -> tuple:
     head = ("roc", "tradeoff", "delay_vs_size", "kf_sweep", "sampling")
     stem = name.removesuffix(".png")
     if stem in head:
         return (0, head.index(stem), "")
-    return (1 if stem.startswith("residuals_") else 2, 0, stem)
+    prefix = next((x for x in _PER_CASE if stem.startswith(x)), "")
+    return (1, 0, stem.removeprefix(prefix), _PER_CASE.index(prefix) if prefix else 2)
 
 
 def _table(df: pd.DataFrame) -> str:
@@ -93,13 +103,19 @@ def _table(df: pd.DataFrame) -> str:
                              float_format=lambda v: f"{v:.4g}"))  # fmt: skip
 
 
-def _facts(meta: dict) -> list[tuple[str, str]]:
+def _facts(meta: dict, out: Path) -> list[tuple[str, str]]:
     dec = meta.get("decision") or {}
     versions = meta.get("versions") or {}
+    command = meta.get("command") or "not recorded"
+    with contextlib.suppress(ValueError):  # a folder written before paths were portable
+        words = shlex.split(command)
+        if words[:1] == ["fdi-bench"]:
+            command = shown_command(words[1:], out)
+    source = shown_path(str(meta.get("source", "?")), out)
     facts = [
-        ("command", meta.get("command") or "not recorded"),
+        ("command", command),
         ("suite", f"{meta.get('suite')} (version {meta.get('suite_version', 'none')}), "
-                  f"from {meta.get('source', '?')}"),
+                  f"from {source}"),
         ("fdi-bench", str(meta.get("version", "?"))),
         ("versions", ", ".join(f"{k} {v}" for k, v in versions.items()) or "not recorded"),
         ("seeds", f"evaluation {meta.get('seeds')}; calibration {meta.get('calibration_seeds')}"),
@@ -136,8 +152,35 @@ def _time(meta: dict) -> str:
     return run_time(meta) + (f", on {jobs} job(s)" if jobs else "")
 
 
-def write_html(results: Results, out: str | Path, sort: str = "detection_rate") -> Path:
-    """Write ``out/index.html`` from the records and the PNG files already in ``out``."""
+def _figures(out: Path, cases: dict[str, str], cache: bool) -> tuple[list, list]:
+    """The folder's figures: the summary ones, shown whole, and the per-case ones, a
+    thumbnail each (made now), by case."""
+    store = None
+    if cache:
+        from fdi_bench.resources import cache_dir
+
+        store = cache_dir() / "figures" / "thumbs"
+    summary, per_case = [], {}
+    for p in sorted(out.glob("*.png"), key=lambda p: _order(p.name)):
+        caption = figure_caption(p.name, cases)
+        stem = p.name.removesuffix(".png")
+        prefix = next((x for x in _PER_CASE if stem.startswith(x)), None)
+        if prefix is None:
+            summary.append({"file": p.name, "caption": caption, "anchor": f"figure-{stem}"})
+            continue
+        key = stem.removeprefix(prefix)
+        thumb = thumbnail(out, p.name, store)
+        entry = per_case.setdefault(key, {"case": cases.get(key, key), "files": []})
+        entry["files"].append({"file": p.name, "caption": caption, "thumb": thumb})
+    return summary, list(per_case.values())
+
+
+def write_html(
+    results: Results, out: str | Path, sort: str = "detection_rate", cache: bool = True
+) -> Path:
+    """Write ``out/index.html`` from the records and the PNG files already in ``out``;
+    the per-case figures' thumbnails are made into ``out/thumbs/`` (and kept in the user
+    cache's figure store unless ``cache`` is False)."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     out = Path(out)
@@ -155,35 +198,50 @@ def write_html(results: Results, out: str | Path, sort: str = "detection_rate") 
     cases = {}
     for r in results.runs:
         cases.setdefault(_safe(r["case"]), r["case"])
-    figures = [
-        {"file": p.name, "caption": figure_caption(p.name, cases)}
-        for p in sorted(out.glob("*.png"), key=lambda p: _order(p.name))
-    ]
+    summary, per_case = _figures(out, cases, cache)  # thumbnails made here
     files = [{"file": f, "what": w} for f, w in RECORD_FILES.items() if (out / f).is_file()]
     version = meta.get("suite_version")
+    more = [
+        {"anchor": anchor, "title": title, "table": _table(frame), "rows": len(frame)}
+        for anchor, title, frame in (
+            ("kf", "K_f uncertainty (fault-free runs)", kf_table(results)),
+            ("intermittent", "Faults that end: clearing and toggling",
+             intermittent_table(results)),
+            ("closed-loop", "Closed-loop quality", closed_loop_table(results)),
+            ("targets", "False-alarm targets", targets_table(results)),
+        )
+    ]  # fmt: skip
+    notes = result_notes(results, board_records)
+    contents = [("run", "The run"), ("headline", "Headline")]
+    contents += [("notes", "Notes on the results")] if notes else []
+    contents += [("leaderboard", "Leaderboard per group")]
+    contents += [(t["anchor"], t["title"]) for t in more]
+    contents += [(f["anchor"], f["caption"].split(",")[0]) for f in summary]
+    contents += [("cases", "Per case: residuals and closed loop")] if per_case else []
+    contents += [("files", "Files")]
     page = env.get_template("index.html.j2").render(
         suite_label=f"{results.suite}" + (f" v{version}" if version is not None else ""),
         description=meta.get("description", ""),
         incomplete=meta.get("incomplete"),  # the run writing the folder has not finished
-        run_facts=_facts(meta),
+        contents=contents,
+        run_facts=_facts(meta, out),
+        package=PACKAGE,
         headline_title=headline_title(head),
         headline_table=_table(headline_frame(head, sort) if len(head) else head),
         headline_rule=head.attrs.get("rule", headline_rule(sort)),
         headline_notes=list(COLUMN_NOTES.items()),
         not_ranked=head.attrs.get("failed", []),
-        notes=result_notes(results, board_records),
+        notes=notes,
         board_table=_table(display_frame(board)),
+        board_rows=len(board),
+        open_rows=OPEN_ROWS,
         board_rule=legend_lines[0] if legend_lines else "",
         board_notes=[(m.label, m.description) for m in METRICS.values() if m.description],
-        more_tables=[
-            ("K_f uncertainty (fault-free runs)", _table(kf_table(results))),
-            ("Faults that end: clearing and toggling", _table(intermittent_table(results))),
-            ("Closed-loop quality", _table(closed_loop_table(results))),
-            ("False-alarm targets", _table(targets_table(results))),
-        ],
-        figures=figures,
+        more_tables=more,
+        summary_figures=summary,
+        case_figures=per_case,
         files=files,
-        folder=str(out),
+        folder=out.name,
     )
     path = out / "index.html"
     write_text(path, page)

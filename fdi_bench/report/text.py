@@ -382,13 +382,16 @@ def render(
     return written
 
 
-def finish_page(results: Results, out: str | Path, sort: str = "detection_rate") -> None:
+def finish_page(
+    results: Results, out: str | Path, sort: str = "detection_rate", cache: bool = True
+) -> None:
     """After the figures: ``meta.json``, ``leaderboard.md``/``.json`` and ``index.html``
-    again, with the figures on the page and the command's whole time in the footer."""
+    again, with the figures on the page and the command's whole time in the footer
+    (``cache``: thumbnails kept in the user cache)."""
     from fdi_bench.report.html import write_html
 
     out = Path(out)
     save_meta(results, out)
     write_text(out / "leaderboard.md", markdown_report(results, sort))
     write_text(out / "leaderboard.json", format_table(results, "json", sort))
-    write_html(results, out, sort)
+    write_html(results, out, sort, cache)
