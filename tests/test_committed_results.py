@@ -1,6 +1,8 @@
 """What the committed `results/paper/` must show: the issue's bar for the baselines."""
 
 import json
+import re
+import zipfile
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "paper"
@@ -74,3 +76,33 @@ def test_the_default_suites_terminal_output_fits_120_columns_headline_first():
     # Every ranked row of the full headline is there (fewer columns, not fewer rows).
     board = json.loads((RESULTS / "leaderboard.json").read_text())
     assert all(f" {r['detector']} " in text for r in board["headline"])
+
+
+# A path of the machine that wrote a file: from the root into a system or user folder.
+_ABSOLUTE = re.compile(
+    rb"(?<![\w.:/-])/(?:tmp|work|root|home|usr|opt|var|srv|mnt|private|Users|nix|etc)/"
+)
+
+
+def test_no_committed_results_file_holds_an_absolute_path_of_a_machine():
+    folders = RESULTS.parent
+    files = [p for p in folders.rglob("*") if p.is_file()]
+    assert len(files) > 50  # the three committed folders, figures and records
+    found = []
+    for path in files:
+        if path.suffix == ".png":
+            continue  # pixels; the page and the records name the paths
+        data = path.read_bytes()
+        if path.suffix == ".npz":
+            data = b"".join(
+                zipfile.ZipFile(path).read(n) for n in zipfile.ZipFile(path).namelist()
+            )
+        for m in _ABSOLUTE.finditer(data):
+            found.append(f"{path.relative_to(folders)}: {data[m.start() : m.start() + 60]!r}")
+    assert not found, "\n".join(found[:20])
+
+
+def test_the_absolute_path_pattern_finds_what_the_old_folders_held():
+    old = b'"source": "/work/main/scenarios/suites/paper.toml", --out /tmp/regen/paper'
+    assert len(_ABSOLUTE.findall(old)) == 2
+    assert not _ABSOLUTE.findall(b"<fdi-bench>/suites/paper.toml, 4096/4096/8192 pulses, 1/s")

@@ -83,8 +83,16 @@ def test_the_page_shows_every_figure_and_table_and_every_link_resolves(suite, tm
     err = capsys.readouterr().err
     page = _page(out)
     pngs = sorted(p.name for p in out.glob("*.png"))
-    assert pngs and sorted(page.images) == pngs
+    per_case = [p for p in pngs if p.startswith(("residuals_", "closed_loop_"))]
+    # The summary figures whole, the per-case ones as thumbnails linked to the figure.
+    assert per_case and sorted(page.images) == sorted(
+        [p for p in pngs if p not in per_case] + [f"thumbs/{p}" for p in per_case]
+    )
+    assert set(pngs) <= set(page.links)
     for ref in page.images + page.links:
+        if ref.startswith("#"):
+            assert f'id="{ref[1:]}"' in (out / "index.html").read_text(), ref
+            continue
         assert "://" not in ref and (out / ref).is_file(), ref  # nothing from elsewhere
     assert {"leaderboard.md", "runs.csv", "events.json", "meta.json"} <= set(page.links)
     titles = " | ".join(page.headings)
@@ -92,7 +100,9 @@ def test_the_page_shows_every_figure_and_table_and_every_link_resolves(suite, tm
         assert part in titles
     assert page.tables >= 3  # the run, the headline, the leaderboard at least
     text = (out / "index.html").read_text()
-    assert "fdi-bench run " + str(suite) in text and "numba " in text and "suite.toml" in text
+    # Paths relative to the folder holding the results folder, none of this machine's.
+    assert "fdi-bench run suite.toml --out out " in text and "numba " in text
+    assert str(tmp_path) not in text and str(tmp_path) not in (out / "meta.json").read_text()
     assert "fdi-bench: suite <code>suite v3</code>" in text  # the suite's id and version
     # The time the command printed is the one in the footer and in meta.json.
     printed = float(re.search(r"; ([0-9.]+) s on 1 job", err).group(1))
@@ -110,7 +120,8 @@ def test_report_completes_the_page_of_a_run_without_figures(suite, tmp_path, cap
     )
     assert main(["report", str(out), "--format", "csv"]) == 0
     page = _page(out)
-    assert page.images and sorted(page.images) == sorted(p.name for p in out.glob("*.png"))
+    assert page.images and set(page.links) >= {p.name for p in out.glob("*.png")}
+    assert all((out / src).is_file() for src in page.images)
 
 
 def test_names_from_contestants_are_escaped_on_the_page(tmp_path):
@@ -141,5 +152,55 @@ def test_the_page_and_the_leaderboard_name_each_phase_as_meta_json_does():
     words = run_time(meta)
     assert words == ("load and check 6.3 s, calibrate thresholds 0.1 s, simulate and score "
                      "157.6 s, assemble 0.1 s, the whole command 443.5 s")  # fmt: skip
-    assert ("time", f"{words}, on 2 job(s)") in _facts(meta)
+    assert ("time", f"{words}, on 2 job(s)") in _facts(meta, Path("out"))
     assert run_time({}) == "not recorded"
+
+
+def test_a_rerun_of_cached_records_writes_a_folder_of_hard_links_and_says_so(
+    suite, tmp_path, capsys
+):
+    assert _run(suite, tmp_path / "one") == 0
+    capsys.readouterr()
+    assert _run(suite, tmp_path / "two") == 0
+    err = capsys.readouterr().err
+    assert "0 computed" in err
+    one, two = tmp_path / "one", tmp_path / "two"
+    shared = own = 0
+    for path in sorted(p for p in two.rglob("*") if p.is_file()):
+        st = path.stat()
+        if st.st_nlink > 1:
+            shared += 1
+            other = one / path.relative_to(two)
+            if other.exists() and other.read_bytes() == path.read_bytes():  # one file
+                assert other.stat().st_ino == st.st_ino and not path.is_symlink()
+        else:
+            own += st.st_blocks * 512
+    # Every figure, thumbnail and large record is shared; what is left is small.
+    assert {"runs.json", "series.npz", "residuals_short.png"} <= {
+        p.name for p in two.rglob("*") if p.stat().st_nlink > 1
+    }
+    said = re.search(r"\(([0-9.]+) MB of its own on disk: (\d+) of its (\d+) files", err)
+    assert said and int(said.group(2)) == shared
+    assert abs(float(said.group(1)) - own / 2**20) < 0.06 and own < 400 * 1024
+
+
+def test_the_page_has_contents_whose_anchors_exist_and_folds_a_long_table(tmp_path):
+    from fdi_bench.report.html import OPEN_ROWS
+
+    runs = [
+        {"case": f"c{i}", "group": f"g{i}", "seed": 0, "detector": "d", "reference": False,
+         "calibration": "recalibrated", "status": "ok", "reason": "", "events": 1,
+         "detected": 1, "isolated": 1, "false_alarms": 0, "healthy_minutes": 1.0,
+         "false_alarms_per_min": 0.0, "auc_front": 0.9, "auc_back": 0.9,
+         "us_per_sample": 0.1, "diverged": False}
+        for i in range(OPEN_ROWS + 5)
+    ]  # fmt: skip
+    write_html(Results("s", {"suite": "s"}, runs=runs, events=[]), tmp_path)
+    text = (tmp_path / "index.html").read_text()
+    nav = text[text.index('<nav class="contents"') : text.index("</nav>")]
+    anchors = re.findall(r'href="#([^"]+)"', nav)
+    assert {"run", "headline", "leaderboard", "files"} <= set(anchors)
+    for a in anchors:
+        assert f'id="{a}"' in text, a
+    board = text[text.index('id="leaderboard"') :]
+    assert board.index("<details>") < board.index("<table") < board.index("</details>")
