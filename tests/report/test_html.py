@@ -176,9 +176,11 @@ def test_a_rerun_of_cached_records_writes_a_folder_of_hard_links_and_says_so(
         else:
             own += st.st_blocks * 512
     # Every figure, thumbnail and large record is shared; what is left is small.
-    assert {"runs.json", "series.npz", "residuals_short.png"} <= {
-        p.name for p in two.rglob("*") if p.stat().st_nlink > 1
-    }
+    from fdi_bench.report.shared_files import MIN_BYTES
+
+    big = {p for p in two.rglob("*") if p.is_file() and p.stat().st_size >= MIN_BYTES}
+    assert {"series.npz", "residuals_short.png"} <= {p.name for p in big}
+    assert all(p.stat().st_nlink > 1 for p in big)
     said = re.search(r"\(([0-9.]+) MB of its own on disk: (\d+) of its (\d+) files", err)
     assert said and int(said.group(2)) == shared
     assert abs(float(said.group(1)) - own / 2**20) < 0.06 and own < 400 * 1024
