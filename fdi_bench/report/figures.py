@@ -176,7 +176,8 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
         if title:
             fig.suptitle(title)
         plt = _pyplot()
-        _shared_legend(fig, _fault_handles(plt, events) + [_threshold_handle(plt)])
+        drawn = any(np.isfinite(thr).any() for _, _, thr in panels)  # the legend lists it
+        _shared_legend(fig, _fault_handles(plt, events) + [_threshold_handle(plt)] * drawn)
 
     _draw_kept("residuals", (n, cols, blocks, bool(title)), build, draw, path, reuse)
 
@@ -274,91 +275,170 @@ def _shared_legend(fig, handles: list, ncol: int = 4) -> None:
                    ncol=min(ncol, len(handles)))  # fmt: skip
 
 
+# -- lines told apart ----------------------------------------------------------------------
+
+MAX_LINES = 10  # curves in one panel of the ROC and delay figures; more: more panels
+LINE_STYLES = ("-", "--", "-.", ":")
+MARKERS = ("o", "s", "^", "D", "v")
+
+
+def _look(i: int) -> tuple[str, str]:
+    """The colour and line style of the ``i``-th curve of a figure: tab10's ten
+    qualitative colours, then the ten again with the next line style, and so on."""
+    import matplotlib
+    from matplotlib.colors import to_hex
+
+    colors = matplotlib.colormaps["tab10"].colors
+    return to_hex(colors[i % len(colors)]), LINE_STYLES[i // len(colors) % len(LINE_STYLES)]
+
+
+def _parts(items: list, size: int) -> list[list]:
+    """``items`` in consecutive parts of at most ``size``, as even as they come."""
+    n = max(1, -(-len(items) // size))
+    cuts = [round(k * len(items) / n) for k in range(n + 1)]
+    return [items[a:b] for a, b in zip(cuts, cuts[1:], strict=False)]
+
+
+def _same_label(names: list[str], width: int = 48) -> str:
+    """One legend label for curves drawn on top of each other: ``a = b = c``, broken
+    into lines of about ``width`` characters between the names, never inside one."""
+    lines = [names[0]]
+    for n in names[1:]:
+        if len(lines[-1]) + 3 + len(n) <= width:
+            lines[-1] += f" = {n}"
+        else:
+            lines[-1] += " ="
+            lines.append(n)
+    return "\n".join(lines)
+
+
+def _legend_under(ax, handles=None, *, ncol: int = 1, fontsize: float = 7, gap: float = 0.55):
+    """``ax``'s legend under its x axis (its tick labels and label, ``gap`` inches), off
+    the data; a constrained layout makes room for it."""
+    from matplotlib.transforms import ScaledTranslation
+
+    fig = ax.figure
+    where = ax.transAxes + ScaledTranslation(0, -gap, fig.dpi_scale_trans)
+    kw = {"handles": handles} if handles is not None else {}
+    return ax.legend(**kw, loc="upper center", bbox_to_anchor=(0.5, 0.0), bbox_transform=where,
+                     fontsize=fontsize, ncol=ncol, frameon=False)  # fmt: skip
+
+
+def _legend_inches(labels: list[str], fontsize: float, ncol: int = 1) -> float:
+    """About the height of a legend of ``labels`` (of several lines each, maybe)."""
+    rows = _parts([lab.count("\n") + 1 for lab in labels], ncol) if ncol > 1 else None
+    if rows:  # column-major: the tallest column
+        lines = max(sum(c) for c in rows)
+        entries = max(len(c) for c in rows)
+    else:
+        lines, entries = sum(lab.count("\n") + 1 for lab in labels), len(labels)
+    return (lines * 1.25 + entries * 0.55 + 1.0) * fontsize / 72
+
+
 ROC_COLUMNS = 4
 
 
-def plot_roc(rocs: dict, path: str | Path, cases: list[str] | None = None) -> None:
-    """ROC curves: one panel per case (every case that has one, in ``cases`` order), one
-    colour per detector, the front motor solid and the back motor dashed; one legend."""
+def plot_roc(rocs: dict, path: str | Path, cases: list[str] | None = None,
+             references: tuple[str, ...] | list[str] = ()) -> None:  # fmt: skip
+    """ROC curves: panels per case (every case that has one, in ``cases`` order) and per
+    motor it has curves of, one look (colour, line style) per entrant in every panel, and
+    at most :data:`MAX_LINES` curves a panel with the chance diagonal: more entrants are
+    spread over several panels of the case and motor, always the same ones in each. The
+    ``references`` (an oracle's corner, a silent row's diagonal) are named, not drawn."""
     plt = _pyplot()
+    from matplotlib.lines import Line2D
+
     found = list(dict.fromkeys(k.case for k in rocs))
     order = [c for c in (cases or []) if c in found] + [c for c in found if c not in (cases or [])]
-    cols = min(ROC_COLUMNS, len(order))
-    rows = -(-len(order) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.1 * rows + 0.9), squeeze=False)
-    for ax in axes.flat[len(order) :]:
+    every = list(dict.fromkeys(k.detector for k in rocs))
+    entrants = [d for d in every if d not in references]
+    left_out = [d for d in every if d in references]
+    look = {d: _look(i) for i, d in enumerate(entrants)}
+    parts = _parts(entrants, MAX_LINES - 1)  # the diagonal is one line too
+    rank = {m: i for i, m in enumerate(HELICOPTER.motors)}
+    panels = []  # (title, keys)
+    for case in order:
+        motors = list(dict.fromkeys(k.motor for k in rocs if k.case == case))
+        for motor in sorted(motors, key=lambda m: rank.get(m, len(rank))):
+            for j, part in enumerate(parts):
+                keys = [k for d in part for k in rocs
+                        if (k.case, k.detector, k.motor) == (case, d, motor)]  # fmt: skip
+                if keys:
+                    which = f" ({j + 1} of {len(parts)})" if len(parts) > 1 else ""
+                    panels.append((f"{case}\n{motor} motor{which}", keys))
+    per_row = len(parts) * max(1, ROC_COLUMNS // len(parts))  # a case's parts side by side
+    cols = max(1, min(per_row if len(parts) <= ROC_COLUMNS else ROC_COLUMNS, len(panels)))
+    rows = -(-len(panels) // cols)
+    handles = [Line2D([], [], color=look[d][0], ls=look[d][1], lw=1.2, label=d) for d in entrants]
+    handles.append(Line2D([], [], color="0.6", ls=":", lw=0.8, label="chance"))
+    ncol = min(4, len(handles))
+    legend_h = _legend_inches([h.get_label() for h in handles] + ["title"] * bool(left_out), 7,
+                              ncol)  # fmt: skip
+    fig = plt.figure(figsize=(3.1 * cols, 3.1 * rows + legend_h + 0.2), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax in axes.flat[len(panels) :]:
         ax.set_visible(False)
-    dets = list(dict.fromkeys(k.detector for k in rocs))
-    colors = plt.get_cmap("tab10" if len(dets) <= 10 else "tab20")
-    styles = {"front": "-", "back": "--"}
-    for ax, case in zip(axes.flat, order, strict=False):
-        for k, v in rocs.items():
-            if k.case == case:
-                c = colors(dets.index(k.detector) % colors.N)
-                ax.plot(v[0], v[1], styles.get(k.motor, ":"), color=c, lw=1.0)
-        ax.plot([0, 1], [0, 1], color="0.7", lw=0.6, ls=":")
-        ax.set_title(case, fontsize=8)
+    for ax, (title, keys) in zip(axes.flat, panels, strict=False):
+        for k in keys:
+            color, ls = look[k.detector]
+            ax.plot(rocs[k][0], rocs[k][1], ls, color=color, lw=1.0, label=k.detector)
+        ax.plot([0, 1], [0, 1], color="0.6", lw=0.8, ls=":", label="chance")
+        ax.set_title(title, fontsize=8)
         ax.set_xlabel("false-positive rate", fontsize=7)
         ax.set_ylabel("true-positive rate", fontsize=7)
         ax.tick_params(labelsize=7)
-    from matplotlib.lines import Line2D
-
-    handles = [Line2D([], [], color=colors(i % colors.N), lw=1.2, label=d)
-               for i, d in enumerate(dets)]  # fmt: skip
-    handles += [Line2D([], [], color="k", ls=ls, lw=1.0, label=f"{m} motor")
-                for m, ls in styles.items()]  # fmt: skip
-    handles.append(Line2D([], [], color="0.7", ls=":", lw=0.6, label="chance"))
-    fig.legend(handles=handles, loc="lower center", fontsize=7, frameon=False,
-               ncol=min(4, len(handles)))  # fmt: skip
-    legend_in = 0.2 + 0.17 * math.ceil(len(handles) / 4)
-    fig.tight_layout(rect=(0, min(0.5, legend_in / fig.get_size_inches()[1]), 1, 1))
+    title = f"not drawn: {', '.join(left_out)} (references)" if left_out else None
+    fig.legend(handles=handles, loc="outside lower center", fontsize=7, frameon=False, ncol=ncol,
+               title=title, title_fontsize=7)  # fmt: skip
     _save(fig, path)
 
 
 def plot_kf_sweep(kf, path: str | Path) -> None:
-    """Residual offset and false-alarm time against K_f_model / K_f_true (Figs. 5 and 17)."""
+    """Residual offset and time in alarm against K_f_model / K_f_true (Figs. 5 and 17):
+    the offsets of the recalibrated rows, then the time in alarm per calibration, each
+    panel with its legend under it. Curves drawn on top of each other (see
+    :func:`coinciding`) are one line, named ``a = b`` in the legend."""
     plt = _pyplot()
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     kf = kf.assign(ratio=kf["model_K_f"] / kf["true_K_f"])
-    drawn: dict[str, np.ndarray] = {}
-    for det, g in kf[kf["calibration"] == "recalibrated"].groupby("detector", sort=False):
-        g = g.sort_values("ratio")
-        a1.plot(g["ratio"], g["offset_V"], "o-", label=det)
-        drawn[det] = g["offset_V"].to_numpy(dtype=float)
-    same = coinciding(drawn)
-    if same:
-        text = "; ".join(" = ".join(group) for group in same)
-        a1.text(0.02, 0.02, f"drawn on top of each other: {text}", transform=a1.transAxes,
-                fontsize=6, va="bottom", wrap=True)  # fmt: skip
-    r = np.linspace(kf["ratio"].min(), kf["ratio"].max(), 50)
+    panels = [("fault-free residual offset [V]", "offset_V", "recalibrated",
+               "residual offset (fault-free)")]  # fmt: skip
+    for cal in dict.fromkeys(kf["calibration"]):
+        panels.append(("fraction of fault-free time in alarm", "false_alarm_fraction", cal,
+                       f"time in alarm ({cal} thresholds)"))  # fmt: skip
+    drawn = []  # per panel: (label, x, y) of each line
+    for _, col, cal, _ in panels:
+        curves: dict[str, tuple] = {}
+        for det, g in kf[kf["calibration"] == cal].groupby("detector", sort=False):
+            g = g.sort_values("ratio")
+            curves[det] = (g["ratio"].to_numpy(float), g[col].to_numpy(dtype=float))
+        same = coinciding({n: y for n, (_, y) in curves.items()})
+        first = {g[0]: g for g in same}
+        later = {n for g in same for n in g[1:]}
+        drawn.append([(_same_label(first.get(n, [n])), *xy) for n, xy in curves.items()
+                      if n not in later])  # fmt: skip
     k_true = float(kf["true_K_f"].iloc[0])
     tau_over_La = float(kf["tau_g_over_L_a"].iloc[0])
-    a1.plot(
-        r,
-        tau_over_La * (1 / k_true - 1 / (r * k_true)),
-        "k--",
-        lw=0.8,
-        label="(tau_g/L_a)(1/K_f - 1/K_f_model)",
-    )
-    a1.set_xlabel("K_f model / K_f true")
-    a1.set_ylabel("fault-free residual offset [V]")
-    a1.grid(alpha=0.3)
-    a1.legend(fontsize=7)
-    drawn = {}
-    for (det, cal), g in kf.groupby(["detector", "calibration"], sort=False):
-        g = g.sort_values("ratio")
-        a2.plot(g["ratio"], g["false_alarm_fraction"].astype(float), "o-", label=f"{det} ({cal})")
-        drawn[f"{det} ({cal})"] = g["false_alarm_fraction"].to_numpy(dtype=float)
-    same = coinciding(drawn)
-    if same:
-        text = "; ".join(" = ".join(group) for group in same)
-        a2.text(0.02, 0.98, f"drawn on top of each other: {text}", transform=a2.transAxes,
-                fontsize=6, va="top", wrap=True)  # fmt: skip
-    a2.set_xlabel("K_f model / K_f true")
-    a2.set_ylabel("fraction of fault-free time in alarm")
-    a2.grid(alpha=0.3)
-    a2.legend(fontsize=7)
-    fig.tight_layout()
+    theory = r"$(\tau_g/L_a)\,(1/K_f - 1/K_{f,\mathrm{model}})$"
+    labels = [[lab for lab, _, _ in lines] + ([theory] if i == 0 else [])
+              for i, lines in enumerate(drawn)]  # fmt: skip
+    legend_h = max(_legend_inches(lab, 7) for lab in labels)
+    fig = plt.figure(figsize=(4.6 * len(panels), 3.6 + legend_h + 0.7), layout="constrained")
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    for ax, (ylabel, _, _, title), lines in zip(axes, panels, drawn, strict=True):
+        for i, (label, x, y) in enumerate(lines):  # near ones told apart by their marks too
+            color, ls = _look(i)
+            ax.plot(x, y, ls, marker=MARKERS[i % len(MARKERS)], ms=4, color=color, lw=1.2,
+                    mfc="none", label=label)  # fmt: skip
+        ax.set_xlabel(r"$K_{f,\mathrm{model}}\ /\ K_f$ (design model over plant)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    r = np.linspace(kf["ratio"].min(), kf["ratio"].max(), 50)
+    axes[0].plot(r, tau_over_La * (1 / k_true - 1 / (r * k_true)), "k--", lw=0.8, label=theory)
+    for ax in axes[2:]:  # the times in alarm on one scale
+        ax.sharey(axes[1])
+    for ax in axes:
+        _legend_under(ax)
     _save(fig, path)
 
 
@@ -405,7 +485,9 @@ def sweep_label(key: str) -> str:
 
 
 def plot_delay_vs_size(events, path: str | Path) -> bool:
-    """Median detection delay against the swept fault parameter, one line per detector."""
+    """Median detection delay against the swept fault parameter, one line per row: a
+    panel per evaluator (the rows ``detector + evaluator``; the detectors' own decision
+    rule), at most :data:`MAX_LINES` a panel, each detector in one look in every panel."""
     plt = _pyplot()
     cols = [c for c in events.columns if c.startswith("sweep:")]
     if not cols:
@@ -423,44 +505,75 @@ def plot_delay_vs_size(events, path: str | Path) -> bool:
     except (TypeError, ValueError):  # a sweep over text (e.g. feedback): one tick each
         position = {v: float(i) for i, v in enumerate(values)}
         categorical = True
-    fig, ax = plt.subplots(figsize=(9.5, 4.8))
+    rows = list(dict.fromkeys(ev["detector"]))
+    bases = list(dict.fromkeys(d.split(" + ")[0] for d in rows))
+    evaluators = list(dict.fromkeys(d.partition(" + ")[2] for d in rows))
+    if len(rows) <= MAX_LINES:  # one panel: a colour per detector, a style per evaluator
+        panels = [("", rows)]
+        look = {d: (_look(bases.index(d.split(" + ")[0]))[0],
+                    LINE_STYLES[evaluators.index(d.partition(" + ")[2]) % len(LINE_STYLES)])
+                for d in rows}  # fmt: skip
+        named = rows
+    else:  # a panel per evaluator, split to hold at most MAX_LINES; a look per detector
+        panels = []
+        for e in evaluators:
+            mine = [d for d in rows if d.partition(" + ")[2] == e]
+            parts = _parts(mine, MAX_LINES)
+            for j, part in enumerate(parts):
+                title = f"detector + {e}" if e else "detector + decision rule"
+                which = f" ({j + 1} of {len(parts)})" if len(parts) > 1 else ""
+                panels.append((title + which, part))
+        base_look = {b: _look(i) for i, b in enumerate(bases)}
+        look = {d: base_look[d.split(" + ")[0]] for d in rows}
+        named = bases
+    legend_labels = [*named, "no event detected (top edge)"]
+    ncols = min(2, len(panels))
+    nrows = -(-len(panels) // ncols)
+    legend_labels = [*bases, "no event detected (top edge)"]
+    ncol = min(4 if ncols > 1 else 3, len(legend_labels))
+    legend_h = _legend_inches(legend_labels, 7, ncol)
+    fig = plt.figure(figsize=(9.5 if ncols == 1 else 12.0, 4.2 * nrows + legend_h + 0.3),
+                     layout="constrained")  # fmt: skip
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
+    for ax in axes.flat[len(panels) :]:
+        ax.set_visible(False)
     missed_any = False
-    dets = list(dict.fromkeys(ev["detector"]))
-    bases = list(dict.fromkeys(d.split(" + ")[0] for d in dets))
-    evaluators = list(dict.fromkeys(d.partition(" + ")[2] for d in dets))
-    colors = plt.get_cmap("tab10" if len(bases) <= 10 else "tab20")
-    styles, marks = ["-", "--", ":", "-."], ["o", "s", "^", "D"]
-    for det, g in ev.groupby("detector", sort=False):
-        pts = []
-        for v, gg in g.groupby(col, sort=False):
-            d = gg.loc[gg["detected"].astype(bool), "delay"]
-            pts.append((position[v], float(d.median()) if len(d) else np.nan))
-        pts.sort()
-        x, y = (np.array(a, dtype=float) for a in zip(*pts, strict=True))
-        base, _, evaluator = det.partition(" + ")
-        k = evaluators.index(evaluator)
-        (line,) = ax.plot(x, y, styles[k % 4], marker=marks[k % 4], ms=4, label=det,
-                          color=colors(bases.index(base) % colors.N))  # fmt: skip
-        miss = ~np.isfinite(y)
-        if miss.any():  # no event detected at that size: a cross at the top of the axes
-            missed_any = True
-            ax.plot(x[miss], np.full(miss.sum(), 1.02), "x", color=line.get_color(), ms=7,
-                    transform=ax.get_xaxis_transform(), clip_on=False)  # fmt: skip
-    if categorical:
-        ax.set_xticks([position[v] for v in values], [str(v)[:20] for v in values])
-    ax.set_xlabel(sweep_label(col.removeprefix("sweep:")))
-    ax.set_ylabel("median detection delay [s]")
-    if any(np.any(np.asarray(ln.get_ydata(), float) > 0) for ln in ax.get_lines()):
-        ax.set_yscale("log")  # (all delays 0, from rows that alarm at once: linear)
-    ax.grid(alpha=0.3, which="both")
-    handles, labels = ax.get_legend_handles_labels()
-    if missed_any:
-        from matplotlib.lines import Line2D
+    by_row = dict(list(ev.groupby("detector", sort=False)))
+    for ax, (title, part) in zip(axes.flat, panels, strict=False):
+        for det in part:
+            pts = []
+            for v, gg in by_row[det].groupby(col, sort=False):
+                d = gg.loc[gg["detected"].astype(bool), "delay"]
+                pts.append((position[v], float(d.median()) if len(d) else np.nan))
+            pts.sort()
+            x, y = (np.array(a, dtype=float) for a in zip(*pts, strict=True))
+            color, ls = look[det]
+            ax.plot(x, y, ls, marker="o", ms=4, label=det, color=color)
+            miss = ~np.isfinite(y)
+            if miss.any():  # no event detected at that size: a cross on the top edge
+                missed_any = True
+                ax.plot(x[miss], np.full(miss.sum(), 1.0), "x", color=color, ms=7,
+                        transform=ax.get_xaxis_transform(), clip_on=False)  # fmt: skip
+        if categorical:
+            ax.set_xticks([position[v] for v in values], [str(v)[:20] for v in values])
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(sweep_label(col.removeprefix("sweep:")))
+        ax.set_ylabel("median detection delay [s]")
+        ax.grid(alpha=0.3, which="both")
+    shown = [ax for ax in axes.flat if ax.get_visible()]
+    ys = [np.asarray(ln.get_ydata(), float) for ax in shown for ln in ax.get_lines()]
+    if any(np.any(y > 0) for y in ys):
+        axes.flat[0].set_yscale("log")  # (all delays 0, from rows that alarm at once: linear)
+    from matplotlib.lines import Line2D
 
+    first = {n: next(d for d in rows if n in (d, d.split(" + ")[0])) for n in named}
+    handles = [Line2D([], [], color=look[first[n]][0], ls=look[first[n]][1], marker="o", ms=4,
+                      label=n) for n in named]  # fmt: skip
+    if missed_any:
         handles.append(Line2D([], [], color="k", marker="x", ls="",
                               label="no event detected (top edge)"))  # fmt: skip
-    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
+    fig.legend(handles=handles, loc="outside lower center", fontsize=7, ncol=ncol,
+               frameon=False)  # fmt: skip
     _save(fig, path)
     return True
 
@@ -502,9 +615,10 @@ def plot_tradeoff(
         return False
     cols = min(3, len(groups))
     rows = math.ceil(len(groups) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.4 * cols, 4.3 * rows + 0.6), squeeze=False)
-    colors = plt.get_cmap("tab10")
-    styles = ["-", "--", "-.", ":"]
+    legend_h = _legend_inches(["row"] * (HIGHLIGHT + 3), 6.5, 2)  # under each panel
+    fig = plt.figure(figsize=(5.4 * cols, (4.3 + legend_h + 0.3) * rows + 0.6),
+                     layout="constrained")  # fmt: skip
+    axes = fig.subplots(rows, cols, squeeze=False)
     for ax, group in zip(axes.flat, groups, strict=False):
         g = table[table["group"] == group]
         hours = float(g["healthy_hours"].iloc[0])
@@ -529,8 +643,8 @@ def plot_tradeoff(
                 ax.plot(c["x"], c["mean_delay_s"], color="0.75", lw=0.7, zorder=1)
         for i, det in enumerate(on_front):
             c = g[g["detector"] == det]
-            ax.plot(c["x"], c["mean_delay_s"], styles[i // colors.N % len(styles)],
-                    color=colors(i % colors.N), lw=1.4, label=det, zorder=3)  # fmt: skip
+            color, ls = _look(i)
+            ax.plot(c["x"], c["mean_delay_s"], ls, color=color, lw=1.4, label=det, zorder=3)
         if len(front):
             ax.step(front["x"], front["mean_delay_s"], where="post", color="k", lw=1.0,
                     ls=(0, (1, 1)), label="Pareto front", zorder=4)  # fmt: skip
@@ -545,18 +659,35 @@ def plot_tradeoff(
             ax.set_yscale("log")
             ax.set_ylim(shown.min() / 1.5, shown.max() * 1.5)
         # else every delay is 0 (rows that alarm from the first sample): a linear axis
-        ax.text(zero, 0.02, "0", transform=ax.get_xaxis_transform(), ha="center", fontsize=7)
+        _zero_tick(ax, zero, left, right)
         ax.set_title(f"{group} ({hours * 60:.1f} healthy min)", fontsize=9)
         ax.set_xlabel("false alarms per hour")
         ax.set_ylabel("mean detection delay [s]")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=6, loc="upper right", framealpha=0.85)
+        _legend_under(ax, ncol=2, fontsize=6.5)
     for ax in list(axes.flat)[len(groups) :]:
         ax.set_visible(False)
     fig.suptitle(title or "delay against false-alarm rate, level swept")
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
     _save(fig, path)
     return True
+
+
+def _zero_tick(ax, zero: float, left: float, right: float) -> None:
+    """The log x axis's decades as ticks, and "0" at ``zero`` (where the levels with no
+    false alarm are drawn), under the axis like the others; a decade too near it to be
+    read beside it goes unlabelled."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    lo, hi = math.floor(math.log10(left)), math.ceil(math.log10(right))
+    decades = [10.0**k for k in range(lo, hi + 1) if left <= 10.0**k <= right
+               and abs(k - math.log10(zero)) > 0.3]  # fmt: skip
+    ax.xaxis.set_major_locator(FixedLocator(sorted([*decades, zero])))
+    ax.xaxis.set_major_formatter(
+        FuncFormatter(
+            lambda x, _: "0" if math.isclose(x, zero) else f"$10^{{{round(math.log10(x))}}}$"
+        )
+    )
+    ax.xaxis.set_minor_formatter(NullFormatter())
 
 
 SAMPLE_PERIOD = "sweep:sample_period"
@@ -582,6 +713,8 @@ def plot_sampling(runs: pd.DataFrame, events: pd.DataFrame, path: str | Path) ->
         return False
     loops = list(dict.fromkeys(runs[DISCRETIZATION])) if DISCRETIZATION in runs else [None]
     fig, axes = plt.subplots(2, len(loops), figsize=(4.6 * len(loops), 7.0), squeeze=False)
+    dets = list(dict.fromkeys(runs["detector"]))
+    look = {d: _look(i) for i, d in enumerate(dets)}
     for col, loop in enumerate(loops):
         r = runs if loop is None else runs[runs[DISCRETIZATION] == loop]
         e = events if loop is None or events.empty else events[events[DISCRETIZATION] == loop]
@@ -589,11 +722,12 @@ def plot_sampling(runs: pd.DataFrame, events: pd.DataFrame, path: str | Path) ->
             per = sorted(g[SAMPLE_PERIOD].astype(float).unique())
             noise = [g[g[SAMPLE_PERIOD].astype(float) == x]["estimate_noise_V"].median()
                      for x in per]  # fmt: skip
-            axes[0, col].plot(per, noise, "o-", label=det, lw=1.2)
+            color, ls = look[det]
+            axes[0, col].plot(per, noise, ls, marker="o", color=color, label=det, lw=1.2)
             if not e.empty:
                 ge = e[(e["detector"] == det) & e["detected"].astype(bool)]
                 delay = [ge[ge[SAMPLE_PERIOD].astype(float) == x]["delay"].median() for x in per]
-                axes[1, col].plot(per, delay, "o-", label=det, lw=1.2)
+                axes[1, col].plot(per, delay, ls, marker="o", color=color, label=det, lw=1.2)
         title = "" if loop is None else f"loop differentiator: {loop}"
         for row, ylabel in enumerate(("dV noise, fault-free [V]", "median detection delay [s]")):
             ax = axes[row, col]
@@ -631,9 +765,44 @@ def plot_residuals(
 
 
 def _safe(label: str, width: int = 100) -> str:
-    """A file-name part for ``label``: safe characters, and at most ``width`` of them (a
-    long label is cut and told apart by a short hash)."""
-    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in label)
+    """A readable file-name part for the case ``label``, at most ``width`` characters.
+
+    A swept case ``back-persistent[faults[0].gamma=0.65]`` gives
+    ``back-persistent_gamma-0.65``: each change ``key=value`` as ``key-value`` after an
+    underscore, the first fault's path ``faults[0].`` left out and another fault's written
+    ``fault2.`` (so that the cases of one suite keep names of their own). Characters other
+    than letters, digits, ``-``, ``_`` and ``.`` become ``_``; a longer name is cut and
+    told apart by a short hash of the label."""
+    import re
+
+    m = re.fullmatch(r"([^\[\]]+)\[(.*)\]", label)
+    if m:
+        base, changes = m.group(1), m.group(2)
+        parts, depth, cur = [], 0, ""
+        for ch in changes:  # split at the commas between changes, not inside brackets
+            depth += (ch == "[") - (ch == "]")
+            if ch == "," and depth == 0:
+                parts.append(cur)
+                cur = ""
+            else:
+                cur += ch
+        parts.append(cur)
+
+        def change(part: str) -> str:
+            key, eq, value = part.partition("=")
+            key = re.sub(r"^faults\[0\]\.", "", key.strip())
+            key = re.sub(r"faults\[(\d+)\]\.", lambda f: f"fault{int(f.group(1)) + 1}.", key)
+            return f"{key}-{value.strip().strip(chr(39) + chr(34))}" if eq else key
+
+        label_parts = [base, *(change(p) for p in parts)]
+    else:
+        label_parts = [label]
+
+    def clean(part: str) -> str:
+        part = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in part)
+        return re.sub(r"_+", "_", part).strip("_")
+
+    safe = "_".join(clean(p) for p in label_parts)
     if len(safe) <= width:
         return safe
     import hashlib
@@ -793,7 +962,8 @@ def _figure_jobs(results: Results, out: Path):
     rocs = {k: v for k, v in s.items() if k.kind == "roc"}
     if rocs:
         cases = list(dict.fromkeys(r["case"] for r in results.runs))
-        yield plot_roc, (rocs, out / "roc.png", cases), {}, out / "roc.png"
+        refs = list(results.meta.get("references", []))
+        yield plot_roc, (rocs, out / "roc.png", cases, refs), {}, out / "roc.png"
     kf = kf_table(results)
     if not kf.empty and kf["model_K_f"].nunique() > 1:
         yield plot_kf_sweep, (kf, out / "kf_sweep.png"), {}, out / "kf_sweep.png"

@@ -63,7 +63,49 @@ def _legend_labels(fig) -> list[str]:
     return [t.get_text() for leg in fig.legends for t in leg.get_texts()]
 
 
-def test_the_roc_figure_has_one_panel_per_case_in_suite_order_and_one_legend(captured):
+# -- file names ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("label", "name"), [
+    ("paper", "paper"),
+    ("back-persistent[faults[0].gamma=0.65]", "back-persistent_gamma-0.65"),
+    ("back-persistent[faults[1].gamma=0.65]", "back-persistent_fault2.gamma-0.65"),
+    ("paper[faults[0].gamma=0.7,faults[1].gamma=0.8]", "paper_gamma-0.7_fault2.gamma-0.8"),
+    ("paper[sample_period=0.0001,differentiator.discretization=euler]",
+     "paper_sample_period-0.0001_differentiator.discretization-euler"),
+    ("fault-free (620 s)", "fault-free_620_s"),
+    ("a+b~c", "a_b_c"),
+])  # fmt: skip
+def test_figure_file_names_are_readable(label, name):
+    from fdi_bench.report.figures import _safe
+
+    assert _safe(label) == name
+
+
+def test_figure_file_names_are_bounded_and_safe():
+    from fdi_bench.report.figures import _safe
+
+    long = "x" * 90 + "[faults[0].gamma=0.65]"
+    assert len(_safe(long)) == 100 and _safe(long) != _safe(long.replace("0.65", "0.7"))
+    assert len(_safe("x" * 100)) == 100 and _safe("x" * 100) == "x" * 100
+    odd = _safe('a/b\\c d:e*f?g<h>|i"j[k=v/w]')
+    assert set(odd) <= set("abcdefghijkvw-_.") and not odd.startswith(".")
+
+
+def test_figure_file_names_of_every_suite_are_their_own():
+    # the cases of each committed suite, and faults told apart by their place in the list
+    from fdi_bench.bench.suite import list_suites, load_suite
+    from fdi_bench.report.figures import _safe
+
+    for sid in list_suites():
+        labels = [c.label for c in load_suite(sid).cases]
+        assert len({_safe(x) for x in labels}) == len(labels), sid
+    swept = [f"back-persistent[faults[{i}].{k}={v}]" for i in range(3)
+             for k in ("gamma", "start") for v in (0.65, 0.7, 10)]  # fmt: skip
+    assert len({_safe(x) for x in swept}) == len(swept)
+
+
+def test_the_roc_figure_has_panels_per_case_and_motor_in_suite_order_and_one_legend(captured):
     from fdi_bench.bench.results import SeriesKey
     from fdi_bench.report.figures import plot_roc
 
@@ -74,11 +116,10 @@ def test_the_roc_figure_has_one_panel_per_case_in_suite_order_and_one_legend(cap
     plot_roc(rocs, "roc.png", cases)
     (fig,) = captured
     shown = [ax for ax in fig.axes if ax.get_visible()]
-    assert len(shown) == len(cases)
-    assert [ax.get_title() for ax in shown] == cases
-    assert len(fig.legends) == 1 and {"a", "b", "front motor", "back motor"} <= set(
-        _legend_labels(fig)
-    )
+    assert len(shown) == 2 * len(cases)
+    assert [ax.get_title() for ax in shown] == [f"{c}\n{m} motor" for c in cases
+                                                for m in ("front", "back")]  # fmt: skip
+    assert len(fig.legends) == 1 and _legend_labels(fig) == ["a", "b", "chance"]
 
 
 def test_residual_panels_have_units_and_a_legend_for_faults_and_thresholds(captured):
@@ -114,10 +155,10 @@ def test_delay_vs_size_sorts_numerically_marks_misses_and_labels_the_key(capture
     assert len(crosses) == 1 and list(crosses[0].get_xdata()) == [0.75]
     assert ax.get_xlabel() == sweep_label("faults[0].gamma") != "faults[0].gamma"
     assert "fault 1" in ax.get_xlabel()
-    assert "no event detected (top edge)" in [t.get_text() for t in ax.get_legend().get_texts()]
+    assert _legend_labels(fig) == ["good", "late", "no event detected (top edge)"]
 
 
-def test_coinciding_curves_are_grouped_and_the_kf_figure_says_so(captured):
+def test_coinciding_curves_are_grouped_and_the_kf_figure_names_them_in_its_legends(captured):
     from fdi_bench.report.figures import coinciding, plot_kf_sweep
 
     a = np.array([0.1, 0.5, 2.0])
@@ -130,8 +171,10 @@ def test_coinciding_curves_are_grouped_and_the_kf_figure_says_so(captured):
     ])  # fmt: skip
     plot_kf_sweep(kf, "kf.png")
     (fig,) = captured
-    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
-    assert any("drawn on top of each other: p = q" in t for t in texts)
+    assert not [t for ax in fig.axes for t in ax.texts]  # nothing written over the data
+    legends = [[t.get_text() for t in ax.get_legend().get_texts()] for ax in fig.axes]
+    theory = legends[0][-1]
+    assert legends == [["p = q", theory], ["p = q"], ["p = q"]]  # a panel per calibration
 
 
 def test_kept_figures_draw_the_pixels_of_new_ones_whatever_came_before(tmp_path):
