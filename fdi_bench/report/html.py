@@ -72,7 +72,7 @@ def figure_caption(name: str, cases: dict[str, str]) -> str:
             case = cases.get(stem.removeprefix(prefix), stem.removeprefix(prefix))
             return f"{what}, case {case} (faults shaded)"
     return {
-        "roc": "ROC curves of |score|, one panel per case",
+        "roc": "ROC curves of |score|, one panel per case and motor",
         "tradeoff": "Mean detection delay against false alarms per hour, each row's level swept",
         "kf_sweep": "Fault-free residual offset and time in alarm against K_f model / K_f true",
         "delay_vs_size": "Median detection delay against the fault size",
