@@ -460,6 +460,7 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
     from fdi_bench.report.text import finish_page
 
     out = folder.target
+    began = time.time()  # a file older than this in the folder is linked from the cache
     phases = dict(results.meta.get("phases_s", {}))
     cpus = dict(results.meta.get("phases_cpu_s", {}))
     t0, c0 = time.perf_counter(), own_cpu()
@@ -510,7 +511,8 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
     if not args.no_cache:  # unchanged records and reused figures cost no space on disk
         from fdi_bench.report.shared_files import SharedFiles, shared_files_dir
 
-        kept = f" ({SharedFiles(shared_files_dir()).share_folder(final).describe()})"
+        shared = SharedFiles(shared_files_dir()).share_folder(final, since=began)
+        kept = f" ({shared.describe()})"
     if args.profile:
         _print_phases(phases, cpus, wall)
         parts = dict(m.get("parts_s", {}))

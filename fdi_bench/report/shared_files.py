@@ -39,17 +39,17 @@ def shared_files_dir() -> Path:
 @dataclass
 class Shared:
     """What a sharing found: files in the folder, those that are hard links shared with
-    the stores (earlier results folders, the figure store), and the bytes on disk that
-    only this folder holds."""
+    the cache's stores (and so with other results folders), and the bytes on disk of the
+    files the run wrote anew (not linked to a file stored before it began)."""
 
     files: int = 0
     shared: int = 0
-    own_bytes: int = 0
+    new_bytes: int = 0
 
     def describe(self) -> str:
         return (
-            f"{self.own_bytes / 2**20:.1f} MB of its own on disk: {self.shared} of its "
-            f"{self.files} files are hard links shared with the cache's stores"
+            f"{self.new_bytes / 2**20:.1f} MB new on disk; {self.shared} of its "
+            f"{self.files} files are hard links to the cache's stores"
         )
 
 
@@ -94,9 +94,11 @@ class SharedFiles:
             except OSError:
                 pass
 
-    def share_folder(self, folder: str | Path) -> Shared:
+    def share_folder(self, folder: str | Path, since: float = 0.0) -> Shared:
         """Share the larger files of the results folder ``folder`` (its subfolders too),
-        prune the store, and say what the folder holds of its own."""
+        prune the store, and say what it holds; a file modified at or after ``since``
+        (the run's start, a :func:`time.time`) is new on disk, one linked to a file the
+        stores held before is not (a link keeps the stored file's time)."""
         out = Shared()
         for path in sorted(Path(folder).rglob("*")):
             try:
@@ -110,10 +112,9 @@ class SharedFiles:
                     st = path.lstat()
             except OSError:
                 continue  # a file that could not be shared stays as it is
-            if st.st_nlink > 1:
-                out.shared += 1
-            else:
-                out.own_bytes += st.st_blocks * 512
+            out.shared += st.st_nlink > 1
+            if st.st_mtime >= since:
+                out.new_bytes += st.st_blocks * 512
         self.prune()
         return out
 

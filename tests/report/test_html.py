@@ -165,25 +165,26 @@ def test_a_rerun_of_cached_records_writes_a_folder_of_hard_links_and_says_so(
     err = capsys.readouterr().err
     assert "0 computed" in err
     one, two = tmp_path / "one", tmp_path / "two"
-    shared = own = 0
+    began = (one / "meta.json").stat().st_mtime  # after every file of the first run
+    shared = new = 0
     for path in sorted(p for p in two.rglob("*") if p.is_file()):
         st = path.stat()
-        if st.st_nlink > 1:
-            shared += 1
-            other = one / path.relative_to(two)
-            if other.exists() and other.read_bytes() == path.read_bytes():  # one file
-                assert other.stat().st_ino == st.st_ino and not path.is_symlink()
-        else:
-            own += st.st_blocks * 512
+        shared += st.st_nlink > 1
+        other = one / path.relative_to(two)
+        if other.exists() and other.read_bytes() == path.read_bytes():  # one file on disk
+            assert other.stat().st_ino == st.st_ino or st.st_size < 16 * 1024, path
+            assert not path.is_symlink()
+        if st.st_mtime > began:
+            new += st.st_blocks * 512
     # Every figure, thumbnail and large record is shared; what is left is small.
     from fdi_bench.report.shared_files import MIN_BYTES
 
     big = {p for p in two.rglob("*") if p.is_file() and p.stat().st_size >= MIN_BYTES}
     assert {"series.npz", "residuals_short.png"} <= {p.name for p in big}
     assert all(p.stat().st_nlink > 1 for p in big)
-    said = re.search(r"\(([0-9.]+) MB of its own on disk: (\d+) of its (\d+) files", err)
+    said = re.search(r"\(([0-9.]+) MB new on disk; (\d+) of its (\d+) files", err)
     assert said and int(said.group(2)) == shared
-    assert abs(float(said.group(1)) - own / 2**20) < 0.06 and own < 400 * 1024
+    assert abs(float(said.group(1)) - new / 2**20) < 0.06 and new < 400 * 1024
 
 
 def test_the_page_has_contents_whose_anchors_exist_and_folds_a_long_table(tmp_path):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import errno
 import os
+import time
 
 import pytest
 
@@ -26,10 +27,14 @@ def _folder(path, big=BIG):
 
 def test_a_rerun_with_the_same_files_holds_no_bytes_of_its_own_but_its_small_ones(tmp_path):
     store = SharedFiles(tmp_path / "store")
-    first = store.share_folder(_folder(tmp_path / "one"))
-    again = store.share_folder(_folder(tmp_path / "two"))
+    began = time.time()
+    first = store.share_folder(_folder(tmp_path / "one"), since=began)
+    assert first.new_bytes >= 2 * len(BIG)  # the first holds its files: they are new
+    time.sleep(0.01)
+    began = time.time()
+    again = store.share_folder(_folder(tmp_path / "two"), since=began)
     assert (first.files, first.shared) == (again.files, again.shared) == (3, 2)
-    assert again.own_bytes == os.stat(tmp_path / "two" / "meta.json").st_blocks * 512
+    assert again.new_bytes == os.stat(tmp_path / "two" / "meta.json").st_blocks * 512
     for name in ("runs.json", "sub/series.npz"):
         a, b = tmp_path / "one" / name, tmp_path / "two" / name
         assert os.stat(a).st_ino == os.stat(b).st_ino and b.read_bytes() == a.read_bytes()
@@ -66,7 +71,7 @@ def test_without_hard_links_the_folder_keeps_its_files_and_the_store_no_copy(
     monkeypatch.setattr(os, "link", refuse)
     store = SharedFiles(tmp_path / "store")
     got = store.share_folder(_folder(tmp_path / "one"))
-    assert got.shared == 0 and got.own_bytes > len(BIG)
+    assert got.shared == 0 and got.new_bytes > len(BIG)
     assert list((tmp_path / "store").iterdir()) == []
     assert (tmp_path / "one" / "runs.json").read_bytes() == BIG
 
