@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -463,7 +464,7 @@ def test_a_run_records_its_time_limit_and_the_page_states_it(results):
     assert results.meta["timeout_s"] == 60.0
     from fdi_bench.report.html import _facts
 
-    assert ("time limit", "60 s per record or streamed piece") in _facts(results.meta)
+    assert ("time limit", "60 s per record or streamed piece") in _facts(results.meta, Path("out"))
 
 
 @pytest.mark.parametrize("text, want", [("none", None), ("real-time", "real-time"), ("2.5", 2.5)])

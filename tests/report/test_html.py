@@ -93,6 +93,8 @@ def test_the_page_shows_every_figure_and_table_and_every_link_resolves(suite, tm
         if ref.startswith("#"):
             assert f'id="{ref[1:]}"' in (out / "index.html").read_text(), ref
             continue
+        if ref.startswith("data:"):
+            continue  # inline (the page's empty icon)
         assert "://" not in ref and (out / ref).is_file(), ref  # nothing from elsewhere
     assert {"leaderboard.md", "runs.csv", "events.json", "meta.json"} <= set(page.links)
     titles = " | ".join(page.headings)

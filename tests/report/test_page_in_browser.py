@@ -87,16 +87,8 @@ def folder(tmp_path_factory):
 
 
 class _Quiet(http.server.SimpleHTTPRequestHandler):
-    """Serves the folder silently, noting each request's path and status. The browser's
-    own request for /favicon.ico (one the page never makes) gets 204 No Content where the
-    folder has none, so that it is not counted as the page's error."""
-
-    def do_GET(self):
-        if self.path == "/favicon.ico" and not Path(self.directory, "favicon.ico").exists():
-            self.send_response(204)
-            self.end_headers()
-            return
-        super().do_GET()
+    """Serves the folder silently, noting each request's path and status (the page names
+    its icon inline, so the browser asks for no /favicon.ico that would be a 404)."""
 
     def log_message(self, format, *args):
         pass
@@ -289,6 +281,8 @@ def test_the_page_in_a_real_browser(driver, server, folder):
                 "return document.getElementById(arguments[0]) !== null", raw[1:]
             ):
                 problems.append(f"<{tag}> {raw}: no element with id {raw[1:]!r}")
+        elif raw.startswith("data:"):
+            continue  # inline content: nothing from elsewhere
         elif not resolved.startswith(base):
             problems.append(f"<{tag}> {raw}: leads outside the folder ({resolved})")
         elif (code := _status(resolved.split("#")[0])) != 200:
