@@ -472,7 +472,7 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
     salt_file = None
     figures = None
     if not args.no_figures:  # drawn by worker processes while this one writes the tables
-        from fdi_bench.report.figures import start_figures
+        from fdi_bench.report.figures import remove_stale, start_figures
 
         figures = start_figures(results, folder.scratch(), jobs=1 if args.dask else jobs,
                                 cache=not args.no_cache)  # fmt: skip
@@ -494,7 +494,7 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
         cpus["write records and tables"] = own_cpu() - c0
         if figures is not None:
             t0, c0, drawing = time.perf_counter(), own_cpu(), {}
-            folder.bring(figures.result(drawing))
+            remove_stale(final, folder.bring(figures.result(drawing)))  # into --out DIR
             # The wall time the figures add after the tables (they began beside them).
             phases["draw figures"] = time.perf_counter() - t0
             cpus["draw figures"] = own_cpu() - c0 + drawing["cpu_s"]
@@ -694,11 +694,11 @@ def _cmd_report(args) -> int:
     render(results, args.dir, sort=args.sort, figures=False)
     _emit(format_table(results, args.format, args.sort, groups=args.groups))
     if not args.no_figures:
-        from fdi_bench.report.figures import make_figures
+        from fdi_bench.report.figures import make_figures, remove_stale
         from fdi_bench.report.html import write_html
         from fdi_bench.scale.executors import default_jobs
 
-        make_figures(results, args.dir, jobs=default_jobs())
+        remove_stale(args.dir, make_figures(results, args.dir, jobs=default_jobs()))
         write_html(results, args.dir, args.sort)  # the page, with the figures drawn
     return 0
 

@@ -17,6 +17,7 @@ from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.storage import atomic_path
 
 __all__ = [
+    "remove_stale",
     "coinciding",
     "sweep_label",
     "plot_roc",
@@ -814,6 +815,28 @@ def _case_events(rows: np.ndarray) -> list[FaultEvent]:
     """Fault intervals from a case's ``events`` series: rows of (start, end or -1, motor)."""
     motors = HELICOPTER.motors
     return [FaultEvent(motors[int(m)], "", a, math.inf if b < 0 else b) for a, b, m in rows]
+
+
+def remove_stale(folder: str | Path, drawn: list[Path]) -> list[str]:
+    """Remove the figures of ``folder`` that a run into it did not draw (a case it no
+    longer has, a name of an earlier version), and their thumbnails; the names removed.
+    Only files named as this module names figures are touched."""
+    from fdi_bench.report.thumbnails import FOLDER
+
+    folder, keep = Path(folder), {Path(p).name for p in drawn}
+    ours = ("residuals_", "closed_loop_", *(f"{n}." for n in _SUMMARY))
+    gone = []
+    for p in sorted(folder.glob("*.png")):
+        if p.name not in keep and p.name.startswith(ours) and p.is_file():
+            p.unlink()
+            gone.append(p.name)
+    for p in sorted((folder / FOLDER).glob("*.png")):
+        if p.name not in keep and p.is_file():
+            p.unlink()
+    return gone
+
+
+_SUMMARY = ("roc", "kf_sweep", "tradeoff", "sampling", "delay_vs_size")
 
 
 def make_figures(

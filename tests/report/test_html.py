@@ -209,3 +209,18 @@ def test_the_page_has_contents_whose_anchors_exist_and_folds_a_long_table(tmp_pa
         assert f'id="{a}"' in text, a
     board = text[text.index('id="leaderboard"') :]
     assert board.index("<details>") < board.index("<table") < board.index("</details>")
+
+
+def test_a_run_into_an_earlier_folder_removes_the_figures_it_did_not_draw(suite, tmp_path):
+    out = tmp_path / "out"
+    assert _run(suite, out) == 0
+    stale = out / "residuals_short_faults_0_.gamma_0.7_.png"  # a name of an earlier version
+    (out / "residuals_short.png").rename(stale)
+    (out / "thumbs" / "residuals_short.png").rename(out / "thumbs" / stale.name)
+    mine = out / "my-sketch.png"  # not named as figures are: the user's own
+    mine.write_bytes(stale.read_bytes())
+    assert _run(suite, out) == 0
+    assert not stale.exists() and not (out / "thumbs" / stale.name).exists()
+    assert mine.exists() and (out / "residuals_short.png").exists()
+    page = (out / "index.html").read_text()
+    assert stale.name not in page

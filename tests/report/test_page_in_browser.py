@@ -1,14 +1,17 @@
 """index.html in a real browser (issue 37, item 4): headless Chromium, driven by Selenium
-through the system's chromedriver, opens the page of a small results folder served over
-http://127.0.0.1. Every image loads, the console has no error, every link resolves, the
-page at 1280 px wide overflows nowhere outside the table boxes (``.scroll``), and a
-full-page screenshot is saved (to $FDI_BENCH_SCREENSHOT if set) for a person to look at.
+through the system's chromedriver, opens the page of a small results folder and that of
+the committed ``results/paper/``, served over http://127.0.0.1. Every image loads, the
+console has no error, every link resolves, the page at 1280 px wide overflows nowhere
+outside the table boxes (``.scroll``), and a full-page screenshot is saved (to
+$FDI_BENCH_SCREENSHOT if set; the committed page's beside it, named ``*-paper``) for a
+person to look at.
 
 Skipped, with the reason, only where Chromium, its driver or Selenium cannot be had; CI's
 ``.ci/run`` installs Debian's ``chromium`` and ``chromium-driver`` where they are missing.
 
-One test on purpose: under pytest-xdist each test of a module may land on its own worker,
-and every worker would then run the CLI and start a browser of its own."""
+One test, over two folders, on purpose: under pytest-xdist each test of a module may land
+on its own worker, and every worker would then run the CLI and start a browser of its own.
+"""
 
 from __future__ import annotations
 
@@ -71,9 +74,15 @@ def _binary(*names: str) -> str | None:
     return None
 
 
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    """A small results folder with its figures drawn, written by the CLI in-process."""
+COMMITTED = Path(__file__).resolve().parents[2] / "results" / "paper"
+
+
+@pytest.fixture(scope="module", params=["small", "committed"])
+def folder(request, tmp_path_factory):
+    """A small results folder with its figures drawn, written by the CLI in-process; and
+    the committed ``results/paper/`` (the default suite's page, forty figures), read only."""
+    if request.param == "committed":
+        return COMMITTED
     root = tmp_path_factory.mktemp("browser-page")
     (root / "short.toml").write_text(SCEN)
     (root / "suite.toml").write_text(SUITE)
@@ -212,7 +221,7 @@ def _overflow(driver) -> str | None:
     )
 
 
-def test_the_page_in_a_real_browser(driver, server, folder):
+def test_the_page_in_a_real_browser(driver, server, folder, tmp_path):
     base, served = server
     _set_viewport(driver, WIDTH, 900)
     driver.get(base + "index.html")
@@ -249,7 +258,9 @@ def test_the_page_in_a_real_browser(driver, server, folder):
     )
 
     # The screenshot before the checks below, so that a failing one still leaves it.
-    shot = Path(os.environ.get("FDI_BENCH_SCREENSHOT") or folder.parent / "index-1280.png")
+    shot = Path(os.environ.get("FDI_BENCH_SCREENSHOT") or tmp_path / "index-1280.png")
+    if folder == COMMITTED:  # never written into the checkout; beside the small one's
+        shot = shot.with_name(f"{shot.stem}-{folder.name}{shot.suffix}")
     shot.parent.mkdir(parents=True, exist_ok=True)
     height = driver.execute_script("return document.documentElement.scrollHeight")
     _set_viewport(driver, WIDTH, height)
