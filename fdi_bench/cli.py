@@ -457,7 +457,7 @@ def _write_run(args, results, folder, work, jobs: int, start: float, label: str)
     from fdi_bench.report.folder import INCOMPLETE
     from fdi_bench.report.html import record_counts
     from fdi_bench.report.paths import shown_command, shown_path
-    from fdi_bench.report.text import finish_page
+    from fdi_bench.report.render import finish_page
 
     out = folder.target
     began = time.time()  # a file older than this in the folder is linked from the cache

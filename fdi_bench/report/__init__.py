@@ -5,8 +5,9 @@ neither numba nor the harness, so re-rendering a folder is quick.
 """
 
 from fdi_bench.report.records import RecordsError, load_results, save_results
+from fdi_bench.report.render import render
 from fdi_bench.report.tables import closed_loop_table, intermittent_table, kf_table, leaderboard
-from fdi_bench.report.text import display_frame, format_table, markdown_report, render
+from fdi_bench.report.text import display_frame, format_table, markdown_report
 
 __all__ = [
     "RecordsError",

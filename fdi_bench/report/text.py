@@ -1,10 +1,9 @@
-"""The leaderboard as text: a printed table, Markdown, CSV, JSON, and the results page."""
+"""The leaderboard as text: a printed table, Markdown, CSV and JSON."""
 
 from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import pandas as pd
 
@@ -18,7 +17,6 @@ from fdi_bench.report.findings import (
 )
 from fdi_bench.report.headline import format_headline, headline, wrapped
 from fdi_bench.report.notes import format_notes, result_notes
-from fdi_bench.report.records import save_meta
 from fdi_bench.report.tables import (
     closed_loop_table,
     intermittent_table,
@@ -28,17 +26,13 @@ from fdi_bench.report.tables import (
     suite_budget,
     targets_table,
     tiebreaks,
-    tradeoff_table,
 )
-from fdi_bench.storage import write_text
 
 __all__ = [
     "board_legend",
     "display_frame",
-    "finish_page",
     "format_table",
     "markdown_report",
-    "render",
 ]
 
 
@@ -352,46 +346,3 @@ def _targets_section(results: Results, board: list[dict]) -> list[str]:
         _markdown(t),
         *([words] if words else []),
     ]
-
-
-def render(
-    results: Results, out: str | Path, sort: str = "detection_rate", figures: bool = True
-) -> list[Path]:
-    """Write leaderboard.{md,csv,json}, tradeoff.csv, the figures (``figures``) and
-    index.html into ``out``."""
-    out = Path(out)
-    written = []
-    for ext, text in (
-        ("md", markdown_report(results, sort)),
-        ("csv", format_table(results, "csv", sort)),
-        ("json", format_table(results, "json", sort)),
-    ):
-        write_text(out / f"leaderboard.{ext}", text)
-        written.append(out / f"leaderboard.{ext}")
-    trade = tradeoff_table(results)
-    if not trade.empty:
-        write_text(out / "tradeoff.csv", csv_text(trade))
-        written.append(out / "tradeoff.csv")
-    if figures:
-        from fdi_bench.report.figures import make_figures
-
-        written += make_figures(results, out)
-    from fdi_bench.report.html import write_html
-
-    written.append(write_html(results, out, sort))
-    return written
-
-
-def finish_page(
-    results: Results, out: str | Path, sort: str = "detection_rate", cache: bool = True
-) -> None:
-    """After the figures: ``meta.json``, ``leaderboard.md``/``.json`` and ``index.html``
-    again, with the figures on the page and the command's whole time in the footer
-    (``cache``: thumbnails kept in the user cache)."""
-    from fdi_bench.report.html import write_html
-
-    out = Path(out)
-    save_meta(results, out)
-    write_text(out / "leaderboard.md", markdown_report(results, sort))
-    write_text(out / "leaderboard.json", format_table(results, "json", sort))
-    write_html(results, out, sort, cache)
