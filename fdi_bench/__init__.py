@@ -12,10 +12,9 @@ from typing import TYPE_CHECKING
 from fdi_bench.resources import builtin_package as _builtin_package
 from fdi_bench.resources import refresh_dropins as _refresh_dropins
 from fdi_bench.resources import use_numba_cache_dir as _use_numba_cache_dir
+from fdi_bench.version import __version__ as __version__
 
 _use_numba_cache_dir()  # before any kernel is compiled or loaded
-
-__version__ = "0.1.0"
 
 _API = {
     "Detector": "fdi_bench.detect.detector",

@@ -843,7 +843,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fault detection and isolation benchmark on the 3-DoF helicopter "
         "(Perez-Ventura et al., 2020).",
     )
-    from fdi_bench import __version__
+    from fdi_bench.version import __version__
 
     parser.add_argument("--version", action="version", version=f"fdi-bench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-import fdi_bench
 from fdi_bench.bench.decision import calibrate
 from fdi_bench.bench.entrants import (
     EvaluatorEntrant,
@@ -37,6 +36,7 @@ from fdi_bench.scale.store import RecordStore, content_key
 from fdi_bench.sim.randomness import salt_digest
 from fdi_bench.sim.scenario import Scenario, scenario_from_dict
 from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.version import __version__
 
 __all__ = [
     "CalibrationPlan",
@@ -56,7 +56,7 @@ __all__ = [
     "scenario_key",
 ]
 
-VERSION = fdi_bench.__version__
+VERSION = __version__
 
 
 def calibration_scenario(sc: Scenario, mode: str) -> Scenario:

@@ -22,7 +22,8 @@ from fdi_bench.bench.suite import load_suite
 from fdi_bench.bench.tasks import TIMING_FIELDS
 from fdi_bench.cli import main
 from fdi_bench.detect.registry import DetectorSpecError
-from fdi_bench.report.text import format_table, render
+from fdi_bench.report.render import render
+from fdi_bench.report.text import format_table
 
 from .test_sandbox import SCEN  # the same short back-motor fault
 
