@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fdi_bench.bench.decision import Decision, calibrate
+from fdi_bench.evaluate.decision import Decision, calibrate
 from fdi_bench.evaluate.evaluator import Evaluator
 
 
@@ -15,7 +15,7 @@ class Threshold(Evaluator):
     Calibration: theta = margin x max |r| over the fault-free records (``rule = "max"``),
     or margin x the ``quantile`` of |r| (a per-sample false-alarm probability of
     1 - quantile). The alarm rises once |r| > theta for ``confirm`` seconds and falls
-    ``hold`` seconds after it last was; the same logic as ``fdi_bench.bench.decision``.
+    ``hold`` seconds after it last was; the same logic as ``fdi_bench.evaluate.decision``.
 
     Parameters
     ----------

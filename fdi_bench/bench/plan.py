@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from fdi_bench.bench.decision import calibrate
 from fdi_bench.bench.entrants import (
     EvaluatorEntrant,
     Reference,
@@ -31,6 +30,7 @@ from fdi_bench.bench.tasks import (
     ScoreJob,
     ShowingTask,
 )
+from fdi_bench.evaluate.decision import calibrate
 from fdi_bench.scale.fingerprints import record_fingerprint
 from fdi_bench.scale.store import RecordStore, content_key
 from fdi_bench.sim.randomness import salt_digest

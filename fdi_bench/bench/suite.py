@@ -16,7 +16,7 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
     detectors = ["diff-residual", "sm-uio"]   # default: every registered detector
     evaluators = ["threshold", "cusum"]       # default: the [decision] rule only
 
-    [decision]                # see fdi_bench.bench.decision.Decision
+    [decision]                # see fdi_bench.evaluate.decision.Decision
     rule = "max"
     margin = 1.2
 
@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fdi_bench.bench.decision import MAX_WINDOW, Decision
+from fdi_bench.evaluate.decision import MAX_WINDOW, Decision
 from fdi_bench.resources import suite_dirs
 from fdi_bench.sim.scenario import Scenario, check_id, load_scenario
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index

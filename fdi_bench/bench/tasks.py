@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 
 from fdi_bench.bench import scoring
-from fdi_bench.bench.decision import Decision, motor_alarms
 from fdi_bench.bench.entrants import (
     DetectorFailure,
     EvaluatorEntrant,
@@ -35,6 +34,7 @@ from fdi_bench.bench.metrics import METRICS
 from fdi_bench.bench.sandbox import SharedRecord, SharedScores, contestants_cpu, sandbox_for
 from fdi_bench.bench.scoring import RunData
 from fdi_bench.evaluate.calibration import CalibrationData
+from fdi_bench.evaluate.decision import Decision, motor_alarms
 from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
 from fdi_bench.sim.signals import HELICOPTER

@@ -27,7 +27,12 @@ GROUPS: dict[str, tuple[str, ...]] = {
     # Statistics and records made from a trace and the scores.
     "tasks": ("bench/tasks.py",),
     # Alarms and metrics from scores and truth.
-    "scoring": ("bench/scoring.py", "bench/decision.py", "bench/metrics.py", "bench/entrants.py"),
+    "scoring": (
+        "bench/scoring.py",
+        "evaluate/decision.py",
+        "bench/metrics.py",
+        "bench/entrants.py",
+    ),
     # Residual evaluation (the built-in evaluators are hashed with their spec).
     "evaluation": ("evaluate/*.py", "parameters.py"),
 }

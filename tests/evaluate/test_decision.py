@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fdi_bench.bench.decision import Decision, alarms, calibrate, motor_alarms
+from fdi_bench.evaluate.decision import Decision, alarms, calibrate, motor_alarms
 
 
 def test_max_rule_is_margin_times_the_largest_calibration_score():

@@ -63,7 +63,7 @@ def test_far_alarms_are_the_decision_rules_at_the_same_threshold(confirm, hold):
     """far with confirm and hold is the suites' [decision] rule with its level set for a
     rate (how the harness sets the rule to a false-alarm budget): at one threshold its
     alarms are the rule's, sample for sample, and they are its statistic above it."""
-    from fdi_bench.bench.decision import Decision, motor_alarms
+    from fdi_bench.evaluate.decision import Decision, motor_alarms
 
     rng = np.random.default_rng(11)
     scores = rng.standard_normal((20_000, 2))

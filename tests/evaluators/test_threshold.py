@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fdi_bench.bench.decision import Decision, alarms, calibrate
+from fdi_bench.evaluate.decision import Decision, alarms, calibrate
 from fdi_bench.evaluate.registry import get_evaluator
 
 
