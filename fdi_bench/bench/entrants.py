@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from fdi_bench.scale.store import content_key
+from fdi_bench.hashing import content_key
 
 __all__ = [
     "Contestant",

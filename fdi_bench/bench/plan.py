@@ -31,8 +31,9 @@ from fdi_bench.bench.tasks import (
     ShowingTask,
 )
 from fdi_bench.evaluate.decision import calibrate
+from fdi_bench.hashing import content_key
 from fdi_bench.scale.fingerprints import record_fingerprint
-from fdi_bench.scale.store import RecordStore, content_key
+from fdi_bench.scale.store import RecordStore
 from fdi_bench.sim.randomness import salt_digest
 from fdi_bench.sim.scenario import Scenario, scenario_from_dict
 from fdi_bench.sim.signals import HELICOPTER

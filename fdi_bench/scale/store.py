@@ -27,7 +27,6 @@ import errno
 import hashlib
 import io
 import json
-import math
 import os
 import shutil
 import stat
@@ -41,28 +40,10 @@ import numpy as np
 
 from fdi_bench.storage import atomic_path, write_text
 
-__all__ = ["RecordStore", "content_key", "folder_usage", "clear_folder"]
+__all__ = ["RecordStore", "folder_usage", "clear_folder"]
 
 KINDS = ("cal", "fit", "eval", "cl", "series")
 _ARRAY_KINDS = ("cal", "fit", "series")
-
-
-def _canon(v):
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else str(v)
-    if isinstance(v, dict):
-        return {str(k): _canon(x) for k, x in sorted(v.items())}
-    if isinstance(v, list | tuple):
-        return [_canon(x) for x in v]
-    if isinstance(v, np.generic):
-        return _canon(v.item())
-    return v
-
-
-def content_key(*parts) -> str:
-    """A stable hash of JSON-able parts (floats by repr, dict keys sorted)."""
-    blob = json.dumps(_canon(list(parts)), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
 MAX_RECORD_BYTES = 512 * 2**20
