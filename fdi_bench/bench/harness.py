@@ -64,6 +64,7 @@ from fdi_bench.bench.sandbox import (
 )
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import FIT_PIECE, CalibrationRunsTask, ShowingTask
+from fdi_bench.bench.worker import run_task
 from fdi_bench.detect.registry import (
     DetectorSpecError,
     Entry,
@@ -586,7 +587,8 @@ def run_suite(
     # nor writes the shared one (a run that computes everything anew protects no other).
     private = None if cache else tempfile.TemporaryDirectory(prefix="fdi-bench-records-")
     try:
-        with Executor(jobs, dask) as ex:  # a cluster is reached (or refused) before any work
+        # A cluster is reached (or refused) before any work.
+        with Executor(run_task, jobs, dask) as ex:
             t0, c0 = time.perf_counter(), own_cpu()
             folder = Path(out) / "cache" if cache_dir is None else Path(cache_dir)
             store = RecordStore(folder if private is None else private.name)

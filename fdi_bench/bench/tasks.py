@@ -48,7 +48,6 @@ __all__ = [
     "EvaluationTask",
     "ModeJob",
     "ScoreJob",
-    "run_task",
     "scores_of",
 ]
 
@@ -274,31 +273,20 @@ def _part_of(entrant) -> str:
     return f"detector {entrant.display_name}"
 
 
-def run_task(task):
-    """Execute a task; picklable entry point for process pools and Dask.
-
-    The result carries ``cpu_s`` (CPU seconds of this process and of its contestant
-    processes on the task), ``pid`` (where it ran) and ``parts`` (wall seconds per part:
-    the simulation, each detector's runs with their transfer, each evaluator, the
-    harness's scoring as the rest), for ``--profile``."""
+def timed(work, task) -> dict:
+    """``work(task)``, its result carrying ``cpu_s`` (CPU seconds of this process and of
+    its contestant processes on the task), ``pid`` (where it ran) and ``parts`` (wall
+    seconds per part: the simulation, each detector's runs with their transfer, each
+    evaluator, the harness's scoring as the rest), for ``--profile``."""
     t0, c0 = time.process_time(), contestants_cpu()
     w0 = time.perf_counter()
     _TASK.parts = {}
-    if isinstance(task, CalibrationTask):
-        res = _calibrate(task)
-    elif isinstance(task, FitTask):
-        res = _fit(task)
-    elif isinstance(task, CalibrationRunsTask):
-        res = _calibrate_and_fit(task)
-    elif isinstance(task, ShowingTask):
-        from fdi_bench.bench.healthy import show_flights  # it builds on this module
-
-        res = show_flights(task)
-    else:
-        res = _evaluate(task)
+    try:
+        res = work(task)
+    finally:
+        parts, _TASK.parts = _TASK.parts, None
     res["cpu_s"] = time.process_time() - t0 + contestants_cpu() - c0
     res["pid"] = os.getpid()
-    parts, _TASK.parts = _TASK.parts, None
     parts[SCORE_PART] = max(0.0, time.perf_counter() - w0 - sum(parts.values()))
     res["parts"] = parts
     return res
@@ -338,7 +326,7 @@ def fitted_evaluator(spec: str, state: dict[str, np.ndarray]):
     return ev
 
 
-def _fit(task: FitTask) -> dict:
+def run_fit(task: FitTask) -> dict:
     """Per entrant: each evaluator's fitted state, or the failure."""
     with tempfile.TemporaryDirectory(prefix="fdi-bench-fit-") as folder:
         return _fit_in(task, Path(folder))
@@ -454,7 +442,7 @@ def _builtin_fit(spec: str, data, dt: float) -> dict:
     return evaluator_state(ev)
 
 
-def _calibrate(task: CalibrationTask) -> dict:
+def run_calibration(task: CalibrationTask) -> dict:
     trace = _simulated(task.scenario, task.seed, task.salt)
     w = scoring.from_time(trace.time, task.settling)
     stats = []
@@ -469,7 +457,7 @@ def _calibrate(task: CalibrationTask) -> dict:
     return {"diverged": bool(trace.diverged), "stats": stats}
 
 
-def _calibrate_and_fit(task: CalibrationRunsTask) -> dict:
+def run_calibration_and_fit(task: CalibrationRunsTask) -> dict:
     """Each seed's trace simulated once, and each entrant scored once on it, for both the
     rule's statistics and the evaluators' fit (its scores dropped once used)."""
     fit = task.fit
@@ -836,11 +824,9 @@ def _evaluated(job: EvaluatorJob, scores: np.ndarray, timeout: float | None):
             return sandbox_for(ev.contestant).evaluate(job.state, block, timeout)
 
 
-def _evaluate(task: EvaluationTask) -> dict:
-    if task.duration is not None:
-        from fdi_bench.bench.healthy import evaluate_streamed  # it builds on this module
-
-        return evaluate_streamed(task)
+def run_evaluation(task: EvaluationTask) -> dict:
+    """An evaluation task of whole runs (a long healthy flight is
+    :func:`fdi_bench.bench.healthy.evaluate_streamed`'s)."""
     case = _Case(task, _simulated(task.scenario, task.seed, task.salt))
     with SharedRecord.of_trace(case.trace) as record:
         return _scored_case(task, case, record)

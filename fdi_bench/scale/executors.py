@@ -11,9 +11,9 @@ import contextlib
 import os
 import re
 import signal
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
-from fdi_bench.bench.tasks import run_task
 from fdi_bench.scale.processes import (
     apply_environment,
     close_on_exec,
@@ -26,7 +26,7 @@ from fdi_bench.scale.processes import (
 )
 from fdi_bench.validation import cut
 
-__all__ = ["Executor", "execute", "default_jobs", "connect", "worker_start", "ClusterError"]
+__all__ = ["Executor", "default_jobs", "connect", "worker_start", "ClusterError"]
 
 # One thread per worker: the kernels are single-threaded and two BLAS pools per core
 # would only fight.
@@ -85,14 +85,16 @@ def _started() -> None:
 
 
 class Executor:
-    """Runs batches of tasks on one pool (or cluster client) kept for the whole suite.
+    """Runs batches of tasks through ``run`` (a picklable module-level function: the
+    harness hands it :func:`fdi_bench.bench.worker.run_task`) on one pool (or cluster
+    client) kept for the whole suite.
 
-    Use as a context manager; ``map(tasks)`` yields ``(index, result)`` in completion
+    Use as a context manager; ``map(tasks)`` yields ``(index, run(task))`` in completion
     order. ``jobs <= 1`` and no ``dask`` runs in this process.
     """
 
-    def __init__(self, jobs: int = 1, dask: str | None = None):
-        self.jobs, self.dask = jobs, dask
+    def __init__(self, run: Callable[[Any], Any], jobs: int = 1, dask: str | None = None):
+        self.run, self.jobs, self.dask = run, jobs, dask
         self._pool = None
         self._client = None
         self._env = None
@@ -120,7 +122,7 @@ class Executor:
             yield from self._map_dask(tasks)
         elif self.jobs <= 1:
             for i, task in enumerate(tasks):
-                yield i, run_task(task)
+                yield i, self.run(task)
         else:
             yield from self._map_pool(tasks)
 
@@ -157,7 +159,7 @@ class Executor:
 
         if self._pool is None:
             self._new_pool()
-        futures = {self._pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+        futures = {self._pool.submit(self.run, t): i for i, t in enumerate(tasks)}
         try:
             for f in as_completed(futures):
                 yield futures[f], f.result()
@@ -171,7 +173,7 @@ class Executor:
 
         if self._client is None:
             self._client = connect(self.dask)
-        futures = self._client.map(run_task, list(tasks), pure=False)
+        futures = self._client.map(self.run, list(tasks), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         for f in as_completed(futures):
             yield index[f.key], f.result()
@@ -260,11 +262,3 @@ def connect(address: str, timeout: float | None = None):
             f"--dask {shown}: cannot reach a Dask scheduler within {timeout:g} s ({why}); "
             "is it running, and is this its address?"
         ) from None
-
-
-def execute(
-    tasks: Sequence, jobs: int = 1, dask: str | None = None
-) -> Iterator[tuple[int, object]]:
-    """Run one batch of ``tasks`` and yield ``(index, result)`` in completion order."""
-    with Executor(jobs, dask) as ex:
-        yield from ex.map(tasks)

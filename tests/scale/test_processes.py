@@ -116,10 +116,11 @@ def test_a_started_pool_begins_the_given_contestants_in_every_worker_before_any_
     from multiprocessing import Manager
 
     from fdi_bench.bench.entrants import Contestant
+    from fdi_bench.bench.worker import run_task
     from fdi_bench.scale.executors import Executor
 
     c = Contestant("diff-residual", DIFF_RESIDUAL, ())
-    with Manager() as manager, Executor(2) as ex:
+    with Manager() as manager, Executor(run_task, 2) as ex:
         ex.start([c])
         barrier = manager.Barrier(2)
         futures = [ex._pool.submit(_begun_in_this_worker, barrier, c.key) for _ in range(2)]
