@@ -350,16 +350,16 @@ def _emit(text: str) -> None:
 
 
 def _cmd_run(args) -> int:
-    from fdi_bench.bench.containment import Limits
     from fdi_bench.bench.harness import run_suite
     from fdi_bench.bench.suite import load_suite
+    from fdi_bench.sandbox.containment import Limits
     from fdi_bench.scale.processes import keep_freed_memory, start_fork_server
 
     if args.out is not None:
         _check_named(args.out, "--out")  # never the current folder by accident
     _check_sort(args.sort)
     held_out = _held_out(args)  # before any child process: none inherits an env salt
-    from fdi_bench.bench.containment import harden_harness
+    from fdi_bench.sandbox.containment import harden_harness
 
     harden_harness()  # before the fork server starts: no contestant reads its memory
     start_fork_server()  # it boots while the suite and the contestants are looked up
@@ -770,7 +770,7 @@ def _add_run(sub, formats) -> None:
         action="store_true",
         help="exit 1 if any detector failed (load, checks, errors, timeouts)",
     )
-    from fdi_bench.bench.containment import CHOICES, Limits
+    from fdi_bench.sandbox.containment import CHOICES, Limits
 
     d = Limits()
     p.add_argument(
@@ -1035,10 +1035,10 @@ def _end_children(command: bool) -> None:
 
 def _main(argv: Sequence[str] | None) -> int:
     try:
-        from fdi_bench.bench.containment import SandboxError
         from fdi_bench.detect.detector import MeasurementError
         from fdi_bench.detect.registry import DetectorSpecError
         from fdi_bench.report import RecordsError
+        from fdi_bench.sandbox.containment import SandboxError
         from fdi_bench.scale.executors import ClusterError
         from fdi_bench.sim.scenario import ScenarioError
 

@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fdi_bench.bench import containment
 from fdi_bench.bench.assemble import assemble, store_result
 from fdi_bench.bench.entrants import (
     NOT_APPLICABLE,
@@ -53,15 +52,6 @@ from fdi_bench.bench.plan import (
     thresholds_from,
 )
 from fdi_bench.bench.results import Results
-from fdi_bench.bench.sandbox import (
-    Sandbox,
-    SharedRecord,
-    close_all,
-    compile_seconds,
-    contestants_cpu,
-    sandbox_for,
-    sandbox_reports,
-)
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import FIT_PIECE, CalibrationRunsTask, ShowingTask
 from fdi_bench.bench.worker import run_task
@@ -77,6 +67,16 @@ from fdi_bench.detect.registry import (
     spec_with,
 )
 from fdi_bench.resources import package_folder
+from fdi_bench.sandbox import containment
+from fdi_bench.sandbox.client import (
+    Sandbox,
+    close_all,
+    compile_seconds,
+    contestants_cpu,
+    sandbox_for,
+    sandbox_reports,
+)
+from fdi_bench.sandbox.transport import SharedRecord
 from fdi_bench.scale.executors import Executor
 from fdi_bench.scale.store import RecordStore
 from fdi_bench.sim.randomness import SALT_BITS, generator, parse_salt
@@ -350,8 +350,8 @@ def _resolve_evaluators(suite: Suite, limit: float | None, checks: bool) -> list
 
 def _builtin_evaluator(spec: str, **kw) -> EvaluatorEntrant:
     """A built-in evaluator as an entrant (its row label is its display name)."""
-    from fdi_bench.bench.sandbox import source_hash
     from fdi_bench.evaluate.registry import get_evaluator
+    from fdi_bench.sandbox.server import source_hash
 
     ev = get_evaluator(spec)
     code, per_hour = source_hash(type(ev)), _number(ev, "per_hour")
@@ -546,14 +546,14 @@ def run_suite(
         held-out run). The salt is recorded in ``meta`` once the run has ended; contestants
         never see it.
     sandbox : {"best", "strict", "seccomp", "process"}
-        How the contestant processes are contained (:mod:`fdi_bench.bench.containment`):
+        How the contestant processes are contained (:mod:`fdi_bench.sandbox.containment`):
         the best level the machine gives; that, or refuse the run (``strict``); or a
         lower level by choice. The level reached is ``meta["sandbox"]``.
     limits : Limits, optional
         What each contestant process may use (default :class:`containment.Limits`).
 
     Each detector runs in a process of its own that sees measurements only
-    (:mod:`fdi_bench.bench.sandbox`). One that fails to load, fails a check, raises, exits,
+    (:mod:`fdi_bench.sandbox`). One that fails to load, fails a check, raises, exits,
     crashes, returns the wrong shape or NaN/inf, or runs past the limit gets rows with that
     ``status`` and ``reason``; the other detectors' records do not change.
     """

@@ -23,7 +23,6 @@ import numpy as np
 from fdi_bench.bench import scoring, tasks
 from fdi_bench.bench.entrants import DetectorFailure, row_name
 from fdi_bench.bench.metrics import METRICS
-from fdi_bench.bench.sandbox import SharedRecord, SharedScores, sandbox_for
 from fdi_bench.bench.tasks import (
     MOTORS,
     EvaluationTask,
@@ -37,6 +36,8 @@ from fdi_bench.bench.tasks import (
     scores_of,
 )
 from fdi_bench.detect.registry import spec_with
+from fdi_bench.sandbox.client import sandbox_for
+from fdi_bench.sandbox.transport import SharedRecord, SharedScores
 
 __all__ = ["evaluate_streamed", "show_flights", "scores_digest"]
 

@@ -31,10 +31,11 @@ from fdi_bench.bench.entrants import (
     row_name,
 )
 from fdi_bench.bench.metrics import METRICS
-from fdi_bench.bench.sandbox import SharedRecord, SharedScores, contestants_cpu, sandbox_for
 from fdi_bench.bench.scoring import RunData
 from fdi_bench.evaluate.calibration import CalibrationData
 from fdi_bench.evaluate.decision import Decision, motor_alarms
+from fdi_bench.sandbox.client import contestants_cpu, sandbox_for
+from fdi_bench.sandbox.transport import SharedRecord, SharedScores
 from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
 from fdi_bench.sim.signals import HELICOPTER

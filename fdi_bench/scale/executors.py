@@ -64,7 +64,7 @@ def worker_start(env: dict | None = None, contestants: Sequence = ()) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     close_on_exec()  # nothing it executes keeps the run's helpers alive
     watch_parent()
-    from fdi_bench.bench.containment import harden_harness
+    from fdi_bench.sandbox.containment import harden_harness
 
     harden_harness()  # it holds traces and the truth: no contestant reads its memory
     keep_freed_memory()
@@ -72,7 +72,7 @@ def worker_start(env: dict | None = None, contestants: Sequence = ()) -> None:
     if env is not None:
         apply_environment(env)
     if contestants:
-        from fdi_bench.bench.sandbox import begin_loading
+        from fdi_bench.sandbox.client import begin_loading
 
         try:
             begin_loading(contestants)

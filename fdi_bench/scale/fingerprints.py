@@ -23,7 +23,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     # The trace: plant, controllers, differentiator, faults, scenario, closed loop.
     "simulation": ("sim/*.py", "numerics.py"),
     # What a contestant sees and how it is run.
-    "detection": ("detect/*.py", "parameters.py", "bench/sandbox.py", "numerics.py"),
+    "detection": ("detect/*.py", "parameters.py", "sandbox/*.py", "numerics.py"),
     # Statistics and records made from a trace and the scores.
     "tasks": ("bench/tasks.py",),
     # Alarms and metrics from scores and truth.

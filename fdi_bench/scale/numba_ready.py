@@ -20,7 +20,7 @@ def _non_dumpable() -> None:
     """The fork server holds the package's code and forks every worker and contestant:
     no process of the same user may read or write its memory (nor its children's, who keep
     the flag) through /proc."""
-    from fdi_bench.bench.containment import non_dumpable
+    from fdi_bench.sandbox.containment import non_dumpable
 
     non_dumpable()
 

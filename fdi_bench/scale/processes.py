@@ -47,7 +47,9 @@ __all__ = [
 PRELOAD = [
     "fdi_bench.scale.numba_ready",
     "fdi_bench.bench.tasks",
-    "fdi_bench.bench.sandbox",
+    "fdi_bench.sandbox.transport",
+    "fdi_bench.sandbox.server",
+    "fdi_bench.sandbox.client",
     "fdi_bench.detectors.diff_residual",
     "fdi_bench.detectors.sm_uio",
     "fdi_bench.detectors.kalman",
@@ -191,7 +193,7 @@ def end_descendants() -> None:
         return
     from multiprocessing import resource_tracker
 
-    from fdi_bench.bench.containment import children_of
+    from fdi_bench.sandbox.containment import children_of
 
     tracker = getattr(getattr(resource_tracker, "_resource_tracker", None), "_pid", None)
     for _ in range(50):  # each killed one's own children come to this process

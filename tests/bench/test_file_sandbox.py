@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 
 from fdi_bench import resources
-from fdi_bench.bench import landlock
 from fdi_bench.bench.tasks import TIMING_FIELDS
+from fdi_bench.sandbox import landlock
 
 HOSTILE = Path(__file__).parents[1] / "hostile_detectors"
 

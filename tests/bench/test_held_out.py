@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from fdi_bench.bench.harness import run_suite
-from fdi_bench.bench.sandbox import SharedRecord
 from fdi_bench.bench.suite import load_suite
+from fdi_bench.sandbox.transport import SharedRecord
 from fdi_bench.sim.scenario import load_scenario
 
 from .test_sandbox import HOSTILE

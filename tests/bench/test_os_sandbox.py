@@ -12,10 +12,10 @@ from pathlib import Path
 import psutil
 import pytest
 
-from fdi_bench.bench import containment, landlock
 from fdi_bench.bench.harness import run_suite
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.bench.tasks import TIMING_FIELDS
+from fdi_bench.sandbox import containment, landlock
 
 HOSTILE = Path(__file__).parents[1] / "hostile_detectors"
 

@@ -92,9 +92,9 @@ def test_an_evaluator_writing_into_its_sealed_scores_changes_nothing_and_scores_
 def test_where_blocks_cannot_be_sealed_an_evaluator_writing_into_them_is_caught(
     suite, monkeypatch
 ):
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import transport
 
-    monkeypatch.setattr(sandbox, "SEAL_RECORDS", False)  # named blocks, checked after use
+    monkeypatch.setattr(transport, "SEAL_RECORDS", False)  # named blocks, checked after use
     monkeypatch.syspath_prepend(str(HOSTILE))
     res = run_suite(_with(suite, [WRITER]), timeout=2.0, progress=False, checks=False)
     (row,) = [

@@ -141,9 +141,9 @@ def test_where_records_cannot_be_sealed_a_detector_writing_into_them_is_caught(
 ):
     # A named block, reopened by the writer: found by the check after its run, put back
     # before the next contestant reads it.
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import transport
 
-    monkeypatch.setattr(sandbox, "SEAL_RECORDS", False)
+    monkeypatch.setattr(transport, "SEAL_RECORDS", False)
     monkeypatch.syspath_prepend(str(HOSTILE))
     suite = load_suite(suite_path)
     specs = ["writers:ReopensTheBlock", "diff-residual"]
@@ -173,9 +173,9 @@ def test_a_kernel_compiling_past_a_short_limit_is_given_the_compile_allowance(su
 def test_a_contestant_that_only_says_it_compiles_gets_the_compile_allowance_and_no_more(
     suite_path, monkeypatch
 ):
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import client
 
-    monkeypatch.setattr(sandbox, "COMPILE_ALLOWANCE", 3.0)
+    monkeypatch.setattr(client, "COMPILE_ALLOWANCE", 3.0)
     monkeypatch.syspath_prepend(str(HOSTILE))
     start = time.perf_counter()
     res = run_suite(load_suite(suite_path), detectors=["compiles:FakesCompiling"],
@@ -242,20 +242,20 @@ def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
     import fcntl
     import os
 
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import transport
     from fdi_bench.sim.plant import PlantParams
 
-    if not sandbox.SEAL_RECORDS:
+    if not transport.SEAL_RECORDS:
         pytest.fail("records should be sealed on Linux")
     n = 3000
     rng = np.random.default_rng(1)
     t, angles, inputs = np.arange(n) * 1e-3, rng.normal(size=(n, 3)), rng.normal(size=(n, 2))
-    with sandbox.SharedRecord(t, angles, inputs, None, 1e-3, PlantParams(), reuse=False) as rec:
+    with transport.SharedRecord(t, angles, inputs, None, 1e-3, PlantParams(), reuse=False) as rec:
         assert rec._shm is None and rec.fd >= 0
         assert fcntl.fcntl(rec.fd, fcntl.F_GET_SEALS) & fcntl.F_SEAL_WRITE
         _reopened_refuses_writes(rec.fd, rec.descriptor["size"])
         desc = {**rec.descriptor, "fd": os.dup(rec.fd)}  # as the contestant receives it
-        got = sandbox._attach_arrays(desc)
+        got = transport._attach_arrays(desc)
         np.testing.assert_array_equal(got["t"], t)
         np.testing.assert_array_equal(got["angles"], angles)
         np.testing.assert_array_equal(got["inputs"], inputs)
@@ -271,22 +271,22 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
     import ctypes
     import os
 
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import transport
     from fdi_bench.sim.plant import PlantParams
 
-    if not sandbox.REUSE_RECORDS:
+    if not transport.REUSE_RECORDS:
         pytest.fail("records should go into kept buffers on Linux 5.1 and later")
     # This process's buffers and a contestant's mappings as they are at the start of a
     # run, whatever the tests before this one left.
-    monkeypatch.setattr(sandbox, "_BUFFERS", [])
-    monkeypatch.setattr(sandbox, "_MAPPED", {})
+    monkeypatch.setattr(transport, "_BUFFERS", [])
+    monkeypatch.setattr(transport, "_MAPPED", {})
     rng = np.random.default_rng(2)
     n = 2000
 
     def record(seed):
         r = np.random.default_rng(seed)
         arrays = (np.arange(n) * 1e-3, r.normal(size=(n, 3)), r.normal(size=(n, 2)))
-        return arrays, sandbox.SharedRecord(*arrays, None, 1e-3, PlantParams())
+        return arrays, transport.SharedRecord(*arrays, None, 1e-3, PlantParams())
 
     libc = ctypes.CDLL(None, use_errno=True)
     (t, angles, inputs), rec = record(3)
@@ -299,7 +299,7 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
         desc = {**rec.request(True), "fd": os.dup(buf.fd)}  # as the contestant gets it
         rec.handed(token)
         assert rec.handle_for(token) == -1  # it keeps its mapping: no descriptor again
-        got = sandbox._attach_arrays(desc)
+        got = transport._attach_arrays(desc)
         np.testing.assert_array_equal(got["angles"], angles)
         assert not got["angles"].flags.writeable
         view = got["inputs"]
@@ -311,18 +311,19 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
         assert rec2._buffer is buf  # the same memory, the next record in it
         desc2 = rec2.request(rec2.handle_for(token) >= 0)
         assert "fd" not in desc2
-        got2 = sandbox._attach_arrays(desc2)  # through the mapping kept
+        got2 = transport._attach_arrays(desc2)  # through the mapping kept
         np.testing.assert_array_equal(got2["angles"], angles2)
         np.testing.assert_array_equal(got2["inputs"], inputs2)
     # A buffer the harness dropped is unmapped by the contestant with its next request.
-    big = sandbox.SharedRecord(np.zeros(4 * n * 100), rng.normal(size=(4 * n * 100, 3)),
-                               np.zeros((4 * n * 100, 2)), None, 1e-3, PlantParams())  # fmt: skip
+    big = transport.SharedRecord(np.zeros(4 * n * 100), rng.normal(size=(4 * n * 100, 3)),
+                                 np.zeros((4 * n * 100, 2)), None, 1e-3,
+                                 PlantParams())  # fmt: skip
     with big:
         assert big._buffer is not buf and buf.fd == -1  # too small: dropped
-        sandbox._attach_arrays({**big.request(True), "fd": os.dup(big._buffer.fd)})
-        assert buf.id not in sandbox._MAPPED and big._buffer.id in sandbox._MAPPED
+        transport._attach_arrays({**big.request(True), "fd": os.dup(big._buffer.fd)})
+        assert buf.id not in transport._MAPPED and big._buffer.id in transport._MAPPED
     del got, got2, view
-    for b in sandbox._BUFFERS:
+    for b in transport._BUFFERS:
         b.close()
 
 
@@ -330,13 +331,13 @@ def test_a_contestant_writes_its_scores_into_a_block_with_no_name():
     # On Linux the block is a memory file with no name: nothing in /dev/shm for another
     # contestant to find, and the descriptor sent is not kept beside the mapping.
     from fdi_bench import get_detector
-    from fdi_bench.bench import sandbox
     from fdi_bench.detect.checks import check_trace
+    from fdi_bench.sandbox import client, transport
 
     cls = type(get_detector("diff-residual"))
-    box = sandbox.Sandbox(f"{cls.__module__}:{cls.__qualname__}", {})
+    box = client.Sandbox(f"{cls.__module__}:{cls.__qualname__}", {})
     try:
-        with sandbox.SharedRecord.of_trace(check_trace(False)) as rec:
+        with transport.SharedRecord.of_trace(check_trace(False)) as rec:
             scores, _, _ = box.run(rec)
             again, _, _ = box.run(rec)  # the same block, reused
         assert np.array_equal(scores, again) and np.isfinite(scores).all()
@@ -423,7 +424,7 @@ def test_a_contestant_that_dies_mid_record_fails_its_fit_and_is_not_restarted_fr
 
 
 def test_a_contestants_values_leave_the_block_whole_with_the_first_non_finite_row():
-    from fdi_bench.bench.sandbox import _unpack
+    from fdi_bench.sandbox.client import _unpack
 
     rng = np.random.default_rng(0)
     v = rng.normal(size=(50, 5))
@@ -439,11 +440,11 @@ def test_a_contestants_values_leave_the_block_whole_with_the_first_non_finite_ro
 
 def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change(monkeypatch):
     # Where a record cannot be sealed it is a named block, checked after each request.
-    from fdi_bench.bench import sandbox
-    from fdi_bench.bench.sandbox import SharedRecord
+    from fdi_bench.sandbox import transport
+    from fdi_bench.sandbox.transport import SharedRecord
     from fdi_bench.sim.plant import PlantParams
 
-    monkeypatch.setattr(sandbox, "SEAL_RECORDS", False)
+    monkeypatch.setattr(transport, "SEAL_RECORDS", False)
 
     n = 1000
     angles = np.zeros((n, 3))
@@ -468,15 +469,15 @@ def test_where_memory_files_are_refused_records_fall_back_to_named_blocks(monkey
     import fcntl
     import os
 
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import transport
 
-    assert sandbox._sealing_works()  # on this Linux
+    assert transport._sealing_works()  # on this Linux
 
     def refused(*a, **k):
         raise PermissionError(1, "Operation not permitted")
 
     monkeypatch.setattr(os, "memfd_create", refused)
-    assert not sandbox._sealing_works()
+    assert not transport._sealing_works()
     monkeypatch.undo()
     real = fcntl.fcntl
     monkeypatch.setattr(
@@ -484,7 +485,7 @@ def test_where_memory_files_are_refused_records_fall_back_to_named_blocks(monkey
         "fcntl",
         lambda fd, cmd, *a: refused() if cmd == fcntl.F_ADD_SEALS else real(fd, cmd, *a),
     )
-    assert not sandbox._sealing_works()
+    assert not transport._sealing_works()
 
 
 # spec -> (row name, a fragment of the reason): a malformed reply ends that contestant
@@ -523,10 +524,10 @@ def test_a_malformed_reply_ends_its_contestant_as_protocol_and_never_the_run(
 def test_the_compile_allowance_is_a_budget_a_contestant_spends_not_one_per_record(
     suite_path, monkeypatch
 ):
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import client
 
-    monkeypatch.setattr(sandbox, "COMPILE_ALLOWANCE", 3.0)
-    monkeypatch.setattr(sandbox, "COMPILE_BUDGET", 2.5)
+    monkeypatch.setattr(client, "COMPILE_ALLOWANCE", 3.0)
+    monkeypatch.setattr(client, "COMPILE_BUDGET", 2.5)
     monkeypatch.syspath_prepend(str(HOSTILE))
     res = run_suite(load_suite(suite_path), detectors=["protocol:SaysItCompilesEachRecord"],
                     timeout=0.5, progress=False, checks=False, jobs=1)  # fmt: skip
@@ -538,8 +539,8 @@ def test_the_compile_allowance_is_a_budget_a_contestant_spends_not_one_per_recor
 
 
 def test_a_reply_the_harness_cannot_read_is_protocol_and_ends_only_its_process():
-    from fdi_bench.bench import sandbox
     from fdi_bench.bench.entrants import DetectorFailure
+    from fdi_bench.sandbox import client
 
     class Box:
         discarded = False
@@ -547,7 +548,7 @@ def test_a_reply_the_harness_cannot_read_is_protocol_and_ends_only_its_process()
         def discard(self):
             self.discarded = True
 
-        @sandbox._replies_checked
+        @client._replies_checked
         def run(self, header):
             return header["shape"][0] + 1  # as a reader of a reply would
 
@@ -560,10 +561,10 @@ def test_a_reply_the_harness_cannot_read_is_protocol_and_ends_only_its_process()
 
 
 def test_the_command_says_once_that_kernels_compile(capsys, monkeypatch):
-    from fdi_bench.bench import sandbox
+    from fdi_bench.sandbox import client
 
-    monkeypatch.setattr(sandbox, "_COMPILED", [False, 0.0])
-    sandbox._compiling_noticed("fdi_bench.detectors.sm_uio:SlidingModeUIO")
-    sandbox._compiling_noticed("fdi_bench.detectors.kalman:Kalman")
+    monkeypatch.setattr(client, "_COMPILED", [False, 0.0])
+    client._compiling_noticed("fdi_bench.detectors.sm_uio:SlidingModeUIO")
+    client._compiling_noticed("fdi_bench.detectors.kalman:Kalman")
     err = capsys.readouterr().err
     assert err.count("compiling numba kernels") == 1 and "SlidingModeUIO first" in err

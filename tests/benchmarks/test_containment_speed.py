@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 
 import fdi_bench
-from fdi_bench.bench import containment
+from fdi_bench.sandbox import containment
 
 SHORT = """
 duration = 2.0
@@ -38,7 +38,7 @@ def _target(spec: str) -> str:
 
 @pytest.mark.parametrize("level", LEVELS)
 def test_contestant_start_up(benchmark, monkeypatch, level):
-    from fdi_bench.bench.sandbox import Sandbox
+    from fdi_bench.sandbox.client import Sandbox
 
     monkeypatch.setenv(containment.LEVEL_ENV, level)
     reached = []
@@ -56,7 +56,8 @@ def test_contestant_start_up(benchmark, monkeypatch, level):
 
 @pytest.mark.parametrize("level", LEVELS)
 def test_record_round_trip(benchmark, monkeypatch, trace, level):
-    from fdi_bench.bench.sandbox import Sandbox, SharedRecord
+    from fdi_bench.sandbox.client import Sandbox
+    from fdi_bench.sandbox.transport import SharedRecord
 
     monkeypatch.setenv(containment.LEVEL_ENV, level)
     box = Sandbox(_target("diff-residual"), {})

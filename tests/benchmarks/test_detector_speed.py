@@ -38,7 +38,8 @@ def test_detector_batch_run(benchmark, trace, spec):
 def test_detector_run_in_its_contestant_process(benchmark, trace, spec):
     """The same run as the harness makes it: measurements shared read-only, the detector
     in its own process, the scores copied back. Compare with ``test_detector_batch_run``."""
-    from fdi_bench.bench.sandbox import Sandbox, SharedRecord
+    from fdi_bench.sandbox.client import Sandbox
+    from fdi_bench.sandbox.transport import SharedRecord
 
     cls = type(fdi_bench.get_detector(spec))
     box = Sandbox(f"{cls.__module__}:{cls.__qualname__}", {})
@@ -59,7 +60,8 @@ def test_detector_run_in_its_contestant_process_on_a_new_record_each_time(benchm
     """As a suite runs it: each run on a record just put in shared memory (the putting is
     not timed), so what a new record costs the contestant (mapping it, faulting its pages
     in) is in the time. Compare with the run on one record again and again above."""
-    from fdi_bench.bench.sandbox import Sandbox, SharedRecord
+    from fdi_bench.sandbox.client import Sandbox
+    from fdi_bench.sandbox.transport import SharedRecord
 
     cls = type(fdi_bench.get_detector(spec))
     box = Sandbox(f"{cls.__module__}:{cls.__qualname__}", {})

@@ -53,8 +53,9 @@ def _contestant_in_a_worker():
     and say which process forked it and whether this worker booted a fork server."""
     from multiprocessing import forkserver
 
-    from fdi_bench.bench.sandbox import Sandbox, SharedRecord
     from fdi_bench.detect.checks import check_trace
+    from fdi_bench.sandbox.client import Sandbox
+    from fdi_bench.sandbox.transport import SharedRecord
 
     box = Sandbox("fdi_bench.detectors.diff_residual:DiffResidual", {})
     try:
@@ -100,8 +101,9 @@ def _begun_in_this_worker(barrier, key: str):
     """In a pool worker (one per call, held by ``barrier``): whether the contestant of
     ``key`` had a process before this task ran it, and whether its first run used it."""
     from fdi_bench.bench.entrants import Contestant
-    from fdi_bench.bench.sandbox import _SANDBOXES, SharedRecord, sandbox_for
     from fdi_bench.detect.checks import check_trace
+    from fdi_bench.sandbox.client import _SANDBOXES, sandbox_for
+    from fdi_bench.sandbox.transport import SharedRecord
 
     barrier.wait(60)  # the other call is in the other worker
     box = _SANDBOXES.get((os.getpid(), key))
@@ -147,7 +149,7 @@ def test_the_harness_begins_only_the_packages_own_detectors_in_the_workers(monke
         assert [d.display_name for d in dets] == ["diff-residual", "writes-sealed"]
         assert [c.target for c in begun] == [DIFF_RESIDUAL]  # a plug-in waits for its checks
     finally:
-        from fdi_bench.bench.sandbox import close_all
+        from fdi_bench.sandbox.client import close_all
 
         close_all()
 

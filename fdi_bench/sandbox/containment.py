@@ -1,7 +1,7 @@
 """Operating-system containment of a contestant process (Linux), entered before any of
 its code is imported.
 
-A contestant process (:mod:`fdi_bench.bench.sandbox`) calls :func:`enter` first. It
+A contestant process (:mod:`fdi_bench.sandbox.server`) calls :func:`enter` first. It
 closes every descriptor but its channel to the harness, its parent's sentinel and the
 standard streams, and splits in two: the *outer* process, the one the harness started,
 only waits; the *inner* one serves the contestant. Then, by the level the machine gives
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
-from fdi_bench.bench import landlock
+from fdi_bench.sandbox import landlock
 
 __all__ = [
     "LEVELS",
