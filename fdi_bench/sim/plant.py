@@ -10,11 +10,13 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "PlantParams",
     "Actuator",
     "WORKSPACE",
+    "accelerations",
     "dynamics",
     "equilibrium_voltage",
     "equilibrium_input",
@@ -89,18 +91,29 @@ def equilibrium_input(params: PlantParams | None = None, eps_bar: float = 0.0) -
     return 2.0 * equilibrium_voltage(params, eps_bar)
 
 
+@njit(cache=True, inline="always")
+def accelerations(eps, rho, F_f, F_b, J_eps, J_rho, J_theta, L_a, L_h, tau_g):
+    """(1a)-(1c), written once: the angular accelerations (eps, rho, theta) for the
+    propeller thrusts F_f, F_b in newtons. The simulator's integrators
+    (``fdi_bench.sim.simulation``) and :func:`dynamics` call it; on plain floats."""
+    F_sum = F_f + F_b
+    return (
+        (L_a * math.cos(rho) * F_sum + tau_g * math.cos(eps)) / J_eps,  # (1a)
+        L_h * (F_f - F_b) / J_rho,  # (1b)
+        -L_a * math.sin(rho) * F_sum / J_theta,  # (1c)
+    )
+
+
 def dynamics(x: np.ndarray, F_f: float, F_b: float, params: PlantParams) -> np.ndarray:
     """State derivative of (1a)-(1c) given the propeller thrusts F_f, F_b in newtons.
 
-    With ideal actuators ``F = K_f V``; (20) adds the lag. This is the reference Python
-    version; the simulator integrates the same equations in ``fdi_bench.sim.simulation``.
-    """
+    With ideal actuators ``F = K_f V``; (20) adds the lag. The same
+    :func:`accelerations` as the simulator integrates."""
     p = params
-    eps, rho = x[0], x[1]
-    F_sum = F_f + F_b
-    eps_dd = (p.L_a * math.cos(rho) * F_sum + p.tau_g * math.cos(eps)) / p.J_eps  # (1a)
-    rho_dd = p.L_h * (F_f - F_b) / p.J_rho  # (1b)
-    theta_dd = -p.L_a * math.sin(rho) * F_sum / p.J_theta  # (1c)
+    eps_dd, rho_dd, theta_dd = accelerations(
+        float(x[0]), float(x[1]), float(F_f), float(F_b),
+        p.J_eps, p.J_rho, p.J_theta, p.L_a, p.L_h, p.tau_g,
+    )  # fmt: skip
     return np.array([x[3], x[4], x[5], eps_dd, rho_dd, theta_dd])
 
 

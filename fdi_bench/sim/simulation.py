@@ -20,7 +20,7 @@ from fdi_bench.sim.differentiator import (
     scheme_code,
 )
 from fdi_bench.sim.faults import fault_profiles
-from fdi_bench.sim.plant import WORKSPACE, PlantParams
+from fdi_bench.sim.plant import WORKSPACE, PlantParams, accelerations
 from fdi_bench.sim.randomness import generator
 from fdi_bench.sim.scenario import Scenario, load_scenario
 from fdi_bench.sim.trace import Trace
@@ -277,10 +277,8 @@ def _euler_step(x0, x1, x2, x3, x4, x5, F_f, F_b, Va_f, Va_b, J_eps, J_rho, J_th
     if mu <= 0.0 or first:  # ideal motors, or the thrust starting at its commanded value
         F_f = K_f * Va_f
         F_b = K_f * Va_b
-    F_sum = F_f + F_b
-    eps_dd = (L_a * math.cos(x1) * F_sum + tau_g * math.cos(x0)) / J_eps  # (1a)
-    rho_dd = L_h * (F_f - F_b) / J_rho  # (1b)
-    theta_dd = -L_a * math.sin(x1) * F_sum / J_theta  # (1c)
+    eps_dd, rho_dd, theta_dd = accelerations(x0, x1, F_f, F_b, J_eps, J_rho, J_theta, L_a,
+                                             L_h, tau_g)  # fmt: skip
     if mu > 0.0:  # (20): mu dF/dt + F = K_f V*
         F_f += dt / mu * (K_f * Va_f - F_f)
         F_b += dt / mu * (K_f * Va_b - F_b)
@@ -291,21 +289,11 @@ def _euler_step(x0, x1, x2, x3, x4, x5, F_f, F_b, Va_f, Va_b, J_eps, J_rho, J_th
 @njit(cache=True, inline="always")
 def _derivs(x, F_f, F_b, plant, out):
     """(1a)-(1c): the state's rates for thrusts F_f, F_b (out: 6 values)."""
-    J_eps, J_rho, J_theta, L_a, L_h, tau_g = (
-        plant[0],
-        plant[1],
-        plant[2],
-        plant[4],
-        plant[5],
-        plant[6],
-    )
-    F_sum = F_f + F_b
     out[0] = x[3]
     out[1] = x[4]
     out[2] = x[5]
-    out[3] = (L_a * math.cos(x[1]) * F_sum + tau_g * math.cos(x[0])) / J_eps  # (1a)
-    out[4] = L_h * (F_f - F_b) / J_rho  # (1b)
-    out[5] = -L_a * math.sin(x[1]) * F_sum / J_theta  # (1c)
+    out[3], out[4], out[5] = accelerations(x[0], x[1], F_f, F_b, plant[0], plant[1],
+                                           plant[2], plant[4], plant[5], plant[6])  # fmt: skip
 
 
 @njit(cache=True, inline="always")  # only closed_loop_general and _open_loop use it
