@@ -10,7 +10,6 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
-from numba import njit
 
 __all__ = [
     "PlantParams",
@@ -91,11 +90,13 @@ def equilibrium_input(params: PlantParams | None = None, eps_bar: float = 0.0) -
     return 2.0 * equilibrium_voltage(params, eps_bar)
 
 
-@njit(cache=True, inline="always")
 def accelerations(eps, rho, F_f, F_b, J_eps, J_rho, J_theta, L_a, L_h, tau_g):
     """(1a)-(1c), written once: the angular accelerations (eps, rho, theta) for the
-    propeller thrusts F_f, F_b in newtons. The simulator's integrators
-    (``fdi_bench.sim.simulation``) and :func:`dynamics` call it; on plain floats."""
+    propeller thrusts F_f, F_b in newtons, on plain floats. :func:`dynamics` calls it as
+    it is; the simulator's integrators (``fdi_bench.sim.simulation``) call it compiled
+    (``njit(inline="always")`` there, so this module, which the report imports through
+    the detector contract, needs no numba; the word njit here also puts this file in the
+    kernels' cache fingerprint, ``resources.kernel_fingerprint``)."""
     F_sum = F_f + F_b
     return (
         (L_a * math.cos(rho) * F_sum + tau_g * math.cos(eps)) / J_eps,  # (1a)

@@ -20,7 +20,8 @@ from fdi_bench.sim.differentiator import (
     scheme_code,
 )
 from fdi_bench.sim.faults import fault_profiles
-from fdi_bench.sim.plant import WORKSPACE, PlantParams, accelerations
+from fdi_bench.sim.plant import WORKSPACE, PlantParams
+from fdi_bench.sim.plant import accelerations as _plain_accelerations
 from fdi_bench.sim.randomness import generator
 from fdi_bench.sim.scenario import Scenario, load_scenario
 from fdi_bench.sim.trace import Trace
@@ -258,6 +259,10 @@ _DIVERGENCE = {
 
 # ---------------------------------------------------------------------------------------
 # Kernel
+
+
+# (1a)-(1c) as the kernels call it: the one definition, compiled and inlined into each.
+accelerations = njit(cache=True, inline="always")(_plain_accelerations)
 
 
 @njit(cache=True, inline="always")
