@@ -3,7 +3,7 @@
 Every entrant has a ``display_name`` (its row key) and an :func:`identity` (what its
 records are keyed by). The harness never compares names to tell them apart. A detector
 is known to the harness only as a :class:`Contestant`: how to load it and what it said
-about itself; its code runs in a contestant process (:mod:`fdi_bench.bench.sandbox`).
+about itself; its code runs in a contestant process (:mod:`fdi_bench.sandbox`).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 A task receives everything it needs (scenario, seed, contestants, thresholds, settings)
 and returns plain data; it keeps its trace only while it scores it. It simulates the trace
 here and hands each contestant only the measurements, read-only, in the contestant's own
-process (:mod:`fdi_bench.bench.sandbox`); scoring uses this process's time base and truth.
+process (:mod:`fdi_bench.sandbox`); scoring uses this process's time base and truth.
 The same functions run in-process, in a process pool or on a Dask cluster, so results do
 not depend on where they ran.
 """
