@@ -41,7 +41,7 @@ _API = {
     "load_suite": "fdi_bench.bench.suite",
     "suite_from_dict": "fdi_bench.bench.suite",
     "run_suite": "fdi_bench.bench.harness",
-    "Results": "fdi_bench.bench.results",
+    "Results": "fdi_bench.score.results",
 }
 
 __all__ = [
@@ -70,12 +70,12 @@ __all__ = [
 
 if TYPE_CHECKING:  # pragma: no cover
     from fdi_bench.bench.harness import run_suite
-    from fdi_bench.bench.results import Results
     from fdi_bench.bench.suite import Suite, load_suite, suite_from_dict
     from fdi_bench.detect.checks import check_detector
     from fdi_bench.detect.detector import Detector, DetectorResult, StreamInfo
     from fdi_bench.detect.measurements import Measurements, as_measurements
     from fdi_bench.detect.registry import get_detector, list_detectors
+    from fdi_bench.score.results import Results
     from fdi_bench.sim.scenario import Scenario, list_scenarios, load_scenario
     from fdi_bench.sim.signals import HELICOPTER
     from fdi_bench.sim.simulation import simulate, simulate_chunks

@@ -650,7 +650,7 @@ def _cmd_cache(args) -> int:
 
 
 def _check_sort(sort: str) -> None:
-    from fdi_bench.bench.metrics import METRICS
+    from fdi_bench.score.metrics import METRICS
 
     if sort not in METRICS:
         raise UsageError(

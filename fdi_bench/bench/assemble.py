@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from fdi_bench.bench.entrants import NOT_APPLICABLE
 from fdi_bench.bench.plan import EvaluationPlan
-from fdi_bench.bench.results import Results, SeriesKey
+from fdi_bench.sandbox.entrants import NOT_APPLICABLE
 from fdi_bench.scale.store import RecordStore
+from fdi_bench.score.results import Results, SeriesKey
 
 __all__ = ["store_result", "assemble"]
 

@@ -4,7 +4,7 @@ The harness is the only place that joins detector output with the truth. A run h
 steps: *plan* (:mod:`fdi_bench.bench.plan`: typed tasks for what the record store does
 not hold yet), *execute* (:mod:`fdi_bench.scale.executors`: in-process, a process pool or
 Dask, the same tasks) and *assemble* (:mod:`fdi_bench.bench.assemble`: records in plan
-order become :class:`~fdi_bench.bench.results.Results`).
+order become :class:`~fdi_bench.score.results.Results`).
 
 Thresholds are calibrated per detector on fault-free versions of each scenario, with
 seeds disjoint from the evaluation seeds: *recalibrated* on the scenario's own fault-free
@@ -26,17 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fdi_bench.bench.assemble import assemble, store_result
-from fdi_bench.bench.entrants import (
-    NOT_APPLICABLE,
-    REFERENCE_NAMES,
-    REFERENCES,
-    Contestant,
-    DetectorFailure,
-    EvaluatorEntrant,
-    Unusable,
-)
 from fdi_bench.bench.held_out import check_salt, new_salt
-from fdi_bench.bench.names import name_problem, unique_names
 from fdi_bench.bench.plan import (
     VERSION,
     balanced,
@@ -51,7 +41,6 @@ from fdi_bench.bench.plan import (
     showing_key,
     thresholds_from,
 )
-from fdi_bench.bench.results import Results
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import FIT_PIECE, CalibrationRunsTask, ShowingTask
 from fdi_bench.bench.worker import run_task
@@ -76,9 +65,20 @@ from fdi_bench.sandbox.client import (
     sandbox_for,
     sandbox_reports,
 )
+from fdi_bench.sandbox.entrants import (
+    NOT_APPLICABLE,
+    REFERENCE_NAMES,
+    REFERENCES,
+    Contestant,
+    DetectorFailure,
+    EvaluatorEntrant,
+    Unusable,
+)
+from fdi_bench.sandbox.names import name_problem, unique_names
 from fdi_bench.sandbox.transport import SharedRecord
 from fdi_bench.scale.executors import Executor
 from fdi_bench.scale.store import RecordStore
+from fdi_bench.score.results import Results
 from fdi_bench.sim.randomness import SALT_BITS, generator, parse_salt
 
 __all__ = [

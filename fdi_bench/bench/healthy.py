@@ -5,8 +5,8 @@ the healthy flight a false-alarm rate is measured on. It is simulated in pieces 
 :data:`~fdi_bench.bench.tasks.FIT_PIECE` seconds (``simulate_chunks``); each detector
 resumes on the next piece in its contestant process (``Detector.resume``), each evaluator
 continues its statistic (``Evaluator.resume``), and every row keeps counts only: the
-episode counts of :class:`~fdi_bench.bench.scoring.SampleCounts`, the sweep's onsets of
-:class:`~fdi_bench.bench.scoring.SweepCounts` and the sums of the offsets and estimate
+episode counts of :class:`~fdi_bench.score.scoring.SampleCounts`, the sweep's onsets of
+:class:`~fdi_bench.score.scoring.SweepCounts` and the sums of the offsets and estimate
 errors. A flight of hours costs the memory of a piece. Its records have the fields of any
 run's (no event, no AUC: nothing is faulty; metrics computed on whole runs are left out).
 """
@@ -20,9 +20,7 @@ import time
 
 import numpy as np
 
-from fdi_bench.bench import scoring, tasks
-from fdi_bench.bench.entrants import DetectorFailure, row_name
-from fdi_bench.bench.metrics import METRICS
+from fdi_bench.bench import tasks
 from fdi_bench.bench.tasks import (
     MOTORS,
     EvaluationTask,
@@ -37,7 +35,10 @@ from fdi_bench.bench.tasks import (
 )
 from fdi_bench.detect.registry import spec_with
 from fdi_bench.sandbox.client import sandbox_for
+from fdi_bench.sandbox.entrants import DetectorFailure, row_name
 from fdi_bench.sandbox.transport import SharedRecord, SharedScores
+from fdi_bench.score import scoring
+from fdi_bench.score.metrics import METRICS
 
 __all__ = ["evaluate_streamed", "show_flights", "scores_digest"]
 

@@ -9,14 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from fdi_bench.bench.entrants import (
-    EvaluatorEntrant,
-    Reference,
-    Unusable,
-    identity,
-    transient,
-    usable,
-)
 from fdi_bench.bench.suite import Suite
 from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
@@ -32,6 +24,14 @@ from fdi_bench.bench.tasks import (
 )
 from fdi_bench.evaluate.decision import calibrate
 from fdi_bench.hashing import content_key
+from fdi_bench.sandbox.entrants import (
+    EvaluatorEntrant,
+    Reference,
+    Unusable,
+    identity,
+    transient,
+    usable,
+)
 from fdi_bench.scale.fingerprints import record_fingerprint
 from fdi_bench.scale.store import RecordStore
 from fdi_bench.sim.randomness import salt_digest

@@ -22,20 +22,20 @@ from pathlib import Path
 
 import numpy as np
 
-from fdi_bench.bench import scoring
-from fdi_bench.bench.entrants import (
+from fdi_bench.evaluate.calibration import CalibrationData
+from fdi_bench.evaluate.decision import Decision, motor_alarms
+from fdi_bench.sandbox.client import contestants_cpu, sandbox_for
+from fdi_bench.sandbox.entrants import (
     DetectorFailure,
     EvaluatorEntrant,
     Reference,
     Unusable,
     row_name,
 )
-from fdi_bench.bench.metrics import METRICS
-from fdi_bench.bench.scoring import RunData
-from fdi_bench.evaluate.calibration import CalibrationData
-from fdi_bench.evaluate.decision import Decision, motor_alarms
-from fdi_bench.sandbox.client import contestants_cpu, sandbox_for
 from fdi_bench.sandbox.transport import SharedRecord, SharedScores
+from fdi_bench.score import scoring
+from fdi_bench.score.metrics import METRICS
+from fdi_bench.score.scoring import RunData
 from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
 from fdi_bench.sim.signals import HELICOPTER

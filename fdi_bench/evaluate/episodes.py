@@ -4,7 +4,7 @@ prints and writes them.
 An episode begins at its *onset*, the time of the first sample with the alarm on, and
 ends at its *end*, the time of the first sample with it off again (NaN when the alarm is
 still on at the record's last sample). The false alarms of the leaderboard are counted
-by these onsets (:mod:`fdi_bench.bench.scoring`).
+by these onsets (:mod:`fdi_bench.score.scoring`).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Results on disk and on screen: records, tables, text and figures.
 
-Reads only what a suite run wrote (:class:`fdi_bench.bench.results.Results`); imports
+Reads only what a suite run wrote (:class:`fdi_bench.score.results.Results`); imports
 neither numba nor the harness, so re-rendering a folder is quick.
 """
 

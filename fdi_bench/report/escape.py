@@ -2,7 +2,7 @@
 
 Row names, group labels and reasons reach the tables from outside the harness (a
 contestant's reported name, an exception it raised, a suite's labels). The harness refuses
-names with control characters (:mod:`fdi_bench.bench.names`), but a reason may hold
+names with control characters (:mod:`fdi_bench.sandbox.names`), but a reason may hold
 anything, and a Markdown cell holding ``|`` would shift the row's columns, ``<b>`` or
 ``[l](http://x)`` would become markup. HTML is escaped by Jinja2 and pandas; these are the
 other formats.

@@ -18,7 +18,8 @@ import textwrap
 import numpy as np
 import pandas as pd
 
-from fdi_bench.bench.metrics import (
+from fdi_bench.report.escape import md_code, md_text, plain
+from fdi_bench.score.metrics import (
     METRICS,
     auc_pairs,
     cluster_wilson_ci,
@@ -29,8 +30,7 @@ from fdi_bench.bench.metrics import (
     run_clusters,
     weighted_medians,
 )
-from fdi_bench.bench.results import Results
-from fdi_bench.report.escape import md_code, md_text, plain
+from fdi_bench.score.results import Results
 
 __all__ = [
     "headline",

@@ -17,8 +17,6 @@ from pathlib import Path
 
 import pandas as pd
 
-from fdi_bench.bench.metrics import METRICS
-from fdi_bench.bench.results import Results
 from fdi_bench.report.figures import _safe
 from fdi_bench.report.headline import (
     COLUMN_NOTES,
@@ -40,6 +38,8 @@ from fdi_bench.report.tables import (
 )
 from fdi_bench.report.text import board_legend, display_frame, run_time
 from fdi_bench.report.thumbnails import thumbnail
+from fdi_bench.score.metrics import METRICS
+from fdi_bench.score.results import Results
 from fdi_bench.storage import write_text
 
 __all__ = ["write_html", "figure_caption", "record_counts", "RECORD_FILES"]

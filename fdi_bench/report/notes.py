@@ -12,9 +12,9 @@ from __future__ import annotations
 import statistics
 from collections import defaultdict
 
-from fdi_bench.bench.metrics import number_or_none
-from fdi_bench.bench.results import Results
 from fdi_bench.report.escape import md_code, md_text
+from fdi_bench.score.metrics import number_or_none
+from fdi_bench.score.results import Results
 
 __all__ = ["result_notes", "format_notes", "CHATTER_TOGGLES", "SEPARATING_AUC"]
 

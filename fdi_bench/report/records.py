@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdi_bench.bench.results import Results, SeriesKey
 from fdi_bench.report.escape import csv_text
+from fdi_bench.score.results import Results, SeriesKey
 from fdi_bench.storage import atomic_path, write_text
 
 __all__ = ["save_results", "save_meta", "load_results", "RecordsError"]

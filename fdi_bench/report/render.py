@@ -5,12 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fdi_bench.bench.results import Results
 from fdi_bench.report.escape import csv_text
 from fdi_bench.report.html import write_html
 from fdi_bench.report.records import save_meta
 from fdi_bench.report.tables import tradeoff_table
 from fdi_bench.report.text import format_table, markdown_report
+from fdi_bench.score.results import Results
 from fdi_bench.storage import write_text
 
 __all__ = ["render", "finish_page"]

@@ -1,7 +1,7 @@
 """Tables computed from the records of a suite run (never from traces).
 
 Rows are detector x scenario group; the columns are the registered metrics
-(:mod:`fdi_bench.bench.metrics`): rates carry a Wilson 95 % interval, medians a bootstrap
+(:mod:`fdi_bench.score.metrics`): rates carry a Wilson 95 % interval, medians a bootstrap
 95 % interval over runs (or events), with the number of runs. ``oracle`` and ``no-alarm``
 bound every group and are marked as references, not ranked.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from fdi_bench.bench.metrics import (
+from fdi_bench.score.metrics import (
     METRICS,
     TRADEOFF_FACTORS,
     median_ci,
@@ -21,8 +21,8 @@ from fdi_bench.bench.metrics import (
     run_clusters,
     sort_keys,
 )
-from fdi_bench.bench.metrics import number_or_none as _num
-from fdi_bench.bench.results import Results
+from fdi_bench.score.metrics import number_or_none as _num
+from fdi_bench.score.results import Results
 from fdi_bench.sim.signals import HELICOPTER
 
 MOTORS = HELICOPTER.motors

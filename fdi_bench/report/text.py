@@ -7,8 +7,6 @@ import math
 
 import pandas as pd
 
-from fdi_bench.bench.metrics import METRICS
-from fdi_bench.bench.results import Results
 from fdi_bench.report.escape import csv_text, md_code, md_text, plain
 from fdi_bench.report.findings import (
     baseline_findings,
@@ -27,6 +25,8 @@ from fdi_bench.report.tables import (
     targets_table,
     tiebreaks,
 )
+from fdi_bench.score.metrics import METRICS
+from fdi_bench.score.results import Results
 
 __all__ = [
     "board_legend",

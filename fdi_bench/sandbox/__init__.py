@@ -18,6 +18,10 @@ memory, requests over a pipe, replies as JSON, never pickles.
   seccomp, capabilities, rlimits, cgroups, file rules) and the hardening of the harness's
   own processes.
 - :mod:`~fdi_bench.sandbox.landlock`: the Landlock system calls the file rules use.
+- :mod:`~fdi_bench.sandbox.entrants`: who the contestants are (plain data: a detector is a
+  :class:`~fdi_bench.sandbox.entrants.Contestant`), the reference bounds and unusable entries.
+- :mod:`~fdi_bench.sandbox.names`: the row names a contestant may give itself, and how two
+  equal names are told apart.
 
 Nothing is re-exported here: importing one module (``containment`` for the command's
 limits, say) does not import the others.

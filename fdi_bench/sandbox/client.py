@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from fdi_bench.bench.entrants import Contestant, DetectorFailure
 from fdi_bench.sandbox import containment, transport
+from fdi_bench.sandbox.entrants import Contestant, DetectorFailure
 from fdi_bench.sandbox.server import _serve
 from fdi_bench.sandbox.transport import (
     _COMPILING,

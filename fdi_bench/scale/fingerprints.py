@@ -3,7 +3,7 @@
 A record computed by older code must not be served as if the code had not changed. Each
 record key therefore holds the hash of the source files its content depends on, grouped
 by what they compute; a contestant's own code is hashed separately (its defining module,
-:attr:`fdi_bench.bench.entrants.Contestant.code`). The numba kernels inline helpers from
+:attr:`fdi_bench.sandbox.entrants.Contestant.code`). The numba kernels inline helpers from
 other modules (``numerics``, the differentiator), so those are part of the groups that
 use them. Hashes are computed once per process.
 """
@@ -28,10 +28,10 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "tasks": ("bench/tasks.py",),
     # Alarms and metrics from scores and truth.
     "scoring": (
-        "bench/scoring.py",
+        "score/scoring.py",
         "evaluate/decision.py",
-        "bench/metrics.py",
-        "bench/entrants.py",
+        "score/metrics.py",
+        "sandbox/entrants.py",
     ),
     # Residual evaluation (the built-in evaluators are hashed with their spec).
     "evaluation": ("evaluate/*.py", "parameters.py"),

@@ -102,7 +102,7 @@ def _check_curve(curve) -> str | None:
     """A trade-off curve (or None): per factor of the sweep, lists of numbers."""
     if curve is None:
         return None
-    from fdi_bench.bench.metrics import TRADEOFF_FACTORS
+    from fdi_bench.score.metrics import TRADEOFF_FACTORS
     from fdi_bench.sim.signals import HELICOPTER
 
     if not isinstance(curve, dict) or not isinstance(curve.get("healthy_hours"), float):

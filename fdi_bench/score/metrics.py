@@ -9,7 +9,7 @@ columns, intervals, sort keys and CSV/JSON fields all come from :data:`METRICS`.
 Adding a metric is one function and one registration::
 
     @register_metric("peak_score", label="peak |r| [V]", unit="V", higher_is_better=False)
-    def peak_score(run):               # run: fdi_bench.bench.scoring.RunData
+    def peak_score(run):               # run: fdi_bench.score.scoring.RunData
         return float(abs(run.scores).max())
 
 The function runs once per scored run in the worker (its value is stored in the run
@@ -21,7 +21,7 @@ workers import too (a plug-in module), or run with one job.
 Pooled metrics (``aggregate="pooled"``) compute their cell from all of a group's records at
 once, e.g. false alarms per hour over the group's healthy time, or the delay at 1 false
 alarm per hour from the runs' trade-off curves (``source="curves"``, see
-:func:`fdi_bench.bench.scoring.tradeoff_curve`).
+:func:`fdi_bench.score.scoring.tradeoff_curve`).
 """
 
 from __future__ import annotations
@@ -512,7 +512,7 @@ def rate_ci(counts, exposures, level: float = 0.95):
     chi^2_1 quantile; the dispersion maximized at each rate, on a grid). A zero count keeps
     Garwood's exact Poisson interval [0, chi^2_(2, 1 - a/2) / (2 T)] (3.69 / T at 95 %).
     Checked by simulation: 92-98 % coverage of 95 % intervals on runs with bursts of alarms
-    and on runs of unequal rates (``tests/bench/test_metrics.py``).
+    and on runs of unequal rates (``tests/score/test_metrics.py``).
     """
     from scipy import stats
 

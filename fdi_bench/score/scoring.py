@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from fdi_bench.bench.metrics import TRADEOFF_FACTORS
 from fdi_bench.numerics import _bits
+from fdi_bench.score.metrics import TRADEOFF_FACTORS
 from fdi_bench.sim.signals import HELICOPTER
 
 __all__ = [
@@ -559,7 +559,7 @@ def tradeoff_curve(
     """One run's false alarms and detection delays at every level of the sweep.
 
     The level of motor m is c = f x ``thresholds[m]`` for each factor f of
-    :data:`~fdi_bench.bench.metrics.TRADEOFF_FACTORS` (1 is the calibrated level); the
+    :data:`~fdi_bench.score.metrics.TRADEOFF_FACTORS` (1 is the calibrated level); the
     alarm at a level is on while the decision statistic ``stat`` (n, 2) exceeds it, or,
     with ``clear`` given, from then until the statistic falls to ``clear`` (CUSUM: 0).
     Confirmation and hold windows of a rule are not swept. False alarms are the onsets of

@@ -6,11 +6,11 @@ import pytest
 
 import fdi_bench
 from fdi_bench.bench.harness import run_suite
-from fdi_bench.bench.metrics import TRADEOFF_FACTORS
 from fdi_bench.bench.plan import calibration_scenario
 from fdi_bench.bench.suite import suite_from_dict
 from fdi_bench.bench.tasks import TIMING_FIELDS
 from fdi_bench.evaluate.registry import get_evaluator
+from fdi_bench.score.metrics import TRADEOFF_FACTORS
 
 SHORT = {
     "id": "short-back",

@@ -6,7 +6,6 @@ import pytest
 
 import fdi_bench.bench.harness as harness
 import fdi_bench.bench.tasks as tasks
-from fdi_bench.bench.results import SeriesKey
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.cli import main
 from fdi_bench.report import (
@@ -17,6 +16,7 @@ from fdi_bench.report import (
     markdown_report,
     save_results,
 )
+from fdi_bench.score.results import SeriesKey
 
 SCEN = """
 duration = 30.0
@@ -427,7 +427,7 @@ def test_the_harness_errors_cross_a_process_boundary_whole():
     """Raised in a worker, they are pickled back: a broken pickle would end the pool."""
     import pickle
 
-    from fdi_bench.bench.entrants import DetectorFailure
+    from fdi_bench.sandbox.entrants import DetectorFailure
     from fdi_bench.tomlfile import ScenarioError
 
     errors = (ScenarioError("a.toml", "duration", "too long"), DetectorFailure("timeout", "2 s"))

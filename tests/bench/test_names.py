@@ -17,13 +17,13 @@ from pathlib import Path
 import pytest
 
 from fdi_bench.bench.harness import run_suite
-from fdi_bench.bench.names import name_problem, unique_names
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.bench.tasks import TIMING_FIELDS
 from fdi_bench.cli import main
 from fdi_bench.detect.registry import DetectorSpecError
 from fdi_bench.report.render import render
 from fdi_bench.report.text import format_table
+from fdi_bench.sandbox.names import name_problem, unique_names
 
 from .test_sandbox import SCEN  # the same short back-motor fault
 

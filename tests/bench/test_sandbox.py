@@ -539,8 +539,8 @@ def test_the_compile_allowance_is_a_budget_a_contestant_spends_not_one_per_recor
 
 
 def test_a_reply_the_harness_cannot_read_is_protocol_and_ends_only_its_process():
-    from fdi_bench.bench.entrants import DetectorFailure
     from fdi_bench.sandbox import client
+    from fdi_bench.sandbox.entrants import DetectorFailure
 
     class Box:
         discarded = False

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fdi_bench.bench.results import Results, SeriesKey
 from fdi_bench.report.figures import make_figures
+from fdi_bench.score.results import Results, SeriesKey
 
 
 def _results(scale: float = 1.0) -> Results:
@@ -47,9 +47,10 @@ def test_a_damaged_or_linked_entry_is_drawn_again_and_replaced(tmp_path):
     store = tmp_path / "store"
     make_figures(_results(), tmp_path / "one", cache=store)
     entries = sorted(store.glob("*.png"))
-    entries[0].write_bytes(b"not a png")
+    # The copy is taken first: the folder's figures are hard links to the entries.
     outside = tmp_path / "outside.png"
     outside.write_bytes((tmp_path / "one" / "residuals_a.png").read_bytes())
+    entries[0].write_bytes(b"not a png")
     entries[1].unlink()
     entries[1].symlink_to(outside)
     stats = {}

@@ -128,7 +128,7 @@ def _assert_looks_right(fig) -> None:
 
 
 def _rocs(entrants, cases):
-    from fdi_bench.bench.results import SeriesKey
+    from fdi_bench.score.results import SeriesKey
 
     rocs = {}
     for c, (case, motors) in enumerate(cases.items()):
@@ -167,7 +167,7 @@ def _delay_events(rows=ROWS):
 
 
 def _tradeoff_table(groups=("single persistent", "the whole suite"), rows=ROWS):
-    from fdi_bench.bench.metrics import TRADEOFF_FACTORS
+    from fdi_bench.score.metrics import TRADEOFF_FACTORS
 
     n = TRADEOFF_FACTORS.size
     parts = []

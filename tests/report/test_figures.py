@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fdi_bench.bench.metrics import TRADEOFF_FACTORS
 from fdi_bench.report.figures import plot_sampling, plot_tradeoff
+from fdi_bench.score.metrics import TRADEOFF_FACTORS
 
 
 def _runs():
@@ -106,8 +106,8 @@ def test_figure_file_names_of_every_suite_are_their_own():
 
 
 def test_the_roc_figure_has_panels_per_case_and_motor_in_suite_order_and_one_legend(captured):
-    from fdi_bench.bench.results import SeriesKey
     from fdi_bench.report.figures import plot_roc
+    from fdi_bench.score.results import SeriesKey
 
     cases = [f"case-{i:02d}" for i in range(15)][::-1]  # more than a page of 12, reversed
     curve = np.array([[0.0, 0.1, 1.0], [0.0, 0.9, 1.0]])

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fdi_bench.bench.metrics import cluster_wilson_ci
-from fdi_bench.bench.results import Results
 from fdi_bench.report import format_table, markdown_report
 from fdi_bench.report.headline import format_headline, headline
+from fdi_bench.score.metrics import cluster_wilson_ci
+from fdi_bench.score.results import Results
 
 
 def _run(det, case, seed, *, events=1, detected=1, fa=0, minutes=1.0, status="ok",

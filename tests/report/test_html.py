@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from fdi_bench.bench.results import Results
 from fdi_bench.cli import main
 from fdi_bench.report.html import write_html
+from fdi_bench.score.results import Results
 
 SCEN = """
 duration = 6.0

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from fdi_bench.bench.results import Results
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.report.notes import result_notes
+from fdi_bench.score.results import Results
 from fdi_bench.sim.scenario import ScenarioError
 
 

@@ -111,7 +111,7 @@ def test_editing_the_scoring_code_recomputes_evaluations_but_not_calibrations(
     folder, monkeypatch, restore_fingerprints
 ):
     first = _run(folder)
-    _edit(monkeypatch, "fdi_bench/bench/scoring.py")
+    _edit(monkeypatch, "fdi_bench/score/scoring.py")
     second = _run(folder)
     assert second.meta["records_computed"] == EVAL
     assert second.meta["records_cached"] == CAL

@@ -100,9 +100,9 @@ DIFF_RESIDUAL = "fdi_bench.detectors.diff_residual:DiffResidual"
 def _begun_in_this_worker(barrier, key: str):
     """In a pool worker (one per call, held by ``barrier``): whether the contestant of
     ``key`` had a process before this task ran it, and whether its first run used it."""
-    from fdi_bench.bench.entrants import Contestant
     from fdi_bench.detect.checks import check_trace
     from fdi_bench.sandbox.client import _SANDBOXES, sandbox_for
+    from fdi_bench.sandbox.entrants import Contestant
     from fdi_bench.sandbox.transport import SharedRecord
 
     barrier.wait(60)  # the other call is in the other worker
@@ -117,8 +117,8 @@ def _begun_in_this_worker(barrier, key: str):
 def test_a_started_pool_begins_the_given_contestants_in_every_worker_before_any_task():
     from multiprocessing import Manager
 
-    from fdi_bench.bench.entrants import Contestant
     from fdi_bench.bench.worker import run_task
+    from fdi_bench.sandbox.entrants import Contestant
     from fdi_bench.scale.executors import Executor
 
     c = Contestant("diff-residual", DIFF_RESIDUAL, ())

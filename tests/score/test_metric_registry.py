@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from fdi_bench.bench.harness import run_suite
-from fdi_bench.bench.metrics import METRICS, register_metric, sort_keys, unregister_metric
 from fdi_bench.bench.suite import suite_from_dict
 from fdi_bench.report import display_frame, format_table, leaderboard
+from fdi_bench.score.metrics import METRICS, register_metric, sort_keys, unregister_metric
 
 SUITE = {
     "id": "tiny",

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from fdi_bench.bench.metrics import median_ci, wilson_ci
-from fdi_bench.bench.scoring import event_metrics, roc_auc, sample_metrics
+from fdi_bench.score.metrics import median_ci, wilson_ci
+from fdi_bench.score.scoring import event_metrics, roc_auc, sample_metrics
 from fdi_bench.sim.faults import FaultEvent
 
 DT = 0.1
@@ -229,7 +229,7 @@ def test_median_interval_contains_the_median_and_ignores_missing():
 
 
 def test_the_clustered_rate_is_wilson_when_each_run_has_one_event():
-    from fdi_bench.bench.metrics import cluster_wilson_ci
+    from fdi_bench.score.metrics import cluster_wilson_ci
 
     outcomes = [True, True, False, True, True, False, True]
     assert cluster_wilson_ci(outcomes, list(range(7))) == wilson_ci(5, 7)
@@ -237,7 +237,7 @@ def test_the_clustered_rate_is_wilson_when_each_run_has_one_event():
 
 
 def test_the_clustered_rate_counts_runs_when_all_events_agree():
-    from fdi_bench.bench.metrics import cluster_wilson_ci
+    from fdi_bench.score.metrics import cluster_wilson_ci
 
     # 3 runs x 2 events, all detected: no spread to measure, so 3 effective outcomes.
     p, lo, hi, n = cluster_wilson_ci([True] * 6, [0, 0, 1, 1, 2, 2])
@@ -247,7 +247,7 @@ def test_the_clustered_rate_counts_runs_when_all_events_agree():
 
 
 def test_the_clustered_rate_uses_the_design_effect_by_hand():
-    from fdi_bench.bench.metrics import cluster_wilson_ci
+    from fdi_bench.score.metrics import cluster_wilson_ci
 
     # 4 runs of 5 events, each run all-or-nothing: hits 5, 0, 5, 5, p = 0.75.
     # var_cluster = 4/3 * (1.25^2 * 3 + 3.75^2) / 20^2 = 0.0625; var_binomial = 0.009375;
@@ -263,7 +263,7 @@ def test_the_clustered_rate_uses_the_design_effect_by_hand():
 
 
 def test_weighted_medians_equal_the_median_of_the_repeated_sample():
-    from fdi_bench.bench.metrics import weighted_medians
+    from fdi_bench.score.metrics import weighted_medians
 
     rng = np.random.default_rng(3)
     values = rng.normal(size=9)
@@ -287,7 +287,7 @@ def test_the_median_interval_resamples_runs_not_events():
 
 
 def test_values_from_one_run_get_no_median_interval_and_one_effective_outcome():
-    from fdi_bench.bench.metrics import cluster_wilson_ci
+    from fdi_bench.score.metrics import cluster_wilson_ci
 
     med, lo, hi, n = median_ci([23.05, 30.3], clusters=[4, 4])
     assert (med, lo, hi, n) == (pytest.approx(26.675), None, None, 2)
@@ -297,7 +297,7 @@ def test_values_from_one_run_get_no_median_interval_and_one_effective_outcome():
 
 
 def test_the_roc_curve_counts_each_class_above_each_threshold():
-    from fdi_bench.bench.scoring import roc_curve
+    from fdi_bench.score.scoring import roc_curve
 
     rng = np.random.default_rng(3)
     score = np.round(rng.normal(size=2000), 1)  # many ties
@@ -312,7 +312,7 @@ def test_the_roc_curve_counts_each_class_above_each_threshold():
 
 
 def test_closed_loop_quality_is_taken_over_the_samples_from_the_first_fault_on(paper_trace):
-    from fdi_bench.bench.scoring import closed_loop_quality
+    from fdi_bench.score.scoring import closed_loop_quality
 
     tr, after = paper_trace, 30.0
     q = closed_loop_quality(tr, after, 7.5)
@@ -351,7 +351,7 @@ def _closed_loop_quality_in_numpy(trace, after: float, v_eq: float) -> dict:
 def test_closed_loop_quality_equals_its_numpy_definition_bit_for_bit(
     paper_trace, persistent_traces, kf_traces, after
 ):  # fmt: skip
-    from fdi_bench.bench.scoring import closed_loop_quality
+    from fdi_bench.score.scoring import closed_loop_quality
 
     traces = [paper_trace, persistent_traces["back"], kf_traces["0.2"]]
     for tr in traces:
@@ -361,7 +361,7 @@ def test_closed_loop_quality_equals_its_numpy_definition_bit_for_bit(
 def test_closed_loop_quality_keeps_a_nan_angle_and_counts_saturation(paper_trace):
     import dataclasses
 
-    from fdi_bench.bench.scoring import closed_loop_quality
+    from fdi_bench.score.scoring import closed_loop_quality
 
     states = paper_trace.states.copy()
     states[600_000, 1] = np.nan  # a NaN peak, as np.max gives it
@@ -377,7 +377,7 @@ def test_closed_loop_quality_keeps_a_nan_angle_and_counts_saturation(paper_trace
 def test_masked_gathers_give_numpys_values_and_so_the_same_means_bit_for_bit():
     # The offset and the estimate RMSE per motor gather a column of an (n, 2) array in one
     # pass: the same values, in the same order, as numpy's boolean indexing (NaN kept).
-    from fdi_bench.bench.scoring import masked, masked_square_error
+    from fdi_bench.score.scoring import masked, masked_square_error
 
     rng = np.random.default_rng(8)
     n = 100_003
@@ -417,7 +417,7 @@ def _clustered_runs(rng, rate, kind):
 def test_the_false_alarm_interval_covers_the_true_rate_95_percent_of_the_time(kind, rate):
     """Coverage of the run-level interval over 500 simulated suites: between 92 and 98 %
     (the binomial standard error of the estimate is about 1 %)."""
-    from fdi_bench.bench.metrics import rate_ci
+    from fdi_bench.score.metrics import rate_ci
 
     rng = np.random.default_rng(int(rate) + (kind == "rates"))
     hits = 0
@@ -432,7 +432,7 @@ def test_the_false_alarm_interval_covers_the_true_rate_95_percent_of_the_time(ki
 def test_the_sample_counts_fed_in_pieces_equal_those_of_the_whole_run(seed):
     """A long healthy flight is scored piece by piece: the counts, carried from one piece
     to the next (the alarm on at a cut, a clearing deadline past it), are the whole run's."""
-    from fdi_bench.bench.scoring import SampleCounts
+    from fdi_bench.score.scoring import SampleCounts
 
     rng = np.random.default_rng(seed)
     n = 30_000

@@ -6,9 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fdi_bench.bench.metrics import TRADEOFF_FACTORS, delay_at_rate, pooled_curve, rate_ci
-from fdi_bench.bench.scoring import first_rise, latched, onsets_at_levels, tradeoff_curve
 from fdi_bench.evaluate.calibration import count_alarms, poisson_interval
+from fdi_bench.score.metrics import TRADEOFF_FACTORS, delay_at_rate, pooled_curve, rate_ci
+from fdi_bench.score.scoring import first_rise, latched, onsets_at_levels, tradeoff_curve
 
 
 def _onsets(on, healthy, first_fault=-1):
@@ -238,7 +238,7 @@ def test_the_one_pass_curve_equals_the_separate_kernels_on_jumps_and_exact_level
 def _edge_values(levels):
     """Levels, their neighbouring floats, bucket edges of _level_table, zeros, negatives,
     values outside the levels' range and infinities."""
-    from fdi_bench.bench.scoring import _BUCKET_SHIFT
+    from fdi_bench.score.scoring import _BUCKET_SHIFT
 
     lv = np.asarray(levels, dtype=np.float64)
     near = np.concatenate([lv, np.nextafter(lv, 0.0), np.nextafter(lv, np.inf)])
@@ -265,7 +265,7 @@ def _edge_values(levels):
 def test_the_bin_looked_up_by_bits_is_the_bisection_for_every_kind_of_value(levels):
     # Whatever the levels (a bucket holding two, none positive), the walk from the table's
     # start must land on np.searchsorted's bin (the first level >= x).
-    from fdi_bench.bench.scoring import _bin, _level_table
+    from fdi_bench.score.scoring import _bin, _level_table
 
     levels = np.asarray(levels, dtype=np.float64)
     tab, k0 = _level_table(levels)
@@ -292,7 +292,7 @@ def test_the_one_pass_curve_equals_the_separate_kernels_on_bucket_edges_and_sign
 
 @pytest.mark.parametrize("clear", [None, 0.2])
 def test_the_sweep_fed_in_pieces_counts_the_onsets_of_the_whole_record(walk, clear):
-    from fdi_bench.bench.scoring import SweepCounts
+    from fdi_bench.score.scoring import SweepCounts
 
     g, healthy = walk
     stat = np.column_stack([g, g[::-1]])
