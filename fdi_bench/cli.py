@@ -352,8 +352,8 @@ def _emit(text: str) -> None:
 def _cmd_run(args) -> int:
     from fdi_bench.bench.harness import run_suite
     from fdi_bench.bench.suite import load_suite
+    from fdi_bench.processes import keep_freed_memory, start_fork_server
     from fdi_bench.sandbox.containment import Limits
-    from fdi_bench.scale.processes import keep_freed_memory, start_fork_server
 
     if args.out is not None:
         _check_named(args.out, "--out")  # never the current folder by accident
@@ -1004,7 +1004,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with ending_on_signals(then_exit="fdi-bench" if command else None):
             try:
                 if command:
-                    from fdi_bench.scale.processes import adopt_orphans
+                    from fdi_bench.processes import adopt_orphans
 
                     adopt_orphans()
                 return _main(argv)
@@ -1024,11 +1024,11 @@ def _end_children(command: bool) -> None:
     once every process it forked has, and, booting, only after its imports); as the
     command, every other process it started that is still running too."""
     if command:
-        from fdi_bench.scale.processes import end_descendants
+        from fdi_bench.processes import end_descendants
 
         end_descendants()
     elif "multiprocessing.forkserver" in sys.modules:
-        from fdi_bench.scale.processes import end_fork_server
+        from fdi_bench.processes import end_fork_server
 
         end_fork_server()
 

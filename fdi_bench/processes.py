@@ -46,7 +46,7 @@ __all__ = [
 # only, holding no data at import: never a plug-in, which would then run in every child.
 PRELOAD = [
     "fdi_bench.scale.numba_ready",
-    "fdi_bench.bench.tasks",
+    "fdi_bench.bench.worker",  # the task code: tasks, healthy flights
     "fdi_bench.sandbox.transport",
     "fdi_bench.sandbox.server",
     "fdi_bench.sandbox.client",
@@ -192,8 +192,6 @@ def end_descendants() -> None:
     if not sys.platform.startswith("linux"):  # pragma: no cover
         return
     from multiprocessing import resource_tracker
-
-    from fdi_bench.sandbox.containment import children_of
 
     tracker = getattr(getattr(resource_tracker, "_resource_tracker", None), "_pid", None)
     for _ in range(50):  # each killed one's own children come to this process
@@ -359,3 +357,32 @@ def start_process(ctx, target, args: tuple, name: str):
         else:
             me._config["daemon"] = was
     return proc
+
+
+def children_of(pid: int) -> list[int]:
+    """The live children of ``pid`` (a contestant's outer process: its inner one, and the
+    orphans that came to it as subreaper): its threads' ``children`` files, or, on a
+    kernel without them, every process whose parent it is."""
+    out = []
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            text = open(f"/proc/{pid}/task/{tid}/children").read()
+            out += [int(x) for x in text.split()]
+    except FileNotFoundError:  # no CONFIG_PROC_CHILDREN (or no such process)
+        return _children_by_scan(pid)
+    except OSError:
+        pass
+    return out
+
+
+def _children_by_scan(pid: int) -> list[int]:
+    out = []
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                stat = open(f"/proc/{name}/stat").read()
+                if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(name))
+            except (OSError, ValueError, IndexError):
+                continue
+    return out

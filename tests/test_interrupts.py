@@ -492,8 +492,8 @@ def test_a_program_a_child_executes_holds_none_of_the_run_helpers_pipes():
     (and the run's stdout and stderr) alive after the run for minutes."""
     from concurrent.futures import ProcessPoolExecutor
 
+    from fdi_bench.processes import context, environment, start_process
     from fdi_bench.scale.executors import worker_start
-    from fdi_bench.scale.processes import context, environment, start_process
 
     ctx = context()
     with ProcessPoolExecutor(

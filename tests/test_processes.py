@@ -71,8 +71,8 @@ def _contestant_in_a_worker():
 def test_a_pool_worker_starts_its_contestants_from_the_fork_server_it_came_from():
     from concurrent.futures import ProcessPoolExecutor
 
+    from fdi_bench.processes import context, environment
     from fdi_bench.scale.executors import worker_start
-    from fdi_bench.scale.processes import context, environment
 
     with ProcessPoolExecutor(
         1, mp_context=context(), initializer=worker_start, initargs=(environment(),)
@@ -86,7 +86,7 @@ def test_a_pool_worker_starts_its_contestants_from_the_fork_server_it_came_from(
 def test_a_process_that_booted_its_own_fork_server_keeps_its_check():
     from multiprocessing import forkserver
 
-    from fdi_bench.scale.processes import share_fork_server, start_fork_server
+    from fdi_bench.processes import share_fork_server, start_fork_server
 
     start_fork_server()
     before = forkserver.ensure_running
@@ -139,7 +139,7 @@ def test_the_harness_begins_only_the_packages_own_detectors_in_the_workers(monke
     from fdi_bench.bench import harness
     from fdi_bench.bench.suite import load_suite
 
-    hostile = Path(__file__).parents[1] / "hostile_detectors"
+    hostile = Path(__file__).parent / "hostile_detectors"
     monkeypatch.syspath_prepend(str(hostile))
     begun = []
     suite = load_suite("paper")

@@ -889,8 +889,8 @@ class FigureDrawing:
         if jobs > 1 and len(self._todo) > 1:
             from concurrent.futures import ProcessPoolExecutor
 
+            from fdi_bench.processes import context, without_main
             from fdi_bench.scale.executors import worker_start
-            from fdi_bench.scale.processes import context, without_main
 
             # The workers start (and learn what __main__ is) while the jobs are submitted.
             with without_main():
@@ -936,7 +936,7 @@ class FigureDrawing:
     def cancel(self) -> None:
         """Stop drawing now (interrupted runs): the figures not yet drawn are dropped."""
         if self._pool is not None:
-            from fdi_bench.scale.processes import stop_pool
+            from fdi_bench.processes import stop_pool
 
             stop_pool(self._pool)
             self._pool = None

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from fdi_bench.processes import children_of, context, start_process
 from fdi_bench.sandbox import containment, transport
 from fdi_bench.sandbox.entrants import Contestant, DetectorFailure
 from fdi_bench.sandbox.server import _serve
@@ -43,7 +44,6 @@ from fdi_bench.sandbox.transport import (
     _SharedArrays,
     parse_reply,
 )
-from fdi_bench.scale.processes import context, start_process
 
 __all__ = [
     "Sandbox",
@@ -675,7 +675,7 @@ def contestants_cpu() -> float:
         if proc is None or proc.pid is None:
             continue
         # Its outer process and the inner one that serves (and what they reaped).
-        for p in (proc.pid, *containment.children_of(proc.pid)):
+        for p in (proc.pid, *children_of(proc.pid)):
             try:
                 fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
                 total += sum(int(f) for f in fields[11:15]) / _CLOCK_TICKS

@@ -62,7 +62,6 @@ __all__ = [
     "level_name",
     "cgroup_for",
     "cgroups_of",
-    "children_of",
     "remove_cgroup",
     "limit_reached",
     "sweep_cgroups",
@@ -623,35 +622,6 @@ def cgroups_of(pid: int) -> list[str]:
             if os.path.isdir(d := os.path.join(root, _name(pid)))]  # fmt: skip
 
 
-def children_of(pid: int) -> list[int]:
-    """The live children of ``pid`` (a contestant's outer process: its inner one, and the
-    orphans that came to it as subreaper): its threads' ``children`` files, or, on a
-    kernel without them, every process whose parent it is."""
-    out = []
-    try:
-        for tid in os.listdir(f"/proc/{pid}/task"):
-            text = open(f"/proc/{pid}/task/{tid}/children").read()
-            out += [int(x) for x in text.split()]
-    except FileNotFoundError:  # no CONFIG_PROC_CHILDREN (or no such process)
-        return _children_by_scan(pid)
-    except OSError:
-        pass
-    return out
-
-
-def _children_by_scan(pid: int) -> list[int]:
-    out = []
-    for name in os.listdir("/proc"):
-        if name.isdigit():
-            try:
-                stat = open(f"/proc/{name}/stat").read()
-                if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                    out.append(int(name))
-            except (OSError, ValueError, IndexError):
-                continue
-    return out
-
-
 def remove_cgroup(folders: list[str]) -> None:
     """Kill what is left in a contestant's cgroups and remove them."""
     for d in folders:
@@ -920,6 +890,8 @@ def _as_ended(status: int, rusage, limits: Limits) -> int:
 def _kill_descendants(me: int) -> None:
     """Kill every child of ``me`` (a subreaper: its descendants' orphans came to it), and
     reap them, until there are none."""
+    from fdi_bench.processes import children_of
+
     for _ in range(100):
         kids = children_of(me)
         if not kids:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fdi_bench.processes import watch_parent
 from fdi_bench.sandbox import containment
 from fdi_bench.sandbox.transport import (
     _COMPILING,
@@ -35,7 +36,6 @@ from fdi_bench.sandbox.transport import (
     _attach_scores,
     _mapped,
 )
-from fdi_bench.scale.processes import watch_parent
 
 __all__ = ["source_hash"]
 

@@ -14,7 +14,7 @@ import signal
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from fdi_bench.scale.processes import (
+from fdi_bench.processes import (
     apply_environment,
     close_on_exec,
     context,
@@ -58,7 +58,7 @@ def _single_threaded_children():
 def worker_start(env: dict | None = None, contestants: Sequence = ()) -> None:
     """In each pool worker: Ctrl-C is the parent's to handle (no traceback per worker),
     the worker ends when the parent does, and it sees the parent's drop-in folders and
-    caches (``env``, from :func:`fdi_bench.scale.processes.environment`). Its contestant
+    caches (``env``, from :func:`fdi_bench.processes.environment`). Its contestant
     processes come from the fork server it came from (no second one to boot). The
     ``contestants`` given begin to load at once (see :meth:`Executor.start`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -1,4 +1,4 @@
-"""Imported once by the fork server (:data:`fdi_bench.scale.processes.PRELOAD`): numba's
+"""Imported once by the fork server (:data:`fdi_bench.processes.PRELOAD`): numba's
 compiler is set up there, so that every process forked from it (pool workers, contestant
 processes) starts with it ready instead of setting it up again (about 0.25 s each on the
 reference machine, some 30 processes in a default run). Kernels still load from the disk

@@ -15,7 +15,7 @@ import pytest
 
 import fdi_bench
 from fdi_bench.evaluate.decision import Decision, motor_alarms
-from fdi_bench.scale.processes import keep_freed_memory
+from fdi_bench.processes import keep_freed_memory
 from fdi_bench.score import scoring
 
 keep_freed_memory()  # as every pool worker does: the passes' arrays reuse freed pages

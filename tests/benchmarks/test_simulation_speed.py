@@ -36,7 +36,7 @@ def test_paper_100s_warm(benchmark):
 
 _WORKER = """
 import time, numpy as np, fdi_bench
-from fdi_bench.scale.processes import keep_freed_memory
+from fdi_bench.processes import keep_freed_memory
 keep_freed_memory()  # as every pool worker does
 sc = fdi_bench.load_scenario("paper")
 fdi_bench.simulate(sc, seed=0)
