@@ -85,7 +85,7 @@ class SharedFiles:
         """Remove the stored files that no results folder links to any more."""
         try:
             entries = list(os.scandir(self.folder))
-        except FileNotFoundError:
+        except OSError:  # no store yet, or one this user cannot read: nothing to prune
             return
         for e in entries:
             try:
