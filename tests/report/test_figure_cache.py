@@ -92,3 +92,20 @@ def test_cancelled_figures_leave_no_worker_process_behind(tmp_path):
     for child in multiprocessing.active_children():
         child.join(10)
     assert not [c for c in multiprocessing.active_children() if c.is_alive()]
+
+
+def test_a_figure_edited_in_place_through_a_folder_is_drawn_again_not_linked(tmp_path):
+    """A reused figure is a hard link to the store's entry: an edit that keeps the file
+    (and its PNG signature) changes the entry too, and the next run must not hand it on."""
+    store = tmp_path / "store"
+    make_figures(_results(), tmp_path / "one", cache=store)
+    edited = tmp_path / "one" / "residuals_a.png"
+    assert edited.stat().st_nlink > 1  # one file with the store's entry
+    with open(edited, "r+b") as fh:  # in place, as an editor that keeps links writes
+        fh.seek(100)
+        fh.write(b"EDITED")
+    stats = {}
+    make_figures(_results(), tmp_path / "two", stats=stats, cache=store)
+    assert (stats["drawn"], stats["reused"]) == (1, 3)
+    again = (tmp_path / "two" / "residuals_a.png").read_bytes()
+    assert b"EDITED" not in again and again.startswith(b"\x89PNG")
