@@ -20,18 +20,6 @@ DETECTORS = ["diff-residual", "sm-uio", "sm-uio[mu_F=0.2]", "kalman",
 ROWS = [r for d in DETECTORS for r in (d, f"{d} + cusum")]
 
 
-@pytest.fixture
-def captured(monkeypatch):
-    """The figures a plot function draws, kept open instead of saved."""
-    figs = []
-    monkeypatch.setattr(figures, "_save", lambda fig, path, close=True: figs.append(fig))
-    yield figs
-    import matplotlib.pyplot as plt
-
-    for f in figs:
-        plt.close(f)
-
-
 # -- measuring -----------------------------------------------------------------------------
 
 

@@ -45,20 +45,6 @@ def test_the_tradeoff_figure_needs_a_group_with_faults(tmp_path):
 # -- complete figures: every case, legends, units, misses, labels --------------------------
 
 
-@pytest.fixture
-def captured(monkeypatch):
-    """The figures a plot function draws, kept open instead of saved."""
-    from fdi_bench.report import figures
-
-    figs = []
-    monkeypatch.setattr(figures, "_save", lambda fig, path, close=True: figs.append(fig))
-    yield figs
-    import matplotlib.pyplot as plt
-
-    for f in figs:
-        plt.close(f)
-
-
 def _legend_labels(fig) -> list[str]:
     return [t.get_text() for leg in fig.legends for t in leg.get_texts()]
 

@@ -29,25 +29,7 @@ import pytest
 
 from fdi_bench.cli import main
 
-SCEN = """
-duration = 6.0
-sample_period = 1e-3
-[[faults]]
-motor = "back"
-gamma = 0.7
-start = 3.0
-"""
-
-SUITE = """
-version = 3
-seeds = 1
-calibration_seeds = 1
-settling = 2.0
-transition = 0.5
-detectors = ["diff-residual"]
-[[cases]]
-scenario = "short.toml"
-"""
+from .test_html import SCEN, SUITE  # the same short back-motor fault and suite
 
 WIDTH = 1280
 
