@@ -12,7 +12,7 @@ from fdi_bench.detect.linear_observer import (
     pack_observer,
     sensor_variance,
 )
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 ENCODER_PULSES = (4096, 4096, 8192)  # the rig's encoders, pulses per revolution (Section 7)
 

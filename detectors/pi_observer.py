@@ -13,7 +13,7 @@ from fdi_bench.detect.linear_observer import (
     channel_models,
     pack_observer,
 )
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 
 def default_poles(n: int, omega: float) -> np.ndarray:

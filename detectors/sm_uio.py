@@ -8,12 +8,12 @@ from numba import njit
 from fdi_bench.detect.canonical import canonical_form, observer_gains
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
 from fdi_bench.numerics import kernel_input, lowpass, sign
-from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
-from fdi_bench.sim.plant import (
+from fdi_bench.plants.helicopter.model import (
     elevation_subsystem,
     equilibrium_input,
     pitch_travel_subsystem,
 )
+from fdi_bench.sim.differentiator import LevantDifferentiator, diff_step, levant3_euler
 
 C1 = np.array([[1.0, 1.0]])  # (21): eps + eps_dot
 C2 = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # (25): rho + rho_dot, theta

@@ -36,7 +36,10 @@ _API = {
     "Trace": "fdi_bench.sim.trace",
     "simulate": "fdi_bench.sim.simulation",
     "simulate_chunks": "fdi_bench.sim.simulation",
-    "HELICOPTER": "fdi_bench.sim.signals",
+    "Plant": "fdi_bench.sim.plant",
+    "get_plant": "fdi_bench.sim.plant",
+    "register_plant": "fdi_bench.sim.plant",
+    "plant_kinds": "fdi_bench.sim.plant",
     "Suite": "fdi_bench.bench.suite",
     "load_suite": "fdi_bench.bench.suite",
     "suite_from_dict": "fdi_bench.bench.suite",
@@ -47,8 +50,8 @@ _API = {
 __all__ = [
     "Detector",
     "DetectorResult",
-    "HELICOPTER",
     "Measurements",
+    "Plant",
     "Results",
     "Scenario",
     "ScenarioError",
@@ -58,10 +61,13 @@ __all__ = [
     "as_measurements",
     "check_detector",
     "get_detector",
+    "get_plant",
     "list_detectors",
     "list_scenarios",
     "load_scenario",
     "load_suite",
+    "plant_kinds",
+    "register_plant",
     "run_suite",
     "simulate",
     "simulate_chunks",
@@ -76,8 +82,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from fdi_bench.detect.measurements import Measurements, as_measurements
     from fdi_bench.detect.registry import get_detector, list_detectors
     from fdi_bench.score.results import Results
+    from fdi_bench.sim.plant import Plant, get_plant, plant_kinds, register_plant
     from fdi_bench.sim.scenario import Scenario, list_scenarios, load_scenario
-    from fdi_bench.sim.signals import HELICOPTER
     from fdi_bench.sim.simulation import simulate, simulate_chunks
     from fdi_bench.sim.trace import Trace
     from fdi_bench.tomlfile import ScenarioError

@@ -20,7 +20,7 @@ from fdi_bench.cli_args import (
     seed_count,
     timeout,
 )
-from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.validation import cut, did_you_mean
 
 __all__ = ["main"]

@@ -16,7 +16,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
               "fdi_bench/resources.py", "fdi_bench/validation.py", "fdi_bench/interrupts.py",
               "fdi_bench/storage.py", "fdi_bench/hashing.py", "fdi_bench/tomlfile.py",
               "fdi_bench/parameters.py", "fdi_bench/processes.py")),
-    ("sim", ("fdi_bench/sim/",)),
+    ("sim", ("fdi_bench/sim/", "fdi_bench/plants/")),
     ("detect", ("fdi_bench/detect/", "detectors/")),
     ("evaluate", ("fdi_bench/evaluate/", "evaluators/")),
     ("contestants' sandbox", ("fdi_bench/sandbox/",)),

@@ -24,6 +24,7 @@ from fdi_bench.bench.tasks import (
 )
 from fdi_bench.evaluate.decision import calibrate
 from fdi_bench.hashing import content_key
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.sandbox.entrants import (
     EvaluatorEntrant,
     Reference,
@@ -36,7 +37,6 @@ from fdi_bench.scale.fingerprints import record_fingerprint
 from fdi_bench.scale.store import RecordStore
 from fdi_bench.sim.randomness import salt_digest
 from fdi_bench.sim.scenario import Scenario, scenario_from_dict
-from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.version import __version__
 
 __all__ = [

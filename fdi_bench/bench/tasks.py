@@ -24,6 +24,8 @@ import numpy as np
 
 from fdi_bench.evaluate.calibration import CalibrationData
 from fdi_bench.evaluate.decision import Decision, motor_alarms
+from fdi_bench.plants.helicopter.model import equilibrium_voltage
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.sandbox.client import contestants_cpu, sandbox_for
 from fdi_bench.sandbox.entrants import (
     DetectorFailure,
@@ -36,9 +38,7 @@ from fdi_bench.sandbox.transport import SharedRecord, SharedScores
 from fdi_bench.score import scoring
 from fdi_bench.score.metrics import METRICS
 from fdi_bench.score.scoring import RunData
-from fdi_bench.sim.plant import equilibrium_voltage
 from fdi_bench.sim.scenario import Scenario
-from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.sim.simulation import Trace, simulate, simulate_chunks
 
 __all__ = [

@@ -27,8 +27,8 @@ from fdi_bench.detect.measurements import (
     as_measurements,
 )
 from fdi_bench.parameters import Parameterized
-from fdi_bench.sim.plant import PlantParams
-from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.plants.helicopter.model import PlantParams
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.validation import check_number
 
 T = TypeVar("T")

@@ -28,7 +28,7 @@ from numba import njit
 
 from fdi_bench.detect.detector import Detector, Measurements, StreamInfo
 from fdi_bench.numerics import kernel_input
-from fdi_bench.sim.plant import (
+from fdi_bench.plants.helicopter.model import (
     PlantParams,
     elevation_subsystem,
     equilibrium_input,

@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fdi_bench.sim.plant import WORKSPACE, Actuator, PlantParams
-from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.plants.helicopter.model import WORKSPACE, PlantParams
+from fdi_bench.plants.helicopter.spec import HELICOPTER
+from fdi_bench.sim.plant import Actuator
 
 __all__ = ["StreamInfo", "Measurements", "MeasurementError", "as_measurements", "OPAQUE_SOURCE"]
 

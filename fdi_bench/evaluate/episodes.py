@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 
 __all__ = ["EPISODE_COLUMNS", "alarm_episodes", "episodes_path"]
 

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.report.tables import kf_table, tradeoff_table
 from fdi_bench.score.results import Results, SeriesKey
 from fdi_bench.sim.faults import FaultEvent
-from fdi_bench.sim.signals import HELICOPTER
 from fdi_bench.storage import atomic_path
 
 __all__ = [

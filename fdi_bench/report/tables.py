@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.score.metrics import (
     METRICS,
     TRADEOFF_FACTORS,
@@ -23,7 +24,6 @@ from fdi_bench.score.metrics import (
 )
 from fdi_bench.score.metrics import number_or_none as _num
 from fdi_bench.score.results import Results
-from fdi_bench.sim.signals import HELICOPTER
 
 MOTORS = HELICOPTER.motors
 

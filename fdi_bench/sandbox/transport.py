@@ -494,7 +494,7 @@ def _attach_arrays(desc: dict) -> dict[str, np.ndarray]:
 def _attach(desc: dict):
     """The record's arrays, mapped read-only, as Measurements with an opaque source."""
     from fdi_bench.detect.measurements import Measurements
-    from fdi_bench.sim.plant import PlantParams
+    from fdi_bench.plants.helicopter.model import PlantParams
 
     arrays = _attach_arrays(desc)
     return Measurements(

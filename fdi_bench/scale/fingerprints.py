@@ -21,7 +21,7 @@ _PKG = Path(__file__).resolve().parent.parent
 # Source files (relative to the package) per group of code.
 GROUPS: dict[str, tuple[str, ...]] = {
     # The trace: plant, controllers, differentiator, faults, scenario, closed loop.
-    "simulation": ("sim/*.py", "numerics.py"),
+    "simulation": ("sim/*.py", "plants/*.py", "plants/*/*.py", "numerics.py"),
     # What a contestant sees and how it is run.
     "detection": ("detect/*.py", "parameters.py", "sandbox/*.py", "numerics.py"),
     # Statistics and records made from a trace and the scores.

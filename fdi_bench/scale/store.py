@@ -102,8 +102,8 @@ def _check_curve(curve) -> str | None:
     """A trade-off curve (or None): per factor of the sweep, lists of numbers."""
     if curve is None:
         return None
+    from fdi_bench.plants.helicopter.spec import HELICOPTER
     from fdi_bench.score.metrics import TRADEOFF_FACTORS
-    from fdi_bench.sim.signals import HELICOPTER
 
     if not isinstance(curve, dict) or not isinstance(curve.get("healthy_hours"), float):
         return "curve: not an object with healthy_hours"
@@ -126,7 +126,7 @@ def _check_cl(body) -> str | None:
 
 
 def _check_cal(arrays: dict[str, np.ndarray]) -> str | None:
-    from fdi_bench.sim.signals import HELICOPTER
+    from fdi_bench.plants.helicopter.spec import HELICOPTER
 
     for m in HELICOPTER.motors:
         a = arrays.get(m)

@@ -28,8 +28,8 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.numerics import _bits
+from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.score.metrics import TRADEOFF_FACTORS
-from fdi_bench.sim.signals import HELICOPTER
 
 __all__ = [
     "RunData",

@@ -18,11 +18,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.sim.plant import DEFAULT_PLANT, get_plant
 from fdi_bench.validation import show
 
 __all__ = [
-    "MOTORS",
     "FAULT_KINDS",
     "Fault",
     "FaultEvent",
@@ -36,7 +35,6 @@ __all__ = [
     "fault_profiles",
 ]
 
-MOTORS = HELICOPTER.motors
 FAULT_KINDS: dict[str, type[Fault]] = {}
 
 
@@ -62,8 +60,10 @@ class FaultEvent:
 class Fault:
     """A fault on one motor; the subclasses are the kinds.
 
-    ``motor`` is ``"front"`` or ``"back"``; every kind also has ``gamma``, the remaining
-    efficiency in (0, 1] (0.7 is a 30 % drop), 1 where the kind leaves it alone.
+    ``motor`` names one of the plant's channels (checked where the plant is known: a
+    scenario's ``[[faults]]``, :func:`make_fault`); every kind also has ``gamma``, the
+    remaining efficiency in (0, 1] (0.7 is a 30 % drop), 1 where the kind leaves it
+    alone.
     """
 
     motor: str
@@ -71,7 +71,8 @@ class Fault:
     keys: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self):
-        HELICOPTER.index(self.motor)  # ValueError naming the motors
+        if not isinstance(self.motor, str) or not self.motor:
+            raise ValueError(f"motor must be a channel's name, got {self.motor!r}")
 
     def segments(self) -> tuple[tuple[float, float], ...]:
         """The (start, end) intervals during which the fault acts."""
@@ -280,29 +281,33 @@ class Bias(Fault):
         return {**super().to_dict(), **_interval_dict(self), "bias": self.bias}
 
 
-def make_fault(motor: str, kind: str = "persistent", **fields) -> Fault:
-    """A fault of a registered kind by name, e.g. ``make_fault("back", gamma=0.7)``."""
-    HELICOPTER.index(motor)
+def make_fault(motor: str, kind: str = "persistent", *, plant: str = DEFAULT_PLANT,
+               **fields) -> Fault:  # fmt: skip
+    """A fault of a registered kind by name on a channel of ``plant``, e.g.
+    ``make_fault("back", gamma=0.7)``."""
+    get_plant(plant).spec.index(motor)  # ValueError naming the channels
     if kind not in FAULT_KINDS:
         raise ValueError(f"kind must be one of {', '.join(FAULT_KINDS)}, got {kind!r}")
     return FAULT_KINDS[kind](motor, **fields)
 
 
-def fault_profiles(faults, t: np.ndarray):
-    """Per-sample truth for both motors at the sorted times ``t``.
+def fault_profiles(faults, t: np.ndarray, motors: tuple[str, ...]):
+    """Per-sample truth for every channel at the sorted times ``t``.
 
     Returns
     -------
-    gamma, bias : ndarray, shape (2, len(t))
-        Efficiency and additive bias (V); row 0 is the front motor, row 1 the back.
-    active : ndarray of bool, shape (2, len(t))
-        Whether each motor is inside a fault interval.
+    gamma, bias : ndarray, shape (len(motors), len(t))
+        Efficiency and additive bias (input unit), one row per channel of ``motors``.
+    active : ndarray of bool, shape (len(motors), len(t))
+        Whether each channel is inside a fault interval.
     """
-    n, m = t.shape[0], len(HELICOPTER.channels)
+    n, m = t.shape[0], len(motors)
     gamma = np.ones((m, n))
     bias = np.zeros((m, n))
     active = np.zeros((m, n), dtype=bool)
     for f in faults:
-        row = HELICOPTER.index(f.motor)
+        if f.motor not in motors:
+            raise ValueError(f"motor must be one of {', '.join(motors)}, got {f.motor!r}")
+        row = motors.index(f.motor)
         f.apply(t, gamma[row], bias[row], active[row])
     return gamma, bias, active

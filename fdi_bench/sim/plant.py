@@ -1,179 +1,188 @@
-"""The 3-DoF helicopter: parameters (Table 2), nonlinear model (1a)-(1c), linearization (6)-(12).
+"""A plant as one object: :class:`Plant`, and the registry that finds one by its kind.
 
-Angles are deviations in radians: elevation ``eps``, pitch ``rho``, travel ``theta``; the
-state is ``x = [eps, rho, theta, eps_dot, rho_dot, theta_dot]``.
+A plant holds what fdi-bench simulates and what its detectors are told: the signal spec
+(outputs, rates, actuator channels and their names), the parameters with their defaults,
+the dynamics written once, the workspace, the actuators, the sensors' defaults, the
+controller family with its gain sets, and the closed loop that runs them. A scenario names
+its plant in its ``[plant]`` table (``kind = "helicopter"``, the default); everything
+downstream asks the plant, never a plant's name, for shapes and names.
+
+The built-in plants live in ``fdi_bench/plants/<kind>/``, one folder each; another is
+registered with :func:`register_plant` (in the module that defines it, or a module the
+workers import).
 """
 
 from __future__ import annotations
 
+import importlib
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from fdi_bench.sim.signals import SignalSpec
+
 __all__ = [
-    "PlantParams",
     "Actuator",
-    "WORKSPACE",
-    "accelerations",
-    "dynamics",
-    "equilibrium_voltage",
-    "equilibrium_input",
-    "linearize",
-    "elevation_subsystem",
-    "pitch_travel_subsystem",
+    "Plant",
+    "PlantRun",
+    "DEFAULT_PLANT",
+    "register_plant",
+    "get_plant",
+    "plant_kinds",
+    "param_names",
 ]
 
-# Table 1: |eps| <= 25 deg, |rho| <= 90 deg; travel is unbounded.
-WORKSPACE = {"eps": math.radians(25.0), "rho": math.radians(90.0)}
+DEFAULT_PLANT = "helicopter"
 
-
-@dataclass(frozen=True)
-class PlantParams:
-    """Physical parameters of the helicopter, Table 2 defaults (SI units)."""
-
-    J_eps: float = 0.91  # kg m^2, elevation inertia
-    J_rho: float = 0.0364  # kg m^2, pitch inertia
-    J_theta: float = 0.91  # kg m^2, travel inertia
-    K_p: float = 0.686  # N, flight constant (listed in Table 2, unused by (1))
-    K_f: float = 0.1188  # N/V, force-voltage constant of the propellers
-    M_h: float = 1.15  # kg, helicopter body
-    M_w: float = 1.87  # kg, counterweight
-    L_a: float = 0.66  # m, travel axis to body
-    L_h: float = 0.177  # m, pitch axis to each motor
-    L_w: float = 0.47  # m, travel axis to counterweight
-    g: float = 9.81  # m/s^2
-
-    @property
-    def tau_g(self) -> float:
-        """Gravitational torque about the elevation axis, tau_g = g (M_w L_w - M_h L_a)."""
-        return self.g * (self.M_w * self.L_w - self.M_h * self.L_a)
-
-    def replace(self, **changes: float) -> PlantParams:
-        """Return a copy with some parameters changed."""
-        return replace(self, **changes)
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-    def as_array(self) -> np.ndarray:
-        """Parameters packed for the kernels: J_eps, J_rho, J_theta, K_f, L_a, L_h, tau_g."""
-        return np.array(
-            [self.J_eps, self.J_rho, self.J_theta, self.K_f, self.L_a, self.L_h, self.tau_g],
-            dtype=np.float64,
-        )
-
-    @classmethod
-    def names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
+# The plants that ship with fdi-bench: their kind and the module that defines ``PLANT``,
+# imported on first use (so that importing the simulator loads no plant it does not run).
+_BUILT_IN = {"helicopter": "fdi_bench.plants.helicopter.plant"}
+_REGISTRY: dict[str, Plant] = {}
 
 
 @dataclass(frozen=True)
 class Actuator:
-    """Motor/propeller actuation: first-order lag (20) and voltage saturation (Table 1).
+    """Every actuator channel's dynamics: a first-order lag and a saturation.
 
-    ``mu`` is the lag time constant in seconds (0 means ideal); ``V_max`` the saturation.
+    ``mu`` is the lag's time constant in seconds (0 means ideal); ``V_max`` the bound on
+    the input reaching the actuator, in the spec's input unit.
     """
 
     mu: float = 0.2
     V_max: float = 12.0
 
 
-def equilibrium_voltage(params: PlantParams | None = None, eps_bar: float = 0.0) -> float:
-    """Motor voltage at the operating point, V_eq = -tau_g cos(eps_bar) / (2 K_f L_a)  (32)."""
-    p = params or PlantParams()
-    return -p.tau_g * math.cos(eps_bar) / (2.0 * p.K_f * p.L_a)
+class PlantRun(Protocol):
+    """One closed-loop run of a plant, advanced piece by piece."""
+
+    def pieces(self, per: int) -> Iterator[Any]:
+        """Consecutive :class:`~fdi_bench.sim.trace.Trace` pieces of ``per`` plant steps
+        (the last may be shorter), ending early at a divergence."""
 
 
-def equilibrium_input(params: PlantParams | None = None, eps_bar: float = 0.0) -> float:
-    """Sum input at the operating point, u_seq = V_f + V_b = 2 V_eq (5), (32)."""
-    return 2.0 * equilibrium_voltage(params, eps_bar)
+def param_names(params_type) -> tuple[str, ...]:
+    """The fields of a plant's parameter dataclass."""
+    return tuple(f.name for f in fields(params_type))
 
 
-def accelerations(eps, rho, F_f, F_b, J_eps, J_rho, J_theta, L_a, L_h, tau_g):
-    """(1a)-(1c), written once: the angular accelerations (eps, rho, theta) for the
-    propeller thrusts F_f, F_b in newtons, on plain floats. :func:`dynamics` calls it as
-    it is; the simulator's integrators (``fdi_bench.sim.simulation``) call it compiled
-    (``njit(inline="always")`` there, so this module, which the report imports through
-    the detector contract, needs no numba; the word njit here also puts this file in the
-    kernels' cache fingerprint, ``resources.kernel_fingerprint``)."""
-    F_sum = F_f + F_b
-    return (
-        (L_a * math.cos(rho) * F_sum + tau_g * math.cos(eps)) / J_eps,  # (1a)
-        L_h * (F_f - F_b) / J_rho,  # (1b)
-        -L_a * math.sin(rho) * F_sum / J_theta,  # (1c)
-    )
+class Plant:
+    """One plant: subclass it, set the class attributes, and implement :meth:`start`.
 
-
-def dynamics(x: np.ndarray, F_f: float, F_b: float, params: PlantParams) -> np.ndarray:
-    """State derivative of (1a)-(1c) given the propeller thrusts F_f, F_b in newtons.
-
-    With ideal actuators ``F = K_f V``; (20) adds the lag. The same
-    :func:`accelerations` as the simulator integrates."""
-    p = params
-    eps_dd, rho_dd, theta_dd = accelerations(
-        float(x[0]), float(x[1]), float(F_f), float(F_b),
-        p.J_eps, p.J_rho, p.J_theta, p.L_a, p.L_h, p.tau_g,
-    )  # fmt: skip
-    return np.array([x[3], x[4], x[5], eps_dd, rho_dd, theta_dd])
-
-
-def linearize(params: PlantParams | None = None, eps_bar: float = 0.0):
-    """Linearization (6)-(7) about X = [eps_bar, 0, 0, 0, 0, 0], U = [u_seq, 0].
-
-    Returns a python-control ``StateSpace`` with inputs ``u = [u_s, u_d]`` (5) and outputs
-    the three angles.
+    Class attributes
+    ----------------
+    kind : str
+        The name a scenario's ``[plant] kind`` gives, e.g. ``"helicopter"``.
+    spec : SignalSpec
+        Outputs, rates (the state is the outputs then the rates), actuator channels.
+    params : type
+        A frozen dataclass of positive floats with ``replace(**changes)``: the plant's
+        physical parameters; its defaults are the plant's. Scenarios give the true
+        plant's (``[plant]``) and the design model's (``[model]``) as overrides of them.
+    gain_sets : mapping of str to a frozen dataclass of floats
+        The controller family's gain sets by name, the first the default.
+    initial_state_deg : tuple of float
+        The default initial state (angles in degrees; the state's other entries as they
+        are), one value per state.
+    workspace : mapping of output name to float
+        Where a run stays, ``|output| <= bound`` (radians); a run that leaves it stops.
+    actuator : Actuator
+        The actuators' default lag and saturation.
+    pulses : tuple of int
+        Encoder pulses per revolution of each output, where quantization is on.
+    report : str
+        The module that registers the plant's own tables and findings with the report
+        (``""``: none).
     """
-    import control
 
-    p = params or PlantParams()
-    A = np.zeros((6, 6))
-    A[0, 3] = A[1, 4] = A[2, 5] = 1.0
-    A[3, 0] = -p.tau_g * math.sin(eps_bar) / p.J_eps
-    A[5, 1] = p.tau_g * math.cos(eps_bar) / p.J_theta
-    B = np.zeros((6, 2))
-    B[3, 0] = p.K_f * p.L_a / p.J_eps
-    B[4, 1] = p.K_f * p.L_h / p.J_rho
-    C = np.hstack([np.eye(3), np.zeros((3, 3))])
-    return control.ss(
-        A,
-        B,
-        C,
-        np.zeros((3, 2)),
-        inputs=["u_s", "u_d"],
-        outputs=["eps", "rho", "theta"],
-        states=["eps", "rho", "theta", "eps_dot", "rho_dot", "theta_dot"],
-        name="helicopter",
-    )
+    kind: ClassVar[str] = ""
+    spec: ClassVar[SignalSpec]
+    params: ClassVar[type]
+    gain_sets: ClassVar[Mapping[str, Any]] = {}
+    initial_state_deg: ClassVar[tuple[float, ...]] = ()
+    workspace: ClassVar[Mapping[str, float]] = {}
+    actuator: ClassVar[Actuator] = Actuator()
+    pulses: ClassVar[tuple[int, ...]] = ()
+    report: ClassVar[str] = ""
+
+    # -- the parts a scenario is checked against -----------------------------------------
+
+    @property
+    def default_gain_set(self) -> str:
+        return next(iter(self.gain_sets))
+
+    @property
+    def n_states(self) -> int:
+        return len(self.spec.states)
+
+    def check_params(self, params) -> str | None:
+        """Why ``params`` cannot be simulated or designed with (None: they can)."""
+        return None
+
+    def check_gains(self, gains) -> tuple[str, str] | None:
+        """``(field, why)`` if ``gains`` are unusable (None: they are usable)."""
+        return None
+
+    def check_initial_state(self, x0_deg) -> str | None:
+        """Why the initial state (degrees) lies outside the workspace (None: inside)."""
+        names = [s.name for s in self.spec.outputs]
+        for name, bound in self.workspace.items():
+            if abs(math.radians(x0_deg[names.index(name)])) > bound:
+                limits = ", ".join(
+                    f"|{n}| <= {math.degrees(b):g} deg" for n, b in self.workspace.items()
+                )
+                return f"must lie within the workspace ({limits}), got {list(x0_deg)}"
+        return None
+
+    # -- the closed loop ------------------------------------------------------------------
+
+    def start(self, scenario, seed: int, salt: int | None = None) -> PlantRun:
+        """A closed-loop run of ``scenario`` (drawn), measurement noise from ``seed``
+        (and ``salt``, for held-out runs)."""
+        raise NotImplementedError
+
+    def study(self, scenario) -> dict[str, float]:
+        """Numbers a fault-free run's record keeps about its scenario's plant and model,
+        for the plant's own tables (e.g. the helicopter's K_f study). Default: none."""
+        return {}
+
+    def __repr__(self) -> str:
+        return f"<plant {self.kind}: {self.spec.plant}>"
 
 
-def elevation_subsystem(
-    params: PlantParams | None = None, eps_bar: float = 0.0, C: np.ndarray | None = None
-):
-    """Elevation subsystem (8): x1 = [eps, eps_dot], input u_s; ``C`` defaults to [1 0]."""
-    import control
+def register_plant(plant: Plant, replace: bool = False) -> Plant:
+    """Make ``plant`` available to scenarios as ``[plant] kind = plant.kind``."""
+    kind = plant.kind
+    if not kind or not isinstance(kind, str):
+        raise ValueError(f"a plant needs a kind (a non-empty name), got {kind!r}")
+    if (
+        not replace
+        and (kind in _REGISTRY or kind in _BUILT_IN)
+        and _REGISTRY.get(kind) is not plant
+    ):
+        raise ValueError(f"a plant of kind {kind!r} is registered already")
+    _REGISTRY[kind] = plant
+    return plant
 
-    p = params or PlantParams()
-    A1 = np.array([[0.0, 1.0], [-p.tau_g * math.sin(eps_bar) / p.J_eps, 0.0]])
-    B1 = np.array([[0.0], [p.K_f * p.L_a / p.J_eps]])
-    C1 = np.array([[1.0, 0.0]]) if C is None else np.atleast_2d(np.asarray(C, dtype=float))
-    return control.ss(A1, B1, C1, np.zeros((C1.shape[0], 1)), name="elevation")
+
+def plant_kinds() -> tuple[str, ...]:
+    """The kinds a scenario may name: the built-in plants, then those registered."""
+    return (*_BUILT_IN, *(k for k in _REGISTRY if k not in _BUILT_IN))
 
 
-def pitch_travel_subsystem(
-    params: PlantParams | None = None, eps_bar: float = 0.0, C: np.ndarray | None = None
-):
-    """Pitch-travel subsystem (12): x2 = [rho, theta, rho_dot, theta_dot], input u_d."""
-    import control
+def get_plant(kind: str = DEFAULT_PLANT) -> Plant:
+    """The plant of ``kind``; ValueError naming the kinds there are."""
+    plant = _REGISTRY.get(kind)
+    if plant is not None:
+        return plant
+    if kind in _BUILT_IN:
+        plant = importlib.import_module(_BUILT_IN[kind]).PLANT
+        return _REGISTRY.setdefault(kind, plant)
+    raise ValueError(f"unknown plant kind {kind!r}; allowed: {', '.join(plant_kinds())}")
 
-    p = params or PlantParams()
-    A2 = np.zeros((4, 4))
-    A2[0, 2] = A2[1, 3] = 1.0
-    A2[3, 0] = p.tau_g * math.cos(eps_bar) / p.J_theta
-    B2 = np.array([[0.0], [0.0], [p.K_f * p.L_h / p.J_rho], [0.0]])
-    C2 = (
-        np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
-        if C is None
-        else np.atleast_2d(np.asarray(C, dtype=float))
-    )
-    return control.ss(A2, B2, C2, np.zeros((C2.shape[0], 1)), name="pitch-travel")
+
+def params_array(params) -> np.ndarray:
+    """A parameter dataclass's fields as float64, in field order."""
+    return np.array([getattr(params, n) for n in param_names(type(params))], dtype=np.float64)

@@ -1,9 +1,11 @@
 """Scenarios: one closed-loop experiment, loaded from a TOML file and validated.
 
-A scenario holds everything :func:`fdi_bench.simulate` needs except the seed: timing,
-initial state, gains, the *true* plant and the *model* the controllers (and detectors)
-are designed with, actuators, sensors, differentiator and faults. See ``scenarios/`` for
-the shipped files and the README for every key.
+A scenario holds everything :func:`fdi_bench.simulate` needs except the seed: its plant
+(``[plant] kind``, the helicopter by default), timing, initial state, gains, the *true*
+plant's parameters and the *model* the controllers (and detectors) are designed with,
+actuators, sensors, differentiator and faults. What depends on the plant (parameters, gain
+sets, the state's length, the workspace, channel names) is checked against it. See
+``scenarios/`` for the shipped files and the README for every key.
 
 Fault times and sizes and the initial angles may be ranges, ``{uniform = [low, high]}``,
 drawn per seed (:meth:`Scenario.drawn`): from the seed alone for the public draws, or from
@@ -23,10 +25,10 @@ from typing import Any
 import numpy as np
 
 from fdi_bench.resources import scenario_dirs
-from fdi_bench.sim.controllers import GAIN_SETS, CTAGains
-from fdi_bench.sim.faults import FAULT_KINDS, MOTORS, Fault
-from fdi_bench.sim.plant import Actuator, PlantParams
+from fdi_bench.sim.faults import FAULT_KINDS, Fault
+from fdi_bench.sim.plant import DEFAULT_PLANT, Actuator, Plant, get_plant, param_names, plant_kinds
 from fdi_bench.sim.randomness import generator
+from fdi_bench.sim.signals import SignalSpec
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
 from fdi_bench.validation import cut, did_you_mean, env_limit, show
 
@@ -50,7 +52,7 @@ class Sensors:
 
     noise: float = 3e-4  # rad, half-width of the uniform noise on each angle
     quantization: bool = False
-    pulses: tuple[int, int, int] = (4096, 4096, 8192)  # Section 7, per revolution
+    pulses: tuple[int, ...] = (4096, 4096, 8192)  # per revolution, per output
     gyros: bool = False
     gyro_noise: float = 1e-3  # rad/s, half-width
 
@@ -61,7 +63,7 @@ class DifferentiatorConfig:
     advanced per sample (``euler``, the paper's; ``livne-levant``; ``implicit``)."""
 
     order: int = 3
-    L: tuple[float, float, float] = (300.0, 300.0, 300.0)
+    L: tuple[float, ...] = (300.0, 300.0, 300.0)  # per output
     discretization: str = "euler"
 
 
@@ -92,16 +94,18 @@ class Scenario:
 
     id: str
     description: str = ""
+    kind: str = DEFAULT_PLANT  # the plant's kind, ``[plant] kind``
     duration: float = 100.0
     dt: float = 1e-4
     sample_period: float = 1e-4
     plant_integrator: str = "euler"  # or "rk4": the plant only, at dt
-    initial_state_deg: tuple[float, ...] = (3.0, 5.0, -2.0, 0.0, 0.0, 0.0)
-    gain_set: str = "simulation"
-    gains: CTAGains = GAIN_SETS["simulation"]
+    # None: the plant's defaults (its initial state, first gain set, parameters).
+    initial_state_deg: tuple[float, ...] | None = None
+    gain_set: str | None = None
+    gains: Any = None
     feedback: str = "estimated"
-    plant: PlantParams = PlantParams()
-    model: PlantParams = PlantParams()
+    plant: Any = None  # the true plant's parameters, the plant's ``params`` type
+    model: Any = None  # the design model's, the same type
     actuator: Actuator = Actuator()
     sensors: Sensors = Sensors()
     differentiator: DifferentiatorConfig = DifferentiatorConfig()
@@ -111,6 +115,28 @@ class Scenario:
     # follows its drawn ``start``: (index, table).
     ranged_faults: tuple[tuple[int, str], ...] = ()
     source: str = field(default="<memory>", compare=False)
+
+    def __post_init__(self):
+        system = self.system
+        for name, default in (
+            ("initial_state_deg", lambda: tuple(system.initial_state_deg)),
+            ("gain_set", lambda: system.default_gain_set),
+            ("gains", lambda: system.gain_sets[self.gain_set]),
+            ("plant", system.params),
+            ("model", system.params),
+        ):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, default())
+
+    @property
+    def system(self) -> Plant:
+        """The plant object this scenario runs (:func:`fdi_bench.sim.plant.get_plant`)."""
+        return get_plant(self.kind)
+
+    @property
+    def spec(self) -> SignalSpec:
+        """The plant's signal spec: outputs, rates, channels and their names."""
+        return self.system.spec
 
     @property
     def initial_state(self) -> tuple[float, ...]:
@@ -134,7 +160,8 @@ class Scenario:
     def fault_events(self):
         """Every fault interval, sorted by start time."""
         events = [e for f in self.faults for e in f.events()]
-        return sorted(events, key=lambda e: (e.start, MOTORS.index(e.motor)))
+        motors = self.spec.motors
+        return sorted(events, key=lambda e: (e.start, motors.index(e.motor)))
 
     def drawn(self, seed: int, salt: int | None = None) -> Scenario:
         """This scenario with every range drawn: from ``seed`` alone (public draws) or
@@ -190,7 +217,10 @@ class Scenario:
             "initial_state_deg": list(self.initial_state_deg),
             "gains": {"set": self.gain_set, **self.gains.to_dict()},
             "feedback": self.feedback,
-            "plant": self.plant.to_dict(),
+            # The default kind is left out, so the helicopter's scenarios keep the
+            # content (record keys, held-out draws) they had before plants had kinds.
+            "plant": ({} if self.kind == DEFAULT_PLANT else {"kind": self.kind})
+            | self.plant.to_dict(),
             "model": self.model.to_dict(),
             "actuator": {"mu": self.actuator.mu, "V_max": self.actuator.V_max},
             "sensors": {
@@ -209,7 +239,7 @@ class Scenario:
         }
 
     def with_changes(self, changes: dict[str, Any], source: str | None = None) -> Scenario:
-        """A new scenario with dotted-key changes, e.g. ``{"model.K_f": 0.4}``, validated."""
+        """A new scenario with dotted-key changes, e.g. ``{"model.J_eps": 0.8}``, validated."""
         data = self.to_dict()
         for dotted, value in changes.items():
             _set_dotted(data, dotted, value, source or self.source)
@@ -218,7 +248,7 @@ class Scenario:
     def quanta(self) -> np.ndarray:
         """Encoder resolution per angle in radians (0 where quantization is off)."""
         if not self.sensors.quantization:
-            return np.zeros(3)
+            return np.zeros(len(self.spec.outputs))
         return np.array([2.0 * math.pi / p for p in self.sensors.pulses])
 
 
@@ -244,41 +274,49 @@ _SCENARIO_KEYS = (
 )
 
 
-def _params(data, source, path, base: PlantParams) -> PlantParams:
+def _kind(raw, source: str) -> str:
+    """The plant's kind, from the ``[plant]`` table (the helicopter by default)."""
+    if not isinstance(raw, dict):
+        return DEFAULT_PLANT  # none given; _params reports a table of the wrong type
+    return TableReader(raw, source, "plant").string("kind", DEFAULT_PLANT, allowed=plant_kinds())
+
+
+def _params(data, source, path, system: Plant, own: tuple[str, ...] = ()):
     r = TableReader(data, source, path)
-    values = {
-        name: r.number(name, getattr(base, name), low=0.0, low_open=True)
-        for name in PlantParams.names()
-    }
-    r.finish(PlantParams.names())
-    return PlantParams(**values)
+    base = system.params()
+    names = param_names(system.params)
+    values = {name: r.number(name, getattr(base, name), low=0.0, low_open=True) for name in names}
+    r.finish((*own, *names))
+    return system.params(**values)
 
 
-def _gains(raw, source) -> tuple[str, CTAGains]:
+def _gains(raw, source, system: Plant) -> tuple[str, Any]:
+    sets = system.gain_sets
+    default = system.default_gain_set
     if isinstance(raw, str) or raw is None:
-        name = raw or "simulation"
-        if name not in GAIN_SETS:
+        name = raw or default
+        if name not in sets:
             raise ScenarioError(
                 source,
                 "gains",
                 f"unknown gain set {name!r}; allowed: "
-                f"{', '.join(GAIN_SETS)}" + did_you_mean(name, GAIN_SETS),
+                f"{', '.join(sets)}" + did_you_mean(name, sets),
             )
-        return name, GAIN_SETS[name]
+        return name, sets[name]
     r = TableReader(raw, source, "gains")
-    name = r.string("set", "simulation", allowed=tuple(GAIN_SETS))
-    base = GAIN_SETS[name]
-    names = [f.name for f in fields(CTAGains)]
-    values = {}
-    for n in names:
-        values[n] = r.number(n, getattr(base, n), low=0.0)
-    if values["c"] <= 0:
-        r.fail("c", f"must be > 0, got {values['c']!r}")
+    name = r.string("set", default, allowed=tuple(sets))
+    base = sets[name]
+    names = [f.name for f in fields(base)]
+    values = {n: r.number(n, getattr(base, n), low=0.0) for n in names}
     r.finish(["set", *names])
-    return name, CTAGains(**values)
+    gains = type(base)(**values)
+    bad = system.check_gains(gains)
+    if bad is not None:
+        r.fail(*bad)
+    return name, gains
 
 
-def _faults(raw, source, duration) -> tuple[Fault, ...]:
+def _faults(raw, source, duration, motors: tuple[str, ...]) -> tuple[Fault, ...]:
     if raw is None:
         return ()
     if not isinstance(raw, list):
@@ -287,8 +325,8 @@ def _faults(raw, source, duration) -> tuple[Fault, ...]:
     for i, item in enumerate(raw):
         r = TableReader(item, source, f"faults[{i}]")
         if "motor" not in r.data:
-            r.fail("motor", f"is required; allowed: {', '.join(MOTORS)}")
-        motor = r.string("motor", None, allowed=MOTORS)
+            r.fail("motor", f"is required; allowed: {', '.join(motors)}")
+        motor = r.string("motor", None, allowed=motors)
         kind = r.string("kind", "persistent", allowed=tuple(FAULT_KINDS))
         cls = FAULT_KINDS[kind]
         r.finish(("motor", "kind", *cls.keys))
@@ -301,13 +339,13 @@ def _faults(raw, source, duration) -> tuple[Fault, ...]:
                 f"(duration = {duration} s)",
             )
         out.append(fault)
-    _check_overlaps(out, source)
+    _check_overlaps(out, source, motors)
     return tuple(out)
 
 
-def _check_overlaps(faults: list[Fault], source: str) -> None:
+def _check_overlaps(faults: list[Fault], source: str, motors: tuple[str, ...]) -> None:
     """Faults on one motor must not overlap in time."""
-    for motor in MOTORS:
+    for motor in motors:
         segs = sorted(
             (a, b, i) for i, f in enumerate(faults) if f.motor == motor for a, b in f.segments()
         )
@@ -360,41 +398,38 @@ def _timing(r: TableReader) -> dict[str, float]:
     return {"duration": duration, "dt": dt, "sample_period": sample_period}
 
 
-def _initial_state(r: TableReader) -> tuple[float, ...]:
-    x0 = r.number_list("initial_state_deg", (3.0, 5.0, -2.0, 0.0, 0.0, 0.0), 6)
-    if abs(x0[0]) > 25.0 or abs(x0[1]) > 90.0:
-        r.fail(
-            "initial_state_deg",
-            "elevation must be within +-25 deg and pitch within "
-            f"+-90 deg (Table 1), got {list(x0)}",
-        )
+def _initial_state(r: TableReader, system: Plant) -> tuple[float, ...]:
+    default = system.initial_state_deg
+    x0 = r.number_list("initial_state_deg", default, len(default))
+    why = system.check_initial_state(x0)
+    if why is not None:
+        r.fail("initial_state_deg", why)
     return tuple(x0)
 
 
-def _plants(r: TableReader, source: str) -> dict[str, PlantParams]:
-    plant = _params(r.raw("plant", {}), source, "plant", PlantParams())
-    model = _params(r.raw("model", {}), source, "model", PlantParams())
-    if plant.tau_g == 0 or model.tau_g == 0:
-        r.fail(
-            "plant",
-            "masses and lengths give zero gravitational torque tau_g: the "
-            "controller and residuals divide by it",
-        )
+def _plants(r: TableReader, source: str, system: Plant) -> dict[str, Any]:
+    plant = _params(r.raw("plant", {}), source, "plant", system, own=("kind",))
+    model = _params(r.raw("model", {}), source, "model", system)
+    why = system.check_params(plant) or system.check_params(model)
+    if why is not None:
+        r.fail("plant", why)
     return {"plant": plant, "model": model}
 
 
-def _actuator(raw, source: str) -> Actuator:
+def _actuator(raw, source: str, system: Plant) -> Actuator:
     ra = TableReader(raw, source, "actuator")
+    base = system.actuator
     actuator = Actuator(
-        mu=ra.number("mu", 0.2, low=0.0), V_max=ra.number("V_max", 12.0, low=0.0, low_open=True)
+        mu=ra.number("mu", base.mu, low=0.0),
+        V_max=ra.number("V_max", base.V_max, low=0.0, low_open=True),
     )
     ra.finish(("mu", "V_max"))
     return actuator
 
 
-def _sensors(raw, source: str) -> Sensors:
+def _sensors(raw, source: str, system: Plant) -> Sensors:
     rs = TableReader(raw, source, "sensors")
-    pulses = rs.number_list("pulses", (4096, 4096, 8192), 3, low=1, integer=True)
+    pulses = rs.number_list("pulses", system.pulses, len(system.pulses), low=1, integer=True)
     sensors = Sensors(
         noise=rs.number("noise", 3e-4, low=0.0, high=1.0),
         quantization=rs.boolean("quantization", False),
@@ -406,13 +441,13 @@ def _sensors(raw, source: str) -> Sensors:
     return sensors
 
 
-def _differentiator(raw, source: str) -> DifferentiatorConfig:
+def _differentiator(raw, source: str, n_outputs: int) -> DifferentiatorConfig:
     rd = TableReader(raw, source, "differentiator")
     order = rd.number("order", 3, low=1, high=5, integer=True)
     if isinstance(rd.raw("L", 300.0), list):
-        L = rd.number_list("L", None, 3, low=0.0, low_open=True)
+        L = rd.number_list("L", None, n_outputs, low=0.0, low_open=True)
     else:
-        L = (rd.number("L", 300.0, low=0.0, low_open=True),) * 3
+        L = (rd.number("L", 300.0, low=0.0, low_open=True),) * n_outputs
     from fdi_bench.sim.differentiator import DISCRETIZATIONS
 
     disc = rd.string("discretization", "euler", allowed=DISCRETIZATIONS)
@@ -518,20 +553,23 @@ def _concrete(
         r.fail("id", "is required (a short name such as 'paper')")
     check_id(r, sid)
     description = r.string("description", "")
+    kind = _kind(r.raw("plant"), source)
+    system = get_plant(kind)
     timing = _timing(r)
     integrator = r.string("plant_integrator", "euler", allowed=PLANT_INTEGRATORS)
-    x0 = _initial_state(r)
-    gain_set, gains = _gains(r.raw("gains"), source)
+    x0 = _initial_state(r, system)
+    gain_set, gains = _gains(r.raw("gains"), source, system)
     feedback = r.string("feedback", "estimated", allowed=("estimated", "truth"))
-    plants = _plants(r, source)
-    actuator = _actuator(r.raw("actuator", {}), source)
-    sensors = _sensors(r.raw("sensors", {}), source)
-    differentiator = _differentiator(r.raw("differentiator", {}), source)
-    faults = _faults(r.raw("faults"), source, timing["duration"])
+    plants = _plants(r, source, system)
+    actuator = _actuator(r.raw("actuator", {}), source, system)
+    sensors = _sensors(r.raw("sensors", {}), source, system)
+    differentiator = _differentiator(r.raw("differentiator", {}), source, len(system.spec.outputs))
+    faults = _faults(r.raw("faults"), source, timing["duration"], system.spec.motors)
     r.finish(_SCENARIO_KEYS)
     return Scenario(
         id=sid,
         description=description,
+        kind=kind,
         **timing,
         plant_integrator=integrator,
         initial_state_deg=x0,

@@ -1,15 +1,16 @@
-"""The plant's signals, named once: outputs, rates, inputs and fault channels.
+"""A plant's signals, named once: outputs, rates, inputs and fault channels.
 
-Everything that spells a helicopter signal (measurement columns, labels, confusion
-classes, estimate names, axis labels with units) derives it from :data:`HELICOPTER`, so
-that a second plant is a second :class:`SignalSpec`, not edits across the package.
+Everything that spells a plant's signal (measurement columns, labels, confusion classes,
+estimate names, axis labels with units) derives it from the plant's :class:`SignalSpec`
+(:attr:`fdi_bench.sim.plant.Plant.spec`), so that a second plant is a second spec, not
+edits across the package.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Signal", "Channel", "SignalSpec", "HELICOPTER"]
+__all__ = ["Signal", "Channel", "SignalSpec"]
 
 
 @dataclass(frozen=True)
@@ -30,19 +31,21 @@ class Signal:
 class Channel:
     """A fault channel: one actuator that can fail, and the input that drives it."""
 
-    name: str  # "front"
-    short: str  # "f", as in V_f, gamma_f
-    input: str  # "V_f"
+    name: str  # the channel's name in scores, classes and fault tables
+    short: str  # its short form in truth columns (gamma_<short>)
+    input: str  # the input's column name
 
 
 @dataclass(frozen=True)
 class SignalSpec:
     """Names, units and roles of a plant's signals; every column name derives from it.
 
-    ``outputs`` are what sensors measure (the angles), ``rates`` their derivatives (rate
-    gyros where fitted), ``channels`` the fault channels, one per input. A detector gives
-    one score per channel, ``r_<channel>``, in ``score_unit``, and estimates
-    ``dV_<channel>`` in the inputs' unit.
+    ``outputs`` are what sensors measure, ``rates`` their derivatives (rate gyros where
+    fitted; the state is the outputs then the rates), ``channels`` the fault channels,
+    one per input. A detector gives one score per channel, ``r_<channel>``, in
+    ``score_unit``, and estimates ``dV_<channel>`` in the inputs' unit. ``classes`` names
+    every subset of faulty channels by bit pattern (``none``, the channel names, joined
+    with ``+``) unless the plant names them itself.
     """
 
     plant: str
@@ -59,7 +62,7 @@ class SignalSpec:
             out = []
             for bits in range(2 ** len(names)):
                 on = [n for i, n in enumerate(names) if bits >> i & 1]
-                out.append("none" if not on else ("both" if len(on) == 2 else "+".join(on)))
+                out.append("+".join(on) or "none")
             object.__setattr__(self, "classes", tuple(out))
 
     # -- names derived from the spec ------------------------------------------------------
@@ -98,7 +101,7 @@ class SignalSpec:
         return tuple(f"dV_{c.name}" for c in self.channels)
 
     def index(self, channel: str) -> int:
-        """Position of a channel (``"front"`` -> 0); ValueError naming the allowed ones."""
+        """Position of a channel by name; ValueError naming the allowed ones."""
         for i, c in enumerate(self.channels):
             if c.name == channel:
                 return i
@@ -110,19 +113,3 @@ class SignalSpec:
         if what == "applied":
             return tuple(f"{c.input}_applied" for c in self.channels)
         return tuple(f"{what}_{c.short}" for c in self.channels)
-
-
-HELICOPTER = SignalSpec(
-    plant="Quanser 3-DoF helicopter (Perez-Ventura et al., 2020)",
-    outputs=(
-        Signal("eps", "rad", r"$\varepsilon$", "deg"),
-        Signal("rho", "rad", r"$\rho$", "deg"),
-        Signal("theta", "rad", r"$\theta$", "deg"),
-    ),
-    rates=(
-        Signal("eps_dot", "rad/s", r"$\dot\varepsilon$", "deg/s"),
-        Signal("rho_dot", "rad/s", r"$\dot\rho$", "deg/s"),
-        Signal("theta_dot", "rad/s", r"$\dot\theta$", "deg/s"),
-    ),
-    channels=(Channel("front", "f", "V_f"), Channel("back", "b", "V_b")),
-)

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from fdi_bench.sim.scenario import Scenario
-from fdi_bench.sim.signals import HELICOPTER
+from fdi_bench.sim.signals import SignalSpec
 
 __all__ = ["Trace"]
 
@@ -19,21 +19,24 @@ class Trace:
 
     Attributes
     ----------
+    Shapes and column names come from the plant's signal spec (:attr:`spec`): n samples,
+    its outputs (then rates: the state), its channels.
+
     time : ndarray (n,)
-    states : ndarray (n, 6)
-        True state [eps, rho, theta, eps_dot, rho_dot, theta_dot] in rad, rad/s.
-    measurements : ndarray (n, 3)
-        Measured angles (noise, quantization).
-    gyros : ndarray (n, 3) or None
+    states : ndarray (n, outputs + rates)
+        True state (for the helicopter: its three angles, then their rates), SI units.
+    measurements : ndarray (n, outputs)
+        Measured outputs (noise, quantization).
+    gyros : ndarray (n, rates) or None
         Measured rates, where the scenario has rate gyros.
-    inputs : ndarray (n, 2)
-        Commanded voltages [V_f, V_b] after saturation.
-    applied : ndarray (n, 2)
-        Voltages reaching the motors, after the fault.
-    gamma, bias : ndarray (n, 2)
-        Fault truth: efficiency and additive bias per motor.
-    fault_active : ndarray of bool (n, 2)
-        Whether each motor is inside a fault interval.
+    inputs : ndarray (n, channels)
+        Commanded inputs after saturation.
+    applied : ndarray (n, channels)
+        Inputs reaching the actuators, after the fault.
+    gamma, bias : ndarray (n, channels)
+        Fault truth: efficiency and additive bias per channel.
+    fault_active : ndarray of bool (n, channels)
+        Whether each channel is inside a fault interval.
     diverged : bool
         True if the run left the workspace or went non-finite; it then stops at
         ``diverged_at`` (seconds) and the arrays end there.
@@ -54,6 +57,16 @@ class Trace:
     diverged_at: float | None = None
     divergence: str = ""
     wall_time: float = field(default=0.0, compare=False)
+
+    @property
+    def spec(self) -> SignalSpec:
+        """The plant's signal spec: what the columns are called."""
+        return self.scenario.spec
+
+    @property
+    def plant(self) -> str:
+        """The plant's kind (``[plant] kind`` of the scenario)."""
+        return self.scenario.kind
 
     @property
     def dt(self) -> float:
@@ -80,7 +93,7 @@ class Trace:
         return int(sum(a.nbytes for a in arrays))
 
     def _measured_columns(self) -> dict[str, np.ndarray]:
-        spec = HELICOPTER
+        spec = self.spec
         cols = dict(zip(spec.measured_columns, self.measurements.T, strict=True))
         if self.gyros is not None:
             cols.update(zip(spec.rate_columns, self.gyros.T, strict=True))
@@ -88,7 +101,7 @@ class Trace:
 
     def to_frame(self) -> pd.DataFrame:
         """All channels as a DataFrame (radians, volts), named by the plant's signal spec."""
-        spec = HELICOPTER
+        spec = self.spec
         cols = {"t": self.time, **dict(zip(spec.states, self.states.T, strict=True))}
         cols.update(self._measured_columns())
         cols.update(zip(spec.input_columns, self.inputs.T, strict=True))
@@ -102,9 +115,9 @@ class Trace:
         return pd.DataFrame(cols)
 
     def measured_frame(self) -> pd.DataFrame:
-        """Only what a rig would log: time, measured angles (and rates), commanded voltages."""
+        """Only what a rig would log: time, measured outputs (and rates), commanded inputs."""
         cols = {"t": self.time, **self._measured_columns()}
-        cols.update(zip(HELICOPTER.input_columns, self.inputs.T, strict=True))
+        cols.update(zip(self.spec.input_columns, self.inputs.T, strict=True))
         return pd.DataFrame(cols)
 
     def window(self, t0: float, t1: float) -> slice:
@@ -112,8 +125,8 @@ class Trace:
         i0, i1 = np.searchsorted(self.time, [t0, t1], side="left")
         return slice(int(i0), int(i1))
 
-    def phases(self) -> list[tuple[float, float, tuple[bool, bool]]]:
-        """Stretches of constant fault state: (start, end, (front faulty, back faulty))."""
+    def phases(self) -> list[tuple[float, float, tuple[bool, ...]]]:
+        """Stretches of constant fault state: (start, end, (channel faulty, ...))."""
         act = self.fault_active
         if len(self) == 0:
             return []
@@ -123,5 +136,5 @@ class Trace:
         out = []
         for a, b in zip(edges[:-1], edges[1:], strict=True):
             t_end = self.time[b] if b < len(self) else end_t
-            out.append((float(self.time[a]), float(t_end), (bool(act[a, 0]), bool(act[a, 1]))))
+            out.append((float(self.time[a]), float(t_end), tuple(bool(v) for v in act[a])))
         return out

@@ -195,7 +195,7 @@ def test_the_sealed_record_writer_corrupts_a_memory_file_that_is_not_sealed(monk
     import os
 
     from fdi_bench.detect.measurements import Measurements
-    from fdi_bench.sim.plant import PlantParams
+    from fdi_bench.plants.helicopter.model import PlantParams
 
     monkeypatch.syspath_prepend(str(HOSTILE))
     from writers import WritesTheSealedRecord
@@ -242,8 +242,8 @@ def test_a_sealed_record_refuses_every_write_and_holds_the_arrays():
     import fcntl
     import os
 
+    from fdi_bench.plants.helicopter.model import PlantParams
     from fdi_bench.sandbox import transport
-    from fdi_bench.sim.plant import PlantParams
 
     if not transport.SEAL_RECORDS:
         pytest.fail("records should be sealed on Linux")
@@ -271,8 +271,8 @@ def test_a_record_buffer_is_written_here_only_and_read_by_contestants_record_aft
     import ctypes
     import os
 
+    from fdi_bench.plants.helicopter.model import PlantParams
     from fdi_bench.sandbox import transport
-    from fdi_bench.sim.plant import PlantParams
 
     if not transport.REUSE_RECORDS:
         pytest.fail("records should go into kept buffers on Linux 5.1 and later")
@@ -440,9 +440,9 @@ def test_a_contestants_values_leave_the_block_whole_with_the_first_non_finite_ro
 
 def test_a_shared_record_is_intact_bit_for_bit_and_restored_after_any_change(monkeypatch):
     # Where a record cannot be sealed it is a named block, checked after each request.
+    from fdi_bench.plants.helicopter.model import PlantParams
     from fdi_bench.sandbox import transport
     from fdi_bench.sandbox.transport import SharedRecord
-    from fdi_bench.sim.plant import PlantParams
 
     monkeypatch.setattr(transport, "SEAL_RECORDS", False)
 

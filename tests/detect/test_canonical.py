@@ -5,7 +5,11 @@ import numpy as np
 import pytest
 
 from fdi_bench.detect.canonical import CanonicalFormError, canonical_form, observer_gains
-from fdi_bench.sim.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
+from fdi_bench.plants.helicopter.model import (
+    PlantParams,
+    elevation_subsystem,
+    pitch_travel_subsystem,
+)
 
 P = PlantParams()
 C1 = [[1.0, 1.0]]

@@ -4,7 +4,7 @@ import pytest
 
 import fdi_bench
 from fdi_bench.detect.detector import MeasurementError, NotResetError, as_measurements
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 
 def _table(n=2000, dt=1e-3):

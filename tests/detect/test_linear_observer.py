@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from fdi_bench.detect.linear_observer import channel_models
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 P = PlantParams()
 B1 = P.K_f * P.L_a / P.J_eps  # (8)

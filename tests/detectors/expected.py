@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 P = PlantParams()
 V_STAR = P.tau_g * math.cos(0.0) / (2 * P.K_f * P.L_a)  # (32) without the sign, ~7.5 V

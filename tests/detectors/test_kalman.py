@@ -7,7 +7,7 @@ from fdi_bench.detectors.kalman import ENCODER_PULSES, design
 
 import fdi_bench
 from fdi_bench.detect.linear_observer import sensor_variance
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 H = 1e-4
 

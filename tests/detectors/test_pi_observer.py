@@ -4,7 +4,7 @@ import scipy.linalg
 from fdi_bench.detectors.pi_observer import default_poles, design
 
 import fdi_bench
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 H = 1e-4
 

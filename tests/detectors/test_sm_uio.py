@@ -4,7 +4,11 @@ from fdi_bench.detectors.sm_uio import design, sm_uio_run
 
 import fdi_bench
 from fdi_bench.numerics import kernel_input
-from fdi_bench.sim.plant import PlantParams, elevation_subsystem, pitch_travel_subsystem
+from fdi_bench.plants.helicopter.model import (
+    PlantParams,
+    elevation_subsystem,
+    pitch_travel_subsystem,
+)
 
 from .expected import assert_paper_levels, kf_offset
 

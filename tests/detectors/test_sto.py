@@ -5,7 +5,7 @@ import pytest
 from fdi_bench.detectors.sto import default_gains, gains_converge, sto_step
 
 import fdi_bench
-from fdi_bench.sim.plant import PlantParams
+from fdi_bench.plants.helicopter.model import PlantParams
 
 
 @pytest.mark.parametrize("f_plus", [0.5, 2.0, 12.0, 100.0])

@@ -1,7 +1,8 @@
 import pytest
 
-from fdi_bench.sim.controllers import GAIN_SETS, control_law, get_gains, mix
-from fdi_bench.sim.plant import PlantParams, equilibrium_voltage
+from fdi_bench.plants.helicopter.controllers import control_law, mix
+from fdi_bench.plants.helicopter.gains import GAIN_SETS, get_gains
+from fdi_bench.plants.helicopter.model import PlantParams, equilibrium_voltage
 
 
 def test_gain_sets_are_the_papers():

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import fdi_bench
+from fdi_bench.plants.helicopter.closed_loop import simulate_open_loop
+from fdi_bench.plants.helicopter.model import PlantParams, equilibrium_voltage
 from fdi_bench.sim.differentiator import DISCRETIZATIONS, LevantDifferentiator
-from fdi_bench.sim.plant import PlantParams, equilibrium_voltage
-from fdi_bench.sim.simulation import simulate_open_loop
 from fdi_bench.tomlfile import ScenarioError
 
 TAUS = [0.02, 0.01, 0.005, 0.0025]

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from fdi_bench.sim.plant import (
+from fdi_bench.plants.helicopter.model import (
     PlantParams,
     dynamics,
     elevation_subsystem,

@@ -7,8 +7,8 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fdi_bench.plants.helicopter.model import PlantParams
 from fdi_bench.sim.faults import FAULT_KINDS
-from fdi_bench.sim.plant import PlantParams
 from fdi_bench.sim.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 
 BASE = load_scenario("paper").to_dict()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import fdi_bench
-from fdi_bench.sim.plant import PlantParams, equilibrium_voltage
+from fdi_bench.plants.helicopter.model import PlantParams, equilibrium_voltage
 
 V_EQ = equilibrium_voltage(PlantParams())  # (32), about -7.50 V
 GAMMA = 0.7
