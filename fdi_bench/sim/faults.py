@@ -284,7 +284,7 @@ class Bias(Fault):
 def make_fault(motor: str, kind: str = "persistent", *, plant: str = DEFAULT_PLANT,
                **fields) -> Fault:  # fmt: skip
     """A fault of a registered kind by name on a channel of ``plant``, e.g.
-    ``make_fault("back", gamma=0.7)``."""
+    ``make_fault(motor, "incipient", gamma=0.7, start=30.0, ramp=20.0)``."""
     get_plant(plant).spec.index(motor)  # ValueError naming the channels
     if kind not in FAULT_KINDS:
         raise ValueError(f"kind must be one of {', '.join(FAULT_KINDS)}, got {kind!r}")

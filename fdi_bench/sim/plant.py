@@ -144,8 +144,9 @@ class Plant:
         raise NotImplementedError
 
     def study(self, scenario) -> dict[str, float]:
-        """Numbers a fault-free run's record keeps about its scenario's plant and model,
-        for the plant's own tables (e.g. the helicopter's K_f study). Default: none."""
+        """Numbers every run's record keeps about its scenario's true plant and design
+        model, for the plant's own tables (the helicopter's: its force constant study,
+        Section 5.1 of the paper). Default: none."""
         return {}
 
     def __repr__(self) -> str:
