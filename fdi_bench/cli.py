@@ -20,7 +20,6 @@ from fdi_bench.cli_args import (
     seed_count,
     timeout,
 )
-from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.validation import cut, did_you_mean
 
 __all__ = ["main"]
@@ -259,8 +258,8 @@ def _cmd_check(args) -> int:
     return 1 if failed else 0
 
 
-def _phase_label(flags) -> str:
-    names = [m for m, on in zip(HELICOPTER.motors, flags, strict=True) if on]
+def _phase_label(flags, motors: Sequence[str]) -> str:
+    names = [m for m, on in zip(motors, flags, strict=True) if on]
     return "+".join(names) if names else "no fault"
 
 
@@ -292,22 +291,25 @@ def _cmd_simulate(args) -> int:
     )
     if trace.diverged:
         print(f"DIVERGED at t = {trace.diverged_at:.4f} s: {trace.divergence}")
+    spec = trace.spec
+    names = [o.name for o in spec.outputs]
     tail = trace.time >= max(0.0, trace.time[-1] - 10.0) if len(trace) else slice(0)
-    ang = np.degrees(trace.states[tail, :3])
+    ang = np.degrees(trace.states[tail, : len(names)])
     print(
         "settled angles, last 10 s [deg]:  "
         + "   ".join(
             f"{n} mean {ang[:, i].mean():+.3f} max|.| {np.abs(ang[:, i]).max():.3f}"
-            for i, n in enumerate(("eps", "rho", "theta"))
+            for i, n in enumerate(names)
         )
     )
-    print(f"{'phase':>20s} {'fault':>12s} {'mean V_f':>9s} {'mean V_b':>9s}")
+    means = "".join(f" {'mean ' + c:>9s}" for c in spec.input_columns)
+    print(f"{'phase':>20s} {'fault':>12s}{means}")
     for t0, t1, flags in trace.phases():
         w = trace.window(t0, t1)
         v = trace.inputs[w]
         print(
-            f"{t0:9.2f} - {t1:7.2f} s {_phase_label(flags):>12s} "
-            f"{v[:, 0].mean():+9.3f} {v[:, 1].mean():+9.3f}"
+            f"{t0:9.2f} - {t1:7.2f} s {_phase_label(flags, spec.motors):>12s} "
+            + " ".join(f"{v[:, i].mean():+9.3f}" for i in range(len(spec.input_columns)))
         )
     rtf = span / wall if wall > 0 else math.inf
     print(
@@ -838,10 +840,13 @@ def _add_run(sub, formats) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from fdi_bench.sim.plant import get_plant
+
+    default = get_plant()  # the plant of scenarios and logs that name none
     parser = Parser(
         prog="fdi-bench",
-        description="Fault detection and isolation benchmark on the 3-DoF helicopter "
-        "(Perez-Ventura et al., 2020).",
+        description="Fault detection and isolation benchmark on simulated plants; the "
+        f"default plant: {default.spec.plant}.",
     )
     from fdi_bench.version import __version__
 
@@ -874,11 +879,11 @@ def build_parser() -> argparse.ArgumentParser:
         "detect", help="run a detector (and an evaluator) on a recorded measurement table"
     )
     p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
-    p.add_argument("log", help="CSV with columns t, eps_meas, rho_meas, theta_meas, V_f, V_b")
+    p.add_argument("log", help=f"CSV with columns {', '.join(default.spec.rig_columns)}")
     p.add_argument(
         "--out",
         metavar="FILE.csv",
-        help="write t, r_front, r_back, estimates; with an evaluator, its alarm episodes "
+        help="write t, the scores r_<channel>, estimates; with an evaluator, its alarm episodes "
         "(onset, end, motor) to FILE-alarms.csv as well",
     )
     p.add_argument("--plot", metavar="FILE.png", help="plot the residuals")

@@ -23,7 +23,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("score", ("fdi_bench/score/",)),
     ("execution and store", ("fdi_bench/scale/",)),
     ("run", ("fdi_bench/bench/",)),
-    ("report", ("fdi_bench/report/",)),
+    ("report", ("fdi_bench/report/", "fdi_bench/plants/helicopter/report.py")),
     # The package's face: its public API names every layer (loaded on first use).
     ("cli and the public API", ("fdi_bench/cli.py", "fdi_bench/cli_args.py",
                                 "fdi_bench/__main__.py", "fdi_bench/__init__.py")),

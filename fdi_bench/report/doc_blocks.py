@@ -28,6 +28,7 @@ from fdi_bench.report.findings import (
     discretization_findings,
     target_findings,
 )
+from fdi_bench.report.sections import plant_report
 
 __all__ = ["BLOCKS", "Block", "HEADLINE_TOP_ROWS", "make", "read", "refresh", "stale"]
 
@@ -90,7 +91,8 @@ def _leaderboard_json(root: Path, folder: str) -> dict:
 
 
 def _findings(root: Path) -> str:
-    return baseline_findings(_leaderboard_json(root, "paper")["leaderboard"])
+    data = _leaderboard_json(root, "paper")
+    return baseline_findings(data["leaderboard"], plant_report(data.get("meta")).schemes)
 
 
 def _findings_lead(root: Path) -> str:
@@ -104,7 +106,8 @@ def _findings_lead(root: Path) -> str:
 
 def _encoders(root: Path) -> str:
     data = _leaderboard_json(root, "encoders-long")
-    return target_findings(data["leaderboard"], data["targets"])
+    schemes = plant_report(data.get("meta")).schemes
+    return target_findings(data["leaderboard"], data["targets"], schemes)
 
 
 def _discretization(root: Path) -> str:

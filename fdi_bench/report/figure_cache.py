@@ -2,7 +2,9 @@
 
 A figure is a pure function of what it is drawn from, so it is keyed by a hash of the
 drawing function's name, its inputs (arrays, tables, labels; never the output path), the
-source of the figure code and the matplotlib version. A rerun whose records are all in the
+source of the figure code (the report's, and the module that defines the drawing function
+or names its plant's report content, such as a plant's report module) and the matplotlib
+version. A rerun whose records are all in the
 store then links its figures (hard links: no new space on disk; copies where the file
 system has none) instead of drawing them; a figure whose inputs changed (a new detector's
 residuals) is drawn again. An entry that is not a regular PNG file with the content its
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -26,14 +29,30 @@ _PNG = b"\x89PNG\r\n\x1a\n"
 
 
 @functools.cache
-def _code() -> bytes:
+def _code(*modules: str) -> bytes:
+    """The hash of the figure code: the report's figure modules, the signal spec and
+    faults they draw, and ``modules`` (dotted names: a plant's report module)."""
     import matplotlib
 
     here = Path(__file__).resolve().parent
     h = hashlib.sha256(matplotlib.__version__.encode())
-    for name in ("figures.py", "figure_cache.py", "../sim/signals.py", "../sim/faults.py"):
+    for name in ("figures.py", "figure_cache.py", "sections.py", "../sim/signals.py",
+                 "../sim/faults.py"):  # fmt: skip
         h.update((here / name).read_bytes())
+    for module in modules:
+        h.update(module.encode())
+        h.update(_source(module))
     return h.digest()
+
+
+def _source(module: str) -> bytes:
+    """The source of the module named ``module`` (empty if it has no file)."""
+    try:
+        found = importlib.util.find_spec(module)
+    except (ImportError, ValueError):  # __main__, say: no source to key on
+        return b""
+    origin = found.origin if found is not None else None
+    return Path(origin).read_bytes() if origin and origin.endswith(".py") else b""
 
 
 def _feed(h, value) -> None:
@@ -63,9 +82,25 @@ def _feed(h, value) -> None:
         h.update(repr(value).encode())
 
 
-def figure_key(fn, args: tuple, kwargs: dict) -> str:
-    """The content key of one figure."""
-    h = hashlib.sha256(_code())
+def figure_key(fn, args: tuple, kwargs: dict, modules: tuple[str, ...] = ()) -> str:
+    """The content key of one figure drawn by ``fn(*args, **kwargs)``.
+
+    Parameters
+    ----------
+    fn : callable
+        The drawing function; the source of its module is part of the key.
+    args, kwargs : tuple, dict
+        Its inputs (paths skipped).
+    modules : tuple of str
+        More modules whose source the figure depends on (the results' plant's report
+        module).
+
+    Returns
+    -------
+    str
+        32 hexadecimal digits.
+    """
+    h = hashlib.sha256(_code(*dict.fromkeys((*modules, fn.__module__))))
     h.update(f"{fn.__module__}.{fn.__qualname__}".encode())
     _feed(h, list(args))
     _feed(h, kwargs)

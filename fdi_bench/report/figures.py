@@ -1,4 +1,9 @@
-"""Figures in the style of the paper: angles and voltages (Figs. 2-3), residuals (Fig. 4)."""
+"""Figures in the style of the paper: angles and voltages (Figs. 2-3), residuals (Fig. 4).
+
+Every name a figure shows (outputs, inputs, channels, units) comes from the plant's signal
+spec (:mod:`fdi_bench.report.sections`: the records' plant); a plant's own figures come
+from its report module.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +15,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdi_bench.plants.helicopter.spec import HELICOPTER
-from fdi_bench.report.tables import kf_table, tradeoff_table
+from fdi_bench.report.sections import loaded_reports, plant_of, plant_report, spec_of
+from fdi_bench.report.tables import tradeoff_table
 from fdi_bench.score.results import Results, SeriesKey
 from fdi_bench.sim.faults import FaultEvent
+from fdi_bench.sim.signals import SignalSpec
 from fdi_bench.storage import atomic_path
 
 __all__ = [
@@ -29,9 +35,18 @@ __all__ = [
     "make_figures",
     "start_figures",
     "FigureDrawing",
+    "CHANNEL_COLORS",
+    "channel_colors",
 ]
 
-_MOTOR_COLORS = {"front": "tab:red", "back": "tab:blue"}
+# Each fault channel's colour, by its place in the plant's spec (then round again).
+CHANNEL_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
+
+
+def channel_colors(spec: SignalSpec | None = None) -> dict[str, str]:
+    """The colour of each fault channel of ``spec`` (the default plant's), by name."""
+    motors = (spec or spec_of()).motors
+    return {m: CHANNEL_COLORS[i % len(CHANNEL_COLORS)] for i, m in enumerate(motors)}
 
 
 def _pyplot():
@@ -43,14 +58,16 @@ def _pyplot():
     return plt
 
 
-def shade_faults(ax, events, t_end: float) -> None:
-    """Shade each fault interval on ``ax``, coloured by motor."""
+def shade_faults(ax, events, t_end: float, colors: dict[str, str] | None = None) -> None:
+    """Shade each fault interval on ``ax``, coloured by motor (``colors``: by channel
+    name, :func:`channel_colors` of the default plant's spec if not given)."""
+    colors = colors if colors is not None else channel_colors()
     seen = set()
     for ev in events:
         end = min(ev.end, t_end) if math.isfinite(ev.end) else t_end
         label = None if ev.motor in seen else f"{ev.motor} fault"
         seen.add(ev.motor)
-        ax.axvspan(ev.start, end, color=_MOTOR_COLORS[ev.motor], alpha=0.12, lw=0, label=label)
+        ax.axvspan(ev.start, end, color=colors[ev.motor], alpha=0.12, lw=0, label=label)
 
 
 def _fixed_layout(fig, *, top: float, bottom: float, left: float = 0.8, right: float = 0.25,
@@ -78,79 +95,89 @@ def _save(fig, path: str | Path, close: bool = True) -> None:
 
 
 def plot_trace(trace, path: str | Path) -> None:
-    """Angles (deg) and motor voltages (V) over time, fault intervals shaded (Figs. 2-3)."""
+    """The outputs (deg) and inputs over time, fault intervals shaded (Figs. 2-3)."""
     step = max(1, len(trace) // 20000)  # decimated to ~20k points a line, peaks visible
+    spec = trace.spec
     title = f"{trace.scenario.id} (seed {trace.seed})"
     if trace.diverged:
         title += f": DIVERGED at {trace.diverged_at:.3f} s"
     plot_closed_loop(
         trace.time[::step],
-        trace.states[::step, :3],
+        trace.states[::step, : len(spec.outputs)],
         trace.inputs[::step],
         trace.scenario.fault_events(),
         path,
         title=title,
+        spec=spec,
     )
 
 
 def plot_closed_loop(t, angles, inputs, events, path: str | Path, *, title: str = "",
-                     reuse: bool = False) -> None:  # fmt: skip
-    """Angles (rad in, deg shown) and voltages over time, faults shaded. ``reuse``: on
+                     reuse: bool = False, spec: SignalSpec | None = None) -> None:  # fmt: skip
+    """The outputs (rad in, deg shown) and the inputs over time, faults shaded: a panel
+    per output of ``spec`` (the default plant's), then one of every input. ``reuse``: on
     this process's kept figure of it (see :class:`_KeptFigure`), the same pixels."""
+    spec = spec or spec_of()
+    n = len(spec.outputs)
+    colors = channel_colors(spec)
 
     def build():
         fig = _unmanaged(figsize=(9, 9))
-        axes = fig.subplots(4, 1, sharex=True)
-        for ax, sig in zip(axes[:3], HELICOPTER.outputs, strict=True):
+        axes = fig.subplots(n + 1, 1, sharex=True)
+        for ax, sig in zip(axes[:n], spec.outputs, strict=True):
             ax.set_ylabel(sig.axis_label())
             ax.grid(alpha=0.3)
-        axes[3].set_ylabel(f"voltage [{HELICOPTER.input_unit}]")
-        axes[3].set_xlabel("time [s]")
-        axes[3].grid(alpha=0.3)
+        axes[n].set_ylabel(f"voltage [{spec.input_unit}]")
+        axes[n].set_xlabel("time [s]")
+        axes[n].grid(alpha=0.3)
         return _KeptFigure(fig, list(axes), {"top": 0.4, "bottom": 1.0, "hspace": 0.12})
 
     def draw(axes):
         t_end = float(t[-1]) if len(t) else 0.0
-        for i, ax in enumerate(axes[:3]):
+        for i, ax in enumerate(axes[:n]):
             ax.plot(t, np.degrees(angles[:, i]), lw=0.8, color="k")  # rad in, deg shown
-            shade_faults(ax, events, t_end)
-        ax = axes[3]
-        ax.plot(t, inputs[:, 0], lw=0.7, color=_MOTOR_COLORS["front"], label="$V_f$")
-        ax.plot(t, inputs[:, 1], lw=0.7, color=_MOTOR_COLORS["back"], label="$V_b$")
-        shade_faults(ax, events, t_end)
+            shade_faults(ax, events, t_end, colors)
+        ax = axes[n]
+        for i, c in enumerate(spec.channels):
+            ax.plot(t, inputs[:, i], lw=0.7, color=colors[c.name], label=f"${c.input}$")
+        shade_faults(ax, events, t_end, colors)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), fontsize=8, ncol=4)
         if title:
             axes[0].set_title(title)
 
-    _draw_kept("closed_loop", (bool(title),), build, draw, path, reuse)
+    _draw_kept("closed_loop", (bool(title), spec), build, draw, path, reuse)
 
 
 PANELS_PER_ROW = 3  # detectors side by side before the figure wraps
 
 
 def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = "",
-                         reuse: bool = False) -> None:  # fmt: skip
-    """One column per detector (wrapping after ``PANELS_PER_ROW``), rows front/back:
-    scores, +-thresholds, faults shaded. ``reuse``: on this process's kept figure of the
-    same layout (see :class:`_KeptFigure`), the same pixels."""
+                         reuse: bool = False, spec: SignalSpec | None = None) -> None:  # fmt: skip
+    """One column per detector (wrapping after ``PANELS_PER_ROW``), a row per fault
+    channel of ``spec`` (the default plant's): scores, +-thresholds, faults shaded.
+    ``reuse``: on this process's kept figure of the same layout (see
+    :class:`_KeptFigure`), the same pixels."""
+    spec = spec or spec_of()
+    m = len(spec.channels)
+    colors = channel_colors(spec)
     n = len(panels)
     cols = max(1, min(n, PANELS_PER_ROW))
     blocks = -(-n // cols)
 
     def build():
-        fig = _unmanaged(figsize=(max(9.0, 4.2 * cols + 1), 5.5 * blocks))
-        grid = fig.subplots(2 * blocks, cols, sharex=True, squeeze=False)
+        fig = _unmanaged(figsize=(max(9.0, 4.2 * cols + 1), 2.75 * m * blocks))
+        grid = fig.subplots(m * blocks, cols, sharex=True, squeeze=False)
         for k in range(n, blocks * cols):  # empty places in the last row
-            for i in range(2):
-                grid[2 * (k // cols) + i, k % cols].set_visible(False)
-        cells = [grid[2 * (k // cols) + i, k % cols] for k in range(n) for i in range(2)]
-        for c, ax in enumerate(cells):  # per panel, front then back
-            k, i = divmod(c, 2)
-            motor = HELICOPTER.motors[i]
+            for i in range(m):
+                grid[m * (k // cols) + i, k % cols].set_visible(False)
+        cells = [grid[m * (k // cols) + i, k % cols] for k in range(n) for i in range(m)]
+        for c, ax in enumerate(cells):  # per panel, a row per channel in the spec's order
+            k, i = divmod(c, m)
+            channel = spec.channels[i]
             ax.grid(alpha=0.3)
             if k % cols == 0:
-                ax.set_ylabel(f"$R_{motor[0]}$, {motor} score [{HELICOPTER.score_unit}]")
-            if i == 1:
+                ax.set_ylabel(f"$R_{channel.short}$, {channel.name} score [{spec.score_unit}]")
+            if i == m - 1:
                 ax.set_xlabel("time [s]")
                 ax.xaxis.set_tick_params(labelbottom=True)
         layout = {"top": 0.85 if title else 0.45, "bottom": 1.0, "hspace": 0.45,
@@ -162,15 +189,15 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
         # Every panel's scores first, then every threshold line, then the shading: each
         # panel gets its artists in the same order, while the shared time axis is
         # autoscaled once per pass instead of once per panel (axhline reads the view).
-        cell = [(ax, *panels[c // 2], c % 2) for c, ax in enumerate(cells)]
+        cell = [(ax, *panels[c // m], c % m) for c, ax in enumerate(cells)]
         for ax, _, scores, _, i in cell:
-            ax.plot(t, scores[:, i], lw=0.6, color=_MOTOR_COLORS[HELICOPTER.motors[i]])
+            ax.plot(t, scores[:, i], lw=0.6, color=colors[spec.motors[i]])
         for ax, _, _, thr, i in cell:
             if np.isfinite(thr[i]):
                 ax.axhline(thr[i], color="k", ls="--", lw=0.8)
                 ax.axhline(-thr[i], color="k", ls="--", lw=0.8)
         for ax, name, _, _, i in cell:
-            shade_faults(ax, events, t_end)
+            shade_faults(ax, events, t_end, colors)
             if i == 0:
                 ax.set_title(name, fontsize=9)
         fig = cells[0].figure
@@ -178,9 +205,10 @@ def plot_residual_panels(t, panels, events, path: str | Path, *, title: str = ""
             fig.suptitle(title)
         plt = _pyplot()
         drawn = any(np.isfinite(thr).any() for _, _, thr in panels)  # the legend lists it
-        _shared_legend(fig, _fault_handles(plt, events) + [_threshold_handle(plt)] * drawn)
+        handles = _fault_handles(plt, events, colors) + [_threshold_handle(plt)] * drawn
+        _shared_legend(fig, handles)
 
-    _draw_kept("residuals", (n, cols, blocks, bool(title)), build, draw, path, reuse)
+    _draw_kept("residuals", (n, cols, blocks, bool(title), spec), build, draw, path, reuse)
 
 
 class _KeptFigure:
@@ -254,12 +282,12 @@ def _rc_key() -> str:
     return repr(sorted(matplotlib.rcParams.items()))
 
 
-def _fault_handles(plt, events) -> list:
+def _fault_handles(plt, events, colors: dict[str, str]) -> list:
     """Legend entries for the shaded fault intervals, one per motor that has one."""
     from matplotlib.patches import Patch
 
     motors = list(dict.fromkeys(ev.motor for ev in events))
-    return [Patch(color=_MOTOR_COLORS[m], alpha=0.25, label=f"{m} motor faulty")
+    return [Patch(color=colors[m], alpha=0.25, label=f"{m} motor faulty")
             for m in motors]  # fmt: skip
 
 
@@ -340,12 +368,14 @@ ROC_COLUMNS = 4
 
 
 def plot_roc(rocs: dict, path: str | Path, cases: list[str] | None = None,
-             references: tuple[str, ...] | list[str] = ()) -> None:  # fmt: skip
+             references: tuple[str, ...] | list[str] = (),
+             motors: tuple[str, ...] | None = None) -> None:  # fmt: skip
     """ROC curves: panels per case (every case that has one, in ``cases`` order) and per
     motor it has curves of, one look (colour, line style) per entrant in every panel, and
     at most :data:`MAX_LINES` curves a panel with the chance diagonal: more entrants are
     spread over several panels of the case and motor, always the same ones in each. The
-    ``references`` (an oracle's corner, a silent row's diagonal) are named, not drawn."""
+    ``references`` (an oracle's corner, a silent row's diagonal) are named, not drawn;
+    the motors' panels in the order of ``motors`` (the default plant's channels)."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
@@ -356,7 +386,7 @@ def plot_roc(rocs: dict, path: str | Path, cases: list[str] | None = None,
     left_out = [d for d in every if d in references]
     look = {d: _look(i) for i, d in enumerate(entrants)}
     parts = _parts(entrants, MAX_LINES - 1)  # the diagonal is one line too
-    rank = {m: i for i, m in enumerate(HELICOPTER.motors)}
+    rank = {m: i for i, m in enumerate(motors if motors is not None else spec_of().motors)}
     panels = []  # (title, keys)
     for case in order:
         motors = list(dict.fromkeys(k.motor for k in rocs if k.case == case))
@@ -394,55 +424,6 @@ def plot_roc(rocs: dict, path: str | Path, cases: list[str] | None = None,
     _save(fig, path)
 
 
-def plot_kf_sweep(kf, path: str | Path) -> None:
-    """Residual offset and time in alarm against K_f_model / K_f_true (Figs. 5 and 17):
-    the offsets of the recalibrated rows, then the time in alarm per calibration, each
-    panel with its legend under it. Curves drawn on top of each other (see
-    :func:`coinciding`) are one line, named ``a = b`` in the legend."""
-    plt = _pyplot()
-    kf = kf.assign(ratio=kf["model_K_f"] / kf["true_K_f"])
-    panels = [("fault-free residual offset [V]", "offset_V", "recalibrated",
-               "residual offset (fault-free)")]  # fmt: skip
-    for cal in dict.fromkeys(kf["calibration"]):
-        panels.append(("fraction of fault-free time in alarm", "false_alarm_fraction", cal,
-                       f"time in alarm ({cal} thresholds)"))  # fmt: skip
-    drawn = []  # per panel: (label, x, y) of each line
-    for _, col, cal, _ in panels:
-        curves: dict[str, tuple] = {}
-        for det, g in kf[kf["calibration"] == cal].groupby("detector", sort=False):
-            g = g.sort_values("ratio")
-            curves[det] = (g["ratio"].to_numpy(float), g[col].to_numpy(dtype=float))
-        same = coinciding({n: y for n, (_, y) in curves.items()})
-        first = {g[0]: g for g in same}
-        later = {n for g in same for n in g[1:]}
-        drawn.append([(_same_label(first.get(n, [n])), *xy) for n, xy in curves.items()
-                      if n not in later])  # fmt: skip
-    k_true = float(kf["true_K_f"].iloc[0])
-    tau_over_La = float(kf["tau_g_over_L_a"].iloc[0])
-    theory = r"$(\tau_g/L_a)\,(1/K_f - 1/K_{f,\mathrm{model}})$"
-    labels = [[lab for lab, _, _ in lines] + ([theory] if i == 0 else [])
-              for i, lines in enumerate(drawn)]  # fmt: skip
-    legend_h = max(_legend_inches(lab, 7) for lab in labels)
-    fig = plt.figure(figsize=(4.6 * len(panels), 3.6 + legend_h + 0.7), layout="constrained")
-    axes = fig.subplots(1, len(panels), squeeze=False)[0]
-    for ax, (ylabel, _, _, title), lines in zip(axes, panels, drawn, strict=True):
-        for i, (label, x, y) in enumerate(lines):  # near ones told apart by their marks too
-            color, ls = _look(i)
-            ax.plot(x, y, ls, marker=MARKERS[i % len(MARKERS)], ms=4, color=color, lw=1.2,
-                    mfc="none", label=label)  # fmt: skip
-        ax.set_xlabel(r"$K_{f,\mathrm{model}}\ /\ K_f$ (design model over plant)")
-        ax.set_ylabel(ylabel)
-        ax.set_title(title, fontsize=9)
-        ax.grid(alpha=0.3)
-    r = np.linspace(kf["ratio"].min(), kf["ratio"].max(), 50)
-    axes[0].plot(r, tau_over_La * (1 / k_true - 1 / (r * k_true)), "k--", lw=0.8, label=theory)
-    for ax in axes[2:]:  # the times in alarm on one scale
-        ax.sharey(axes[1])
-    for ax in axes:
-        _legend_under(ax)
-    _save(fig, path)
-
-
 def coinciding(curves: dict[str, np.ndarray], rtol: float = 1e-3) -> list[list[str]]:
     """Groups of names whose curves lie on top of each other (same length, equal within
     ``rtol`` of the curves' range), so that a figure can say so."""
@@ -462,11 +443,10 @@ def coinciding(curves: dict[str, np.ndarray], rtol: float = 1e-3) -> list[list[s
     return [g for g in groups if len(g) > 1]
 
 
-# Axis labels for the scenario keys a sweep varies; another key is shown as written.
+# Axis labels for the scenario keys a sweep varies (a plant's report module adds those of
+# its own parameters); another key is shown as written.
 SWEEP_LABELS = {
     "gamma": "fault size: γ, applied over commanded voltage",
-    "plant.K_f": "plant K_f [N/V]",
-    "model.K_f": "design model K_f [N/V]",
     "sample_period": "sample period [s]",
     "differentiator.discretization": "loop differentiator",
     "duration": "duration [s]",
@@ -474,21 +454,25 @@ SWEEP_LABELS = {
 }
 
 
-def sweep_label(key: str) -> str:
-    """A human label for a swept scenario key such as ``faults[0].gamma``."""
+def sweep_label(key: str, labels: dict[str, str] | None = None) -> str:
+    """A human label for a swept scenario key such as ``faults[0].gamma``; ``labels``
+    (the plant's, :func:`fdi_bench.report.sections.register_sweep_labels`) first, then
+    :data:`SWEEP_LABELS`."""
     import re
 
+    known = {**SWEEP_LABELS, **(labels or {})}
     m = re.fullmatch(r"faults\[(\d+)\]\.(\w+)", key)
     if m:
-        base = SWEEP_LABELS.get(m.group(2), m.group(2))
+        base = known.get(m.group(2), m.group(2))
         return f"{base} (fault {int(m.group(1)) + 1})"
-    return SWEEP_LABELS.get(key, key)
+    return known.get(key, key)
 
 
-def plot_delay_vs_size(events, path: str | Path) -> bool:
+def plot_delay_vs_size(events, path: str | Path, labels: dict[str, str] | None = None) -> bool:
     """Median detection delay against the swept fault parameter, one line per row: a
     panel per evaluator (the rows ``detector + evaluator``; the detectors' own decision
-    rule), at most :data:`MAX_LINES` a panel, each detector in one look in every panel."""
+    rule), at most :data:`MAX_LINES` a panel, each detector in one look in every panel;
+    ``labels``: the plant's axis labels for its swept keys (see :func:`sweep_label`)."""
     plt = _pyplot()
     cols = [c for c in events.columns if c.startswith("sweep:")]
     if not cols:
@@ -558,7 +542,7 @@ def plot_delay_vs_size(events, path: str | Path) -> bool:
         if categorical:
             ax.set_xticks([position[v] for v in values], [str(v)[:20] for v in values])
         ax.set_title(title, fontsize=9)
-        ax.set_xlabel(sweep_label(col.removeprefix("sweep:")))
+        ax.set_xlabel(sweep_label(col.removeprefix("sweep:"), labels))
         ax.set_ylabel("median detection delay [s]")
         ax.grid(alpha=0.3, which="both")
     shown = [ax for ax in axes.flat if ax.get_visible()]
@@ -752,13 +736,31 @@ def plot_residuals(
     title: str = "",
     events=(),
     thresholds: dict[str, float] | None = None,
+    spec: SignalSpec | None = None,
 ) -> None:
-    """Residuals r_front and r_back of one detector (Figs. 4, 8, 16), thresholds if given."""
+    """The scores ``r_<channel>`` of one detector (Figs. 4, 8, 16), thresholds if given.
+
+    Parameters
+    ----------
+    frame : DataFrame
+        ``t`` and the scores, named by ``spec`` (the default plant's).
+    path : str or Path
+        The PNG file to write.
+    title : str
+        The figure's title.
+    events : iterable of FaultEvent
+        Fault intervals to shade.
+    thresholds : dict of str to float, optional
+        A threshold per channel name, drawn as +-lines.
+    spec : SignalSpec, optional
+        The plant's signal spec.
+    """
+    spec = spec or spec_of()
     t = frame["t"].to_numpy()
     step = max(1, len(t) // 20000)  # decimated to ~20k points a line
-    scores = frame[["r_front", "r_back"]].to_numpy()[::step]
-    thr = np.array([(thresholds or {}).get(m, np.nan) for m in HELICOPTER.motors])
-    plot_residual_panels(t[::step], [("", scores, thr)], events, path, title=title)
+    scores = frame[list(spec.score_names)].to_numpy()[::step]
+    thr = np.array([(thresholds or {}).get(m, np.nan) for m in spec.motors])
+    plot_residual_panels(t[::step], [("", scores, thr)], events, path, title=title, spec=spec)
 
 
 # ---------------------------------------------------------------------------------------
@@ -811,9 +813,9 @@ def _safe(label: str, width: int = 100) -> str:
     return f"{safe[: width - 9]}-{hashlib.sha256(label.encode()).hexdigest()[:8]}"
 
 
-def _case_events(rows: np.ndarray) -> list[FaultEvent]:
-    """Fault intervals from a case's ``events`` series: rows of (start, end or -1, motor)."""
-    motors = HELICOPTER.motors
+def _case_events(rows: np.ndarray, motors: tuple[str, ...]) -> list[FaultEvent]:
+    """Fault intervals from a case's ``events`` series: rows of (start, end or -1, motor
+    index into ``motors``)."""
     return [FaultEvent(motors[int(m)], "", a, math.inf if b < 0 else b) for a, b, m in rows]
 
 
@@ -824,7 +826,8 @@ def remove_stale(folder: str | Path, drawn: list[Path]) -> list[str]:
     from fdi_bench.report.thumbnails import FOLDER
 
     folder, keep = Path(folder), {Path(p).name for p in drawn}
-    ours = ("residuals_", "closed_loop_", *(f"{n}." for n in _SUMMARY))
+    own = [stem for report in loaded_reports() for stem in report.captions]  # plants' own
+    ours = ("residuals_", "closed_loop_", *(f"{n}." for n in (*_SUMMARY, *own)))
     gone = []
     for p in sorted(folder.glob("*.png")):
         if p.name not in keep and p.name.startswith(ours) and p.is_file():
@@ -836,7 +839,7 @@ def remove_stale(folder: str | Path, drawn: list[Path]) -> list[str]:
     return gone
 
 
-_SUMMARY = ("roc", "kf_sweep", "tradeoff", "sampling", "delay_vs_size")
+_SUMMARY = ("roc", "tradeoff", "sampling", "delay_vs_size")  # and the plant's own figures
 
 
 def make_figures(
@@ -879,8 +882,10 @@ class FigureDrawing:
         self._store = FigureCache(cache) if cache else None
         self._every = list(_figure_jobs(results, out))
         self._todo, self._reused = [], []
+        plant = plant_report(results).module  # its figures' code is in their keys
+        modules = (plant,) if plant else ()
         for job in self._every:
-            key = figure_key(job[0], job[1], job[2]) if self._store else ""
+            key = figure_key(job[0], job[1], job[2], modules) if self._store else ""
             if self._store and self._store.fetch(key, job[3]):
                 self._reused.append(job[3])
             else:
@@ -962,13 +967,15 @@ def _draw(job) -> tuple[Path, bool, float, int]:
 def _figure_jobs(results: Results, out: Path):
     """The figures of a results folder as jobs of :func:`_draw`, in a fixed order."""
     s = results.series
+    spec = plant_of(results).spec
+    plant = plant_report(results)
     dets = [d for d in results.meta.get("detectors", [])]
     seed = (results.meta.get("seeds") or [0])[0]
     version = results.meta.get("suite_version")
     suite = results.suite + (f" v{version}" if version is not None else "")
     for case in results.cases_with_series():
         t = s[SeriesKey("time", case)]
-        evs = _case_events(s[SeriesKey("events", case)])
+        evs = _case_events(s[SeriesKey("events", case)], spec.motors)
         panels = [
             (d, s[SeriesKey("scores", case, d)], s[SeriesKey("thr", case, d)])
             for d in dets
@@ -977,19 +984,19 @@ def _figure_jobs(results: Results, out: Path):
         if panels:
             p = out / f"residuals_{_safe(case)}.png"
             title = f"residuals: {case}, seed {seed} (suite {suite})"
-            yield plot_residual_panels, (t, panels, evs, p), {"title": title, "reuse": True}, p
+            kwargs = {"title": title, "reuse": True, "spec": spec}
+            yield plot_residual_panels, (t, panels, evs, p), kwargs, p
         p = out / f"closed_loop_{_safe(case)}.png"
         title = f"closed loop: {case}, seed {seed} (suite {suite})"
         args = (t, s[SeriesKey("states", case)], s[SeriesKey("inputs", case)], evs, p)
-        yield plot_closed_loop, args, {"title": title, "reuse": True}, p
+        yield plot_closed_loop, args, {"title": title, "reuse": True, "spec": spec}, p
     rocs = {k: v for k, v in s.items() if k.kind == "roc"}
     if rocs:
         cases = list(dict.fromkeys(r["case"] for r in results.runs))
         refs = list(results.meta.get("references", []))
-        yield plot_roc, (rocs, out / "roc.png", cases, refs), {}, out / "roc.png"
-    kf = kf_table(results)
-    if not kf.empty and kf["model_K_f"].nunique() > 1:
-        yield plot_kf_sweep, (kf, out / "kf_sweep.png"), {}, out / "kf_sweep.png"
+        kwargs = {"motors": spec.motors}
+        yield plot_roc, (rocs, out / "roc.png", cases, refs), kwargs, out / "roc.png"
+    yield from plant.figure_jobs(results, out)  # the plant's own (its report module's)
     trade = tradeoff_table(results)
     if not trade.empty:
         title = f"{results.suite}: delay against false-alarm rate, each row's level swept"
@@ -1002,4 +1009,5 @@ def _figure_jobs(results: Results, out: Path):
         yield plot_sampling, (runs, ev, out / "sampling.png"), {}, out / "sampling.png"
     if not ev.empty and (ev["sweep"].astype(str) != "").any():
         p = out / "delay_vs_size.png"
-        yield plot_delay_vs_size, (ev[ev["sweep"].astype(str) != ""], p), {}, p
+        labels = {"labels": dict(plant.sweep_labels)} if plant.sweep_labels else {}
+        yield plot_delay_vs_size, (ev[ev["sweep"].astype(str) != ""], p), labels, p

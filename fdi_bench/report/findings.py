@@ -2,7 +2,9 @@
 
 Generated from the leaderboard records (``leaderboard.json``), so the paragraph in the
 results page, and its copies in the README and ``docs/`` (``report.doc_blocks``), cannot
-drift from the numbers.
+drift from the numbers. The paper's schemes are the plant's: its report module registers
+them (:func:`fdi_bench.report.sections.register_schemes`); a plant without them gets no
+comparison (``Schemes(())``: none).
 """
 
 from __future__ import annotations
@@ -13,10 +15,14 @@ from typing import Any
 
 from fdi_bench.detect.registry import DetectorSpecError, parse_spec
 from fdi_bench.report.escape import md_code, md_text
+from fdi_bench.report.sections import Schemes, plant_report
 
-__all__ = ["PAPER_SCHEMES", "baseline_findings", "discretization_findings", "target_findings"]
+__all__ = ["baseline_findings", "discretization_findings", "target_findings"]
 
-PAPER_SCHEMES = ("diff-residual", "sm-uio")  # Sections 4 and 6 of Perez-Ventura et al.
+
+def _schemes(schemes: Schemes | None) -> Schemes | None:
+    """``schemes``, or the default plant's (None where its report names none)."""
+    return schemes if schemes is not None else plant_report().schemes
 
 
 def _split(label: str) -> tuple[str, str]:
@@ -30,7 +36,7 @@ def _base(label: str) -> str:
 
 
 def _models_lag(detector: str) -> bool:
-    """A baseline that models the motor lag (20): a ``mu`` parameter > 0."""
+    """A baseline that models the actuators' lag: a ``mu`` parameter > 0."""
     try:
         _, params = parse_spec(_split(detector)[0])
     except DetectorSpecError:
@@ -76,10 +82,10 @@ def _parts(row: Mapping[str, Any]) -> str:
     return ", ".join(parts)
 
 
-def baseline_findings(records: Iterable[Mapping[str, Any]]) -> str:
+def baseline_findings(records: Iterable[Mapping[str, Any]], schemes: Schemes | None = None) -> str:
     """A Markdown paragraph: per scenario group, the best baseline against the best of the
-    paper's schemes, overall and among baselines that leave the motor lag out as the paper
-    does. Empty when the records lack either side.
+    paper's schemes, overall and among baselines that leave the actuators' lag out as the
+    paper does. Empty when the records lack either side, or the plant has no schemes.
 
     Parameters
     ----------
@@ -87,7 +93,14 @@ def baseline_findings(records: Iterable[Mapping[str, Any]]) -> str:
         Leaderboard rows (``leaderboard.json``'s ``leaderboard``): ``group``, ``detector``,
         ``reference``, ``status``, ``detection_rate``, ``median_delay_s``,
         ``false_alarms_per_min``.
+    schemes : Schemes, optional
+        The plant's paper's schemes (``plant_report(meta).schemes``); the default plant's
+        if not given.
     """
+    schemes = _schemes(schemes)
+    if schemes is None or not schemes.names:
+        return ""
+    paper_schemes = schemes.names
     groups: dict[str, list[Mapping[str, Any]]] = {}
     for r in records:
         if r.get("reference") or r.get("status", "ok") != "ok":
@@ -97,8 +110,8 @@ def baseline_findings(records: Iterable[Mapping[str, Any]]) -> str:
         groups.setdefault(r["group"], []).append(r)
     lines, wins, wins_no_lag, compared = [], 0, 0, 0
     for group, rows in groups.items():
-        paper = [r for r in rows if _base(r["detector"]) in PAPER_SCHEMES]
-        others = [r for r in rows if _base(r["detector"]) not in PAPER_SCHEMES]
+        paper = [r for r in rows if _base(r["detector"]) in paper_schemes]
+        others = [r for r in rows if _base(r["detector"]) not in paper_schemes]
         if not paper or not others:
             continue
         compared += 1
@@ -117,18 +130,20 @@ def baseline_findings(records: Iterable[Mapping[str, Any]]) -> str:
     if not compared:
         return ""
     head = (
-        f"A baseline beats the best of the paper's schemes ({', '.join(PAPER_SCHEMES)} and "
-        f"their variants) in {wins} of {compared} groups with faults; one that leaves the "
-        f"motor lag (20) out, as the paper does, in {wins_no_lag} of {compared}. Better "
+        f"A baseline beats the best of the paper's schemes ({', '.join(paper_schemes)} and "
+        f"their variants) in {wins} of {compared} groups with faults; one that leaves "
+        f"{schemes.lag} out, as the paper does, in {wins_no_lag} of {compared}. Better "
         "means a higher detection rate, then fewer false alarms, then a shorter median "
         "delay, on the point estimates (95 % intervals in brackets: where they overlap the "
         "order is not settled). Per group, the best baseline against the best of the "
         "paper's schemes:"
     )
-    return "\n".join([head, "", *lines, *_evaluator_lines(groups)]) + "\n"
+    return "\n".join([head, "", *lines, *_evaluator_lines(groups, paper_schemes)]) + "\n"
 
 
-def _evaluator_lines(groups: dict[str, list[Mapping[str, Any]]]) -> list[str]:
+def _evaluator_lines(
+    groups: dict[str, list[Mapping[str, Any]]], paper_schemes: tuple[str, ...]
+) -> list[str]:
     """Per evaluator: the groups where it makes a paper scheme better than the suite's
     decision rule does (same detector, same group)."""
     evaluators = sorted(
@@ -141,7 +156,7 @@ def _evaluator_lines(groups: dict[str, list[Mapping[str, Any]]]) -> list[str]:
             by = {r["detector"]: r for r in rows}
             for label, r in by.items():
                 det, e = _split(label)
-                if e != ev or _base(det) not in PAPER_SCHEMES or det not in by:
+                if e != ev or _base(det) not in paper_schemes or det not in by:
                     continue
                 if _beats(r, by[det]):
                     better.append(
@@ -163,7 +178,9 @@ def _evaluator_lines(groups: dict[str, list[Mapping[str, Any]]]) -> list[str]:
 
 
 def target_findings(
-    records: Iterable[Mapping[str, Any]], targets: Iterable[Mapping[str, Any]]
+    records: Iterable[Mapping[str, Any]],
+    targets: Iterable[Mapping[str, Any]],
+    schemes: Schemes | None = None,
 ) -> str:
     """A Markdown paragraph: per group, the detector x evaluator pairs calibrated for a
     false-alarm target that detect every fault while their level gives fewer than one
@@ -178,7 +195,12 @@ def target_findings(
         Rows of the targets table (``leaderboard.json``'s ``targets``): ``detector``,
         ``target_per_hour``, ``calibration``, ``calibration_hours``,
         ``calibration_per_hour``.
+    schemes : Schemes, optional
+        The plant's paper's schemes, listed per group after the pairs; the default
+        plant's if not given.
     """
+    schemes = _schemes(schemes)
+    paper_schemes = schemes.names if schemes is not None else ()
     by_label = {t["detector"]: t for t in targets}
     if not by_label:
         return ""
@@ -193,7 +215,7 @@ def target_findings(
     for group, rows in groups.items():
         quiet = [r for r in rows if _num(by_label[r["detector"]].get("calibration_per_hour")) < 1]
         full = sorted((r for r in quiet if _num(r["detection_rate"]) == 1.0), key=_key)
-        paper = sorted((r for r in rows if _base(r["detector"]) in PAPER_SCHEMES), key=_key)
+        paper = sorted((r for r in rows if _base(r["detector"]) in paper_schemes), key=_key)
         line = (
             f"- *{md_text(group)}*: {len(full)} of {len(rows)} pairs detect every fault with "
             "fewer than one false alarm per motor-hour on their calibration runs"

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import shlex
+from collections.abc import Mapping
 from pathlib import Path
 
 import pandas as pd
@@ -27,10 +28,10 @@ from fdi_bench.report.headline import (
 )
 from fdi_bench.report.notes import result_notes
 from fdi_bench.report.paths import PACKAGE, shown_command, shown_path
+from fdi_bench.report.sections import plant_report
 from fdi_bench.report.tables import (
     closed_loop_table,
     intermittent_table,
-    kf_table,
     leaderboard,
     resolve_level,
     suite_budget,
@@ -61,8 +62,20 @@ RECORD_FILES = {
 }
 
 
-def figure_caption(name: str, cases: dict[str, str]) -> str:
-    """A caption for a figure file of a results folder."""
+def figure_caption(
+    name: str, cases: dict[str, str], plant: Mapping[str, str] | None = None
+) -> str:
+    """A caption for a figure file of a results folder.
+
+    Parameters
+    ----------
+    name : str
+        The file's name, ``STEM.png``.
+    cases : dict of str to str
+        The folder's cases by the file-name part of their label.
+    plant : mapping of str to str, optional
+        The captions of the plant's own figures, by stem (``plant_report(...).captions``).
+    """
     stem = name.removesuffix(".png")
     for prefix, what in (
         ("residuals_", "Residuals of every detector with their thresholds"),
@@ -74,9 +87,9 @@ def figure_caption(name: str, cases: dict[str, str]) -> str:
     return {
         "roc": "ROC curves of |score|, one panel per case and motor",
         "tradeoff": "Mean detection delay against false alarms per hour, each row's level swept",
-        "kf_sweep": "Fault-free residual offset and time in alarm against K_f model / K_f true",
         "delay_vs_size": "Median detection delay against the fault size",
         "sampling": "Estimate noise and detection delay against the sample period",
+        **(plant or {}),
     }.get(stem, stem)
 
 
@@ -85,8 +98,10 @@ _PER_CASE = ("residuals_", "closed_loop_")  # the gallery's figures: one of each
 OPEN_ROWS = 25
 
 
-def _order(name: str) -> tuple:
-    head = ("roc", "tradeoff", "delay_vs_size", "kf_sweep", "sampling")
+def _order(name: str, plant: tuple[str, ...] = ()) -> tuple:
+    """Where a figure goes on the page: the summary figures (the plant's own after the
+    delays, before the sampling study), then the per-case ones by case."""
+    head = ("roc", "tradeoff", "delay_vs_size", *plant, "sampling")
     stem = name.removesuffix(".png")
     if stem in head:
         return (0, head.index(stem), "")
@@ -152,17 +167,20 @@ def _time(meta: dict) -> str:
     return run_time(meta) + (f", on {jobs} job(s)" if jobs else "")
 
 
-def _figures(out: Path, cases: dict[str, str], cache: bool) -> tuple[list, list]:
+def _figures(
+    out: Path, cases: dict[str, str], cache: bool, plant: Mapping[str, str] | None = None
+) -> tuple[list, list]:
     """The folder's figures: the summary ones, shown whole, and the per-case ones, a
-    thumbnail each (made now), by case."""
+    thumbnail each (made now), by case; ``plant``: the plant's figures' captions."""
     store = None
     if cache:
         from fdi_bench.resources import cache_dir
 
         store = cache_dir() / "figures" / "thumbs"
     summary, per_case = [], {}
-    for p in sorted(out.glob("*.png"), key=lambda p: _order(p.name)):
-        caption = figure_caption(p.name, cases)
+    own = tuple(plant or {})
+    for p in sorted(out.glob("*.png"), key=lambda p: _order(p.name, own)):
+        caption = figure_caption(p.name, cases, plant)
         stem = p.name.removesuffix(".png")
         prefix = next((x for x in _PER_CASE if stem.startswith(x)), None)
         if prefix is None:
@@ -198,13 +216,14 @@ def write_html(
     cases = {}
     for r in results.runs:
         cases.setdefault(_safe(r["case"]), r["case"])
-    summary, per_case = _figures(out, cases, cache)  # thumbnails made here
+    plant = plant_report(results)
+    summary, per_case = _figures(out, cases, cache, plant.captions)  # thumbnails made here
     files = [{"file": f, "what": w} for f, w in RECORD_FILES.items() if (out / f).is_file()]
     version = meta.get("suite_version")
     more = [
         {"anchor": anchor, "title": title, "table": _table(frame), "rows": len(frame)}
         for anchor, title, frame in (
-            ("kf", "K_f uncertainty (fault-free runs)", kf_table(results)),
+            *((s.name, s.title, s.table(results)) for s in plant.sections.values()),
             ("intermittent", "Faults that end: clearing and toggling",
              intermittent_table(results)),
             ("closed-loop", "Closed-loop quality", closed_loop_table(results)),

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from fdi_bench.plants.helicopter.spec import HELICOPTER
+from fdi_bench.report.sections import spec_of
 from fdi_bench.score.metrics import (
     METRICS,
     TRADEOFF_FACTORS,
@@ -25,27 +25,37 @@ from fdi_bench.score.metrics import (
 from fdi_bench.score.metrics import number_or_none as _num
 from fdi_bench.score.results import Results
 
-MOTORS = HELICOPTER.motors
-
 __all__ = [
     "leaderboard",
     "of_level",
     "suite_budget",
     "resolve_level",
     "tiebreaks",
-    "kf_table",
+    "with_status",
     "closed_loop_table",
     "intermittent_table",
     "targets_table",
     "tradeoff_table",
 ]
 
-# Fields of the fault-free K_f analysis (the helicopter's (tau_g / L_a)(1/K_f - 1/K_f_hat)).
-_KF_FIELDS = ("model_K_f", "plant_K_f", "model_tau_g_over_L_a", "offset_front", "offset_back")
 
+def with_status(runs: pd.DataFrame, fields: tuple[str, ...] = ()) -> pd.DataFrame:
+    """The run records with a ``status`` (records written before statuses existed count
+    as ok) and every column the metrics read, and ``fields`` (a plant's own tables'),
+    present (None where a record lacks it: failed runs have no metrics).
 
-def _with_status(runs: pd.DataFrame) -> pd.DataFrame:
-    """Records written before statuses existed count as ok; failed ones lack metrics."""
+    Parameters
+    ----------
+    runs : DataFrame
+        Run records (``Results.runs``).
+    fields : tuple of str
+        More columns to make sure of.
+
+    Returns
+    -------
+    DataFrame
+        A copy with ``status``, ``reason``, ``reference`` and ``diverged`` filled.
+    """
     runs = runs.copy()
     if "status" not in runs:
         runs["status"] = "ok"
@@ -59,7 +69,7 @@ def _with_status(runs: pd.DataFrame) -> pd.DataFrame:
         if m.source == "runs"
         for f in (*m.fields, *((m.name,) if m.compute else ()))
     }
-    for col in sorted(needed | set(_KF_FIELDS)) + ["diverged", "reference", "events"]:
+    for col in sorted(needed | set(fields)) + ["diverged", "reference", "events"]:
         if col not in runs:
             runs[col] = None
     runs["reference"] = runs["reference"].fillna(False).astype(bool)
@@ -178,7 +188,7 @@ def _leaderboard(results: Results, calibration: str, sort: str, level: str) -> p
     runs = pd.DataFrame(results.runs)
     if runs.empty:
         return pd.DataFrame()
-    runs = of_level(_with_status(runs), level)
+    runs = of_level(with_status(runs), level)
     if runs.empty:
         return pd.DataFrame()
     runs = runs[runs["calibration"] == calibration]
@@ -256,10 +266,11 @@ def targets_table(results: Results, calibration: str = "recalibrated") -> pd.Dat
     runs = of_level(pd.DataFrame(results.runs), "own")  # the rows at their own targets
     if runs.empty or "evaluator_target_per_hour" not in runs:
         return pd.DataFrame()
-    runs = _with_status(runs)
+    runs = with_status(runs)
     runs = runs[(runs["calibration"] == calibration) & (runs["status"] == "ok")]
     runs = runs[runs["evaluator_target_per_hour"].notna()]
     curves = _of_mode(results.curves, calibration)
+    motors = spec_of(results).motors
     j = int(np.flatnonzero(TRADEOFF_FACTORS == 1.0)[0])
     rows = []
     for det, r in runs.groupby("detector", sort=False):
@@ -269,10 +280,10 @@ def targets_table(results: Results, calibration: str = "recalibrated") -> pd.Dat
             _num(r[f"evaluator_calibration_alarms_{m}"].iloc[0])
             if f"evaluator_calibration_alarms_{m}" in r
             else None
-            for m in MOTORS
+            for m in motors
         ]
         # A fitted tail's level: the rate it gives under the fit, 95 % (the widest motor).
-        ends = {end: [float(v) for m in MOTORS if f"evaluator_tail_rate_{end}_{m}" in r
+        ends = {end: [float(v) for m in motors if f"evaluator_tail_rate_{end}_{m}" in r
                       for v in r[f"evaluator_tail_rate_{end}_{m}"].dropna()]
                 for end in ("lo", "hi")}  # fmt: skip
         row = {
@@ -283,7 +294,7 @@ def targets_table(results: Results, calibration: str = "recalibrated") -> pd.Dat
             "tail_rate_hi": max(ends["hi"]) if ends["hi"] else None,
             "calibration_hours": cal_hours,
             "calibration_per_hour": (
-                sum(cal_alarms) / (len(MOTORS) * cal_hours)
+                sum(cal_alarms) / (len(motors) * cal_hours)
                 if None not in cal_alarms and cal_hours > 0
                 else None
             ),
@@ -291,9 +302,9 @@ def targets_table(results: Results, calibration: str = "recalibrated") -> pd.Dat
         c = curves[curves["detector"] == det] if not curves.empty else curves
         hours = c["healthy_hours"].to_numpy(dtype=float) if len(c) else np.zeros(0)
         per_motor = sum(
-            np.array([v[j] for v in c[f"false_alarms_{m}"]], dtype=float) for m in MOTORS
+            np.array([v[j] for v in c[f"false_alarms_{m}"]], dtype=float) for m in motors
         ) if len(c) else np.zeros(0)  # fmt: skip
-        v, lo, hi, n = rate_ci(per_motor, len(MOTORS) * hours)
+        v, lo, hi, n = rate_ci(per_motor, len(motors) * hours)
         either = rate_ci(r["false_alarms"].astype(float), r["healthy_minutes"].astype(float) / 60)
         verdict = None
         if v is not None:
@@ -309,55 +320,6 @@ def targets_table(results: Results, calibration: str = "recalibrated") -> pd.Dat
             target=verdict,
         )
         rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def kf_table(results: Results) -> pd.DataFrame:
-    """Fault-free cases: false alarms by calibration, residual offset and implied K_f.
-
-    The offset of R_eps = (r_front + r_back) / 2 implies the true K_f through
-    offset = (tau_g / L_a)(1/K_f - 1/K_f_model) (Section 5.1: the scheme identifies K_f).
-    """
-    return results.memoized(("kf",), lambda: _kf_table(results)).copy()
-
-
-def _kf_table(results: Results) -> pd.DataFrame:
-    runs = of_level(pd.DataFrame(results.runs), "own")  # the paper's max x 1.2 thresholds
-    if runs.empty:
-        return pd.DataFrame()
-    runs = _with_status(runs)
-    ff = runs[(runs["status"] == "ok") & (runs["events"] == 0) & (~runs["reference"])]
-    rows = []
-    for (case, det, cal), r in ff.groupby(["case", "detector", "calibration"], sort=False):
-        off = [
-            (_num(a) + _num(b)) / 2
-            for a, b in zip(r["offset_front"], r["offset_back"], strict=True)
-            if _num(a) is not None and _num(b) is not None
-        ]
-        off_med = median_ci(off)[0]
-        k_model = float(r["model_K_f"].iloc[0])
-        ratio = float(r["model_tau_g_over_L_a"].iloc[0])
-        implied = None
-        if off_med is not None:
-            inv = off_med / ratio + 1.0 / k_model
-            implied = 1.0 / inv if inv > 0 else None
-        fa = median_ci([_num(v) for v in r["false_alarms_per_min"]])
-        frac = median_ci([_num(v) for v in r["false_alarm_fraction"]])
-        rows.append(
-            {
-                "case": case,
-                "detector": det,
-                "calibration": cal,
-                "model_K_f": k_model,
-                "true_K_f": float(r["plant_K_f"].iloc[0]),
-                "offset_V": off_med,
-                "implied_K_f": implied,
-                "tau_g_over_L_a": ratio,
-                "false_alarms_per_min": fa[0],
-                "false_alarm_fraction": frac[0],
-                "runs": len(r),
-            }
-        )
     return pd.DataFrame(rows)
 
 
@@ -396,23 +358,14 @@ def _intermittent_table(results: Results, calibration: str, level: str) -> pd.Da
 
 
 def closed_loop_table(results: Results) -> pd.DataFrame:
+    """Closed-loop quality per case, medians over seeds: each output's RMS and peak (in
+    degrees), then the control effort and its chattering, where the records have them."""
     cl = pd.DataFrame(results.closed_loop)
     if cl.empty:
         return cl
-    cols = [
-        c
-        for c in (
-            "rms_eps_deg",
-            "rms_rho_deg",
-            "rms_theta_deg",
-            "peak_eps_deg",
-            "peak_rho_deg",
-            "peak_theta_deg",
-            "effort_rms_V",
-            "chattering_V",
-        )
-        if c in cl.columns
-    ]
+    names = [s.name for s in spec_of(results).outputs]
+    wanted = [f"{kind}_{n}_deg" for kind in ("rms", "peak") for n in names]
+    cols = [c for c in (*wanted, "effort_rms_V", "chattering_V") if c in cl.columns]
     out = cl.groupby("case", sort=False)[cols].median().reset_index()
     out.insert(1, "runs", cl.groupby("case", sort=False).size().to_numpy())
     return out

@@ -15,10 +15,10 @@ from fdi_bench.report.findings import (
 )
 from fdi_bench.report.headline import format_headline, headline, wrapped
 from fdi_bench.report.notes import format_notes, result_notes
+from fdi_bench.report.sections import plant_report
 from fdi_bench.report.tables import (
     closed_loop_table,
     intermittent_table,
-    kf_table,
     leaderboard,
     resolve_level,
     suite_budget,
@@ -124,7 +124,10 @@ def format_table(
             "meta": results.meta,
             "leaderboard": json.loads(board.to_json(orient="records")),
             "leaderboard_own_level": json.loads(own.to_json(orient="records")),
-            "kf": json.loads(kf_table(results).to_json(orient="records")),
+            **{  # the plant's own tables
+                name: json.loads(section.table(results).to_json(orient="records"))
+                for name, section in plant_report(results).sections.items()
+            },
             "intermittent": json.loads(intermittent_table(results).to_json(orient="records")),
             "closed_loop": json.loads(closed_loop_table(results).to_json(orient="records")),
             "targets": json.loads(targets_table(results).to_json(orient="records")),
@@ -204,7 +207,8 @@ def _version(meta: dict) -> str:
 def markdown_report(results: Results, sort: str = "detection_rate") -> str:
     m = results.meta
     board = json.loads(leaderboard(results, sort=sort).to_json(orient="records"))
-    findings = baseline_findings(board)
+    plant = plant_report(results)
+    findings = baseline_findings(board, plant.schemes)
     budget = suite_budget(results)
     allowance = m.get("clearing_allowance")
     at_budget = resolve_level(results, None) == "budget" and budget is not None
@@ -239,13 +243,7 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         *(["## Baselines against the paper's schemes", "", findings] if findings else []),
         *(["## Discretization", "", disc] if (disc := discretization_findings(board)) else []),
         *_targets_section(results, board),
-        "## K_f uncertainty (fault-free runs)",
-        "",
-        "`nominal`: thresholds calibrated where the plant equals the model; `recalibrated`: "
-        "on the mismatched plant's own fault-free run. `implied_K_f` is the K_f that the "
-        "residual offset implies.",
-        "",
-        _markdown(kf_table(results)),
+        *_plant_sections(results),
         "## Faults that end: clearing and toggling",
         "",
         "At the false-alarm budget. Clearing delay: from the end of the fault until that "
@@ -262,6 +260,16 @@ def markdown_report(results: Results, sort: str = "detection_rate") -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _plant_sections(results: Results) -> list[str]:
+    """The plant's own sections (:mod:`fdi_bench.report.sections`): title, words, table."""
+    lines = []
+    for section in plant_report(results).sections.values():
+        lines += [f"## {section.title}", ""]
+        lines += [section.words, ""] if section.words else []
+        lines.append(_markdown(section.table(results)))
+    return lines
 
 
 def _budget_words(budget: float, allowance) -> list[str]:
@@ -326,7 +334,8 @@ def _targets_section(results: Results, board: list[dict]) -> list[str]:
     t = targets_table(results)
     if t.empty:
         return []
-    words = target_findings(board, json.loads(t.to_json(orient="records")))
+    schemes = plant_report(results).schemes
+    words = target_findings(board, json.loads(t.to_json(orient="records")), schemes)
     return [
         "## False-alarm targets",
         "",

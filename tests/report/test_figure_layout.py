@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fdi_bench.plants.helicopter import report as helicopter_report
 from fdi_bench.report import figures
 from fdi_bench.sim.faults import FaultEvent
 
@@ -246,7 +247,7 @@ def test_a_few_entrants_share_one_panel_per_case_and_motor(captured):
 
 
 def test_kf_sweep_names_coinciding_curves_in_its_legends_not_over_the_data(captured):
-    figures.plot_kf_sweep(_kf(), "kf.png")
+    helicopter_report.plot_kf_sweep(_kf(), "kf.png")
     (fig,) = captured
     _assert_looks_right(fig)
     assert not any(ax.texts for ax in fig.axes)  # no text over the data
@@ -269,7 +270,8 @@ def test_kf_sweep_names_coinciding_curves_in_its_legends_not_over_the_data(captu
 
 
 def test_kf_sweep_of_two_coinciding_offsets_has_one_entry_for_both(captured):
-    figures.plot_kf_sweep(_kf(["p", "q"]).assign(offset_V=lambda f: f["offset_V"] * 0), "kf.png")
+    kf = _kf(["p", "q"]).assign(offset_V=lambda f: f["offset_V"] * 0)
+    helicopter_report.plot_kf_sweep(kf, "kf.png")
     (fig,) = captured
     _assert_looks_right(fig)
     labels = [" ".join(t.get_text().split()) for t in fig.axes[0].get_legend().get_texts()]

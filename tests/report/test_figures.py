@@ -145,7 +145,8 @@ def test_delay_vs_size_sorts_numerically_marks_misses_and_labels_the_key(capture
 
 
 def test_coinciding_curves_are_grouped_and_the_kf_figure_names_them_in_its_legends(captured):
-    from fdi_bench.report.figures import coinciding, plot_kf_sweep
+    from fdi_bench.plants.helicopter.report import plot_kf_sweep
+    from fdi_bench.report.figures import coinciding
 
     a = np.array([0.1, 0.5, 2.0])
     groups = coinciding({"x": a, "y": a + 1e-6, "z": a * 2, "w": a.copy()})

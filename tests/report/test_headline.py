@@ -152,23 +152,25 @@ def test_the_kf_intermittent_and_tradeoff_tables_are_computed_once_and_handed_ou
 ):
     # The report draws them into several files (markdown, JSON, HTML, figures): computed
     # once per state of the records, each caller getting its own copy.
+    from fdi_bench.plants.helicopter import report as plant
     from fdi_bench.report import tables
 
     res = _results({"A": [0.1] * 8})
     calls = []
-    for name in ("_kf_table", "_intermittent_table", "_tradeoff_table"):
-        real = getattr(tables, name)
-        monkeypatch.setattr(tables, name, lambda *a, _r=real, _n=name: calls.append(_n) or _r(*a))
+    for module, name in ((plant, "_kf_table"), (tables, "_intermittent_table"),
+                         (tables, "_tradeoff_table")):  # fmt: skip
+        real = getattr(module, name)
+        monkeypatch.setattr(module, name, lambda *a, _r=real, _n=name: calls.append(_n) or _r(*a))
     for _ in range(3):
-        for table in (tables.kf_table(res), tables.intermittent_table(res),
+        for table in (plant.kf_table(res), tables.intermittent_table(res),
                       tables.tradeoff_table(res)):  # fmt: skip
             if len(table.columns):
                 table.iloc[:, 0] = "changed by the caller"
     assert sorted(calls) == ["_intermittent_table", "_kf_table", "_tradeoff_table"]
     res.runs += [_run("B", c, s) for c in "ab" for s in range(4)]
-    tables.kf_table(res)
+    plant.kf_table(res)
     assert calls.count("_kf_table") == 2  # the records changed: computed again
-    assert "changed by the caller" not in tables.kf_table(res).to_string()
+    assert "changed by the caller" not in plant.kf_table(res).to_string()
 
 
 def _at_budget(res: Results, budget: float) -> Results:
