@@ -40,6 +40,8 @@ class DiffResidual(Detector):
 
     name = "diff-residual"
     estimate_names = ("dV_front", "dV_back")
+    plants = ("helicopter",)  # its model (1a)-(1c), angles and motors
+    model_overrides = ("K_f",)
 
     def __init__(
         self, *, mu_F=0.2, L=300.0, order=3, discretization="euler", K_f=None, model=None

@@ -1,4 +1,5 @@
-"""Baseline: a linear proportional-integral (unknown-input) observer of both channels."""
+"""Baseline: a linear proportional-integral (unknown-input) observer of a plant's linear
+channels."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from fdi_bench.detect.linear_observer import (
     channel_models,
     pack_observer,
 )
-from fdi_bench.plants.helicopter.model import PlantParams
+from fdi_bench.sim.plant import DEFAULT_PLANT, get_plant
 
 
 def default_poles(n: int, omega: float) -> np.ndarray:
@@ -22,8 +23,9 @@ def default_poles(n: int, omega: float) -> np.ndarray:
     return -omega * (1.0 + 0.1 * np.arange(n))
 
 
-def design(model, h, *, poles_1, poles_2, mu=0.0):
-    """PI observers of both channels, sampled at ``h``.
+def design(model, h, *, poles, mu=0.0, plant=DEFAULT_PLANT):
+    """PI observers of the plant's linear channels, sampled at ``h``; ``poles``: one
+    sequence per channel.
 
     For a channel x' = A x + B (u + f), y = C x with the fault state appended (f' = 0,
     :func:`~fdi_bench.detect.linear_observer.channel_models`), the observer
@@ -38,50 +40,60 @@ def design(model, h, *, poles_1, poles_2, mu=0.0):
         Per channel: ``sys`` (continuous augmented model), ``L``, ``poles`` (placed),
         ``observer`` (sampled observer) and ``packed`` (for the kernel).
     """
+    channels = tuple(get_plant(plant).linear_channels(model))
     out = []
-    for sys, poles in zip(channel_models(model, mu), (poles_1, poles_2), strict=True):
+    for sys, placed_at in zip(channel_models(channels, mu), poles, strict=True):
         A, B, C = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C))
         with warnings.catch_warnings():
             # scipy's YT iteration warns when it stops short of its robustness goal; the
             # poles themselves are checked below.
             warnings.simplefilter("ignore", UserWarning)
-            L = np.asarray(control.place(A.T, C.T, poles), dtype=float).T
+            L = np.asarray(control.place(A.T, C.T, placed_at), dtype=float).T
         placed = np.sort_complex(np.linalg.eigvals(A - L @ C))
-        if not np.allclose(placed, np.sort_complex(np.asarray(poles, dtype=complex)), rtol=1e-6):
-            raise ValueError(f"{sys.name}: poles {list(poles)} could not be placed accurately")
+        if not np.allclose(
+            placed, np.sort_complex(np.asarray(placed_at, dtype=complex)), rtol=1e-6
+        ):
+            raise ValueError(f"{sys.name}: poles {list(placed_at)} could not be placed accurately")
         obs = control.ss(A - L @ C, np.hstack([B, L]), np.eye(A.shape[0]), 0)
         obsd = control.c2d(obs, h, "zoh")
         Ad, Bd = np.asarray(obsd.A, dtype=float), np.asarray(obsd.B, dtype=float)
         packed = pack_observer(Ad, Bd[:, :1], Bd[:, 1:])
-        out.append(dict(sys=sys, L=L, poles=np.asarray(poles), observer=obsd, packed=packed))
+        out.append(dict(sys=sys, L=L, poles=np.asarray(placed_at), observer=obsd, packed=packed))
     return out
 
 
 class PIObserver(ChannelObserver):
     """Proportional-integral observer: the integral states estimate the unknown inputs.
 
-    On the linearized elevation (8) and pitch-travel (12) subsystems, each augmented with
-    an integral state f that adds to its input (u_s, u_d (5)) and optionally the motor lag
-    (20), a Luenberger observer whose error poles are placed by ``control.place``
+    Runs on any plant with a linear design model
+    (:meth:`~fdi_bench.sim.plant.Plant.linear_channels`): each channel, augmented with an
+    integral state f that adds to its input and optionally the actuator lag, gets a
+    Luenberger observer whose error poles are placed by ``control.place``
     (Wojciechowski's PI observer; Busawon & Kabore, *Int. J. Control* 74 (2001)). The
-    integral states converge to constant unknown inputs: f_s, f_d, isolated by (29),
-    R_f = f_s + f_d, R_b = f_s - f_d (twice the volts lost per motor, Table 3), dV = R / 2.
-    Measured angles only.
+    integral states converge to constant unknown inputs. On the helicopter the channels
+    are the linearized elevation (8) and pitch-travel (12) subsystems, inputs u_s, u_d
+    (5), lag (20): f_s, f_d are isolated by (29), R_f = f_s + f_d, R_b = f_s - f_d (twice
+    the volts lost per motor, Table 3), dV = R / 2. Measured outputs only.
 
     Parameters
     ----------
     omega : float
         Bandwidth in rad/s of the default poles ``-omega (1, 1.1, 1.2, ...)``.
     poles_1, poles_2 : sequence of float, optional
-        Error poles (rad/s, real, negative, distinct) of the elevation channel (3 states, 4
-        with the lag) and of the pitch-travel channel (5, or 6); default from ``omega``.
+        Error poles (rad/s, real, negative, distinct) of the first and second linear
+        channel, one per state of the augmented channel (the helicopter's elevation: 3
+        states, 4 with the lag; its pitch-travel: 5, or 6); default from ``omega``. A plant
+        with one channel takes no ``poles_2``; further channels take the default.
     mu : float
         Motor lag (20) to model, seconds; 0 (default) leaves it out, as the paper does.
-    K_f, model
-        Design-model overrides, as for ``diff-residual``.
+    K_f : float, optional
+        The helicopter's force-voltage constant to design with (a ``model`` override).
+    model : dict, optional
+        Design-model overrides (names of the plant's parameters).
     """
 
     name = "pi-observer"
+    model_overrides = ("K_f",)
 
     def __init__(self, *, omega=5.0, poles_1=None, poles_2=None, mu=0.0, K_f=None, model=None):
         self.omega = omega
@@ -102,14 +114,26 @@ class PIObserver(ChannelObserver):
             )
         return poles
 
-    def _observers(self, model: PlantParams, info: StreamInfo):
+    def _observers(self, channels, model, info: StreamInfo):
         omega = self._check_number("omega", strict=True)
         mu = self._check_number("mu")
         lag = 1 if mu > 0 else 0
-        p1 = self._poles("poles_1", 3 + lag, omega)
-        p2 = self._poles("poles_2", 5 + lag, omega)
+        given = ("poles_1", "poles_2")
+        extra = [n for n in given[len(channels) :] if getattr(self, n) is not None]
+        if extra:
+            raise ValueError(
+                f"{self.display_name}: {', '.join(extra)} given, but plant {info.plant!r} "
+                f"has {len(channels)} linear channel(s)"
+            )
+        poles = []
+        for c, ch in enumerate(channels):
+            n = ch.system.nstates + 1 + lag  # the channel's states[, w], f
+            if c < len(given):
+                poles.append(self._poles(given[c], n, omega))
+            else:
+                poles.append(default_poles(n, omega))
         try:
-            ch = design(model, info.dt, poles_1=p1, poles_2=p2, mu=mu)
+            ch = design(model, info.dt, poles=poles, mu=mu, plant=info.plant)
         except ValueError as exc:  # scipy's placement, or ours failing its check
             raise ValueError(f"{self.display_name}: {exc}") from None
-        return ch[0]["packed"], ch[1]["packed"]
+        return tuple(c["packed"] for c in ch)

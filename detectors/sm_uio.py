@@ -89,6 +89,8 @@ class SlidingModeUIO(Detector):
 
     name = "sm-uio"
     estimate_names = ("dV_front", "dV_back")
+    plants = ("helicopter",)  # its model (1a)-(1c), angles and motors
+    model_overrides = ("K_f",)
 
     def __init__(
         self,

@@ -61,6 +61,8 @@ class SuperTwistingObserver(Detector):
 
     name = "sto"
     estimate_names = ("dV_front", "dV_back")
+    plants = ("helicopter",)  # its model (1a)-(1c), angles and motors
+    model_overrides = ("K_f",)
 
     def __init__(
         self, *, f_plus=(2.0, 12.0), alpha=None, lam=None, mu_f=0.5, mu=0.0, K_f=None, model=None

@@ -2,7 +2,9 @@
 
 ``check_detector(det)`` runs every check on a short closed-loop record with a fault and
 raises ``AssertionError`` naming the first one that fails; ``iter_checks`` yields the
-individual checks so that a test suite or ``fdi-bench check`` can report each one.
+individual checks so that a test suite or ``fdi-bench check`` can report each one. The
+record is the plant's :attr:`~fdi_bench.sim.plant.Plant.check_scenario`: the default
+plant's, or the first of the plants a detector is written for.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from fdi_bench.detect.detector import Detector, Measurements, NotResetError, as_measurements
 from fdi_bench.detect.measurements import OPAQUE_SOURCE
+from fdi_bench.sim.plant import DEFAULT_PLANT, get_plant
 
 __all__ = [
     "CheckResult",
@@ -26,38 +29,51 @@ __all__ = [
     "check_detector",
     "run_checks",
     "check_trace",
+    "check_scenario",
+    "check_plant",
     "collect",
 ]
 
-_CHECK_SCENARIO = {
-    "id": "conformance",
-    "description": "short record with a back-motor fault, for the conformance checks",
-    "duration": 3.0,
-    "dt": 1e-4,
-    "sample_period": 1e-3,
-    "faults": [{"motor": "back", "kind": "persistent", "gamma": 0.7, "start": 1.5}],
-}
+
+def check_scenario(plant: str = DEFAULT_PLANT) -> dict:
+    """The plant's short check scenario as a scenario dict (its ``[plant] kind`` set)."""
+    system = get_plant(plant)
+    if system.check_scenario is None:
+        raise ValueError(f"plant {plant!r} has no check scenario (Plant.check_scenario)")
+    data = copy.deepcopy(dict(system.check_scenario))
+    if plant != DEFAULT_PLANT:
+        data["plant"] = {**data.get("plant", {}), "kind": plant}
+    return data
 
 
-def _simulate_check(gyros: bool):
+def _simulate_check(gyros: bool, plant: str = DEFAULT_PLANT):
     from fdi_bench.sim.scenario import scenario_from_dict
     from fdi_bench.sim.simulation import simulate
 
-    data = dict(_CHECK_SCENARIO, sensors={"gyros": gyros})
+    data = check_scenario(plant)
+    data["sensors"] = {**data.get("sensors", {}), "gyros": gyros}
     return simulate(scenario_from_dict(data, source="<checks>"), seed=0)
 
 
 @functools.cache
-def check_trace(gyros: bool = False):
+def check_trace(gyros: bool = False, plant: str = DEFAULT_PLANT):
     """The short simulated record the checks run on (cached per process)."""
-    return _simulate_check(gyros)
+    return _simulate_check(gyros, plant)
+
+
+def check_plant(det: Detector) -> str:
+    """The plant a detector is checked on: the default one if it runs on it, else the
+    first of its :attr:`~Detector.plants`."""
+    if det.supports(DEFAULT_PLANT):
+        return DEFAULT_PLANT
+    return det.plants[0]
 
 
 @functools.cache
-def _check_data(gyros: bool) -> Measurements:
+def _check_data(gyros: bool, plant: str = DEFAULT_PLANT) -> Measurements:
     # Measurements only, read-only, with an opaque source: where the checks run (in a
     # contestant's process) no trace is kept, and they look like any scored record.
-    meas = as_measurements(_simulate_check(gyros))
+    meas = as_measurements(_simulate_check(gyros, plant))
     arrays = {}
     for name in ("t", "angles", "inputs", "rates"):
         a = getattr(meas, name)
@@ -150,7 +166,8 @@ def check_output_shape_and_finite(det: Detector, meas: Measurements) -> None:
     assert v.dtype == np.float64, f"values dtype {v.dtype}, expected float64"
     assert np.all(np.isfinite(v)), "values contain NaN or inf"
     cols = list(res.to_frame().columns)
-    assert cols[:3] == ["t", "r_front", "r_back"], f"to_frame() columns start {cols[:3]}"
+    want = ["t", *meas.spec.score_names]
+    assert cols[: len(want)] == want, f"to_frame() columns start {cols[: len(want)]}"
 
 
 def check_same_input_same_output(det: Detector, meas: Measurements) -> None:
@@ -204,6 +221,7 @@ def check_causal(det: Detector, meas: Measurements) -> None:
         meas.model,
         None if meas.rates is None else meas.rates + rng.uniform(-0.1, 0.1, meas.rates.shape),
         meas.source,
+        meas.plant,
     )
     a = _values(det.clone(), meas)
     b = _values(det.clone(), meas.replace_from(cut, future))
@@ -252,17 +270,23 @@ CHECKS: tuple[Callable[[Detector, Measurements], None], ...] = (
 )
 
 
-def iter_checks(det: Detector, *, gyros: bool = False) -> Iterator[tuple[str, Callable[[], None]]]:
-    """Yield ``(name, check)``; calling ``check()`` raises ``AssertionError`` on failure."""
+def iter_checks(
+    det: Detector, *, gyros: bool = False, plant: str | None = None
+) -> Iterator[tuple[str, Callable[[], None]]]:
+    """Yield ``(name, check)``; calling ``check()`` raises ``AssertionError`` on failure.
+    The record is ``plant``'s check scenario (default :func:`check_plant`)."""
+    kind = plant or check_plant(det)
     for fn in CHECKS:
-        yield fn.__name__, functools.partial(lambda f: f(det, _check_data(gyros)), fn)
+        yield fn.__name__, functools.partial(lambda f: f(det, _check_data(gyros, kind)), fn)
 
 
-def run_checks(det: Detector, *, gyros: bool = False) -> list[CheckResult]:
+def run_checks(
+    det: Detector, *, gyros: bool = False, plant: str | None = None
+) -> list[CheckResult]:
     """Run every check and collect the outcomes (exceptions become failures). A check is
     skipped when a basic one (:data:`BASIC`) has failed, and when the outputs are not
     finite the comparisons are NaN-tolerant: one failure per cause."""
-    return collect(iter_checks(det, gyros=gyros), BASIC)
+    return collect(iter_checks(det, gyros=gyros, plant=plant), BASIC)
 
 
 def collect(checks, basic: tuple[str, ...]) -> list[CheckResult]:
@@ -286,8 +310,8 @@ def collect(checks, basic: tuple[str, ...]) -> list[CheckResult]:
     return out
 
 
-def check_detector(det: Detector, *, gyros: bool = False) -> None:
+def check_detector(det: Detector, *, gyros: bool = False, plant: str | None = None) -> None:
     """Raise ``AssertionError`` naming the first failed check; return None if all pass."""
-    for r in run_checks(det, gyros=gyros):
+    for r in run_checks(det, gyros=gyros, plant=plant):
         if r.failed:
             raise AssertionError(f"{det.display_name}: {r.name}: {r.message}")

@@ -1,9 +1,11 @@
 """The common detector interface: what every FDI scheme in fdi-bench implements.
 
-A detector is a *residual generator*: per sample it gives one score per motor (``front``,
-``back``) and optionally fault estimates. Turning scores into alarms is the harness's job.
-It sees only what a rig gives it (:class:`Measurements`): time, measured angles, rates
-where gyros exist, commanded voltages, the sample period and the *model* parameters.
+A detector is a *residual generator*: per sample it gives one score per actuator channel
+of the plant (``r_<channel>``, named by the plant's signal spec) and optionally fault
+estimates. Turning scores into alarms is the harness's job. It sees only what a rig gives
+it (:class:`Measurements`): time, measured outputs, rates where gyros exist, commanded
+inputs, the sample period, the plant's kind and the *model* parameters. A detector written
+for some plants only says so in :attr:`Detector.plants`.
 
 Subclasses declare keyword-only parameters in ``__init__`` and store them unchanged
 (scikit-learn style), and implement ``_reset`` and ``_update``; a compiled ``_run`` fast
@@ -27,8 +29,8 @@ from fdi_bench.detect.measurements import (
     as_measurements,
 )
 from fdi_bench.parameters import Parameterized
-from fdi_bench.plants.helicopter.model import PlantParams
-from fdi_bench.plants.helicopter.spec import HELICOPTER
+from fdi_bench.sim.plant import DEFAULT_PLANT, get_plant, param_names
+from fdi_bench.sim.signals import SignalSpec
 from fdi_bench.validation import check_number
 
 T = TypeVar("T")
@@ -52,23 +54,33 @@ class NotResetError(RuntimeError):
 class DetectorResult:
     """What a detector produced on one record.
 
-    ``values`` has one row per sample: ``r_front, r_back`` (the scores), then the
-    estimates named in ``names[2:]``.
+    ``values`` has one row per sample: the scores, one per actuator channel of the plant
+    (``r_<channel>``, the first ``channels`` columns), then the estimates named in
+    ``names[channels:]``. ``channels`` None: the default plant's number.
     """
 
     detector: str
     t: np.ndarray
     values: np.ndarray
     names: tuple[str, ...]
+    channels: int | None = None
+
+    @property
+    def n_scores(self) -> int:
+        """How many of the columns are scores (the plant's actuator channels)."""
+        if self.channels is not None:
+            return self.channels
+        return len(get_plant(DEFAULT_PLANT).spec.channels)
 
     @property
     def scores(self) -> np.ndarray:
-        """Residual per motor, shape (n, 2): front, back."""
-        return self.values[:, :2]
+        """Residual per actuator channel, shape (n, channels), in the spec's order."""
+        return self.values[:, : self.n_scores]
 
     @property
     def estimates(self) -> dict[str, np.ndarray]:
-        return {n: self.values[:, 2 + i] for i, n in enumerate(self.names[2:])}
+        k = self.n_scores
+        return {n: self.values[:, k + i] for i, n in enumerate(self.names[k:])}
 
     def to_frame(self) -> pd.DataFrame:
         cols = {"t": self.t}
@@ -84,34 +96,68 @@ class Detector(Parameterized):
     name : str
         Registry name, e.g. ``"diff-residual"``.
     estimate_names : tuple of str
-        Extra per-sample outputs after the two scores.
+        Extra per-sample outputs after the scores (a detector whose estimates are named
+        by the plant overrides :meth:`_estimate_names` instead).
+    plants : tuple of str, optional
+        The plants' kinds the detector is written for; None (the default): any plant.
+        ``reset`` on a stream of another plant raises ValueError.
+    model_overrides : tuple of str
+        Parameters that, when not None, override the design model's parameter of the
+        same name (as the ``model`` dict parameter does), e.g. a force constant.
     """
 
     name: ClassVar[str] = ""
     estimate_names: ClassVar[tuple[str, ...]] = ()
+    plants: ClassVar[tuple[str, ...] | None] = None
+    model_overrides: ClassVar[tuple[str, ...]] = ()
 
     # -- streaming ---------------------------------------------------------------------
 
     @property
+    def stream_spec(self) -> SignalSpec:
+        """The signal spec of the stream the detector was last reset on (the default
+        plant's before any reset)."""
+        info = getattr(self, "_info", None)
+        return get_plant(DEFAULT_PLANT if info is None else info.plant).spec
+
+    @property
     def output_names(self) -> tuple[str, ...]:
-        return (*HELICOPTER.score_names, *self.estimate_names)
+        """The scores ``r_<channel>`` of the stream's plant, then the estimates."""
+        spec = self.stream_spec
+        return (*spec.score_names, *self._estimate_names(spec))
+
+    def _estimate_names(self, spec: SignalSpec) -> tuple[str, ...]:
+        """The estimates' names on a stream of ``spec``: :attr:`estimate_names`."""
+        return self.estimate_names
+
+    def supports(self, plant: str) -> bool:
+        """Whether the detector runs on streams of the plant of kind ``plant``."""
+        return self.plants is None or plant in self.plants
 
     def reset(self, info: StreamInfo) -> None:
-        """Prepare for a new record: clears all state. Must precede ``update``."""
+        """Prepare for a new record: clears all state. Must precede ``update``.
+
+        ValueError if the stream's plant is not one of :attr:`plants`."""
+        if not self.supports(info.plant):
+            raise ValueError(
+                f"{self.display_name}: written for plant(s) {', '.join(self.plants)}, "
+                f"not for plant {info.plant!r}"
+            )
         self._info = info
         self._reset(info)
 
     def update(self, t: float, y, u) -> np.ndarray:
-        """Consume one sample and return ``[r_front, r_back, *estimates]``.
+        """Consume one sample and return ``[*scores, *estimates]`` (:attr:`output_names`).
 
         Parameters
         ----------
         t : float
             Time in seconds.
-        y : array of 3 (or 6) floats
-            Measured eps, rho, theta in rad (then their rates, where the stream has gyros).
-        u : array of 2 floats
-            Commanded V_f, V_b in volts.
+        y : array of floats
+            The measured outputs (the spec's ``measured_columns``), then their rates where
+            the stream has them.
+        u : array of floats
+            The commanded inputs (the spec's ``input_columns``).
         """
         if getattr(self, "_info", None) is None:
             raise NotResetError(f"{self.display_name}: call reset() before update()")
@@ -119,14 +165,18 @@ class Detector(Parameterized):
             float(t), np.asarray(y, dtype=np.float64), np.asarray(u, dtype=np.float64)
         )
 
-    def run(self, data: Any, model: PlantParams | None = None) -> DetectorResult:
+    def _result(self, meas: Measurements, values: np.ndarray) -> DetectorResult:
+        channels = len(self.stream_spec.channels)
+        return DetectorResult(self.display_name, meas.t, values, self.output_names, channels)
+
+    def run(self, data: Any, model: Any | None = None) -> DetectorResult:
         """Process a whole record (a Trace, a rig DataFrame or Measurements) from reset."""
         meas = as_measurements(data, model)
         self.reset(meas.info)
         values = self._run(meas)
-        return DetectorResult(self.display_name, meas.t, values, self.output_names)
+        return self._result(meas, values)
 
-    def resume(self, data: Any, model: PlantParams | None = None) -> DetectorResult:
+    def resume(self, data: Any, model: Any | None = None) -> DetectorResult:
         """Process the next piece of the record, from the state the last ``run``,
         ``resume`` or ``update`` left: a long record scored in pieces. Joined, the pieces'
         values equal one ``run`` over the whole record (``_run`` continues the state)."""
@@ -137,15 +187,16 @@ class Detector(Parameterized):
         new = meas.info
         if (
             new.model != info.model
+            or new.plant != info.plant
             or new.has_rates != info.has_rates
             or abs(new.dt - info.dt) > 1e-9 * info.dt
         ):
             raise ValueError(
                 f"{self.display_name}: resume() needs the record it continues: another "
-                "sample period, model or set of sensors"
+                "sample period, plant, model or set of sensors"
             )
         values = self._run(meas)
-        return DetectorResult(self.display_name, meas.t, values, self.output_names)
+        return self._result(meas, values)
 
     # -- to implement ------------------------------------------------------------------
 
@@ -168,13 +219,13 @@ class Detector(Parameterized):
     #: How many designs :meth:`_kept_design` keeps (the last ones used).
     DESIGNS_KEPT: ClassVar[int] = 8
 
-    def _kept_design(self, model: PlantParams, info: StreamInfo, design: Callable[[], T]) -> T:
-        """``design()``, or what it returned before for the same design ``model``, sample
-        period and parameters (it must depend on those alone, and its arrays must not be
-        written): a detector reset for record after record of a few models (a suite's
-        K_f cases among nominal ones) designs each once, not at every change of model.
-        The last :attr:`DESIGNS_KEPT` designs are kept."""
-        key = (model, info.dt, repr(sorted(self.get_params().items())))
+    def _kept_design(self, model: Any, info: StreamInfo, design: Callable[[], T]) -> T:
+        """``design()``, or what it returned before for the same plant, design ``model``,
+        sample period and parameters (it must depend on those alone, and its arrays must
+        not be written): a detector reset for record after record of a few models (a
+        suite's mismatched-model cases among nominal ones) designs each once, not at every
+        change of model. The last :attr:`DESIGNS_KEPT` designs are kept."""
+        key = (info.plant, model, info.dt, repr(sorted(self.get_params().items())))
         kept = self.__dict__.setdefault("_designs", [])
         for i, (k, value) in enumerate(kept):
             if k == key:
@@ -193,17 +244,20 @@ class Detector(Parameterized):
             state = (own, *state[1:]) if isinstance(state, tuple) else own
         return state
 
-    def _design_model(self, info: StreamInfo) -> PlantParams:
-        """The model to design with: the stream's, overridden by ``model`` / ``K_f`` params."""
+    def _design_model(self, info: StreamInfo) -> Any:
+        """The model to design with: the stream's, overridden by the ``model`` dict
+        parameter and the parameters named in :attr:`model_overrides` (those not None)."""
         m = info.model
         overrides = dict(getattr(self, "model", None) or {})
-        if getattr(self, "K_f", None) is not None:
-            overrides["K_f"] = self.K_f
-        bad = [k for k in overrides if k not in PlantParams.names()]
+        for name in self.model_overrides:
+            if getattr(self, name, None) is not None:
+                overrides[name] = getattr(self, name)
+        allowed = param_names(type(m))
+        bad = [k for k in overrides if k not in allowed]
         if bad:
             raise ValueError(
-                f"{self.display_name}: unknown model parameter(s) {', '.join(bad)}; "
-                f"allowed: {', '.join(PlantParams.names())}"
+                f"{self.display_name}: unknown model parameter(s) {', '.join(bad)} of plant "
+                f"{info.plant!r}; allowed: {', '.join(allowed)}"
             )
         for k, v in overrides.items():
             try:

@@ -23,6 +23,7 @@ restored before the next contestant reads it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import mmap
 import os
@@ -35,6 +36,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.detect.measurements import OPAQUE_SOURCE
+from fdi_bench.sim.plant import DEFAULT_PLANT
 
 __all__ = [
     "SharedRecord",
@@ -346,14 +348,26 @@ class SharedRecord(_SharedArrays):
     their own read-only view.
     """
 
-    def __init__(self, t, angles, inputs, rates, dt: float, model, reuse: bool = True):
+    def __init__(
+        self,
+        t,
+        angles,
+        inputs,
+        rates,
+        dt: float,
+        model,
+        reuse: bool = True,
+        plant: str = DEFAULT_PLANT,
+    ):
         arrays = {"t": t, "angles": angles, "inputs": inputs}
         if rates is not None:
             arrays["rates"] = rates
         self._share(arrays, reuse)
         self.time = self._arrays["t"]
         self.n = int(self.time.shape[0])
-        self.descriptor.update(dt=float(dt), model=model.to_dict())
+        # The model as its plant's parameters by name; the plant's kind rebuilds it.
+        model = {f.name: getattr(model, f.name) for f in dataclasses.fields(model)}
+        self.descriptor.update(dt=float(dt), model=model, plant=str(plant))
 
     @classmethod
     def of_trace(cls, trace, reuse: bool = True) -> SharedRecord:
@@ -369,6 +383,7 @@ class SharedRecord(_SharedArrays):
             trace.dt,
             trace.scenario.model,
             reuse,
+            trace.plant,
         )
 
 
@@ -494,17 +509,19 @@ def _attach_arrays(desc: dict) -> dict[str, np.ndarray]:
 def _attach(desc: dict):
     """The record's arrays, mapped read-only, as Measurements with an opaque source."""
     from fdi_bench.detect.measurements import Measurements
-    from fdi_bench.plants.helicopter.model import PlantParams
+    from fdi_bench.sim.plant import get_plant
 
     arrays = _attach_arrays(desc)
+    kind = desc.get("plant", DEFAULT_PLANT)
     return Measurements(
         t=arrays["t"],
         angles=arrays["angles"],
         inputs=arrays["inputs"],
         dt=desc["dt"],
-        model=PlantParams(**desc["model"]),
+        model=get_plant(kind).params(**desc["model"]),
         rates=arrays.get("rates"),
         source=OPAQUE_SOURCE,
+        plant=kind,
     )
 
 

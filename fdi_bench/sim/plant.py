@@ -9,13 +9,25 @@ downstream asks the plant, never a plant's name, for shapes and names.
 
 The built-in plants live in ``fdi_bench/plants/<kind>/``, one folder each; another is
 registered with :func:`register_plant` (in the module that defines it, or a module the
-workers import).
+workers import), or named in the environment variable :data:`PLANTS_ENV`
+(``FDI_BENCH_PLANTS``): entries ``module:attr`` separated by commas, each an importable
+module and its :class:`Plant` (an instance, or a subclass made with no arguments).
+:func:`get_plant` imports them, in order, on the first request for a kind it does not
+know, so that every process that inherits the variable (the pool's workers, the
+contestants) finds a plant the harness's process registered. A contestant process reads
+only the package, the installed packages and the drop-in folders: the module must live
+there.
+
+A plant with a linear design model gives it as :meth:`Plant.linear_channels`, a tuple of
+:class:`LinearChannel`: the model-based baselines (``kalman``, ``pi-observer``) run on any
+such plant.
 """
 
 from __future__ import annotations
 
 import importlib
 import math
+import os
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Protocol
@@ -26,6 +38,7 @@ from fdi_bench.sim.signals import SignalSpec
 
 __all__ = [
     "Actuator",
+    "LinearChannel",
     "Plant",
     "PlantRun",
     "DEFAULT_PLANT",
@@ -33,9 +46,11 @@ __all__ = [
     "get_plant",
     "plant_kinds",
     "param_names",
+    "PLANTS_ENV",
 ]
 
 DEFAULT_PLANT = "helicopter"
+PLANTS_ENV = "FDI_BENCH_PLANTS"  # more plants: ``module:attr`` entries, comma-separated
 
 # The plants that ship with fdi-bench: their kind and the module that defines ``PLANT``,
 # imported on first use (so that importing the simulator loads no plant it does not run).
@@ -53,6 +68,50 @@ class Actuator:
 
     mu: float = 0.2
     V_max: float = 12.0
+
+
+@dataclass(frozen=True)
+class LinearChannel:
+    """One channel of a plant's linear design model, for the linear observers.
+
+    The channel is ``x' = A x + B u``, ``y = C x`` (``system``, a python-control
+    ``StateSpace`` with one input), linearized about an operating point. Its input is
+    formed from the plant's inputs ``v`` (the spec's ``input_columns``) as
+    ``u = mixing . v - offset`` (``offset``: the operating point's input), its outputs
+    are the measured outputs at positions ``outputs`` of the spec's outputs (the rows of
+    C, in order). An output whose row of C is a unit vector starts that state at the first
+    measurement.
+
+    An observer estimates one fault ``f`` per channel, an unknown input that adds to u;
+    ``scores`` and ``estimates`` say how it adds into each actuator channel's score
+    ``r_<channel>`` and estimate ``dV_<channel>`` (one entry per actuator channel: the
+    channel's column of the score and estimate matrices).
+
+    Attributes
+    ----------
+    name : str
+        The channel's name (its state-space model's name).
+    system : control.StateSpace
+        ``A, B, C, D`` with one input; the state labels name the states.
+    outputs : tuple of int
+        Positions of the measured outputs the channel sees (C's rows).
+    mixing : tuple of float
+        One weight per plant input.
+    offset : float
+        Subtracted from the mixed input (the operating point).
+    scores : tuple of float
+        Weight of this channel's fault in each actuator channel's score.
+    estimates : tuple of float
+        Weight of this channel's fault in each actuator channel's estimate.
+    """
+
+    name: str
+    system: Any
+    outputs: tuple[int, ...]
+    mixing: tuple[float, ...]
+    offset: float
+    scores: tuple[float, ...]
+    estimates: tuple[float, ...]
 
 
 class PlantRun(Protocol):
@@ -95,6 +154,9 @@ class Plant:
     report : str
         The module that registers the plant's own tables and findings with the report
         (``""``: none).
+    check_scenario : mapping, optional
+        A short scenario (a scenario file's tables as a dict) with a fault, on which the
+        detector conformance checks run for this plant (None: the plant has none).
     """
 
     kind: ClassVar[str] = ""
@@ -106,6 +168,7 @@ class Plant:
     actuator: ClassVar[Actuator] = Actuator()
     pulses: ClassVar[tuple[int, ...]] = ()
     report: ClassVar[str] = ""
+    check_scenario: ClassVar[Mapping[str, Any] | None] = None
 
     # -- the parts a scenario is checked against -----------------------------------------
 
@@ -149,8 +212,22 @@ class Plant:
         Section 5.1 of the paper). Default: none."""
         return {}
 
+    def linear_channels(self, model) -> tuple[LinearChannel, ...]:
+        """The linear design model of ``model`` (the plant's ``params``) as decoupled
+        channels, for the linear observers; NotImplementedError for a plant without one."""
+        raise NotImplementedError(
+            f"plant {self.kind!r} has no linear design model (Plant.linear_channels)"
+        )
+
     def __repr__(self) -> str:
         return f"<plant {self.kind}: {self.spec.plant}>"
+
+    def trim_input(self, params) -> float | None:
+        """The input every actuator channel holds at the operating point for the plant
+        parameters ``params`` (in the spec's input unit): the closed-loop quality measures
+        the control effort's deviation from it. Default None: the plant names none, and
+        that field is left out of its closed-loop rows."""
+        return None
 
 
 def register_plant(plant: Plant, replace: bool = False) -> Plant:
@@ -169,18 +246,45 @@ def register_plant(plant: Plant, replace: bool = False) -> Plant:
 
 
 def plant_kinds() -> tuple[str, ...]:
-    """The kinds a scenario may name: the built-in plants, then those registered."""
+    """The kinds a scenario may name: the built-in plants, then those registered (with
+    those :data:`PLANTS_ENV` names)."""
+    if os.environ.get(PLANTS_ENV):
+        _env_plants()
     return (*_BUILT_IN, *(k for k in _REGISTRY if k not in _BUILT_IN))
 
 
+def _env_plants() -> None:
+    """Register the plants named in :data:`PLANTS_ENV` that are not registered yet."""
+    for entry in filter(None, (e.strip() for e in os.environ.get(PLANTS_ENV, "").split(","))):
+        modname, _, attr = entry.partition(":")
+        try:
+            plant = getattr(importlib.import_module(modname), attr or "PLANT")
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"{PLANTS_ENV}: cannot load plant {entry!r}: {exc}") from None
+        if isinstance(plant, type) and issubclass(plant, Plant):
+            plant = plant()
+        if not isinstance(plant, Plant):
+            raise ValueError(f"{PLANTS_ENV}: {entry!r} is not a Plant")
+        if _REGISTRY.get(plant.kind) is None:
+            register_plant(plant)
+
+
 def get_plant(kind: str = DEFAULT_PLANT) -> Plant:
-    """The plant of ``kind``; ValueError naming the kinds there are."""
+    """The plant of ``kind``; ValueError naming the kinds there are.
+
+    A kind neither built in nor registered is looked for in the plants that
+    :data:`PLANTS_ENV` names (imported then)."""
     plant = _REGISTRY.get(kind)
     if plant is not None:
         return plant
     if kind in _BUILT_IN:
         plant = importlib.import_module(_BUILT_IN[kind]).PLANT
         return _REGISTRY.setdefault(kind, plant)
+    if os.environ.get(PLANTS_ENV):
+        _env_plants()
+        plant = _REGISTRY.get(kind)
+        if plant is not None:
+            return plant
     raise ValueError(f"unknown plant kind {kind!r}; allowed: {', '.join(plant_kinds())}")
 
 

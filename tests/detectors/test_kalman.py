@@ -45,7 +45,7 @@ def test_measurement_noise_default_is_the_papers_sensors():
     var = (3e-4) ** 2 / 3 + q**2 / 12  # uniform half-width a: a^2/3; quantization q^2/12
     assert np.diag(ch[0]["R"]) == pytest.approx(var[:1])
     assert np.diag(ch[1]["R"]) == pytest.approx(var[1:])
-    assert sensor_variance(1e-3, None) == pytest.approx(np.full(3, 1e-6 / 3))
+    assert sensor_variance(1e-3, None, 3) == pytest.approx(np.full(3, 1e-6 / 3))
 
 
 def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_model(channels):
@@ -54,10 +54,14 @@ def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_mode
     # states must converge to them (R_f = f_s + f_d, R_b = f_s - f_d, (29)).
     from fdi_bench.detect.linear_observer import observer_run, observer_state
     from fdi_bench.numerics import kernel_input
+    from fdi_bench.plants.helicopter.model import equilibrium_voltage
+    from fdi_bench.sim.plant import get_plant
 
     model, n, f_true = PlantParams(), 100_000, (2.0, -1.5)
-    st, des = observer_state(model, channels[0]["packed"], channels[1]["packed"])
-    u_seq = des[2][0]
+    linear = get_plant("helicopter").linear_channels(model)
+    st, des = observer_state(linear, tuple(ch["packed"] for ch in channels))
+    u_seq = linear[0].offset
+    assert u_seq == pytest.approx(2 * equilibrium_voltage(model))  # (5), (32)
     u, ys = np.zeros((n, 2)), []  # u_s, u_d per sample; each channel's outputs
     for c, (ch, f) in enumerate(zip(channels, f_true, strict=True)):
         A, B, C = (np.asarray(m) for m in (ch["sys"].A, ch["sys"].B, ch["sys"].C))
@@ -78,6 +82,7 @@ def test_fault_states_estimate_a_constant_input_fault_on_the_sampled_linear_mode
     f_s, f_d = (out[-1, 0] + out[-1, 1]) / 2, (out[-1, 0] - out[-1, 1]) / 2
     assert f_s == pytest.approx(f_true[0], rel=1e-3)
     assert f_d == pytest.approx(f_true[1], rel=1e-3)
+    assert np.array_equal(out[:, 2:], 0.5 * out[:, :2])  # dV = R / 2 (Table 3), exactly
 
 
 def test_design_follows_the_model_parameters_and_not_the_scenarios_noise(paper_trace):

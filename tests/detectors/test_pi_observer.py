@@ -13,7 +13,7 @@ H = 1e-4
 def test_error_dynamics_have_the_placed_eigenvalues(mu):
     lag = 1 if mu else 0
     p1, p2 = default_poles(3 + lag, 10.0), [-4.0, -6.0, -8.0, -10.0, -12.0, -14.0][: 5 + lag]
-    channels = design(PlantParams(), H, poles_1=p1, poles_2=p2, mu=mu)
+    channels = design(PlantParams(), H, poles=(p1, p2), mu=mu)
     for ch, poles in zip(channels, (p1, p2), strict=True):
         A, C = np.asarray(ch["sys"].A), np.asarray(ch["sys"].C)
         ev = np.sort(np.linalg.eigvals(A - ch["L"] @ C).real)
@@ -28,9 +28,7 @@ def test_error_dynamics_have_the_placed_eigenvalues(mu):
 def test_integral_states_converge_to_a_constant_unknown_input():
     # Error dynamics e' = (A - L C) e with a constant fault: the integral state's error
     # decays at the placed rate, so after 10 s at poles <= -10 rad/s it is gone.
-    (ch1, _) = design(
-        PlantParams(), H, poles_1=default_poles(3, 10.0), poles_2=default_poles(5, 10.0)
-    )
+    (ch1, _) = design(PlantParams(), H, poles=(default_poles(3, 10.0), default_poles(5, 10.0)))
     A, B, C = (np.asarray(m) for m in (ch1["sys"].A, ch1["sys"].B, ch1["sys"].C))
     Ad = scipy.linalg.expm(A * H)  # the plant itself, exactly sampled, u = 0
     x = np.array([0.01, 0.0, 3.0])  # f = 3 V, constant

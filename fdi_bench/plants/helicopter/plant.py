@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from fdi_bench.plants.helicopter.gains import GAIN_SETS
-from fdi_bench.plants.helicopter.model import WORKSPACE, PlantParams
+from fdi_bench.plants.helicopter.model import WORKSPACE, PlantParams, equilibrium_voltage
 from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.sim.plant import Actuator, Plant
 
@@ -24,6 +24,15 @@ class Helicopter(Plant):
     actuator = Actuator(mu=0.2, V_max=12.0)  # (20), Table 1
     pulses = (4096, 4096, 8192)  # Section 7, per revolution
     report = "fdi_bench.plants.helicopter.report"
+    # The detector conformance checks' short record: a back-motor fault half-way.
+    check_scenario = {
+        "id": "conformance",
+        "description": "short record with a back-motor fault, for the conformance checks",
+        "duration": 3.0,
+        "dt": 1e-4,
+        "sample_period": 1e-3,
+        "faults": [{"motor": "back", "kind": "persistent", "gamma": 0.7, "start": 1.5}],
+    }
 
     def check_params(self, params: PlantParams) -> str | None:
         if params.tau_g == 0:
@@ -53,6 +62,13 @@ class Helicopter(Plant):
 
         return HelicopterRun(scenario, seed, salt)
 
+    def linear_channels(self, model: PlantParams):
+        """The elevation (8) and pitch-travel (12) channels
+        (:func:`fdi_bench.plants.helicopter.linear.linear_channels`)."""
+        from fdi_bench.plants.helicopter.linear import linear_channels
+
+        return linear_channels(model)
+
     def study(self, scenario) -> dict[str, float]:
         """The K_f study (Section 5.1): a fault-free run's design and true K_f, and the
         model's tau_g / L_a, which turn the residual offset into the implied K_f."""
@@ -61,6 +77,10 @@ class Helicopter(Plant):
             "plant_K_f": scenario.plant.K_f,
             "model_tau_g_over_L_a": scenario.model.tau_g / scenario.model.L_a,
         }
+
+    def trim_input(self, params: PlantParams) -> float:
+        """V_eq (32): each motor's voltage at the operating point of the true plant."""
+        return equilibrium_voltage(params)
 
 
 PLANT = Helicopter()
