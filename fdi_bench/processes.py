@@ -224,6 +224,7 @@ PROPAGATED = (
     "FDI_BENCH_DETECTOR_PATH",
     "FDI_BENCH_EVALUATOR_PATH",
     "FDI_BENCH_SCENARIO_PATH",
+    "FDI_BENCH_PLANTS",  # plants registered by module (sim.plant.PLANTS_ENV)
     "FDI_BENCH_CACHE_DIR",
     "NUMBA_CACHE_DIR",
     "FDI_BENCH_SANDBOX",  # the contestants' containment level to try, and their limits
