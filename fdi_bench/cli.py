@@ -104,10 +104,15 @@ def _cmd_detect(args) -> int:
     from fdi_bench.detect.detector import as_measurements
     from fdi_bench.detect.registry import get_detector
     from fdi_bench.evaluate.episodes import alarm_episodes, episodes_path
+    from fdi_bench.sim.plant import get_plant
     from fdi_bench.tomlfile import read_text_safely
 
     _check_out(args.out, "--out")
     _check_out(args.plot, "--plot")
+    try:
+        get_plant(args.plant)
+    except ValueError as exc:
+        raise UsageError(f"--plant: {exc}") from None
     healthy = args.calibrate_on or []
     spec = args.evaluator or ("threshold" if healthy else None)  # the suites' [decision]
     if spec and not healthy:
@@ -134,7 +139,7 @@ def _cmd_detect(args) -> int:
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
             raise UsageError(f"{path}: cannot read it as CSV ({str(exc)[:120]})") from None
         frame.attrs["source"] = path
-        return as_measurements(frame)
+        return as_measurements(frame, plant=args.plant)
 
     def scored(meas, path: str):
         try:
@@ -190,7 +195,7 @@ def _cmd_detect(args) -> int:
         except ValueError as exc:  # the evaluator's own checks (they name it)
             named = str(exc).startswith(ev.display_name)
             raise UsageError(str(exc) if named else f"{ev.display_name}: {exc}") from None
-        episodes = alarm_episodes(meas.t[k:], evaluation.alarms)
+        episodes = alarm_episodes(meas.t[k:], evaluation.alarms, meas.plant)
         levels = ", ".join(f"{x:.4g}" for x in ev.thresholds_)
         method = ev.calibration_.get("method")
         print(
@@ -220,7 +225,9 @@ def _cmd_detect(args) -> int:
     if args.plot:
         from fdi_bench.report.figures import plot_residuals
 
-        plot_residuals(out, args.plot, title=f"{res.detector}: {args.log}")
+        plot_residuals(
+            out, args.plot, title=f"{res.detector}: {args.log}", spec=get_plant(args.plant).spec
+        )
         print(f"wrote {args.plot}")
     return 0
 
@@ -879,7 +886,17 @@ def build_parser() -> argparse.ArgumentParser:
         "detect", help="run a detector (and an evaluator) on a recorded measurement table"
     )
     p.add_argument("detector", help="detector name, name[k=v,...] or package.module:Class")
-    p.add_argument("log", help=f"CSV with columns {', '.join(default.spec.rig_columns)}")
+    p.add_argument(
+        "log",
+        help=f"CSV with the plant's columns (the default plant's: "
+        f"{', '.join(default.spec.rig_columns)})",
+    )
+    p.add_argument(
+        "--plant",
+        default=default.kind,
+        metavar="KIND",
+        help=f"the plant that logged it, which names its columns (default {default.kind})",
+    )
     p.add_argument(
         "--out",
         metavar="FILE.csv",

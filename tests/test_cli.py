@@ -76,6 +76,10 @@ def test_detect_with_a_bad_log_or_detector_exits_2(tmp_path, capsys):
     assert main(["detect", "nope", str(bad)]) == 2
     assert "unknown detector" in capsys.readouterr().err
     assert main(["detect", "diff-residual", str(tmp_path / "none.csv")]) == 2
+    capsys.readouterr()
+    assert main(["detect", "diff-residual", str(bad), "--plant", "quadrotor"]) == 2
+    err = capsys.readouterr().err
+    assert "--plant: unknown plant kind 'quadrotor'; allowed: helicopter" in err
 
 
 def test_check_reports_each_check(capsys):
