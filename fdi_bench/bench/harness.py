@@ -73,6 +73,7 @@ from fdi_bench.sandbox.entrants import (
     DetectorFailure,
     EvaluatorEntrant,
     Unusable,
+    not_applicable,
 )
 from fdi_bench.sandbox.names import name_problem, unique_names
 from fdi_bench.sandbox.transport import SharedRecord
@@ -213,9 +214,15 @@ def _contestant(spec: str, target: str, params: dict, limit: float | None):
     name = d.get("display_name")
     if problem := name_problem(name):
         return Unusable(spec, "failed-to-load", f"its display_name {problem}")
+    plants = d.get("plants")
+    if plants is not None and not (
+        isinstance(plants, list) and all(isinstance(p, str) for p in plants)
+    ):
+        return Unusable(spec, "failed-to-load", "its plants are not a list of plant kinds")
     return Contestant(
-        spec, target, c.params, name, str(d.get("params_repr", "")), str(d.get("code", ""))
-    )
+        spec, target, c.params, name, str(d.get("params_repr", "")), str(d.get("code", "")),
+        plants=None if plants is None else tuple(plants),
+    )  # fmt: skip
 
 
 def _resolve(suite: Suite, detectors: list[str] | None, limit: float | None,
@@ -555,7 +562,9 @@ def run_suite(
     Each detector runs in a process of its own that sees measurements only
     (:mod:`fdi_bench.sandbox`). One that fails to load, fails a check, raises, exits,
     crashes, returns the wrong shape or NaN/inf, or runs past the limit gets rows with that
-    ``status`` and ``reason``; the other detectors' records do not change.
+    ``status`` and ``reason``; the other detectors' records do not change. One whose
+    ``plants`` leave out the suite's plant (``Suite.plant``, ``meta["plant"]``) is not run:
+    its rows are ``not-applicable``, and it is not ranked.
     """
     if out is None:
         with tempfile.TemporaryDirectory(prefix="fdi-bench-") as tmp:
@@ -597,6 +606,9 @@ def run_suite(
             # need none of them (all cached, or only an edited plug-in's records).
             begin = None if store.holds_any("eval") else ex.start
             dets = _resolve(suite, detectors, timeout, begin=begin)
+            # A detector that declares the plants it supports, without the suite's: its
+            # rows say so (not-applicable), it is neither checked nor run nor ranked.
+            dets = [not_applicable(d, suite.plant) for d in dets]
             reached = containment.worst(sandbox_reports("sandbox"))
             files = containment.worst_files(sandbox_reports("files"))
             if sandbox == "strict" and (reached, files) != ("namespaces", "landlock"):
@@ -647,6 +659,7 @@ def _meta(suite: Suite, dets: list) -> dict:
     return {
         "suite": suite.id,
         "suite_version": suite.version,
+        "plant": suite.plant,
         "notes": dict(suite.notes),
         "description": suite.description,
         "source": suite.source,

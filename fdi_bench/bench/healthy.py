@@ -22,7 +22,6 @@ import numpy as np
 
 from fdi_bench.bench import tasks
 from fdi_bench.bench.tasks import (
-    MOTORS,
     EvaluationTask,
     ShowingTask,
     _pieces,
@@ -32,6 +31,7 @@ from fdi_bench.bench.tasks import (
     run_fields,
     scored_pieces,
     scores_of,
+    threshold_fields,
 )
 from fdi_bench.detect.registry import spec_with
 from fdi_bench.sandbox.client import sandbox_for
@@ -49,7 +49,7 @@ def scores_digest() -> hashlib._Hash:
 
 
 def _digest_add(digest, scores: np.ndarray) -> None:
-    digest.update(np.ascontiguousarray(scores[:, :2], dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(scores, dtype=np.float64).tobytes())
 
 
 def show_flights(task: ShowingTask) -> dict:
@@ -96,11 +96,11 @@ class _Statistic:
         self.begun = False
 
     def step(self, scores: np.ndarray, start: int) -> tuple[np.ndarray, np.ndarray]:
-        """Alarms and statistic (n, 2) of a piece whose settled samples start at ``start``
+        """Alarms and statistic (n, k) of a piece whose settled samples start at ``start``
         (0 once settled): none and 0 before."""
         n = scores.shape[0]
         first = start if self.settled_only and not self.begun else 0
-        al, stat = np.zeros((n, 2), dtype=np.bool_), np.zeros((n, 2))
+        al, stat = np.zeros(scores.shape, dtype=np.bool_), np.zeros(scores.shape)
         if first < n:
             al[first:], stat[first:] = self._run(scores[first:])
             self.begun = True
@@ -134,13 +134,16 @@ class _Row:
 
 
 class _Sums:
-    """What a detector's rows share, from its scores alone: per motor the sum of the
-    scores over healthy samples (the offset) and of the squared estimate errors."""
+    """What a detector's rows share, from its scores alone: per motor (the fault channels
+    of ``spec``) the sum of the scores over healthy samples (the offset) and of the
+    squared estimate errors."""
 
-    def __init__(self):
-        self.score = np.zeros(2)
-        self.square_error = np.zeros(2)
-        self.has_estimate = [False, False]
+    def __init__(self, spec):
+        self.spec = spec
+        k = len(spec.channels)
+        self.score = np.zeros(k)
+        self.square_error = np.zeros(k)
+        self.has_estimate = [False] * k
         self.n = 0
         self.us, self.samples = 0.0, 0
 
@@ -148,9 +151,9 @@ class _Sums:
         """A piece's scores, estimates and speed; ``settled``: its healthy samples (no
         fault: from settling on, a slice)."""
         self.n += scores[settled].shape[0]
-        for m, motor in enumerate(MOTORS):
+        for m, name in enumerate(self.spec.estimate_names):
             self.score[m] += float(scores[settled, m].sum())
-            dv = est.get(f"dV_{motor}")
+            dv = est.get(name)
             if dv is not None:
                 self.has_estimate[m] = True
                 err = np.asarray(dv)[settled] - dv_true[settled, m]
@@ -161,7 +164,7 @@ class _Sums:
 
     def fields(self) -> dict:
         rec = {}
-        for m, motor in enumerate(MOTORS):
+        for m, motor in enumerate(self.spec.motors):
             rec[f"auc_{motor}"] = None  # nothing is faulty: no ROC to draw
             rec[f"offset_{motor}"] = float(self.score[m] / self.n) if self.n else None
             rec[f"estimate_rmse_{motor}"] = (
@@ -179,6 +182,7 @@ def _rows_of(task: EvaluationTask, job, dt: float) -> list[_Row]:
     """The rows one entrant is scored in on the flight: per mode, the suite's rule (if
     still to compute) and each evaluator's, with their alarm logic."""
     det, out = job.entrant, []
+    spec = task.scenario.spec
     rule = spec_with("far", confirm=task.decision.confirm, hold=task.decision.hold)
     for mode in job.modes:
         if mode.key is not None:  # the rule at its own thresholds: far with them set
@@ -187,14 +191,14 @@ def _rows_of(task: EvaluationTask, job, dt: float) -> list[_Row]:
                      "calibration_": np.array("{}")}  # fmt: skip
             logic = _Statistic(fitted_evaluator(rule, state), settled_only=False)
             out.append(_Row(det.display_name, mode.key, mode.mode, "own", thr, logic,
-                            scoring.SweepCounts(thr, None, dt),
-                            scoring.SampleCounts(task.clearing_allowance, dt),
+                            scoring.SweepCounts(thr, None, dt, spec),
+                            scoring.SampleCounts(task.clearing_allowance, dt, spec),
                             swept_on_scores=True))  # fmt: skip
         for e in mode.evaluators:
             ev = e.evaluator
             name = row_name(det.display_name, ev)
-            row = _Row(name, e.key, mode.mode, ev.level, (math.nan,) * 2, None, None,
-                       scoring.SampleCounts(task.clearing_allowance, dt),
+            row = _Row(name, e.key, mode.mode, ev.level, (math.nan,) * len(spec.channels),
+                       None, None, scoring.SampleCounts(task.clearing_allowance, dt, spec),
                        evaluator=None if ev.rule else e.label,
                        part=f"evaluator {ev.key_label}")  # fmt: skip
             out.append(row)
@@ -211,8 +215,8 @@ def _rows_of(task: EvaluationTask, job, dt: float) -> list[_Row]:
             fitted = fitted_evaluator(ev.spec, e.state) if ev.contestant is None else None
             row.statistic = _Statistic(fitted, e, e.key, task.timeout)
             if ev.level == "own" and ev.level_free:
-                row.sweep = scoring.SweepCounts(row.thresholds, ev.clear, dt)
-            row.extra = evaluator_fields(e)
+                row.sweep = scoring.SweepCounts(row.thresholds, ev.clear, dt, spec)
+            row.extra = evaluator_fields(e, spec.motors)
     return out
 
 
@@ -227,7 +231,8 @@ def evaluate_streamed(task: EvaluationTask) -> dict:
     for k, piece in enumerate(_pieces(sc, task.seed, tasks.FIT_PIECE, task.salt)):
         dt = piece.dt
         if not entrants and k == 0:
-            entrants = [[job, _rows_of(task, job, dt), _Sums(), None] for job in task.jobs]
+            entrants = [[job, _rows_of(task, job, dt), _Sums(sc.spec), None]
+                        for job in task.jobs]  # fmt: skip
             shown = task.shown or {}
             digests = {job.entrant.display_name: scores_digest() for job in task.jobs
                        if job.entrant.display_name in shown}  # fmt: skip
@@ -237,7 +242,7 @@ def evaluate_streamed(task: EvaluationTask) -> dict:
         start = settled.start
         healthy = np.zeros(len(piece), dtype=np.bool_)
         healthy[settled] = True  # no fault: every settled sample
-        truth = np.zeros((len(piece), 2), dtype=np.bool_)
+        truth = np.zeros((len(piece), len(sc.spec.channels)), dtype=np.bool_)
         dv_true = piece.applied - piece.inputs
         with SharedRecord.of_trace(piece, reuse=False) as record:
             for entry in entrants:
@@ -299,10 +304,9 @@ def _add(row: _Row, scores, start: int, healthy, truth) -> None:
 def _record(task, base, det, row: _Row, sums: _Sums, failure) -> dict:
     failure = failure or row.failure
     if failure is not None:
-        front, back = row.thresholds
         rec = {**base, "detector": row.name, "reference": False, "calibration": row.mode,
                "level": row.level, "status": failure.status, "reason": failure.reason,
-               "threshold_front": front, "threshold_back": back}  # fmt: skip
+               **threshold_fields(task.scenario.spec, row.thresholds)}  # fmt: skip
         return {"key": row.key, "run": rec, "events": [], "curve": None, "series": {}}
     rec = run_fields(base, row.name, det, row.mode, row.level, row.thresholds,
                      sums.us_per_sample(), task.scenario, row.evaluator)  # fmt: skip

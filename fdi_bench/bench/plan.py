@@ -21,10 +21,10 @@ from fdi_bench.bench.tasks import (
     ModeJob,
     ScoreJob,
     ShowingTask,
+    threshold_fields,
 )
 from fdi_bench.evaluate.decision import calibrate
 from fdi_bench.hashing import content_key
-from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.sandbox.entrants import (
     EvaluatorEntrant,
     Reference,
@@ -163,13 +163,13 @@ def plan_calibration(
 def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: RecordStore):
     """Thresholds per (entrant, calibration scenario key), the threshold rows, and the
     entrants that failed during calibration (as ``Unusable``)."""
-    thresholds: dict[tuple[str, str], tuple[float, float]] = {}
+    thresholds: dict[tuple[str, str], tuple[float, ...]] = {}
     rows, broken = [], {}
     for ck, cs in plan.scenarios.items():
         for d in entrants:
             name = d.display_name
             if not usable(d):
-                thresholds[(name, ck)] = (float("nan"), float("nan"))
+                thresholds[(name, ck)] = (float("nan"),) * len(cs.spec.channels)
                 continue
             parts = [
                 store.get_arrays("cal", plan.keys[(ck, s, name)])
@@ -179,17 +179,15 @@ def thresholds_from(suite: Suite, entrants: list, plan: CalibrationPlan, store: 
             if fails:
                 status, _, reason = fails[0].partition(": ")
                 broken.setdefault(name, Unusable(name, status, f"{reason} (in calibration)"))
-            thr = tuple(
-                calibrate([p[m] for p in parts], suite.decision) for m in HELICOPTER.motors
-            )
+            motors = cs.spec.motors
+            thr = tuple(calibrate([p[m] for p in parts], suite.decision) for m in motors)
             thresholds[(name, ck)] = thr
             rows.append(
                 {
                     "detector": name,
                     "calibration_scenario": cs.id,
                     "calibration_key": ck,
-                    "threshold_front": thr[0],
-                    "threshold_back": thr[1],
+                    **threshold_fields(cs.spec, thr),
                     "calibration_runs_diverged": int(sum(bool(p["diverged"]) for p in parts)),
                 }
             )

@@ -34,6 +34,11 @@ A suite is a TOML file in ``scenarios/suites/`` (the file name is its id)::
     name = "fault size"
     scenario = "back-persistent"
     set = { "faults[0].gamma" = [0.9, 0.8, 0.7] }
+
+A suite scores one plant: every scenario it lists (cases, sweeps, ``--scenarios``) names
+the same ``[plant] kind``, which is :attr:`Suite.plant` (its thresholds, channel names
+and tables are that plant's); a suite whose scenarios name several fails to load, naming
+them. Plants are compared in suites of their own.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from typing import Any
 
 from fdi_bench.evaluate.decision import MAX_WINDOW, Decision
 from fdi_bench.resources import suite_dirs
+from fdi_bench.sim.plant import DEFAULT_PLANT
 from fdi_bench.sim.scenario import Scenario, check_id, load_scenario
 from fdi_bench.tomlfile import ScenarioError, TableReader, read_toml, toml_index
 from fdi_bench.validation import did_you_mean
@@ -109,6 +115,26 @@ class Suite:
     # Seconds after a fault's end within which an alarm carried out of it is its clearing;
     # past them its on-time is false-alarm time.
     clearing_allowance: float = DEFAULT_ALLOWANCE
+
+    def __post_init__(self):
+        kinds: dict[str, list[str]] = {}
+        for c in self.cases:
+            kinds.setdefault(c.scenario.kind, []).append(c.scenario.id)
+        if len(kinds) > 1:
+            each = "; ".join(
+                f"{kind}: {', '.join(dict.fromkeys(ids))}" for kind, ids in kinds.items()
+            )
+            raise ScenarioError(
+                self.source,
+                "cases",
+                f"the suite's scenarios name {len(kinds)} plants ({each}); a suite scores "
+                "one plant: put each plant's scenarios in a suite of their own",
+            )
+
+    @property
+    def plant(self) -> str:
+        """The plant kind every scenario of the suite names (``[plant] kind``)."""
+        return self.cases[0].scenario.kind if self.cases else DEFAULT_PLANT
 
     @property
     def label(self) -> str:

@@ -24,8 +24,6 @@ import numpy as np
 
 from fdi_bench.evaluate.calibration import CalibrationData
 from fdi_bench.evaluate.decision import Decision, motor_alarms
-from fdi_bench.plants.helicopter.model import equilibrium_voltage
-from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.sandbox.client import contestants_cpu, sandbox_for
 from fdi_bench.sandbox.entrants import (
     DetectorFailure,
@@ -39,6 +37,7 @@ from fdi_bench.score import scoring
 from fdi_bench.score.metrics import METRICS
 from fdi_bench.score.scoring import RunData
 from fdi_bench.sim.scenario import Scenario
+from fdi_bench.sim.signals import SignalSpec
 from fdi_bench.sim.simulation import Trace, simulate, simulate_chunks
 
 __all__ = [
@@ -50,9 +49,9 @@ __all__ = [
     "ModeJob",
     "ScoreJob",
     "scores_of",
+    "threshold_fields",
 ]
 
-MOTORS = HELICOPTER.motors
 QUANTILE_STRIDE = 10  # calibration keeps every 10th |score| for the quantile rule
 AUC_STRIDE = 10
 SERIES_POINTS = 4000
@@ -65,7 +64,7 @@ def scores_of(
     entrant, trace: Trace, record: SharedRecord, timeout: float | None = None,
     resume: bool = False,
 ):  # fmt: skip
-    """Scores (n, 2), estimates and microseconds per sample, for a contestant or reference.
+    """Scores (n, k), estimates and microseconds per sample, for a contestant or reference.
 
     A contestant runs in its own process on ``record`` (the trace's measurements, shared
     read-only); a reference scores the trace here. ``resume``: ``trace`` is the next piece
@@ -342,6 +341,7 @@ class _ScoreSink:
         self.parts: list[list[np.ndarray]] = []
         self.paths: list[Path] = []
         self.rows: list[int] = []
+        self.width = 0  # scores per sample: the plant's fault channels
 
     def new_run(self) -> None:
         self.parts.append([])
@@ -353,6 +353,7 @@ class _ScoreSink:
     def add(self, scores: np.ndarray) -> None:
         a = np.ascontiguousarray(scores, dtype=np.float64)
         self.rows[-1] += a.shape[0]
+        self.width = a.shape[1]
         if self.folder is None:
             self.parts[-1].append(a)
         else:
@@ -363,7 +364,9 @@ class _ScoreSink:
         if self.folder is None:
             return [np.concatenate(p) if len(p) != 1 else p[0] for p in self.parts]
         return [
-            np.memmap(path, dtype=np.float64, mode="r", shape=(n, 2)) if n else np.zeros((0, 2))
+            np.memmap(path, dtype=np.float64, mode="r", shape=(n, self.width))
+            if n
+            else np.zeros((0, self.width))
             for path, n in zip(self.paths, self.rows, strict=True)
         ]
 
@@ -446,15 +449,16 @@ def _builtin_fit(spec: str, data, dt: float) -> dict:
 def run_calibration(task: CalibrationTask) -> dict:
     trace = _simulated(task.scenario, task.seed, task.salt)
     w = scoring.from_time(trace.time, task.settling)
+    motors = task.scenario.spec.motors
     stats = []
     with SharedRecord.of_trace(trace) as record:
         for det in task.entrants:
             try:
                 sc = scores_of(det, trace, record, task.timeout)[0]
             except DetectorFailure as exc:
-                stats.append(_failed_stats(exc))
+                stats.append(_failed_stats(exc, motors))
                 continue
-            stats.append(_rule_stats(sc, w, task.rule))
+            stats.append(_rule_stats(sc, w, task.rule, motors))
     return {"diverged": bool(trace.diverged), "stats": stats}
 
 
@@ -487,12 +491,12 @@ def run_calibration_and_fit(task: CalibrationRunsTask) -> dict:
                 try:
                     sc = scores_of(det, trace, record, ctask.timeout)[0]
                 except DetectorFailure as exc:
-                    stats[name] = _failed_stats(exc)
+                    stats[name] = _failed_stats(exc, ctask.scenario.spec.motors)
                     if fitting:
                         failures[i] = str(exc)
                     continue
                 if name in for_rule:
-                    stats[name] = _rule_stats(sc, w_rule, ctask.rule)
+                    stats[name] = _rule_stats(sc, w_rule, ctask.rule, ctask.scenario.spec.motors)
                 if fitting:
                     sinks[i].add(sc[w])
         rule_stats = [stats[det.display_name] for det in ctask.entrants]
@@ -501,15 +505,16 @@ def run_calibration_and_fit(task: CalibrationRunsTask) -> dict:
     return out
 
 
-def _failed_stats(exc: DetectorFailure) -> dict:
-    return {**{m: np.zeros(0) for m in MOTORS}, "failure": np.array(str(exc))}
+def _failed_stats(exc: DetectorFailure, motors: tuple[str, ...]) -> dict:
+    return {**{m: np.zeros(0) for m in motors}, "failure": np.array(str(exc))}
 
 
-def _rule_stats(sc: np.ndarray, w: slice, rule: str) -> dict:
-    """|score| statistics of one entrant's scores after settling (``w``), per motor: the
-    maximum (rule ``max``), or every :data:`QUANTILE_STRIDE`-th value."""
+def _rule_stats(sc: np.ndarray, w: slice, rule: str, motors: tuple[str, ...]) -> dict:
+    """|score| statistics of one entrant's scores after settling (``w``), per motor (the
+    plant's fault channels ``motors``): the maximum (rule ``max``), or every
+    :data:`QUANTILE_STRIDE`-th value."""
     stats = {}
-    for m, motor in enumerate(MOTORS):
+    for m, motor in enumerate(motors):
         a = np.abs(sc[w, m])
         if rule == "max":
             stats[motor] = np.array([a.max()]) if a.size else np.zeros(0)
@@ -528,6 +533,7 @@ class _Case:
     def __init__(self, task: EvaluationTask, trace: Trace):
         sc = trace.scenario  # with its ranges drawn: the schedule this trace has
         self.task, self.trace = task, trace
+        self.spec: SignalSpec = trace.spec
         t = trace.time
         self.t_end = float(t[-1] + trace.dt) if len(trace) else 0.0
         self.events = sc.fault_events()
@@ -539,8 +545,9 @@ class _Case:
         self.truth = np.ascontiguousarray(trace.fault_active, dtype=np.bool_)
         self.auc_idx = np.flatnonzero(self.mask)[::AUC_STRIDE]
         dV_true = trace.applied - trace.inputs  # per motor, on the scored samples
-        self.dV_true_masked = [np.ascontiguousarray(dV_true[:, m][self.mask]) for m in range(2)]
-        self.auc_truth = [trace.fault_active[:, m][self.auc_idx] for m in range(2)]
+        k = len(self.spec.channels)
+        self.dV_true_masked = [np.ascontiguousarray(dV_true[:, m][self.mask]) for m in range(k)]
+        self.auc_truth = [trace.fault_active[:, m][self.auc_idx] for m in range(k)]
         self.base = {
             "suite": task.suite,
             "case": task.case.label,
@@ -561,7 +568,7 @@ class _Case:
             (e.start for e in self.events if e.start >= self.task.settling),
             default=self.task.settling,
         )
-        quality = scoring.closed_loop_quality(self.trace, first, equilibrium_voltage(sc.plant))
+        quality = scoring.closed_loop_quality(self.trace, first, sc.system.trim_input(sc.plant))
         row = {**self.base, **quality}
         if sc.ranges:  # what was drawn for this run (held out: known only from the salt)
             row["drawn"] = json.dumps(self.trace.scenario.drawn_values(sc.ranges))
@@ -572,12 +579,12 @@ class _Case:
         tr = self.trace
         s = _decimate(len(tr), SERIES_POINTS)
         ev = [
-            [e.start, e.end if math.isfinite(e.end) else -1.0, HELICOPTER.index(e.motor)]
+            [e.start, e.end if math.isfinite(e.end) else -1.0, self.spec.index(e.motor)]
             for e in self.events
         ]
         return {
             "time": tr.time[s].astype(np.float64),
-            "states": tr.states[s, :3].astype(np.float32),
+            "states": tr.states[s, : len(self.spec.outputs)].astype(np.float32),
             "inputs": tr.inputs[s].astype(np.float32),
             "events": np.asarray(ev, dtype=np.float64).reshape(-1, 3),
         }
@@ -589,8 +596,8 @@ class _Case:
         )
         for e in job.evaluators:
             ev = e.evaluator
-            out.append(self._failed(row_name(name, ev), job.mode, e.key, (math.nan,) * 2, exc,
-                                    ev.level))  # fmt: skip
+            out.append(self._failed(row_name(name, ev), job.mode, e.key, self._no_thresholds,
+                                    exc, ev.level))  # fmt: skip
         return out
 
     def _failed(self, name, mode, key, thr, exc: DetectorFailure, level: str = "own") -> dict:
@@ -602,10 +609,13 @@ class _Case:
             "level": level,
             "status": exc.status,
             "reason": exc.reason,
-            "threshold_front": thr[0],
-            "threshold_back": thr[1],
+            **threshold_fields(self.spec, thr),
         }
         return {"key": key, "run": rec, "events": [], "curve": None, "series": {}}
+
+    @property
+    def _no_thresholds(self) -> tuple[float, ...]:
+        return (math.nan,) * len(self.spec.channels)
 
     def scored(self, det, job: ModeJob, scores, est, us, shared: tuple) -> list[dict]:
         """The records of one entrant in one mode: the suite's decision rule (if still to
@@ -626,13 +636,13 @@ class _Case:
             name = row_name(det.display_name, ev)
             if ev.failure is not None:  # it failed to load, or has no budget to be set to
                 exc = DetectorFailure(*ev.failure)
-                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc, ev.level))
+                out.append(self._failed(name, job.mode, e.key, self._no_thresholds, exc, ev.level))
                 continue
             if e.state is None or "failure" in e.state:
                 why = "" if e.state is None else str(e.state["failure"])
                 status, _, reason = why.partition(": ")
                 exc = DetectorFailure(status or "error", f"{reason} (in the evaluator's fit)")
-                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc, ev.level))
+                out.append(self._failed(name, job.mode, e.key, self._no_thresholds, exc, ev.level))
                 continue
             al = np.empty(scores.shape, dtype=np.bool_)
             stat = np.empty(scores.shape)
@@ -643,7 +653,7 @@ class _Case:
                     al[start:], stat[start:] = _evaluated(e, scores[start:], task.timeout)
             except DetectorFailure as exc:
                 exc = DetectorFailure(exc.status, f"{exc.reason} (in the evaluator)")
-                out.append(self._failed(name, job.mode, e.key, (math.nan,) * 2, exc, ev.level))
+                out.append(self._failed(name, job.mode, e.key, self._no_thresholds, exc, ev.level))
                 continue
             took = time.perf_counter() - t0  # the evaluator's, not the scoring's below
             thr = tuple(float(x) for x in e.state["thresholds_"])
@@ -654,7 +664,7 @@ class _Case:
                                (stat, ev.clear) if swept else None, shared,
                                evaluator=None if ev.rule else e.label,
                                level=ev.level)  # fmt: skip
-            rec["run"].update(evaluator_fields(e))
+            rec["run"].update(evaluator_fields(e, self.spec.motors))
             # Its own time, apart from the detector's (us_per_sample): per settled sample.
             evaluated = len(scores) - start
             rec["run"]["evaluator_us_per_sample"] = (
@@ -671,8 +681,9 @@ class _Case:
         task, tr = self.task, self.trace
         rec = run_fields(self.base, name, det, mode, level, thr, us, task.scenario, evaluator)
         evs = scoring.event_metrics(
-            tr.time, al, self.truth, self.events, task.settling, self.t_end, tr.diverged
-        )
+            tr.time, al, self.truth, self.events, task.settling, self.t_end, tr.diverged,
+            self.spec,
+        )  # fmt: skip
         rec["events"] = len(evs)
         rec["detected"] = sum(e["detected"] for e in evs)
         rec["carried"] = sum(e["carried"] for e in evs)
@@ -688,13 +699,15 @@ class _Case:
                 mask=self.mask,
                 healthy=self.healthy,
                 allowance=task.clearing_allowance,
+                spec=self.spec,
             )
         )
         per_motor, of_scores = shared
         rec.update(per_motor)
         run = RunData(
-            tr.time, tr.dt, scores, est, al, tr.fault_active, self.mask, evs, thr, self.healthy
-        )
+            tr.time, tr.dt, scores, est, al, tr.fault_active, self.mask, evs, thr, self.healthy,
+            self.spec,
+        )  # fmt: skip
         for m in METRICS.values():
             if m.compute is not None:
                 rec[m.name] = of_scores[m.name] if m.name in of_scores else m.compute(run)
@@ -714,7 +727,7 @@ class _Case:
         if statistic is not None:
             curve = scoring.tradeoff_curve(
                 tr.time, statistic[0], thr, statistic[1], self.healthy, evs, tr.dt,
-                self.first_fault,
+                self.first_fault, self.spec,
             )  # fmt: skip
         return {"key": key, "run": rec, "events": events_out, "curve": curve, "series": series}
 
@@ -723,7 +736,7 @@ class _Case:
         :meth:`per_motor` fields, and the values of the ``scores_only`` metrics."""
         tr = self.trace
         run = RunData(tr.time, tr.dt, scores, est, None, tr.fault_active, self.mask, [],
-                      None, self.healthy)  # fmt: skip
+                      None, self.healthy, self.spec)  # fmt: skip
         shared = {m.name: m.compute(run) for m in METRICS.values()
                   if m.compute is not None and m.scores_only}  # fmt: skip
         return self.per_motor(scores, est), shared
@@ -734,13 +747,13 @@ class _Case:
         # Each column read in place, its masked values gathered in one pass: the values
         # numpy's indexing gives in the same order, so the same means.
         rec, mask, idx, n_healthy = {}, self.mask, self.auc_idx, self.n_healthy
-        for m, motor in enumerate(MOTORS):
+        for m, (motor, ek) in enumerate(zip(self.spec.motors, self.spec.estimate_names,
+                                            strict=True)):  # fmt: skip
             col = scores[:, m]
             rec[f"auc_{motor}"] = scoring.roc_auc(col[idx], self.auc_truth[m])
             rec[f"offset_{motor}"] = (
                 float(np.mean(scoring.masked(col, self.healthy, n_healthy))) if n_healthy else None
             )
-            ek = f"dV_{motor}"
             rec[f"estimate_rmse_{motor}"] = (
                 float(np.sqrt(np.mean(scoring.masked_square_error(est[ek], mask,
                                                                   self.dV_true_masked[m]))))
@@ -755,7 +768,7 @@ class _Case:
             "scores": scores[s].astype(np.float32),
             "thr": np.asarray(thr, dtype=np.float64),
         }
-        for m, motor in enumerate(MOTORS):
+        for m, motor in enumerate(self.spec.motors):
             lab = self.auc_truth[m]  # the truth at the AUC's samples
             if lab.any() and (~lab).any():
                 fpr, tpr = scoring.roc_curve(scores[self.auc_idx, m], lab)
@@ -765,8 +778,10 @@ class _Case:
 
 def run_fields(base: dict, name: str, det, mode: str, level: str, thr, us, scenario,
                evaluator: str | None = None) -> dict:  # fmt: skip
-    """The fields every ok run record starts with: who, at which level and thresholds,
-    how fast, and the model the detector was given against the true plant."""
+    """The fields every ok run record starts with: who, at which level and thresholds
+    (per fault channel of the scenario's plant), how fast, and what the plant's
+    :meth:`~fdi_bench.sim.plant.Plant.study` keeps of the model the detector was given
+    against the true plant."""
     rec = {
         **base,
         "detector": name,
@@ -775,19 +790,21 @@ def run_fields(base: dict, name: str, det, mode: str, level: str, thr, us, scena
         "level": level,
         "status": "ok",
         "reason": "",
-        "threshold_front": thr[0],
-        "threshold_back": thr[1],
+        **threshold_fields(scenario.spec, thr),
         "us_per_sample": us,
-        "model_K_f": scenario.model.K_f,
-        "plant_K_f": scenario.plant.K_f,
-        "model_tau_g_over_L_a": scenario.model.tau_g / scenario.model.L_a,
+        **scenario.system.study(scenario),
     }
     if evaluator is not None:
         rec["evaluator"] = evaluator
     return rec
 
 
-def evaluator_fields(job: EvaluatorJob) -> dict:
+def threshold_fields(spec: SignalSpec, thr) -> dict:
+    """A row's thresholds, ``threshold_<channel>`` per fault channel of ``spec``."""
+    return {f"threshold_{m}": thr[i] for i, m in enumerate(spec.motors)}
+
+
+def evaluator_fields(job: EvaluatorJob, motors: tuple[str, ...]) -> dict:
     """How an evaluator row's levels were set (read off the data, a fitted tail, ...), the
     alarms they give on its calibration data and its false-alarm target."""
     cal = json.loads(str(job.state["calibration_"]))
@@ -795,7 +812,7 @@ def evaluator_fields(job: EvaluatorJob) -> dict:
         "evaluator_calibration": str(cal.get("method", ""))[:40],
         "evaluator_calibration_hours": _float(cal.get("hours"), 0.0),
     }
-    for m, motor in enumerate(MOTORS):
+    for m, motor in enumerate(motors):
         n = cal.get(f"alarms_{m}")
         if isinstance(n, int | float) and not isinstance(n, bool) and math.isfinite(n):
             rec[f"evaluator_calibration_alarms_{motor}"] = int(n)

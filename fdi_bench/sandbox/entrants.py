@@ -32,10 +32,13 @@ __all__ = [
     "row_name",
     "LEVELS",
     "NOT_APPLICABLE",
+    "supports",
+    "not_applicable",
 ]
 
 # A row's status when it has nothing to be scored at (an evaluator with no false-alarm
-# target at the budget): not ranked, with its reason, and no failure of the contestant.
+# target at the budget, a detector on a plant it does not support): not ranked, with its
+# reason, and no failure of the contestant.
 NOT_APPLICABLE = "not-applicable"
 
 # The level a row's alarms are set at: the suite's false-alarm budget (every row alike;
@@ -73,8 +76,9 @@ class Contestant:
     """A detector as the harness holds it: plain data, never the detector's code.
 
     ``target`` (``module:Class``) and ``params`` (literals from the spec) load it in a
-    contestant process; ``display_name``, ``params_repr`` (its ``get_params()``) and
-    ``code`` (a hash of its defining module's source) are what it reported when loaded.
+    contestant process; ``display_name``, ``params_repr`` (its ``get_params()``),
+    ``code`` (a hash of its defining module's source) and ``plants`` (the plant kinds it
+    supports, its ``Detector.plants``; None: any) are what it reported when loaded.
     """
 
     spec: str
@@ -84,6 +88,7 @@ class Contestant:
     params_repr: str = ""
     code: str = ""
     kind: str = "detector"  # or "evaluator"
+    plants: tuple[str, ...] | None = None
 
     @property
     def key(self) -> str:
@@ -188,6 +193,23 @@ class Unusable:
 
 
 Entrant = Contestant | Reference | Unusable
+
+
+def supports(entrant: Entrant, plant: str) -> bool:
+    """Whether ``entrant`` may be scored on plant ``plant``: a contestant that declared
+    its plants only on those, a reference or an unusable entry on any."""
+    plants = getattr(entrant, "plants", None) if isinstance(entrant, Contestant) else None
+    return plants is None or plant in plants
+
+
+def not_applicable(entrant: Entrant, plant: str) -> Entrant:
+    """``entrant``, or, when it does not support ``plant``, an :class:`Unusable` of status
+    :data:`NOT_APPLICABLE` whose reason names the plant and those it supports."""
+    if supports(entrant, plant):
+        return entrant
+    given = ", ".join(entrant.plants) or "none"
+    why = f"it supports the plants {given}, not {plant}, the plant of this suite"
+    return Unusable(entrant.display_name, NOT_APPLICABLE, why)
 
 
 def usable(entrant: Entrant) -> bool:

@@ -75,6 +75,11 @@ def _load(state: dict, target: str, params: dict, kind: str = "detector") -> dic
         return {"status": "failed-to-load", "reason": _describe(exc)}
     state["det"] = det
     cls = type(det)
+    plants = None
+    if kind == "detector":
+        plants = _plants(det)
+        if isinstance(plants, str):
+            return {"status": "failed-to-load", "reason": plants}
     reply = {
         "target": f"{cls.__module__}:{cls.__qualname__}",
         "display_name": str(det.display_name),
@@ -83,6 +88,8 @@ def _load(state: dict, target: str, params: dict, kind: str = "detector") -> dic
         "sandbox": state.get("sandbox", "process"),
         "files": state.get("files", "open"),
     }
+    if kind == "detector":
+        reply["plants"] = plants
     if kind == "evaluator":
         for name in ("clear", "per_hour"):  # plain numbers or None, checked by the harness
             v = getattr(det, name, None)
@@ -91,6 +98,26 @@ def _load(state: dict, target: str, params: dict, kind: str = "detector") -> dic
             )
         reply["level_free"] = getattr(det, "level_free", True) is not False
     return reply
+
+
+MAX_PLANTS = 64  # plant kinds a detector may declare
+
+
+def _plants(det) -> list[str] | str | None:
+    """The plant kinds a detector supports (``Detector.plants``): None for any, a list
+    of names, or a text saying why what it declares is none of these."""
+    try:
+        plants = getattr(det, "plants", None)
+        if plants is None:
+            return None
+        if isinstance(plants, str) or not isinstance(plants, tuple | list):
+            return "its plants must be None or a tuple of plant kinds"
+        names = list(plants)
+        if len(names) > MAX_PLANTS or not all(type(p) is str and 0 < len(p) <= 100 for p in names):
+            return f"its plants must be a tuple of at most {MAX_PLANTS} plant kinds (names)"
+        return names
+    except Exception as exc:  # a property that raises
+        return f"its plants could not be read: {_describe(exc)}"
 
 
 def _run(state: dict, desc: dict, resume: bool = False) -> dict:

@@ -92,29 +92,32 @@ def _check_eval(body) -> str | None:
         return "events: not a list of objects"
     if run["status"] == "ok" and run.get("events") != len(events):
         return f"run says {run.get('events')!r} events, {len(events)} stored"
-    return _check_curve(body.get("curve"))
+    motors = [k[len("threshold_") :] for k in run if k.startswith("threshold_")]
+    return _check_curve(body.get("curve"), motors)
 
 
 _CURVE_LISTS = ("false_alarms", "false_alarms_{m}", "detected_{m}", "delay_sum_{m}")
 
 
-def _check_curve(curve) -> str | None:
-    """A trade-off curve (or None): per factor of the sweep, lists of numbers."""
+def _check_curve(curve, motors: list[str]) -> str | None:
+    """A trade-off curve (or None): per factor of the sweep, lists of numbers, per fault
+    channel in ``motors`` (those the run record has thresholds for)."""
     if curve is None:
         return None
-    from fdi_bench.plants.helicopter.spec import HELICOPTER
     from fdi_bench.score.metrics import TRADEOFF_FACTORS
 
     if not isinstance(curve, dict) or not isinstance(curve.get("healthy_hours"), float):
         return "curve: not an object with healthy_hours"
-    names = {f.format(m=m) for f in _CURVE_LISTS for m in HELICOPTER.motors}
+    if not motors:
+        return "curve: its run names no fault channel (no threshold_<channel> field)"
+    names = {f.format(m=m) for f in _CURVE_LISTS for m in motors}
     for name in names:
         v = curve.get(name)
         if not isinstance(v, list) or len(v) != TRADEOFF_FACTORS.size:
             return f"curve: {name} missing or not {TRADEOFF_FACTORS.size} values"
         if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
             return f"curve: {name} holds something other than numbers"
-    for m in HELICOPTER.motors:
+    for m in motors:
         if not isinstance(curve.get(f"events_{m}"), int):
             return f"curve: events_{m} missing or not an integer"
     return None
@@ -126,12 +129,18 @@ def _check_cl(body) -> str | None:
 
 
 def _check_cal(arrays: dict[str, np.ndarray]) -> str | None:
-    from fdi_bench.plants.helicopter.spec import HELICOPTER
+    """A calibration run's |score| statistics: a 1-D float array per fault channel (named
+    by the channel, every channel of a plant), whether the run diverged, and a failure
+    text if the entrant failed."""
+    from fdi_bench.sim.plant import get_plant, plant_kinds
 
-    for m in HELICOPTER.motors:
-        a = arrays.get(m)
-        if a is None or a.ndim != 1 or not np.issubdtype(a.dtype, np.floating):
-            return f"{m}: missing or not a 1-D float array"
+    motors = [m for m in arrays if m not in ("diverged", "failure")]
+    if not any(set(motors) == set(get_plant(k).spec.motors) for k in plant_kinds()):
+        return f"its statistics ({', '.join(motors) or 'none'}) are no plant's fault channels"
+    for m in motors:
+        a = arrays[m]
+        if a.ndim != 1 or not np.issubdtype(a.dtype, np.floating):
+            return f"{m}: not a 1-D float array"
     d = arrays.get("diverged")
     if d is None or d.shape != () or d.dtype != np.bool_:
         return "diverged: missing or not a boolean"
@@ -142,14 +151,14 @@ def _check_cal(arrays: dict[str, np.ndarray]) -> str | None:
 
 
 def _check_fit(arrays: dict[str, np.ndarray]) -> str | None:
-    """A fitted evaluator: float arrays (thresholds_ of 2 levels) and a calibration_ text,
-    or a failure text."""
+    """A fitted evaluator: float arrays (thresholds_, a level per fault channel) and a
+    calibration_ text, or a failure text."""
     f = arrays.get("failure")
     if f is not None:
         return None if f.shape == () and f.dtype.kind == "U" else "failure: not a text"
     thr = arrays.get("thresholds_")
-    if thr is None or thr.shape != (2,) or not np.issubdtype(thr.dtype, np.floating):
-        return "thresholds_: missing or not 2 floats"
+    if thr is None or thr.ndim != 1 or not thr.size or not np.issubdtype(thr.dtype, np.floating):
+        return "thresholds_: missing or not a float per fault channel"
     c = arrays.get("calibration_")
     if c is None or c.shape != () or c.dtype.kind != "U":
         return "calibration_: missing or not a text"

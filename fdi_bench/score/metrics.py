@@ -51,6 +51,7 @@ __all__ = [
     "delay_at_rate",
     "over_budget",
     "auc_pairs",
+    "channels_of",
 ]
 
 AGGREGATES = ("rate", "median", "pooled")
@@ -98,7 +99,8 @@ class Metric:
         has there (calibration modes, evaluators).
     fields : tuple of str
         Run-record fields the metric reads (they may be missing in old records); a computed
-        metric reads its own ``name``.
+        metric reads its own ``name``. A field with ``{m}`` is one per fault channel
+        (``auc_{m}``): :meth:`fields_for` names them for a plant's channels.
     description : str
         What the column means, in one line: printed under the leaderboard.
     """
@@ -129,6 +131,14 @@ class Metric:
             raise ValueError(f"metric {self.name!r} needs values or compute")
         if self.values is None:  # a computed metric aggregates its own run-record column
             object.__setattr__(self, "values", _column(self.name))
+
+    def fields_for(self, motors: Sequence[str]) -> tuple[str, ...]:
+        """:attr:`fields` for a plant's fault channels ``motors`` (``spec.motors``): a
+        per-channel field once per channel, in their order."""
+        out: list[str] = []
+        for f in self.fields:
+            out += [f.format(m=m) for m in motors] if "{m}" in f else [f]
+        return tuple(out)
 
     def summarize(
         self, runs: pd.DataFrame, events: pd.DataFrame, curves: pd.DataFrame | None = None
@@ -178,13 +188,27 @@ def number_or_none(v):
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
 
+def channels_of(rows: pd.DataFrame, marker: str = "threshold") -> list[str]:
+    """The fault channels (motors) a table's records name, in their order: from the
+    per-channel ``<marker>_<channel>`` columns every record of its kind has (a run's
+    ``threshold_<m>``, a trade-off curve's ``events_<m>``)."""
+    head = f"{marker}_"
+    found = [str(c)[len(head) :] for c in rows.columns if str(c).startswith(head)]
+    if found:
+        return found
+    from fdi_bench.sim.plant import get_plant  # records that name none: the default plant
+
+    return list(get_plant().spec.motors)
+
+
 def motor_means(prefix: str) -> Callable[[pd.DataFrame], list]:
-    """Per run, the mean of ``<prefix>_front`` and ``<prefix>_back`` where defined."""
+    """Per run, the mean of ``<prefix>_<m>`` over the channels m where defined."""
 
     def values(runs: pd.DataFrame) -> list:
+        cols = [runs[f"{prefix}_{m}"] for m in channels_of(runs) if f"{prefix}_{m}" in runs]
         out = []
-        for a, b in zip(runs[f"{prefix}_front"], runs[f"{prefix}_back"], strict=True):
-            vals = [x for x in (number_or_none(a), number_or_none(b)) if x is not None]
+        for row in zip(*cols, strict=True) if cols else ((),) * len(runs):
+            vals = [x for x in (number_or_none(v) for v in row) if x is not None]
             out.append(float(np.mean(vals)) if vals else None)
         return out
 
@@ -222,8 +246,8 @@ def _estimate_noise(run) -> float | None:
     healthy = run.healthy
     if healthy is None:
         healthy = run.mask & ~np.any(run.truth, axis=1)
-    vals = [np.std(run.estimates[f"dV_{m}"][healthy]) for m in ("front", "back")
-            if f"dV_{m}" in run.estimates]  # fmt: skip
+    vals = [np.std(run.estimates[name][healthy]) for name in run.channels.estimate_names
+            if name in run.estimates]  # fmt: skip
     if not vals or healthy.sum() < 2:
         return None
     return float(np.mean(vals))
@@ -239,7 +263,7 @@ def _false_alarms_per_hour(runs: pd.DataFrame):
 def auc_pairs(runs: pd.DataFrame) -> np.ndarray:
     """The runs' AUCs, (runs, motors), NaN where a motor's is not defined (its run has no
     faulty or no healthy sample of it)."""
-    cols = [c for c in ("auc_front", "auc_back") if c in runs]
+    cols = [f"auc_{m}" for m in channels_of(runs) if f"auc_{m}" in runs]
     out = np.full((len(runs), len(cols)), np.nan)
     for j, c in enumerate(cols):
         out[:, j] = [np.nan if number_or_none(v) is None else float(v) for v in runs[c]]
@@ -328,15 +352,15 @@ for _m in (
            "false alarm: false-alarm episodes, and alarms carried out of a fault for longer "
            "than the suite's clearing allowance"),
     Metric("auc", "AUC", values=_auc_pooled, aggregate="pooled", fmt="{:.3f}",
-           fields=("auc_front", "auc_back"),
+           fields=("auc_{m}",),
            description="area under the ROC curve of |score| against the motor's fault "
            "indicator, per motor and run, averaged over every run and motor where it is "
            "defined (0.5 is chance, 1 perfect; bootstrap over runs)"),
     Metric("estimate_rmse_V", "dV RMSE [V]", "V", False, values=motor_means("estimate_rmse"),
            interval=False, fmt="{:.2f}", tiebreak=False,
-           fields=("estimate_rmse_front", "estimate_rmse_back"),
-           description="RMS error of the estimates dV_front, dV_back against the true "
-           "applied-minus-commanded voltage"),
+           fields=("estimate_rmse_{m}",),
+           description="RMS error of the estimates dV of each fault channel against the true "
+           "applied-minus-commanded input"),
     Metric("estimate_noise_V", "dV noise [V]", "V", False, compute=_estimate_noise,
            scores_only=True, interval=False, fmt="{:.3f}", tiebreak=False,
            description="standard deviation of the dV estimates in healthy, settled time"),
@@ -585,7 +609,7 @@ def pooled_curve(curves: pd.DataFrame) -> pd.DataFrame:
     def total(col):
         return np.array([list(v) for v in curves[col]], dtype=float).sum(0)
 
-    for m in ("front", "back"):
+    for m in channels_of(curves, "events"):
         fa, det, dsum = (total(f"{c}_{m}") for c in ("false_alarms", "detected", "delay_sum"))
         cols |= part(fa, det, dsum, float(curves[f"events_{m}"].sum()), f"_{m}")
     return pd.DataFrame(cols)

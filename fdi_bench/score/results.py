@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fdi_bench.sim.plant import DEFAULT_PLANT
+
 __all__ = ["Results", "SeriesKey"]
 
 
@@ -48,7 +50,12 @@ class SeriesKey:
 
 @dataclass
 class Results:
-    """Everything a suite run produced; ``report`` renders it and saves it."""
+    """Everything a suite run produced; ``report`` renders it and saves it.
+
+    ``meta["plant"]`` is the kind of the plant the suite scores (its channel names and
+    tables are ``fdi_bench.sim.plant.get_plant(kind).spec``'s); results that name none
+    (folders written before plants had names) are the default plant's.
+    """
 
     suite: str
     meta: dict
@@ -61,6 +68,14 @@ class Results:
     # Tables the report computed from these records (the leaderboard is drawn into
     # several files), keyed by what they depend on; not part of the results themselves.
     memo: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        self.meta.setdefault("plant", DEFAULT_PLANT)
+
+    @property
+    def plant(self) -> str:
+        """The kind of the plant these results score (``meta["plant"]``)."""
+        return str(self.meta["plant"])
 
     def memoized(self, key: tuple, compute):
         """``compute()``, once per ``key`` and state of the record lists."""

@@ -28,12 +28,13 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.numerics import _bits
-from fdi_bench.plants.helicopter.spec import HELICOPTER
 from fdi_bench.score.metrics import TRADEOFF_FACTORS
+from fdi_bench.sim.plant import get_plant
+from fdi_bench.sim.signals import SignalSpec
 
 __all__ = [
     "RunData",
-    "LABELS",
+    "default_spec",
     "event_metrics",
     "sample_metrics",
     "roc_auc",
@@ -45,17 +46,34 @@ __all__ = [
     "SweepCounts",
 ]
 
-LABELS = HELICOPTER.classes  # confusion classes: none, front, back, both
+
+def default_spec() -> SignalSpec:
+    """The signal spec of the default plant: what the functions here score when no spec
+    is given (records of a scenario always give their plant's)."""
+    return get_plant().spec
+
+
+def two_channels(spec: SignalSpec) -> SignalSpec:
+    """``spec``, checked to have the two fault channels the counting kernels here are
+    written for (:func:`_sample_pass`, :func:`_scaled_onsets`); ValueError otherwise."""
+    if len(spec.channels) != 2:
+        raise ValueError(
+            f"the scoring kernels count two fault channels; plant {spec.plant!r} has "
+            f"{len(spec.channels)} ({', '.join(spec.motors)})"
+        )
+    return spec
 
 
 @dataclass(frozen=True)
 class RunData:
     """One entrant's scoring of one run, as registered metrics receive it.
 
-    ``scores`` (n, 2) and ``alarms`` (n, 2, bool) per motor, ``truth`` the true fault
-    state (n, 2), ``mask`` the samples per-sample metrics use (after settling, off
-    transitions), ``events`` the per-event records, ``thresholds`` per motor, ``healthy``
-    the samples of ``mask`` where no motor is faulty (None: not given).
+    ``scores`` (n, k) and ``alarms`` (n, k, bool) per fault channel (motor), ``truth``
+    the true fault state (n, k), ``mask`` the samples per-sample metrics use (after
+    settling, off transitions), ``events`` the per-event records, ``thresholds`` per
+    motor, ``healthy`` the samples of ``mask`` where no motor is faulty (None: not
+    given), ``spec`` the plant's signal spec (channel and estimate names; None: the
+    default plant's).
     """
 
     t: np.ndarray
@@ -68,11 +86,18 @@ class RunData:
     events: list
     thresholds: tuple
     healthy: np.ndarray | None = None
+    spec: SignalSpec | None = None
+
+    @property
+    def channels(self) -> SignalSpec:
+        """The plant's signal spec (the default plant's when none was given)."""
+        return self.spec if self.spec is not None else default_spec()
 
 
 def event_metrics(
-    t, alarm, truth, events, settling: float, t_end: float, diverged: bool = False
-) -> list[dict]:
+    t, alarm, truth, events, settling: float, t_end: float, diverged: bool = False,
+    spec: SignalSpec | None = None,
+) -> list[dict]:  # fmt: skip
     """One dict per fault event that starts after settling.
 
     Keys: motor, kind, start, end, detected (a rise of the motor's alarm during the
@@ -81,7 +106,10 @@ def event_metrics(
     does and whose alarm was on: from the end until the alarm falls), toggles (alarm rises
     on that motor during the event), lost_to_divergence (the run diverged before the event
     started: scored as missed, since a monitor that lost the plant detected nothing).
+    ``spec``: the plant's signal spec, whose channel order the columns follow (None: the
+    default plant's).
     """
+    spec = spec or default_spec()
     out = []
     alarm = np.ascontiguousarray(alarm, dtype=np.bool_)
     truth = np.ascontiguousarray(truth, dtype=np.bool_)
@@ -107,7 +135,7 @@ def event_metrics(
                     }
                 )
             continue
-        m = HELICOPTER.index(ev.motor)
+        m = spec.index(ev.motor)
         end = min(ev.end, t_end)
         i0, i1 = np.searchsorted(t, [ev.start, end], side="left")
         clears = math.isfinite(ev.end) and ev.end < t_end
@@ -144,9 +172,10 @@ def evaluation_mask(t, truth, settling: float, transition: float) -> np.ndarray:
 
 def sample_metrics(
     t, alarm, truth, settling: float, transition: float, dt: float, mask=None, healthy=None,
-    allowance: float = 0.0,
+    allowance: float = 0.0, spec: SignalSpec | None = None,
 ) -> dict:  # fmt: skip
-    """Confusion matrix over {none, front, back, both}, and the false alarms of the
+    """Confusion matrix over the plant's classes (``spec.classes``: none, each channel,
+    their combinations; ``spec`` None: the default plant's), and the false alarms of the
     monitor (either motor's alarm) in settled fault-free time, scored as episodes (see the
     module docstring): onsets, and false-alarm time with the clearing of an alarm carried
     out of a fault excused for ``allowance`` seconds after the fault ends.
@@ -159,7 +188,7 @@ def sample_metrics(
         mask = evaluation_mask(t, truth, settling, transition)
     if healthy is None:
         healthy = mask & ~np.any(truth, axis=1)
-    counts = SampleCounts(allowance, dt)
+    counts = SampleCounts(allowance, dt, spec)
     counts.add(alarm, truth, mask, healthy)
     return counts.record()
 
@@ -167,9 +196,12 @@ def sample_metrics(
 class SampleCounts:
     """The counts :func:`sample_metrics` is made of, for a record fed piece by piece (a
     long healthy flight): :meth:`add` each piece's alarms, truth and masks in order, then
-    :meth:`record` the fields. One piece gives :func:`sample_metrics` itself."""
+    :meth:`record` the fields. One piece gives :func:`sample_metrics` itself.
+    ``spec``: the plant's signal spec, whose classes name the confusion cells (None: the
+    default plant's)."""
 
-    def __init__(self, allowance: float, dt: float):
+    def __init__(self, allowance: float, dt: float, spec: SignalSpec | None = None):
+        self.labels = two_channels(spec or default_spec()).classes
         self.dt = float(dt)
         self.allow_n = int(round(allowance / dt))
         self.state = np.zeros(8, dtype=np.int64)  # see _sample_pass
@@ -192,8 +224,8 @@ class SampleCounts:
         counts[self.state[6]] += self.state[7]  # the stretch the last piece ended in
         conf = counts[:16].reshape(4, 4)
         n_fa, n_fa_time, n_excused, n_healthy = (int(v) for v in counts[16:])
-        rec = {f"conf_{a}_{b}": int(conf[i, j]) for i, a in enumerate(LABELS)
-               for j, b in enumerate(LABELS)}  # fmt: skip
+        rec = {f"conf_{a}_{b}": int(conf[i, j]) for i, a in enumerate(self.labels)
+               for j, b in enumerate(self.labels)}  # fmt: skip
         total = conf.sum()
         rec["sample_accuracy"] = float(np.trace(conf) / total) if total else None
         minutes = n_healthy * self.dt / 60.0
@@ -209,15 +241,15 @@ class SampleCounts:
 @njit(cache=True)
 def _sample_pass(alarm, truth, mask, healthy, allow_n, state, counts, offset):
     """One pass over a record's piece (``offset``: the index of its first sample): adds to
-    ``counts`` the confusion matrix of the labels (0 none, 1 front, 2 back, 3 both) on
-    ``mask`` (``counts[4 * truth + alarm]``, a stretch of one cell once it ends), and in
-    ``healthy`` samples, for the monitor (either motor's alarm), the false-alarm onsets,
-    the false-alarm samples, the excused clearing samples (an alarm carried out of a fault,
-    less than ``allow_n`` samples after the fault's end) and the healthy samples
-    (``counts[16:20]``). See the module docstring for the episode rules. ``state``
-    carries, from one piece to the next: the monitor's last alarm, a fault seen, in a
-    fault, the clearing deadline (a record index), in a clearing, the last sample healthy,
-    and the current cell and its length so far.
+    ``counts`` the confusion matrix of the labels (0 none, 1 the first channel, 2 the
+    second, 3 both) on ``mask`` (``counts[4 * truth + alarm]``, a stretch of one cell
+    once it ends), and in ``healthy`` samples, for the monitor (either motor's alarm),
+    the false-alarm onsets, the false-alarm samples, the excused clearing samples (an
+    alarm carried out of a fault, less than ``allow_n`` samples after the fault's end)
+    and the healthy samples (``counts[16:20]``). See the module docstring for the episode
+    rules. ``state`` carries, from one piece to the next: the monitor's last alarm, a
+    fault seen, in a fault, the clearing deadline (a record index), in a clearing, the
+    last sample healthy, and the current cell and its length so far.
 
     The matrix gets a stretch of one (truth, alarm) cell at a time, when it ends: adding
     each sample to its cell in memory would make every sample wait for the last one's
@@ -301,8 +333,14 @@ def _event_pass(alarm, truth, m, i0, i1, clears):
     for i in range(i0, i1):
         a = alarm[i, m]
         if a:
-            if j < 0 and alarm[i, 0] == truth[i, 0] and alarm[i, 1] == truth[i, 1]:
-                j = i - i0
+            if j < 0:
+                right = True
+                for q in range(alarm.shape[1]):
+                    if alarm[i, q] != truth[i, q]:
+                        right = False
+                        break
+                if right:
+                    j = i - i0
             if not prev:
                 rises += 1
                 if k < 0:
@@ -381,16 +419,25 @@ def from_time(t: np.ndarray, t0: float) -> slice:
     return slice(int(np.searchsorted(t, t0, side="left")), None)
 
 
-def closed_loop_quality(trace, after: float, v_eq: float) -> dict:
+def closed_loop_quality(trace, after: float, v_eq: float | None) -> dict:
     """Fault-tolerant-control side: angle deviations, control effort and chattering.
 
-    ``after`` is the first fault onset (or the settling time if there is none). Chattering
-    is the RMS of the voltage minus its 0.5 s moving average.
+    ``after`` is the first fault onset (or the settling time if there is none); ``v_eq``
+    the input each channel holds at the operating point (the plant's
+    :meth:`~fdi_bench.sim.plant.Plant.trim_input`; None: no deviation from it is given).
+    Chattering is the RMS of the input minus its 0.5 s moving average. The outputs are
+    named by the trace's spec (``rms_<output>_deg``, ``peak_<output>_deg``).
     """
     w = from_time(trace.time, after)
     rec = {"cl_after": float(after)}
     if w.start >= len(trace.time):
         return rec
+    outputs = [s.name for s in trace.spec.outputs]
+    if len(outputs) != 3 or trace.inputs.shape[1] != 2:
+        raise ValueError(
+            f"closed-loop quality is written for three outputs and two inputs; plant "
+            f"{trace.spec.plant!r} has {len(outputs)} and {trace.inputs.shape[1]}"
+        )
     V = np.ascontiguousarray(trace.inputs[w])
     k = max(1, int(round(0.5 / trace.dt)))
     # The arrays whose means are taken, made here: numpy backs large arrays with huge
@@ -399,17 +446,20 @@ def closed_loop_quality(trace, after: float, v_eq: float) -> dict:
     sq, effort, dev = np.empty((3, n)), np.empty((m, 2)), np.empty((m, 2))
     chatter = np.empty((max(m - k + 1, 0), 2))
     peaks = np.empty(3)
+    v_eq = None if v_eq is None else float(v_eq)
     saturated = _quality_passes(
-        trace.states, w.start, V, float(v_eq), k, trace.scenario.actuator.V_max - 1e-9,
+        trace.states, w.start, V, 0.0 if v_eq is None else v_eq, k,
+        trace.scenario.actuator.V_max - 1e-9,
         sq, peaks, effort, dev, chatter,
     )  # fmt: skip
     # The means are numpy's, over the values numpy's expressions give (the angles in
     # degrees squared, V^2, ...): the same pairwise sums, so the same bits.
-    for i, name in enumerate(s.name for s in HELICOPTER.outputs):
+    for i, name in enumerate(outputs):
         rec[f"rms_{name}_deg"] = float(np.sqrt(np.mean(sq[i])))
         rec[f"peak_{name}_deg"] = float(peaks[i])
     rec["effort_rms_V"] = float(np.sqrt(np.mean(effort)))
-    rec["effort_dev_rms_V"] = float(np.sqrt(np.mean(dev)))
+    if v_eq is not None:
+        rec["effort_dev_rms_V"] = float(np.sqrt(np.mean(dev)))
     if m > k:
         rec["chattering_V"] = float(np.sqrt(np.mean(chatter)))
     rec["saturated_fraction"] = float(saturated / V.size)
@@ -554,8 +604,9 @@ def first_rise(e, t, i0, i1, start, levels):
 
 
 def tradeoff_curve(
-    t, stat, thresholds, clear, healthy, events, dt: float, first_fault: int = -1
-) -> dict | None:
+    t, stat, thresholds, clear, healthy, events, dt: float, first_fault: int = -1,
+    spec: SignalSpec | None = None,
+) -> dict | None:  # fmt: skip
     """One run's false alarms and detection delays at every level of the sweep.
 
     The level of motor m is c = f x ``thresholds[m]`` for each factor f of
@@ -572,8 +623,10 @@ def tradeoff_curve(
     Returns None when a threshold is not a finite positive number (nothing to scale).
     Otherwise a dict of lists, one value per factor: ``false_alarms`` (either motor) and,
     per motor, ``false_alarms_<m>``, ``detected_<m>`` and ``delay_sum_<m>`` (seconds,
-    over detected events), with ``events_<m>`` and ``healthy_hours``.
+    over detected events), with ``events_<m>`` and ``healthy_hours``; ``<m>`` the channel
+    names of ``spec`` (None: the default plant's).
     """
+    motors = two_channels(spec or default_spec()).motors
     thr = np.asarray(thresholds, dtype=np.float64)
     if thr.shape != (2,) or not np.all(np.isfinite(thr) & (thr > 0)):
         return None
@@ -593,7 +646,7 @@ def tradeoff_curve(
         "false_alarms": onsets[2].tolist(),
     }
     t_end = float(t[-1] + dt) if len(t) else 0.0
-    for m, motor in enumerate(HELICOPTER.motors):
+    for m, motor in enumerate(motors):
         em = e[m]
         out[f"false_alarms_{motor}"] = onsets[m].tolist()
         det = np.zeros(lv.size, dtype=np.int64)
@@ -740,9 +793,11 @@ def sweep_state() -> np.ndarray:
 class SweepCounts:
     """The trade-off sweep's false-alarm onsets at every level for a record fed piece by
     piece (a long healthy flight, no event): :meth:`add` each piece's statistic and
-    healthy samples in order, then :meth:`curve` (the fields of :func:`tradeoff_curve`)."""
+    healthy samples in order, then :meth:`curve` (the fields of :func:`tradeoff_curve`;
+    ``spec`` as there)."""
 
-    def __init__(self, thresholds, clear, dt: float):
+    def __init__(self, thresholds, clear, dt: float, spec: SignalSpec | None = None):
+        self.motors = two_channels(spec or default_spec()).motors
         self.thr = np.asarray(thresholds, dtype=np.float64)
         self.ok = self.thr.shape == (2,) and bool(np.all(np.isfinite(self.thr) & (self.thr > 0)))
         self.latch, self.clear = clear is not None, float(clear) if clear is not None else 0.0
@@ -770,7 +825,7 @@ class SweepCounts:
         zeros = [0] * TRADEOFF_FACTORS.size
         out: dict = {"healthy_hours": self.healthy * self.dt / 3600.0,
                      "false_alarms": onsets[2].tolist()}  # fmt: skip
-        for m, motor in enumerate(HELICOPTER.motors):
+        for m, motor in enumerate(self.motors):
             out[f"false_alarms_{motor}"] = onsets[m].tolist()
             out[f"events_{motor}"] = 0
             out[f"detected_{motor}"] = list(zeros)
