@@ -249,10 +249,10 @@ def test_without_dask_nothing_imports_it(suite_path):
 
 def test_a_fresh_process_loads_the_kernels_from_the_disk_cache():
     code = (
-        "import fdi_bench\nfrom fdi_bench.sim import simulation\n"
+        "import fdi_bench\nfrom fdi_bench.plants.helicopter import closed_loop\n"
         "sc = fdi_bench.load_scenario('fault-free').with_changes({'duration': 0.5})\n"
         "fdi_bench.simulate(sc)\n"
-        "s = simulation.closed_loop.stats\n"
+        "s = closed_loop.closed_loop.stats\n"
         "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # warm
