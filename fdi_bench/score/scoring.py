@@ -54,14 +54,25 @@ def default_spec() -> SignalSpec:
 
 
 def two_channels(spec: SignalSpec) -> SignalSpec:
-    """``spec``, checked to have the two fault channels the counting kernels here are
-    written for (:func:`_sample_pass`, :func:`_scaled_onsets`); ValueError otherwise."""
-    if len(spec.channels) != 2:
+    """``spec``, checked to have one or two fault channels: the counting kernels here
+    (:func:`_sample_pass`, :func:`_scaled_onsets`) are written for two, their loop state
+    in registers; a plant of one channel is counted as two whose second never alarms
+    and is never faulty (:func:`_two_columns`), which gives its counts exactly.
+    ValueError for more channels."""
+    if not 1 <= len(spec.channels) <= 2:
         raise ValueError(
-            f"the scoring kernels count two fault channels; plant {spec.plant!r} has "
-            f"{len(spec.channels)} ({', '.join(spec.motors)})"
+            f"the scoring kernels count one or two fault channels; plant {spec.plant!r} "
+            f"has {len(spec.channels)} ({', '.join(spec.motors)})"
         )
     return spec
+
+
+def _two_columns(a: np.ndarray, fill) -> np.ndarray:
+    """``a`` (n, 1 or 2) as two columns, the missing one ``fill`` (a channel that never
+    alarms: False, or a statistic of -inf); ``a`` itself when it has two."""
+    if a.ndim == 2 and a.shape[1] == 1:
+        return np.ascontiguousarray(np.hstack([a, np.full_like(a, fill)]))
+    return a
 
 
 @dataclass(frozen=True)
@@ -202,6 +213,7 @@ class SampleCounts:
 
     def __init__(self, allowance: float, dt: float, spec: SignalSpec | None = None):
         self.labels = two_channels(spec or default_spec()).classes
+        self.n_codes = len(self.labels)  # the truth and alarm codes: 2 ** channels
         self.dt = float(dt)
         self.allow_n = int(round(allowance / dt))
         self.state = np.zeros(8, dtype=np.int64)  # see _sample_pass
@@ -209,10 +221,11 @@ class SampleCounts:
         self.offset = 0
 
     def add(self, alarm, truth, mask, healthy) -> None:
-        alarm = np.ascontiguousarray(alarm, dtype=np.bool_)
+        alarm = _two_columns(np.ascontiguousarray(alarm, dtype=np.bool_), False)
+        truth = _two_columns(np.ascontiguousarray(truth, dtype=np.bool_), False)
         _sample_pass(
             alarm,
-            np.ascontiguousarray(truth, dtype=np.bool_),
+            truth,
             np.ascontiguousarray(mask, dtype=np.bool_),
             np.ascontiguousarray(healthy, dtype=np.bool_),
             self.allow_n, self.state, self.counts, self.offset,
@@ -222,7 +235,8 @@ class SampleCounts:
     def record(self) -> dict:
         counts = self.counts.copy()
         counts[self.state[6]] += self.state[7]  # the stretch the last piece ended in
-        conf = counts[:16].reshape(4, 4)
+        c = self.n_codes  # a one-channel plant's codes are the first two of four
+        conf = counts[:16].reshape(4, 4)[:c, :c]
         n_fa, n_fa_time, n_excused, n_healthy = (int(v) for v in counts[16:])
         rec = {f"conf_{a}_{b}": int(conf[i, j]) for i, a in enumerate(self.labels)
                for j, b in enumerate(self.labels)}  # fmt: skip
@@ -432,31 +446,31 @@ def closed_loop_quality(trace, after: float, v_eq: float | None) -> dict:
     rec = {"cl_after": float(after)}
     if w.start >= len(trace.time):
         return rec
-    outputs = [s.name for s in trace.spec.outputs]
-    if len(outputs) != 3 or trace.inputs.shape[1] != 2:
-        raise ValueError(
-            f"closed-loop quality is written for three outputs and two inputs; plant "
-            f"{trace.spec.plant!r} has {len(outputs)} and {trace.inputs.shape[1]}"
-        )
+    outputs = trace.spec.outputs
+    # Each output in the unit figures show it in: radians as degrees (by what np.degrees
+    # multiplies by), any other unit as it is.
+    scale = np.array([180.0 / math.pi if (o.unit, o.shown) == ("rad", "deg") else 1.0
+                      for o in outputs])  # fmt: skip
     V = np.ascontiguousarray(trace.inputs[w])
     k = max(1, int(round(0.5 / trace.dt)))
     # The arrays whose means are taken, made here: numpy backs large arrays with huge
     # pages, which the kernel's own allocations would not get (a quarter slower).
-    n, m = len(trace.time) - w.start, V.shape[0]
-    sq, effort, dev = np.empty((3, n)), np.empty((m, 2)), np.empty((m, 2))
-    chatter = np.empty((max(m - k + 1, 0), 2))
-    peaks = np.empty(3)
+    n, m, c = len(trace.time) - w.start, V.shape[0], V.shape[1]
+    sq, effort, dev = np.empty((len(outputs), n)), np.empty((m, c)), np.empty((m, c))
+    chatter = np.empty((max(m - k + 1, 0), c))
+    peaks = np.empty(len(outputs))
     v_eq = None if v_eq is None else float(v_eq)
     saturated = _quality_passes(
-        trace.states, w.start, V, 0.0 if v_eq is None else v_eq, k,
+        trace.states, w.start, scale, V, 0.0 if v_eq is None else v_eq, k,
         trace.scenario.actuator.V_max - 1e-9,
         sq, peaks, effort, dev, chatter,
     )  # fmt: skip
-    # The means are numpy's, over the values numpy's expressions give (the angles in
-    # degrees squared, V^2, ...): the same pairwise sums, so the same bits.
-    for i, name in enumerate(outputs):
-        rec[f"rms_{name}_deg"] = float(np.sqrt(np.mean(sq[i])))
-        rec[f"peak_{name}_deg"] = float(peaks[i])
+    # The means are numpy's, over the values numpy's expressions give (the outputs in
+    # their shown unit squared, V^2, ...): the same pairwise sums, so the same bits.
+    for i, o in enumerate(outputs):
+        unit = o.shown or o.unit
+        rec[f"rms_{o.name}_{unit}"] = float(np.sqrt(np.mean(sq[i])))
+        rec[f"peak_{o.name}_{unit}"] = float(peaks[i])
     rec["effort_rms_V"] = float(np.sqrt(np.mean(effort)))
     if v_eq is not None:
         rec["effort_dev_rms_V"] = float(np.sqrt(np.mean(dev)))
@@ -473,37 +487,33 @@ def _peak(peak, p):
 
 
 @njit(cache=True, error_model="numpy")
-def _quality_passes(states, start, V, v_eq, k, v_sat, sq, peaks, effort, dev, chatter):
-    """What :func:`closed_loop_quality` takes the means of, in two passes instead of a
-    dozen numpy temporaries: into the rows of ``sq`` the squared angles in degrees from
-    sample ``start`` on, into ``peaks`` their peak |angle|; into ``effort`` and ``dev``
-    V^2 and (V - v_eq)^2; into ``chatter`` the squared deviation of V from its moving
-    average over ``k`` samples, whose sums are ``np.cumsum``'s (the same additions in the
-    same order). Returns the count of |V| >= ``v_sat``. Each value comes from the
-    operations numpy's expressions do."""
-    to_deg = 180.0 / math.pi  # what np.degrees multiplies by
-    p0 = p1 = p2 = -np.inf
-    for i in range(sq.shape[1]):
-        a0 = states[start + i, 0] * to_deg
-        a1 = states[start + i, 1] * to_deg
-        a2 = states[start + i, 2] * to_deg
-        sq[0, i] = a0 * a0
-        sq[1, i] = a1 * a1
-        sq[2, i] = a2 * a2
-        p0 = _peak(p0, abs(a0))
-        p1 = _peak(p1, abs(a1))
-        p2 = _peak(p2, abs(a2))
-    peaks[0], peaks[1], peaks[2] = p0, p1, p2
+def _quality_passes(states, start, scale, V, v_eq, k, v_sat, sq, peaks, effort, dev,
+                    chatter):  # fmt: skip
+    """What :func:`closed_loop_quality` takes the means of, in a few passes instead of a
+    dozen numpy temporaries: into row j of ``sq`` the squared output j (the state's
+    column j, times ``scale[j]``) from sample ``start`` on, into ``peaks`` their peak
+    magnitudes; into ``effort`` and ``dev`` V^2 and (V - v_eq)^2; into ``chatter`` the
+    squared deviation of V from its moving average over ``k`` samples, whose sums are
+    ``np.cumsum``'s (the same additions in the same order). Returns the count of
+    |V| >= ``v_sat``. Each value comes from the operations numpy's expressions do."""
+    for j in range(sq.shape[0]):  # an output at a time: its peak stays in a register
+        f = scale[j]
+        p = -np.inf
+        for i in range(sq.shape[1]):
+            a = states[start + i, j] * f
+            sq[j, i] = a * a
+            p = _peak(p, abs(a))
+        peaks[j] = p
     saturated = 0
     for i in range(V.shape[0]):
-        for c in range(2):
+        for c in range(V.shape[1]):
             v = V[i, c]
             effort[i, c] = v * v
             d = v - v_eq
             dev[i, c] = d * d
             if abs(v) >= v_sat:
                 saturated += 1
-    for c in range(2):
+    for c in range(V.shape[1]):
         lo = 0.0  # cumsum of [0; V] at the window's start, and at its end
         hi = 0.0
         for i in range(min(k, V.shape[0])):
@@ -628,8 +638,11 @@ def tradeoff_curve(
     """
     motors = two_channels(spec or default_spec()).motors
     thr = np.asarray(thresholds, dtype=np.float64)
-    if thr.shape != (2,) or not np.all(np.isfinite(thr) & (thr > 0)):
+    if thr.shape != (len(motors),) or not np.all(np.isfinite(thr) & (thr > 0)):
         return None
+    if thr.shape == (1,):  # one channel, counted as two whose second never alarms
+        thr = np.array([thr[0], 1.0])
+        stat = _two_columns(np.asarray(stat, dtype=np.float64), -np.inf)
     latch = clear is not None
     c = float(clear) if latch else 0.0
     lv = TRADEOFF_FACTORS
@@ -798,8 +811,9 @@ class SweepCounts:
 
     def __init__(self, thresholds, clear, dt: float, spec: SignalSpec | None = None):
         self.motors = two_channels(spec or default_spec()).motors
-        self.thr = np.asarray(thresholds, dtype=np.float64)
-        self.ok = self.thr.shape == (2,) and bool(np.all(np.isfinite(self.thr) & (self.thr > 0)))
+        thr = np.asarray(thresholds, dtype=np.float64)
+        self.ok = thr.shape == (len(self.motors),) and bool(np.all(np.isfinite(thr) & (thr > 0)))
+        self.thr = np.array([thr[0], 1.0]) if self.ok and thr.shape == (1,) else thr
         self.latch, self.clear = clear is not None, float(clear) if clear is not None else 0.0
         self.dt = float(dt)
         self.state = sweep_state()
@@ -812,8 +826,9 @@ class SweepCounts:
         if self.ok:
             tab, k0 = _level_table(TRADEOFF_FACTORS)
             _scaled_onsets(
-                np.asarray(stat, dtype=np.float64), self.thr, self.clear, self.latch, healthy,
-                TRADEOFF_FACTORS, tab, k0, -1, self.offset, self.state, self.diff, False,
+                _two_columns(np.asarray(stat, dtype=np.float64), -np.inf), self.thr,
+                self.clear, self.latch, healthy, TRADEOFF_FACTORS, tab, k0, -1, self.offset,
+                self.state, self.diff, False,
             )  # fmt: skip
         self.offset += healthy.shape[0]
         self.healthy += int(np.count_nonzero(healthy))

@@ -87,7 +87,7 @@ def test_a_shared_record_carries_measurements_only():
         # The block is a kept buffer, a descriptor sent beside the request (sealed), or a
         # name.
         where = {"buffer"} if rec._buffer else {"fd"} if rec.fd >= 0 else {"name"}
-        assert set(rec.descriptor) == where | {"size", "layout", "dt", "model"}
+        assert set(rec.descriptor) == where | {"size", "layout", "dt", "model", "plant"}
         assert [f[0] for f in rec.descriptor["layout"]] == ["t", "angles", "inputs"]
         assert rec.descriptor["model"] == trace.scenario.model.to_dict()
 
