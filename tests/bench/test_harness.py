@@ -8,9 +8,9 @@ import fdi_bench.bench.harness as harness
 import fdi_bench.bench.tasks as tasks
 from fdi_bench.bench.suite import load_suite
 from fdi_bench.cli import main
+from fdi_bench.plants.helicopter.report import kf_table
 from fdi_bench.report import (
     format_table,
-    kf_table,
     leaderboard,
     load_results,
     markdown_report,
