@@ -15,6 +15,7 @@ from fdi_bench.report.sections import spec_of
 from fdi_bench.score.metrics import (
     METRICS,
     TRADEOFF_FACTORS,
+    channels_of,
     median_ci,
     over_budget,
     pooled_curve,
@@ -63,11 +64,12 @@ def with_status(runs: pd.DataFrame, fields: tuple[str, ...] = ()) -> pd.DataFram
     if "reason" not in runs:
         runs["reason"] = ""
     runs["reason"] = runs["reason"].fillna("")
+    motors = channels_of(runs)  # a per-channel field once per channel of the records
     needed = {
         f
         for m in METRICS.values()
         if m.source == "runs"
-        for f in (*m.fields, *((m.name,) if m.compute else ()))
+        for f in (*m.fields_for(motors), *((m.name,) if m.compute else ()))
     }
     for col in sorted(needed | set(fields)) + ["diverged", "reference", "events"]:
         if col not in runs:
