@@ -1,4 +1,4 @@
-"""Two-sided Page CUSUM per motor on the normalized residual."""
+"""Two-sided Page CUSUM per channel on the normalized residual."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ class Cusum(Evaluator):
       the level, so the harness does not sweep it for the trade-off curve.
 
     h is calibrated so that the fault-free records give ``per_hour`` false alarms per
-    motor (:func:`~fdi_bench.evaluate.calibration.rate_level`, clearing at 0), unless it
+    channel (:func:`~fdi_bench.evaluate.calibration.rate_level`, clearing at 0), unless it
     is given. The cap acts above the level only and is left out of that calibration; with
     restarts the level is found by bisection, each candidate run over the records (twice:
     the unbiased level lies between two excursions), and when the records hold less than
@@ -48,7 +48,7 @@ class Cusum(Evaluator):
     k : float
         Drift, in deviations of the fault-free score (>= 0).
     per_hour : float
-        Target false alarms per hour and motor for the calibration of h.
+        Target false alarms per hour and channel for the calibration of h.
     h : float, optional
         Decision threshold in deviations; default calibrated.
     cap : float, optional
@@ -92,33 +92,38 @@ class Cusum(Evaluator):
     def _calibrate(self, records, dt):
         k, _, restart, hold_n = self._settings(dt)
         self.mean_, self.std_ = m, s = records.mean_std()
-        inf = np.full(2, math.inf)
+        width = records.width
+        inf = np.full(width, math.inf)
+        run = cusum_run if width == 2 else cusum_run_any
         # The unrestarted, uncapped statistic: the level for a latched alarm clearing at 0.
         levels = self._levels_for_rate(
-            records, dt, _fresh, lambda r, st: cusum_run(r, st, m, s, k, inf, inf, False, 0)[1]
+            records,
+            dt,
+            lambda: _fresh(width),
+            lambda r, st: run(r, st, m, s, k, inf, inf, False, 0)[1],
         )
         if not restart or self.calibration_.get("method") == "given":
             return levels
-        return [self._restarted_level(records, dt, i, levels[i], hold_n) for i in range(2)]
+        return [self._restarted_level(records, dt, i, levels[i], hold_n) for i in range(width)]
 
-    def _restarted_level(self, records, dt: float, motor: int, start: float, hold_n: int):
-        """Motor ``motor``'s level for ``per_hour`` alarm onsets with restarts, unbiased as
+    def _restarted_level(self, records, dt: float, channel: int, start: float, hold_n: int):
+        """Channel ``channel``'s level for ``per_hour`` alarm onsets with restarts, unbiased as
         :class:`~fdi_bench.evaluate.calibration.LevelFinder`'s (between the j-th and
         (j + 1)-th largest excursion for j <= a < j + 1 allowed alarms), each found by
         bisection (log scale); ``start`` (the unrestarted level) where the records hold
         less than one allowed alarm."""
         a = float(self.per_hour) * records.n * dt / 3600.0
         if a < 1.0:
-            self.calibration_[f"method_{motor}"] = "unrestarted"
+            self.calibration_[f"method_{channel}"] = "unrestarted"
             return start
 
         def onsets(level: float) -> int:
             n = 0
             for i in range(len(records)):
-                state = _fresh()
+                state = _fresh(records.width)
                 for piece in records.pieces(i):
                     n += _onsets_restarted(piece, state, self.mean_, self.std_, float(self.k),
-                                           level, motor, hold_n)  # fmt: skip
+                                           level, channel, hold_n)  # fmt: skip
             return n
 
         def lowest(allowed: int) -> float:
@@ -144,22 +149,23 @@ class Cusum(Evaluator):
         top, below = lowest(j - 1), lowest(j)
         w = math.log(a / j) / math.log((j + 1) / j)
         level = top if w == 0.0 else top + w * (below - top)
-        self.calibration_[f"method_{motor}"] = "bisection"
-        self.calibration_[f"alarms_{motor}"] = onsets(level)
-        if motor == 0:
+        self.calibration_[f"method_{channel}"] = "bisection"
+        self.calibration_[f"alarms_{channel}"] = onsets(level)
+        if channel == 0:
             self.calibration_["method"] = "bisection"
         return level
 
     def _reset(self):
         k, cap, restart, hold_n = self._settings(self.dt_)
-        self._state = _fresh()
-        self._out = np.zeros(2, dtype=np.bool_)
-        caps = np.full(2, math.inf) if math.isinf(cap) else self.thresholds_ * cap
+        self._state = _fresh(self.channels)
+        self._out = np.zeros(self.channels, dtype=np.bool_)
+        caps = np.full(self.channels, math.inf) if math.isinf(cap) else self.thresholds_ * cap
         self._params = (k, caps, restart, hold_n)
 
     def _update(self, row):
         k, cap, restart, hold_n = self._params
-        cusum_step(self._state, row, self.mean_, self.std_, k, self.thresholds_, cap, restart,
+        step = cusum_step if self.channels == 2 else cusum_step_any
+        step(self._state, row, self.mean_, self.std_, k, self.thresholds_, cap, restart,
                    hold_n, self._out)  # fmt: skip
         return self._out.copy()
 
@@ -168,18 +174,19 @@ class Cusum(Evaluator):
 
     def _run(self, scores):
         k, cap, restart, hold_n = self._params
-        return cusum_run(
+        run = cusum_run if self.channels == 2 else cusum_run_any
+        return run(
             scores, self._state, self.mean_, self.std_, k, self.thresholds_, cap, restart, hold_n
         )
 
 
-def _fresh() -> np.ndarray:
-    return np.zeros((2, 5))  # per motor: S+, S-, on, g, samples since the last signal
+def _fresh(k: int) -> np.ndarray:
+    return np.zeros((k, 5))  # per channel: S+, S-, on, g, samples since the last signal
 
 
 @njit(cache=True, inline="always")
 def _page(x, mean, std, k, sp, sm, on, since, level, cap, restart, hold_n):
-    """One sample of one motor: the new S+, S-, alarm, g and samples since a signal."""
+    """One sample of one channel: the new S+, S-, alarm, g and samples since a signal."""
     z = (x - mean) / std
     sp = min(max(0.0, sp + z - k), cap)
     sm = min(max(0.0, sm - z - k), cap)
@@ -204,6 +211,7 @@ def _page(x, mean, std, k, sp, sm, on, since, level, cap, restart, hold_n):
 
 @njit(cache=True, inline="always")
 def cusum_step(state, row, mean, std, k, h, cap, restart, hold_n, out):
+    """One sample of two channels (a constant 2); :func:`cusum_step_any` for others."""
     for i in range(2):
         sp, sm, on, g, since = _page(
             row[i], mean[i], std[i], k, state[i, 0], state[i, 1], state[i, 2] != 0.0,
@@ -216,8 +224,9 @@ def cusum_step(state, row, mean, std, k, h, cap, restart, hold_n, out):
 
 @njit(cache=True, error_model="numpy")
 def cusum_run(scores, state, mean, std, k, h, cap, restart, hold_n):
-    """:func:`cusum_step` over a record, the state in scalars (registers, not the state
-    array): the same operations in the same order, the loop about 2.5 times faster."""
+    """:func:`cusum_step` over a record of two channels, the state in scalars (registers,
+    not the state array): the same operations in the same order, the loop about 2.5 times
+    faster (:func:`cusum_run_any` for other numbers of channels)."""
     n = scores.shape[0]
     alarms = np.zeros((n, 2), dtype=np.bool_)
     stat = np.empty((n, 2))
@@ -240,20 +249,54 @@ def cusum_run(scores, state, mean, std, k, h, cap, restart, hold_n):
     return alarms, stat
 
 
+@njit(cache=True, inline="always")
+def cusum_step_any(state, row, mean, std, k, h, cap, restart, hold_n, out):
+    """:func:`cusum_step` for any number of channels (of ``h``)."""
+    for i in range(h.shape[0]):
+        sp, sm, on, g, since = _page(
+            row[i], mean[i], std[i], k, state[i, 0], state[i, 1], state[i, 2] != 0.0,
+            state[i, 4], h[i], cap[i], restart, hold_n,
+        )  # fmt: skip
+        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = sp, sm, 1.0 if on else 0.0, g
+        state[i, 4] = since
+        out[i] = on
+
+
 @njit(cache=True, error_model="numpy")
-def _onsets_restarted(scores, state, mean, std, k, level, motor, hold_n):
-    """Alarm onsets of one motor's restarted, held CUSUM at ``level`` over a piece
-    (``state`` carried over, the motor's row of :func:`_fresh`): the calibration's count."""
-    sp, sm, on, since = state[motor, 0], state[motor, 1], state[motor, 2] != 0.0, state[motor, 4]
-    m, s = mean[motor], std[motor]
+def cusum_run_any(scores, state, mean, std, k, h, cap, restart, hold_n):
+    """:func:`cusum_run` for any number of channels (the columns of ``scores``): a loop
+    over them at each sample, the state in its array (the same operations, in order)."""
+    n, m = scores.shape
+    alarms = np.zeros((n, m), dtype=np.bool_)
+    stat = np.empty((n, m))
+    out = np.zeros(m, dtype=np.bool_)
+    for t in range(n):
+        cusum_step_any(state, scores[t], mean, std, k, h, cap, restart, hold_n, out)
+        for i in range(m):
+            alarms[t, i] = out[i]
+            stat[t, i] = state[i, 3]
+    return alarms, stat
+
+
+@njit(cache=True, error_model="numpy")
+def _onsets_restarted(scores, state, mean, std, k, level, channel, hold_n):
+    """Alarm onsets of one channel's restarted, held CUSUM at ``level`` over a piece
+    (``state`` carried over, the channel's row of :func:`_fresh`): the calibration's count."""
+    sp, sm, on, since = (
+        state[channel, 0],
+        state[channel, 1],
+        state[channel, 2] != 0.0,
+        state[channel, 4],
+    )
+    m, s = mean[channel], std[channel]
     n_on = 0
     for t in range(scores.shape[0]):
         was = on
-        sp, sm, on, _, since = _page(scores[t, motor], m, s, k, sp, sm, on, since, level,
+        sp, sm, on, _, since = _page(scores[t, channel], m, s, k, sp, sm, on, since, level,
                                      np.inf, True, hold_n)  # fmt: skip
         if on and not was:
             n_on += 1
-    state[motor, 0], state[motor, 1], state[motor, 2], state[motor, 4] = (
+    state[channel, 0], state[channel, 1], state[channel, 2], state[channel, 4] = (
         sp, sm, 1.0 if on else 0.0, since,
     )  # fmt: skip
     return n_on

@@ -9,7 +9,7 @@ from fdi_bench.evaluate.evaluator import Evaluator
 
 
 class FalseAlarmRate(Evaluator):
-    """Threshold on |r| per motor for ``per_hour`` false alarms on fault-free data.
+    """Threshold on |r| per channel for ``per_hour`` false alarms on fault-free data.
 
     With an optional confirmation window of m = confirm / dt samples, w_t =
     min(|r_{t-m+1}|, ..., |r_t|) (|r| has exceeded theta for m samples exactly when
@@ -51,38 +51,42 @@ class FalseAlarmRate(Evaluator):
 
     def _calibrate(self, records, dt):
         m, h = self._windows(dt)
-        inf = np.full(2, np.inf)
+        k = records.width
+        inf = np.full(k, np.inf)
+        run = far_run if k == 2 else far_run_any
         return self._levels_for_rate(
-            records, dt, lambda: _fresh(m, h), lambda r, st: far_run(r, *st, inf)[1]
+            records, dt, lambda: _fresh(k, m, h), lambda r, st: run(r, *st, inf)[1]
         )
 
     def _reset(self):
-        self._state, self._ring, self._held = _fresh(*self._windows(self.dt_))
-        self._out = np.zeros(2, dtype=np.bool_)
+        self._state, self._ring, self._held = _fresh(self.channels, *self._windows(self.dt_))
+        self._out = np.zeros(self.channels, dtype=np.bool_)
 
     def _update(self, row):
-        far_step(self._state, self._ring, self._held, row, self.thresholds_, self._out)
+        step = far_step if self.channels == 2 else far_step_any
+        step(self._state, self._ring, self._held, row, self.thresholds_, self._out)
         return self._out.copy()
 
     def last_statistic(self):
         return self._state[1].copy()
 
     def _run(self, scores):
-        return far_run(scores, self._state, self._ring, self._held, self.thresholds_)
+        run = far_run if self.channels == 2 else far_run_any
+        return run(scores, self._state, self._ring, self._held, self.thresholds_)
 
 
-def _fresh(m: int, h: int = 1):
-    # per motor: [t, head, tail, head, tail] (int: the time and the two deques' ends)
+def _fresh(k: int, m: int, h: int = 1):
+    # per channel (k): [t, head, tail, head, tail] (int: the time and the two deques' ends)
     # and g; each ring (values, times) is a monotone deque: of the confirmation window's
     # |r| (increasing from head to tail: its head is the window's minimum w) and of the
     # hold window's w (decreasing: its head is their maximum).
-    pos = np.zeros((2, 5), dtype=np.int64)
-    return (pos, np.zeros(2)), np.zeros((2, 2, m + 1)), np.zeros((2, 2, h + 1))
+    pos = np.zeros((k, 5), dtype=np.int64)
+    return (pos, np.zeros(k)), np.zeros((k, 2, m + 1)), np.zeros((k, 2, h + 1))
 
 
 @njit(cache=True, inline="always")
 def _window(ring, i, x, t, head, tail, size, lowest):
-    """Push ``x`` (time ``t``) into motor ``i``'s monotone deque over the last ``size``
+    """Push ``x`` (time ``t``) into channel ``i``'s monotone deque over the last ``size``
     samples, keeping its minimum (``lowest``) or maximum at the head: (head, tail)."""
     cap = ring.shape[2]
     while tail != head:
@@ -100,6 +104,7 @@ def _window(ring, i, x, t, head, tail, size, lowest):
 
 @njit(cache=True, inline="always")
 def far_step(state, ring, held, row, theta, out):
+    """One sample of two channels (a constant 2: unrolled); :func:`far_step_any` for others."""
     pos, g = state
     m = ring.shape[2] - 1
     h = held.shape[2] - 1
@@ -131,6 +136,46 @@ def far_run(scores, state, ring, held, theta):
     for t in range(n):
         far_step(state, ring, held, scores[t], theta, out)
         for i in range(2):
+            alarms[t, i] = out[i]
+            stat[t, i] = state[1][i]
+    return alarms, stat
+
+
+@njit(cache=True, inline="always")
+def far_step_any(state, ring, held, row, theta, out):
+    """:func:`far_step` for any number of channels (of ``theta``)."""
+    pos, g = state
+    m = ring.shape[2] - 1
+    h = held.shape[2] - 1
+    for i in range(theta.shape[0]):
+        x = abs(row[i])
+        if m == 1 and h == 1:  # no confirmation, no hold: g = |r|
+            g[i] = x
+            out[i] = x > theta[i]
+            continue
+        t = pos[i, 0]
+        w = x
+        if m > 1:
+            pos[i, 1], pos[i, 2] = _window(ring, i, x, t, pos[i, 1], pos[i, 2], m, True)
+            w = ring[i, 0, pos[i, 1]] if t >= m - 1 else 0.0  # a full window first
+        if h > 1:
+            pos[i, 3], pos[i, 4] = _window(held, i, w, t, pos[i, 3], pos[i, 4], h, False)
+            w = held[i, 0, pos[i, 3]]
+        g[i] = w
+        pos[i, 0] = t + 1
+        out[i] = w > theta[i]
+
+
+@njit(cache=True, error_model="numpy")
+def far_run_any(scores, state, ring, held, theta):
+    """:func:`far_run` for any number of channels (the columns of ``scores``)."""
+    n, k = scores.shape
+    alarms = np.zeros((n, k), dtype=np.bool_)
+    stat = np.empty((n, k))
+    out = np.zeros(k, dtype=np.bool_)
+    for t in range(n):
+        far_step_any(state, ring, held, scores[t], theta, out)
+        for i in range(k):
             alarms[t, i] = out[i]
             stat[t, i] = state[1][i]
     return alarms, stat

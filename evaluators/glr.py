@@ -1,4 +1,4 @@
-"""Window-limited GLR test for a change in mean of unknown size, per motor."""
+"""Window-limited GLR test for a change in mean of unknown size, per channel."""
 
 from __future__ import annotations
 
@@ -50,36 +50,41 @@ class Glr(Evaluator):
     def _calibrate(self, records, dt):
         w = self._w()
         self.mean_, self.std_ = m, s = records.mean_std()
-        inf = np.full(2, math.inf)
+        k = records.width
+        inf = np.full(k, math.inf)
+        run = glr_run if k == 2 else glr_run_any
         return self._levels_for_rate(
-            records, dt, lambda: _fresh(w), lambda r, st: glr_run(r, *st, m, s, inf)[1]
+            records, dt, lambda: _fresh(k, w), lambda r, st: run(r, *st, m, s, inf)[1]
         )
 
     def _reset(self):
-        self._state, self._ring = _fresh(self._w())
-        self._out = np.zeros(2, dtype=np.bool_)
+        self._state, self._ring = _fresh(self.channels, self._w())
+        self._out = np.zeros(self.channels, dtype=np.bool_)
 
     def _update(self, row):
-        glr_step(self._state, self._ring, row, self.mean_, self.std_, self.thresholds_, self._out)
+        step = glr_step if self.channels == 2 else glr_step_any
+        step(self._state, self._ring, row, self.mean_, self.std_, self.thresholds_, self._out)
         return self._out.copy()
 
     def last_statistic(self):
         return self._state[:, 2].copy()
 
     def _run(self, scores):
-        return glr_run(scores, self._state, self._ring, self.mean_, self.std_, self.thresholds_)
+        run = glr_run if self.channels == 2 else glr_run_any
+        return run(scores, self._state, self._ring, self.mean_, self.std_, self.thresholds_)
 
 
-def _fresh(w: int):
-    # per motor: [S_t, samples seen, g, on]; the ring holds S_{t-1}, ..., S_{t-W}; its
-    # last row holds 1 / (2 L) for L = 1..W
-    ring = np.zeros((3, w))
-    ring[2] = 1.0 / (2.0 * np.arange(1, w + 1))
-    return np.zeros((2, 4)), ring
+def _fresh(k: int, w: int):
+    # per channel (k): [S_t, samples seen, g, on]; the ring's row i holds channel i's
+    # S_{t-1}, ..., S_{t-W}; its last row holds 1 / (2 L) for L = 1..W
+    ring = np.zeros((k + 1, w))
+    ring[k] = 1.0 / (2.0 * np.arange(1, w + 1))
+    return np.zeros((k, 4)), ring
 
 
 @njit(cache=True, inline="always")
 def glr_step(state, ring, row, mean, std, h, out):
+    """One sample of two channels (a constant 2: unrolled); :func:`glr_step_any` for others."""
     w = ring.shape[1]
     inv = ring[2]
     for i in range(2):
@@ -113,6 +118,48 @@ def glr_run(scores, state, ring, mean, std, h):
     for t in range(n):
         glr_step(state, ring, scores[t], mean, std, h, out)
         for i in range(2):
+            alarms[t, i] = out[i]
+            stat[t, i] = state[i, 2]
+    return alarms, stat
+
+
+@njit(cache=True, inline="always")
+def glr_step_any(state, ring, row, mean, std, h, out):
+    """:func:`glr_step` for any number of channels (of ``h``; the ring's last row 1 / (2 L))."""
+    w = ring.shape[1]
+    inv = ring[ring.shape[0] - 1]
+    for i in range(h.shape[0]):
+        seen = int(state[i, 1])
+        s_prev = state[i, 0]
+        pos = seen % w
+        ring[i, pos] = s_prev  # S_{t-1} enters the ring (S_0 = 0)
+        s = s_prev + (row[i] - mean[i]) / std[i]
+        state[i, 0] = s
+        seen += 1
+        state[i, 1] = seen
+        n = min(w, seen)
+        g = 0.0
+        j = pos  # L = 1, 2, ... walks the ring backwards from pos (a wrap, no modulo)
+        for L in range(n):
+            d = s - ring[i, j]
+            v = d * d * inv[L]
+            g = v if v > g else g
+            j = j - 1 if j > 0 else w - 1
+        state[i, 2] = g
+        state[i, 3] = 1.0 if g > h[i] else 0.0
+        out[i] = g > h[i]
+
+
+@njit(cache=True, error_model="numpy")
+def glr_run_any(scores, state, ring, mean, std, h):
+    """:func:`glr_run` for any number of channels (the columns of ``scores``)."""
+    n, k = scores.shape
+    alarms = np.zeros((n, k), dtype=np.bool_)
+    stat = np.empty((n, k))
+    out = np.zeros(k, dtype=np.bool_)
+    for t in range(n):
+        glr_step_any(state, ring, scores[t], mean, std, h, out)
+        for i in range(k):
             alarms[t, i] = out[i]
             stat[t, i] = state[i, 2]
     return alarms, stat

@@ -8,7 +8,7 @@ from fdi_bench.evaluate.evaluator import Evaluator
 
 
 class PageHinkley(Evaluator):
-    """``river.drift.PageHinkley`` per motor on the normalized residual (needs
+    """``river.drift.PageHinkley`` per channel on the normalized residual (needs
     ``pip install ".[river]"``).
 
     On z = (r - m) / s (fault-free mean and deviation), river's Page-Hinkley test
@@ -18,7 +18,7 @@ class PageHinkley(Evaluator):
     seconds after each signal; the statistic is 1 on the samples where river signals.
     The threshold is a parameter (not calibrated to a rate: each candidate would be a
     pass of river's pure-Python loop over the calibration data). Pure Python: about
-    0.6 us per sample and motor here, some 100 times slower than ``cusum``.
+    0.6 us per sample and channel here, some 100 times slower than ``cusum``.
 
     Parameters
     ----------
@@ -57,7 +57,7 @@ class PageHinkley(Evaluator):
         self._check_number("hold")
         self.mean_, self.std_ = records.mean_std()
         self.calibration_["method"] = "given"
-        return [float(self.threshold)] * 2
+        return [float(self.threshold)] * records.width
 
     def _reset(self):
         drift = self._river()
@@ -68,13 +68,13 @@ class PageHinkley(Evaluator):
                 threshold=float(self.threshold),
                 alpha=float(self.alpha),
             )
-            for _ in range(2)
+            for _ in range(self.channels)
         ]
         self._hold_n = int(round(float(self.hold) / self.dt_))
-        self._state = np.zeros((2, 2))  # per motor: samples left in the hold, statistic
+        self._state = np.zeros((self.channels, 2))  # per channel: hold samples left, statistic
 
     def _update(self, row):
-        out = np.zeros(2, dtype=np.bool_)
+        out = np.zeros(self.channels, dtype=np.bool_)
         for i, test in enumerate(self._tests):
             test.update(float((row[i] - self.mean_[i]) / self.std_[i]))
             hit = test.drift_detected

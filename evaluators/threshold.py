@@ -10,7 +10,7 @@ from fdi_bench.evaluate.evaluator import Evaluator
 
 
 class Threshold(Evaluator):
-    """Threshold on |r| per motor (the suites' ``[decision]`` table).
+    """Threshold on |r| per channel (the suites' ``[decision]`` table).
 
     Calibration: theta = margin x max |r| over the fault-free records (``rule = "max"``),
     or margin x the ``quantile`` of |r| (a per-sample false-alarm probability of
@@ -43,39 +43,42 @@ class Threshold(Evaluator):
         d = self._decision()
         self.calibration_["method"] = d.rule
         if d.rule == "max":  # read piece by piece: a long record is never whole in memory
-            top = np.zeros(2)
+            top = np.zeros(records.width)
             for i in range(len(records)):
                 for p in records.pieces(i):
                     if len(p):
                         top = np.maximum(top, np.abs(p).max(axis=0))
             return [d.margin * float(x) for x in top]
         # The quantile rule holds every calibration |r| in memory.
-        return [calibrate([r[:, i] for r in records], d) for i in range(2)]
+        return [calibrate([r[:, i] for r in records], d) for i in range(records.width)]
 
     def _reset(self):
         d = self._decision()
         confirm_n = max(1, int(round(d.confirm / self.dt_)))
         hold_n = int(round(d.hold / self.dt_))
-        # Per motor: [run, since, on, |r|]; then the counts [confirm_n, hold_n].
-        self._state = np.zeros((2, 4))
+        # Per channel: [run, since, on, |r|]; then the counts [confirm_n, hold_n].
+        self._state = np.zeros((self.channels, 4))
         self._state[:, 1] = hold_n + 1
         self._counts = np.array([confirm_n, hold_n], dtype=np.int64)
-        self._out = np.zeros(2, dtype=np.bool_)
+        self._out = np.zeros(self.channels, dtype=np.bool_)
 
     def _update(self, row):
-        threshold_step(self._state, row, self.thresholds_, self._counts, self._out)
+        step = threshold_step if self.channels == 2 else threshold_step_any
+        step(self._state, row, self.thresholds_, self._counts, self._out)
         return self._out.copy()
 
     def last_statistic(self):
         return self._state[:, 3].copy()
 
     def _run(self, scores):
-        return threshold_run(scores, self._state, self.thresholds_, self._counts)
+        run = threshold_run if self.channels == 2 else threshold_run_any
+        return run(scores, self._state, self.thresholds_, self._counts)
 
 
 @njit(cache=True, inline="always")
 def threshold_step(state, row, thresholds, counts, out):
-    """One sample of ``decision.alarm_logic_rows`` for both motors (state updated in place)."""
+    """One sample of ``decision.alarm_logic_rows`` for two channels (state updated in
+    place): the loop over a constant 2, unrolled (:func:`threshold_step_any` for others)."""
     for i in range(2):
         a = abs(row[i])
         state[i, 3] = a
@@ -102,6 +105,41 @@ def threshold_run(scores, state, thresholds, counts):
     for k in range(n):
         threshold_step(state, scores[k], thresholds, counts, out)
         for i in range(2):
+            alarms[k, i] = out[i]
+            stat[k, i] = state[i, 3]
+    return alarms, stat
+
+
+@njit(cache=True, inline="always")
+def threshold_step_any(state, row, thresholds, counts, out):
+    """:func:`threshold_step` for any number of channels (of ``thresholds``)."""
+    for i in range(thresholds.shape[0]):
+        a = abs(row[i])
+        state[i, 3] = a
+        if a > thresholds[i]:
+            state[i, 0] += 1
+        else:
+            state[i, 0] = 0
+        if state[i, 0] >= counts[0]:
+            state[i, 2] = 1.0
+            state[i, 1] = 0
+        elif state[i, 2] != 0.0:
+            state[i, 1] += 1
+            if state[i, 1] > counts[1]:
+                state[i, 2] = 0.0
+        out[i] = state[i, 2] != 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def threshold_run_any(scores, state, thresholds, counts):
+    """:func:`threshold_run` for any number of channels (the columns of ``scores``)."""
+    n, m = scores.shape
+    alarms = np.zeros((n, m), dtype=np.bool_)
+    stat = np.empty((n, m))
+    out = np.zeros(m, dtype=np.bool_)
+    for k in range(n):
+        threshold_step_any(state, scores[k], thresholds, counts, out)
+        for i in range(m):
             alarms[k, i] = out[i]
             stat[k, i] = state[i, 3]
     return alarms, stat

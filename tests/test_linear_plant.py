@@ -38,6 +38,7 @@ from fdi_bench.sim.signals import Channel, Signal, SignalSpec
 from fdi_bench.sim.trace import Trace
 
 KIND = "test-damped-mass"
+CHANNEL = "drive"  # its one actuator channel
 GAMMA, FAULT_START, DURATION = 0.7, 2.0, 6.0
 
 
@@ -78,7 +79,7 @@ SPEC = SignalSpec(
     plant="a damped mass held against gravity by one drive (a test plant)",
     outputs=(Signal("x", "m", "$x$", "m"),),
     rates=(Signal("x_dot", "m/s", r"$\dot x$", "m/s"),),
-    channels=(Channel("drive", "d", "V_d"),),
+    channels=(Channel(CHANNEL, "d", "V_d"),),
 )
 
 
@@ -350,6 +351,22 @@ def test_a_suite_runs_the_linear_baselines_on_the_plant(tmp_path, monkeypatch):
         source="<test>",
     )
     res = fdi_bench.run_suite(suite, out=str(tmp_path / "out"), progress=False)
+    assert res.meta["plant"] == KIND
     runs = pd.DataFrame(res.runs)
-    assert set(runs["detector"]) == {"kalman[q_fault=0.1]", "pi-observer"}
-    assert runs["detected"].all()
+    names = {"kalman[q_fault=0.1]", "pi-observer"}
+    assert set(runs["detector"]) - names <= {"oracle", "no-alarm"}  # the references
+    entrants = runs[runs["detector"].isin(names)]
+    assert set(entrants["detector"]) == names
+    assert (entrants["status"] == "ok").all() and entrants["detected"].all()
+    # Its records are named by its one channel, and its confusion classes are its own.
+    assert f"threshold_{CHANNEL}" in runs.columns and "threshold_front" not in runs.columns
+    assert {f"conf_none_{CHANNEL}", f"conf_{CHANNEL}_{CHANNEL}"} <= set(runs.columns)
+    assert not [c for c in runs.columns if "both" in c]
+    # Its alarms are one column: faulty samples (the fault lasts to the end of the run)
+    # scored in the channel's class, healthy ones in "none", and every sample counted once.
+    assert (entrants[f"conf_{CHANNEL}_{CHANNEL}"] > 0).all()
+    assert (entrants["conf_none_none"] > 0).all()
+    assert (entrants[f"conf_{CHANNEL}_{CHANNEL}"] > entrants[f"conf_{CHANNEL}_none"]).all()
+    assert (entrants["conf_none_none"] > entrants[f"conf_none_{CHANNEL}"]).all()
+    cells = [f"conf_{a}_{b}" for a in ("none", CHANNEL) for b in ("none", CHANNEL)]
+    assert (entrants[cells].sum(axis=1) == entrants[cells].sum(axis=1).iloc[0]).all()

@@ -676,7 +676,7 @@ class _Case:
     def _record(self, name, det, mode, key, thr, al, scores, est, us, want_series,
                 statistic, shared, evaluator=None, level="own") -> dict:  # fmt: skip
         """The run record, event records, trade-off curve and series of one entrant, mode
-        and alarm rule; ``statistic`` is (decision statistic (n, 2), its clear level) to
+        and alarm rule; ``statistic`` is (decision statistic (n, channels), its clear level) to
         sweep for the trade-off curve, or None for no curve."""
         task, tr = self.task, self.trace
         rec = run_fields(self.base, name, det, mode, level, thr, us, task.scenario, evaluator)
@@ -831,7 +831,7 @@ def _float(v, default: float) -> float:
 
 
 def _evaluated(job: EvaluatorJob, scores: np.ndarray, timeout: float | None):
-    """Alarms and statistic (n, 2) of a fitted evaluator on settled scores: a built-in
+    """Alarms and statistic (n, channels) of a fitted evaluator on settled scores: a built-in
     here, a plug-in in its own process on a read-only copy of the scores."""
     ev = job.evaluator
     with _Timed(f"evaluator {ev.key_label}"):

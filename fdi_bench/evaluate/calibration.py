@@ -57,7 +57,8 @@ _CAPACITY = 1 << 16
 
 
 class CalibrationData(Sequence):
-    """Fault-free score records (each (n_i, 2)) for calibrating an evaluator.
+    """Fault-free score records (each (n_i, k), one k: the channels) for calibrating an
+    evaluator.
 
     ``records`` are arrays or read-only memory maps, used as given; ``piece`` is how many
     samples :meth:`pieces` hands out at a time (default: each record whole). Indexing
@@ -73,6 +74,11 @@ class CalibrationData(Sequence):
 
     def __len__(self) -> int:
         return len(self.records)
+
+    @property
+    def width(self) -> int:
+        """The number of channels k: the records' columns (those of the first record)."""
+        return int(self.records[0].shape[1]) if self.records else 0
 
     def __getitem__(self, i):
         if isinstance(i, slice):
@@ -101,16 +107,17 @@ class CalibrationData(Sequence):
     def _compute_mean_std(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.in_pieces:
             return mean_std(self.records)
-        n, mean, m2 = 0, np.zeros(2), np.zeros(2)
+        width = self.width
+        n, mean, m2 = 0, np.zeros(width), np.zeros(width)
         for i in range(len(self)):
             for p in self.pieces(i):  # Chan et al.'s pairwise update of (n, mean, M2)
                 k = p.shape[0]
                 if k == 0:
                     continue
-                total = np.zeros(2)
+                total = np.zeros(width)
                 _add_rows(p, total)  # compiled passes: numpy's axis-0 ones are strided
                 pm = total / k
-                pm2 = np.zeros(2)
+                pm2 = np.zeros(width)
                 _add_square_deviations(p, pm, pm2)
                 delta = pm - mean
                 tot = n + k
@@ -240,7 +247,7 @@ def _gpd_rate(base_rate, u, scale, xi, level):
 
 
 class LevelFinder:
-    """The level for ``per_hour`` false alarms, from one motor's statistic read piece by
+    """The level for ``per_hour`` false alarms, from one channel's statistic read piece by
     piece (see the module docstring). ``n_total``: samples that will be fed, over every
     record; call :meth:`start` before each record, :meth:`feed` with its pieces in order,
     :meth:`end` after it, then :meth:`result`.
@@ -388,7 +395,7 @@ def rate_level(
     Parameters
     ----------
     stats_ : list of 1-D arrays
-        The statistic on each fault-free record (one motor).
+        The statistic on each fault-free record (one channel).
     dt : float
         Sample period, seconds.
     per_hour : float
@@ -421,9 +428,9 @@ def _info(levels: list[RateLevel]) -> tuple[list[float], dict]:
 def rate_levels(
     stats_: list[np.ndarray], dt: float, per_hour: float, *, clear: float | None = None
 ) -> tuple[list[float], dict]:
-    """:func:`rate_level` for each motor of (n, 2) statistic records: the two levels, and
-    what to add to an evaluator's ``calibration_`` (method and alarms per motor; the
-    front motor's method as ``method``)."""
+    """:func:`rate_level` for each channel of (n, channels) statistic records: the levels,
+    and what to add to an evaluator's ``calibration_`` (method and alarms per channel;
+    the first channel's method as ``method``)."""
     return _info(
         [
             rate_level([g[:, i] for g in stats_], dt, per_hour, clear=clear)
@@ -443,8 +450,8 @@ def stream_levels(
 ) -> tuple[list[float], dict]:
     """:func:`rate_levels` of a statistic computed piece by piece: ``fresh()`` is the
     statistic's state at the start of a record, ``statistic(piece, state)`` its values
-    (m, 2) on the next piece (the state carried over, updated in place)."""
-    finders = [LevelFinder(data.n, dt, per_hour, clear=clear) for _ in range(2)]
+    (m, channels) on the next piece (the state carried over, updated in place)."""
+    finders = [LevelFinder(data.n, dt, per_hour, clear=clear) for _ in range(data.width)]
     for i in range(len(data)):
         state = fresh()
         for f in finders:
@@ -471,11 +478,11 @@ def poisson_interval(count: int, exposure: float, conf: float = 0.95) -> tuple[f
 
 
 def mean_std(records: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-motor mean and standard deviation of fault-free score records (n, 2); a zero
+    """Per-channel mean and standard deviation of fault-free score records (n, k); a zero
     deviation becomes 1 so that normalizing never divides by zero.
 
     The values of ``mean(axis=0)`` and ``std(axis=0)`` of the records joined: numpy
-    reduces an (n, 2) array over its rows in row order, and so do the two passes here,
+    reduces an (n, k) array over its rows in row order, and so do the two passes here,
     record after record, without joining them (several times faster)."""
     recs = [np.asarray(r, dtype=np.float64) for r in records]
     k = recs[0].shape[1] if recs and recs[0].ndim == 2 else -1

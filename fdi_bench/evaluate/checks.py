@@ -1,10 +1,12 @@
 """Conformance checks for evaluators, the twin of :mod:`fdi_bench.detect.checks`.
 
-On synthetic scores (fault-free noise to calibrate on; a record with a step on each motor
-to evaluate), each check raises ``AssertionError`` when the evaluator breaks the contract:
-keyword-only parameters stored as given, no run before calibration, boolean alarms and a
-finite statistic of shape (n, 2), determinism, ``reset`` clears state, ``run`` equals
-stepping ``update`` (streaming = batch), causality, and pickling.
+On synthetic scores of two channels (fault-free noise to calibrate on; a record with a
+step on each channel to evaluate), each check raises ``AssertionError`` when the evaluator
+breaks the contract: keyword-only parameters stored as given, no run before calibration,
+boolean alarms and a finite statistic of shape (n, channels) and one level per channel,
+a clear ValueError for a record of other channels than the calibration's, determinism,
+``reset`` clears state, ``run`` equals stepping ``update`` (streaming = batch),
+causality, and pickling.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ def _data() -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(20201)
     cal = rng.standard_normal((20_000, 2))
     rec = rng.standard_normal((4_000, 2))
-    rec[1_500:, 1] += 4.0  # a step on the back motor, then on the front one
+    rec[1_500:, 1] += 4.0  # a step on the second channel, then on the first one
     rec[2_500:3_000, 0] -= 5.0
     return cal, rec
 
@@ -53,14 +55,25 @@ def check_run_before_calibrate_raises(ev: Evaluator) -> None:
 
 def check_output_shape_and_type(ev: Evaluator) -> None:
     res = _calibrated(ev).run(_data()[1])
-    n = len(_data()[1])
-    assert res.alarms.shape == (n, 2) and res.alarms.dtype == np.bool_, (
-        f"alarms must be bool of shape ({n}, 2), got {res.alarms.dtype} {res.alarms.shape}"
+    n, k = _data()[1].shape
+    assert res.alarms.shape == (n, k) and res.alarms.dtype == np.bool_, (
+        f"alarms must be bool of shape ({n}, {k}), got {res.alarms.dtype} {res.alarms.shape}"
     )
-    assert res.statistic.shape == (n, 2), f"statistic shape {res.statistic.shape}"
+    assert res.statistic.shape == (n, k), (
+        f"statistic must have shape ({n}, {k}), got {res.statistic.shape}"
+    )
     assert np.all(np.isfinite(res.statistic)), "the statistic has NaN or infinite values"
     thr = np.asarray(_calibrated(ev).thresholds_)
-    assert thr.shape == (2,), f"thresholds_ must hold one level per motor, got {thr.shape}"
+    assert thr.shape == (k,), f"thresholds_ must hold one level per channel ({k}), got {thr.shape}"
+    other = _data()[1][:, :1].copy()  # one channel where it was calibrated on two
+    try:
+        _calibrated(ev).run(other)
+    except ValueError:
+        pass
+    else:
+        raise AssertionError(
+            f"run() on {other.shape[1]} channel(s) after calibrating on {k} must raise ValueError"
+        )
 
 
 def check_same_input_same_output(ev: Evaluator) -> None:

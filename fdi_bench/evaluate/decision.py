@@ -1,8 +1,9 @@
 """Residual evaluation: thresholds calibrated on fault-free runs, and the alarm rule.
 
 Detectors give scores; this module turns them into alarms, as the FDI literature separates
-residual generation from residual evaluation. The rule is per motor: alarm while |score|
-exceeds the threshold, after ``confirm`` seconds above it, held ``hold`` seconds after.
+residual generation from residual evaluation. The rule is per channel (score column, any
+number of them): alarm while |score| exceeds the channel's threshold, after ``confirm``
+seconds above it, held ``hold`` seconds after.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ class Decision:
 
 
 def calibrate(abs_scores: list[np.ndarray], decision: Decision) -> float:
-    """Threshold for one motor from the score samples of the calibration runs (|.| taken)."""
+    """Threshold for one channel from the score samples of the calibration runs (|.| taken)."""
     if not abs_scores or all(a.size == 0 for a in abs_scores):
         return float("nan")
     allv = np.abs(np.concatenate([np.asarray(a, dtype=float) for a in abs_scores]))
@@ -87,19 +88,30 @@ def calibrate(abs_scores: list[np.ndarray], decision: Decision) -> float:
 
 
 def alarms(score: np.ndarray, threshold: float, dt: float, decision: Decision) -> np.ndarray:
-    """Boolean alarm per sample for one motor: :func:`motor_alarms` of that one column."""
-    # A column of an (n, 2) array is read in place (no copy): the kernel takes strides.
+    """Boolean alarm per sample for one channel: :func:`motor_alarms` of that one column."""
+    # A column of an (n, channels) array is read in place (no copy): the kernel takes strides.
     column = np.asarray(score, dtype=np.float64)[:, None]
     return motor_alarms(column, (float(threshold),), dt, decision)[:, 0]
 
 
 def motor_alarms(scores: np.ndarray, thresholds, dt: float, decision: Decision) -> np.ndarray:
-    """Boolean alarms (n, m) for scores (n, m), one threshold per column, in one pass over
-    the rows (:func:`alarm_logic_rows`)."""
+    """Boolean alarms (n, m) for scores (n, m) of m >= 1 channels, one threshold per
+    column, in one pass over the rows (:func:`alarm_logic_rows`).
+
+    Raises
+    ------
+    ValueError
+        If ``scores`` is not 2-D or ``thresholds`` is not one level per column.
+    """
     confirm_n = max(1, int(round(decision.confirm / dt)))
     hold_n = int(round(decision.hold / dt))
     thr = np.asarray(thresholds, dtype=np.float64)
-    return alarm_logic_rows(np.asarray(scores, dtype=np.float64), thr, confirm_n, hold_n)
+    scores = np.asarray(scores, dtype=np.float64)
+    if scores.ndim != 2 or thr.shape != (scores.shape[1],):
+        raise ValueError(
+            f"scores of shape {scores.shape} need one threshold per column, got {thr.shape}"
+        )
+    return alarm_logic_rows(scores, thr, confirm_n, hold_n)
 
 
 @njit(cache=True, error_model="numpy")
@@ -113,7 +125,7 @@ def alarm_logic_rows(scores, thresholds, confirm_n, hold_n):
     n, m = scores.shape
     out = np.empty((n, m), dtype=np.bool_)
     if confirm_n <= 1 and hold_n <= 0:  # the alarm is the exceedance itself: no state
-        if m == 2:  # two motors: the levels in registers, the loop vectorized (5x)
+        if m == 2:  # two channels: the levels in registers, the loop vectorized (5x)
             t0, t1 = thresholds[0], thresholds[1]
             for k in range(n):
                 out[k, 0] = abs(scores[k, 0]) > t0

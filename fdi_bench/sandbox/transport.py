@@ -388,12 +388,15 @@ class SharedRecord(_SharedArrays):
 
 
 class SharedScores(_SharedArrays):
-    """Score records (each (n_i, 2)) in shared memory, for an evaluator in a contestant
-    process: mapped read-only there, checked intact after each request."""
+    """Score records (each (n_i, channels), one width) in shared memory, for an evaluator
+    in a contestant process: mapped read-only there, checked intact after each request.
+    ``n``: the samples of all records; ``width``: their channels (columns)."""
 
     def __init__(self, records):
         self._share({f"r{i}": r for i, r in enumerate(records)})
-        self.n = int(sum(a.shape[0] for a in self._arrays.values()))
+        arrays = list(self._arrays.values())
+        self.n = int(sum(a.shape[0] for a in arrays))
+        self.width = int(arrays[0].shape[1]) if arrays and arrays[0].ndim == 2 else 0
 
 
 class _ScoresBlock:
