@@ -18,12 +18,14 @@ import math
 import shutil
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import control
 import numpy as np
 import pandas as pd
 import pytest
 
+from fdi_bench.bench.tasks import TIMING_FIELDS
 from fdi_bench.sim.faults import fault_profiles
 from fdi_bench.sim.noise import MeasurementNoise
 from fdi_bench.sim.plant import (
@@ -346,15 +348,20 @@ def test_a_suite_runs_the_linear_baselines_on_the_plant(tmp_path, monkeypatch):
             "settling": 1.0,
             "transition": 0.5,
             "detectors": ["kalman[q_fault=0.1]", "pi-observer"],
+            "evaluators": ["far", "plugins:CopyOfFar"],
             "cases": [{"scenario": "mass-drive-persistent"}],
         },
         source="<test>",
     )
+    # The copy of far is a plug-in: it runs in a process of its own, on the scores of
+    # the plant's one channel sent through shared memory.
+    monkeypatch.syspath_prepend(str(Path(__file__).parent / "hostile_evaluators"))
     res = fdi_bench.run_suite(suite, out=str(tmp_path / "out"), progress=False)
     assert res.meta["plant"] == KIND
     runs = pd.DataFrame(res.runs)
     names = {"kalman[q_fault=0.1]", "pi-observer"}
-    assert set(runs["detector"]) - names <= {"oracle", "no-alarm"}  # the references
+    rows = {f"{d} + {e}" for d in names for e in ("far", "far-copy")}
+    assert set(runs["detector"]) - names - rows <= {"oracle", "no-alarm"}  # the references
     entrants = runs[runs["detector"].isin(names)]
     assert set(entrants["detector"]) == names
     assert (entrants["status"] == "ok").all() and entrants["detected"].all()
@@ -370,3 +377,13 @@ def test_a_suite_runs_the_linear_baselines_on_the_plant(tmp_path, monkeypatch):
     assert (entrants["conf_none_none"] > entrants[f"conf_none_{CHANNEL}"]).all()
     cells = [f"conf_{a}_{b}" for a in ("none", CHANNEL) for b in ("none", CHANNEL)]
     assert (entrants[cells].sum(axis=1) == entrants[cells].sum(axis=1).iloc[0]).all()
+    # The plug-in's rows are the built-in's, timing aside.
+    for det in names:
+        for level in ("own", "budget"):
+            rows = {}
+            for ev in ("far", "far-copy"):
+                row = runs[(runs["detector"] == f"{det} + {ev}") & (runs["level"] == level)]
+                assert len(row) == 1, (det, ev, level)
+                rows[ev] = row.drop(columns=["detector", "evaluator", *TIMING_FIELDS]).iloc[0]
+            assert rows["far"]["status"] == "ok"
+            pd.testing.assert_series_equal(rows["far"], rows["far-copy"], check_names=False)

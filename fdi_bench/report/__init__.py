@@ -22,4 +22,3 @@ __all__ = [
     "render",
     "save_results",
 ]
-

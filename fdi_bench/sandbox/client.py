@@ -419,7 +419,8 @@ class Sandbox:
 
     @_replies_checked
     def run(self, record: SharedRecord, limit: float | None = None, resume: bool = False):
-        """Scores (n, 2) as float64, estimates and microseconds per sample on ``record``
+        """Scores (n, channels) as float64, estimates and microseconds per sample on
+        ``record`` (its plant's channels)
         (with ``resume``: the next piece of the record the last call scored).
 
         Raises
@@ -442,7 +443,7 @@ class Sandbox:
             raise DetectorFailure("error", "wrote into the shared measurements")
         if "shape" not in header:
             raise self._failed(header)
-        n = record.n
+        n, k = record.n, record.channels
         shape, names = header.get("shape"), header.get("names")
         if not (
             isinstance(shape, list)
@@ -453,15 +454,15 @@ class Sandbox:
             raise DetectorFailure(
                 "protocol", f"its process sent a shape that is not two integers: {shape!s:.40}"
             )
-        if shape[0] != n or not 2 <= shape[1] <= MAX_COLUMNS:
-            raise DetectorFailure("wrong-shape", f"returned {tuple(shape)}, expected ({n}, >=2)")
-        scores, columns, bad = self._collect(n, shape[1], limit)
+        if shape[0] != n or not k <= shape[1] <= MAX_COLUMNS:
+            raise DetectorFailure("wrong-shape", f"returned {tuple(shape)}, expected ({n}, >={k})")
+        scores, columns, bad = self._collect(n, shape[1], k, limit)
         if bad >= 0:
             raise DetectorFailure(
                 "non-finite", f"NaN or inf in the scores, first at t = {record.time[bad]:.4f} s"
             )
         names = [x for x in names if isinstance(x, str)] if isinstance(names, list) else []
-        est = {nm: columns[i] for i, nm in enumerate(names[2 : shape[1]])}
+        est = {nm: columns[i] for i, nm in enumerate(names[k : shape[1]])}
         return scores, est, wall / max(n, 1) * 1e6
 
     @_replies_checked
@@ -469,7 +470,8 @@ class Sandbox:
         self, block: SharedScores, dt: float, piece: int | None, limit: float | None = None
     ) -> dict[str, np.ndarray]:
         """Calibrate the evaluator on ``block``'s records: its fitted state as arrays (the
-        store's format for a fit), checked to be finite numbers with two levels.
+        store's format for a fit), checked to be finite numbers with one level per
+        channel (the records' columns).
 
         Raises
         ------
@@ -488,13 +490,13 @@ class Sandbox:
             raise DetectorFailure("error", "wrote into the shared calibration scores")
         if "fitted" not in header:
             raise self._failed(header, " in calibrate()")
-        return _fitted_state(header)
+        return _fitted_state(header, block.width)
 
     @_replies_checked
     def evaluate(self, state: dict[str, np.ndarray], block: SharedScores,
                  limit: float | None = None, stream: str | None = None,
                  resume: bool = False) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """Alarms (n, 2) bool and statistic (n, 2) of the fitted evaluator on ``block``'s
+        """Alarms (n, k) bool and statistic (n, k) of the fitted evaluator on ``block``'s
         one record, or (``resume``) on the next piece of the record ``stream`` begun by an
         earlier call with that name, from the state its last piece left (raises
         DetectorFailure as :meth:`calibrate` does; a process replaced in between has no
@@ -515,16 +517,17 @@ class Sandbox:
         if tampered:
             self.discard()
             raise DetectorFailure("error", "wrote into the shared scores")
-        n = block.n
-        if header.get("shape") != [n, 4]:
+        n, k = block.n, block.width
+        if header.get("shape") != [n, 2 * k]:
             raise (
                 self._failed(header)
                 if "shape" not in header
                 else DetectorFailure(
-                    "wrong-shape", f"returned {header.get('shape')!s:.40}, expected [{n}, 4]"
+                    "wrong-shape",
+                    f"returned {header.get('shape')!s:.40}, expected [{n}, {2 * k}]",
                 )
             )
-        alarms, stat, _ = self._collect(n, 4, limit)
+        alarms, stat, _ = self._collect(n, 2 * k, k, limit)
         stat = stat.T
         if not np.all((alarms == 0.0) | (alarms == 1.0)):
             raise DetectorFailure("wrong-type", "alarms that are not booleans")
@@ -532,11 +535,11 @@ class Sandbox:
             raise DetectorFailure("non-finite", "NaN or inf in the statistic")
         return alarms.astype(np.bool_), stat
 
-    def _collect(self, n: int, k: int, limit: float | None):
+    def _collect(self, n: int, k: int, m: int, limit: float | None):
         """The (n, k) values just computed, copied out of a block made here (never a
-        pickle): the first two columns as an (n, 2) array, the others as the rows of a
-        (k - 2, n) array, and the first row whose two are not finite (-1: none). The block
-        is kept for the next record while it is large enough."""
+        pickle): the first ``m`` columns as an (n, m) array, the others as the rows of a
+        (k - m, n) array, and the first row whose first ``m`` are not all finite (-1:
+        none). The block is kept for the next record while it is large enough."""
         if self._out is None or self._out.size < n * k * 8:
             self._drop_block()
             self._out = _ScoresBlock(n * k * 8)
@@ -550,7 +553,7 @@ class Sandbox:
         if header.get("ok") is not True:
             raise self._failed(header)
         view = np.ndarray((n, k), np.float64, buffer=block.buf)
-        first, rest = np.empty((n, 2)), np.empty((k - 2, n))
+        first, rest = np.empty((n, m)), np.empty((k - m, n))
         bad = _unpack(view, first, rest)
         del view
         return first, rest, bad
@@ -615,18 +618,21 @@ class Sandbox:
 
 @njit(cache=True)
 def _unpack(values, first, rest):
-    """Copy (n, k) ``values`` into ``first`` (n, 2) and the rows of ``rest`` (k - 2, n) in
+    """Copy (n, k) ``values`` into ``first`` (n, m) and the rows of ``rest`` (k - m, n) in
     one pass over the block (three strided copies cost three); the first row whose first
-    two values are not finite, or -1."""
+    ``m`` values are not all finite, or -1."""
     bad = -1
+    m = first.shape[1]
     for i in range(values.shape[0]):
-        a, b = values[i, 0], values[i, 1]
-        first[i, 0] = a
-        first[i, 1] = b
-        if bad < 0 and not (math.isfinite(a) and math.isfinite(b)):
+        finite = True
+        for j in range(m):
+            a = values[i, j]
+            first[i, j] = a
+            finite = finite and math.isfinite(a)
+        if bad < 0 and not finite:
             bad = i
         for j in range(rest.shape[0]):
-            rest[j, i] = values[i, 2 + j]
+            rest[j, i] = values[i, m + j]
     return bad
 
 
@@ -712,8 +718,9 @@ def close_all() -> None:
 _FITTED_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}_$")
 
 
-def _fitted_state(header: dict) -> dict[str, np.ndarray]:
-    """A plug-in evaluator's reply to ``calibrate`` as a fit record, or DetectorFailure."""
+def _fitted_state(header: dict, channels: int) -> dict[str, np.ndarray]:
+    """A plug-in evaluator's reply to ``calibrate`` on records of ``channels`` columns as
+    a fit record, or DetectorFailure."""
 
     def bad(why: str) -> DetectorFailure:
         return DetectorFailure("wrong-type", f"its fitted state: {why}"[:_REASON_CHARS])
@@ -740,8 +747,8 @@ def _fitted_state(header: dict) -> dict[str, np.ndarray]:
             raise bad(f"{name} holds NaN")
         state[name] = a
     thr = state.get("thresholds_")
-    if thr is None or thr.shape != (2,):
-        raise bad("thresholds_ must hold one level per motor")
+    if thr is None or thr.shape != (channels,):
+        raise bad(f"thresholds_ must hold one level per channel ({channels})")
     if "dt_" not in state or state["dt_"].shape != ():
         raise bad("no dt_")
     state["calibration_"] = np.array(json.dumps(calibration))

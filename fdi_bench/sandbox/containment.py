@@ -852,6 +852,12 @@ def confine_files(target: str | None, kind: str, level: str, named_blocks: bool 
         trusted.mkdir(parents=True, exist_ok=True)
         write.append(str(trusted))
     else:  # a plug-in's kernels: its own cache (a listing process's: a throwaway one)
+        # The plants' kernels first, bound to the trusted cache they load from: imported
+        # after the switch (the check record's simulation), they would compile anew in
+        # every plug-in's process.
+        from fdi_bench.sim.plant import import_plant_kernels
+
+        import_plant_kernels()
         mine = plugin_kernel_dir(kind, target) if target else Path(tempfile.gettempdir(), "numba")
         mine.mkdir(parents=True, exist_ok=True)
         write.append(str(mine))

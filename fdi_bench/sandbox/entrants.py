@@ -167,10 +167,9 @@ class Reference:
         return self.name
 
     def scores(self, trace) -> np.ndarray:
-        """Scores (n, 2) on a trace: the fault indicator, or zeros."""
-        if self.perfect:
-            return trace.fault_active.astype(np.float64)
-        return np.zeros((len(trace), 2))
+        """Scores (n, channels) on a trace: the fault indicator, or zeros."""
+        truth = trace.fault_active.astype(np.float64)
+        return truth if self.perfect else np.zeros_like(truth)
 
 
 ORACLE = Reference("oracle", perfect=True)

@@ -187,7 +187,8 @@ def _evaluate(state: dict, fitted: dict, desc: dict, stream: str | None = None,
     """Run the fitted evaluator (the base class's path) on one shared score record, or
     (``resume``) on the next piece of the record ``stream`` (the harness's name for it:
     one process may go over several records' pieces in turn), from the state its last
-    piece left; its alarms and statistic wait as (n, 4) float64 for ``put``."""
+    piece left; its alarms and statistic wait as (n, 2k) float64 for ``put`` (k: the
+    record's channels)."""
     from fdi_bench.evaluate.evaluator import Evaluator
 
     state.pop("scores", None)
@@ -206,13 +207,13 @@ def _evaluate(state: dict, fitted: dict, desc: dict, stream: str | None = None,
             while len(running) > _MAX_STREAMS:
                 running.pop(next(iter(running)))
     a, g = np.asarray(res.alarms), np.asarray(res.statistic)  # plain: their real shapes
-    n = scores.shape[0]
-    if a.shape != (n, 2) or g.shape != (n, 2):
+    n, k = scores.shape
+    if a.shape != (n, k) or g.shape != (n, k):
         return {"status": "wrong-shape", "reason": f"alarms {a.shape}, statistic {g.shape}"}
     if a.dtype != np.bool_ or not np.issubdtype(g.dtype, np.number):
         return {"status": "wrong-type", "reason": f"alarms {a.dtype}, statistic {g.dtype}"}
     state["scores"] = np.hstack([a.astype(np.float64), g.astype(np.float64)])
-    return {"shape": [n, 4]}
+    return {"shape": [n, 2 * k]}
 
 
 def _warm(state: dict) -> dict:

@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from fdi_bench.detect.measurements import OPAQUE_SOURCE
-from fdi_bench.sim.plant import DEFAULT_PLANT
+from fdi_bench.sim.plant import DEFAULT_PLANT, get_plant
 
 __all__ = [
     "SharedRecord",
@@ -345,7 +345,8 @@ class SharedRecord(_SharedArrays):
     """One record's measurement arrays in shared memory, mapped read-only by contestants.
 
     ``time`` stays here (it names the sample where scores go wrong); contestants get
-    their own read-only view.
+    their own read-only view. ``channels``: the plant's fault channels, the score
+    columns a detector's values begin with.
     """
 
     def __init__(
@@ -365,6 +366,7 @@ class SharedRecord(_SharedArrays):
         self._share(arrays, reuse)
         self.time = self._arrays["t"]
         self.n = int(self.time.shape[0])
+        self.channels = len(get_plant(plant).spec.channels)
         # The model as its plant's parameters by name; the plant's kind rebuilds it.
         model = {f.name: getattr(model, f.name) for f in dataclasses.fields(model)}
         self.descriptor.update(dt=float(dt), model=model, plant=str(plant))

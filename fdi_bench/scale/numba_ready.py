@@ -2,7 +2,8 @@
 compiler is set up there, so that every process forked from it (pool workers, contestant
 processes) starts with it ready instead of setting it up again (about 0.25 s each on the
 reference machine, some 30 processes in a default run). Kernels still load from the disk
-cache in each process; only the compiler's one-time setup is shared."""
+cache in each process; only the compiler's one-time setup is shared, and the plants'
+kernel modules are imported there once, bound to the package's cache."""
 
 from __future__ import annotations
 
@@ -12,6 +13,9 @@ def _set_up() -> None:
         from numba import njit
 
         njit(cache=False)(lambda x: x + 1.0)(1.0)
+        from fdi_bench.sim.plant import import_plant_kernels
+
+        import_plant_kernels()
     except Exception:  # a fork server must start whatever happens here
         pass
 

@@ -45,6 +45,7 @@ __all__ = [
     "register_plant",
     "get_plant",
     "plant_kinds",
+    "import_plant_kernels",
     "param_names",
     "PLANTS_ENV",
 ]
@@ -157,6 +158,11 @@ class Plant:
     check_scenario : mapping, optional
         A short scenario (a scenario file's tables as a dict) with a fault, on which the
         detector conformance checks run for this plant (None: the plant has none).
+    kernels : tuple of str
+        The modules that define the plant's numba kernels (its closed loop), imported by
+        :func:`import_plant_kernels` before a contestant process points numba at a
+        plug-in's own cache; imported later, they would compile anew in every such
+        process (a plug-in may not write the package's cache).
     """
 
     kind: ClassVar[str] = ""
@@ -169,6 +175,7 @@ class Plant:
     pulses: ClassVar[tuple[int, ...]] = ()
     report: ClassVar[str] = ""
     check_scenario: ClassVar[Mapping[str, Any] | None] = None
+    kernels: ClassVar[tuple[str, ...]] = ()
 
     # -- the parts a scenario is checked against -----------------------------------------
 
@@ -286,6 +293,14 @@ def get_plant(kind: str = DEFAULT_PLANT) -> Plant:
         if plant is not None:
             return plant
     raise ValueError(f"unknown plant kind {kind!r}; allowed: {', '.join(plant_kinds())}")
+
+
+def import_plant_kernels() -> None:
+    """Import every registered plant's kernel modules (:attr:`Plant.kernels`), so that
+    their kernels are bound to the numba cache numba points at now."""
+    for kind in plant_kinds():
+        for module in get_plant(kind).kernels:
+            importlib.import_module(module)
 
 
 def params_array(params) -> np.ndarray:

@@ -521,6 +521,29 @@ def test_a_malformed_reply_ends_its_contestant_as_protocol_and_never_the_run(
         assert _rows(hostile, name) == _rows(honest, name), name
 
 
+def test_a_plug_ins_process_compiles_none_of_the_packages_kernels(
+    suite_path, tmp_path, monkeypatch
+):
+    """A plug-in's process points numba at a cache of its own: the package's kernels it
+    runs (the plant's closed loop for the check record, the residual it subclasses) must
+    be bound to the package's cache before that, and load from it, not compile anew in
+    every such process (84 s a run on this machine when the closed loop did)."""
+    from fdi_bench.sandbox import client
+
+    (tmp_path / "plain_plugin_for_cache.py").write_text(
+        "from fdi_bench.detectors.diff_residual import DiffResidual\n\n\n"
+        "class Plain(DiffResidual):\n    name = 'plain-plugin'\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    suite = load_suite(suite_path)
+    run_suite(suite, detectors=["diff-residual"], progress=False, jobs=1)  # package cache
+    before = client.compile_seconds()
+    res = run_suite(suite, detectors=["plain_plugin_for_cache:Plain"], progress=False, jobs=1)
+    rows = [r for r in res.runs if r["detector"] == "plain-plugin"]
+    assert rows and {r["status"] for r in rows} == {"ok"}, rows[0]["reason"]
+    assert client.compile_seconds() == before
+
+
 def test_the_compile_allowance_is_a_budget_a_contestant_spends_not_one_per_record(
     suite_path, monkeypatch
 ):

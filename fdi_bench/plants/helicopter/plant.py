@@ -24,6 +24,7 @@ class Helicopter(Plant):
     actuator = Actuator(mu=0.2, V_max=12.0)  # (20), Table 1
     pulses = (4096, 4096, 8192)  # Section 7, per revolution
     report = "fdi_bench.plants.helicopter.report"
+    kernels = ("fdi_bench.plants.helicopter.closed_loop",)
     # The detector conformance checks' short record: a back-motor fault half-way.
     check_scenario = {
         "id": "conformance",
