@@ -209,6 +209,9 @@ def _page(x, mean, std, k, sp, sm, on, since, level, cap, restart, hold_n):
     return sp, sm, on, g, since
 
 
+# Two channels (the helicopter's) have kernels of their own: the loop over any number
+# (the *_any kernels, bit for bit the same) is about 1.3 times slower per sample at two
+# (2e6 samples, best of 5, side by side on the reference machine).
 @njit(cache=True, inline="always")
 def cusum_step(state, row, mean, std, k, h, cap, restart, hold_n, out):
     """One sample of two channels (a constant 2); :func:`cusum_step_any` for others."""

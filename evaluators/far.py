@@ -102,6 +102,9 @@ def _window(ring, i, x, t, head, tail, size, lowest):
     return head, tail
 
 
+# Two channels (the helicopter's) have kernels of their own: the loop over any number
+# (the *_any kernels, bit for bit the same) is about 1.15 times slower per sample at two
+# (2e6 samples, best of 5, side by side on the reference machine).
 @njit(cache=True, inline="always")
 def far_step(state, ring, held, row, theta, out):
     """One sample of two channels (a constant 2: unrolled); :func:`far_step_any` for others."""

@@ -82,6 +82,9 @@ def _fresh(k: int, w: int):
     return np.zeros((k, 4)), ring
 
 
+# Two channels (the helicopter's) have kernels of their own: the loop over any number
+# (the *_any kernels, bit for bit the same) is about 1.1 times slower per sample at two
+# (2e6 samples, best of 5, side by side on the reference machine).
 @njit(cache=True, inline="always")
 def glr_step(state, ring, row, mean, std, h, out):
     """One sample of two channels (a constant 2: unrolled); :func:`glr_step_any` for others."""

@@ -75,6 +75,9 @@ class Threshold(Evaluator):
         return run(scores, self._state, self.thresholds_, self._counts)
 
 
+# Two channels (the helicopter's) have kernels of their own: the loop over any number
+# (the *_any kernels, bit for bit the same) is about 1.35 times slower per sample at two
+# (2e6 samples, best of 5, side by side on the reference machine).
 @njit(cache=True, inline="always")
 def threshold_step(state, row, thresholds, counts, out):
     """One sample of ``decision.alarm_logic_rows`` for two channels (state updated in
