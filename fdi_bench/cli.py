@@ -659,13 +659,14 @@ def _cmd_cache(args) -> int:
 
 
 def _check_sort(sort: str) -> None:
-    from fdi_bench.score.metrics import METRICS
+    """A ``--sort`` the headline cannot rank by (not pooled over the suite, or no
+    registered metric) is a usage error, in one line with the allowed values."""
+    from fdi_bench.report.headline import check_sort  # here: pandas, for the commands that rank
 
-    if sort not in METRICS:
-        raise UsageError(
-            f"--sort must be one of {', '.join(METRICS)}, got {sort!r}"
-            + did_you_mean(sort, METRICS)
-        )
+    try:
+        check_sort(sort)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _print_phases(phases: dict[str, float], cpus: dict[str, float], wall: float) -> None:

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdi_bench.report.sections import loaded_reports, plant_of, plant_report, spec_of
+from fdi_bench.report.figure_registry import figure_jobs, is_figure_file, register_figure
+from fdi_bench.report.sections import FigureJob, loaded_reports, plant_of, plant_report, spec_of
 from fdi_bench.report.tables import tradeoff_table
 from fdi_bench.score.results import Results, SeriesKey
 from fdi_bench.sim.faults import FaultEvent
@@ -827,19 +828,15 @@ def remove_stale(folder: str | Path, drawn: list[Path]) -> list[str]:
 
     folder, keep = Path(folder), {Path(p).name for p in drawn}
     own = [stem for report in loaded_reports() for stem in report.captions]  # plants' own
-    ours = ("residuals_", "closed_loop_", *(f"{n}." for n in (*_SUMMARY, *own)))
     gone = []
     for p in sorted(folder.glob("*.png")):
-        if p.name not in keep and p.name.startswith(ours) and p.is_file():
+        if p.name not in keep and is_figure_file(p.name, own) and p.is_file():
             p.unlink()
             gone.append(p.name)
     for p in sorted((folder / FOLDER).glob("*.png")):
         if p.name not in keep and p.is_file():
             p.unlink()
     return gone
-
-
-_SUMMARY = ("roc", "tradeoff", "sampling", "delay_vs_size")  # and the plant's own figures
 
 
 def make_figures(
@@ -880,7 +877,9 @@ class FigureDrawing:
 
             cache = cache_dir() / "figures"
         self._store = FigureCache(cache) if cache else None
-        self._every = list(_figure_jobs(results, out))
+        every = _figure_jobs(results, out)
+        self._every = [job for job, _ in every]
+        per_case = {id(job) for job, case in every if case}
         self._todo, self._reused = [], []
         plant = plant_report(results).module  # its figures' code is in their keys
         modules = (plant,) if plant else ()
@@ -907,7 +906,7 @@ class FigureDrawing:
                     # and one drawn last would keep a worker busy while the others idle.
                     futures: list = [None] * len(self._todo)
                     for i in sorted(range(len(futures)),
-                                    key=lambda i: self._todo[i][0][0] in _PER_CASE):  # fmt: skip
+                                    key=lambda i: id(self._todo[i][0]) in per_case):  # fmt: skip
                         futures[i] = self._pool.submit(_draw, self._todo[i][0])
                     self._futures = futures
                 except BaseException:
@@ -947,9 +946,6 @@ class FigureDrawing:
             self._pool = None
 
 
-_PER_CASE = (plot_residual_panels, plot_closed_loop)  # one figure per case, all alike
-
-
 def _draw(job) -> tuple[Path, bool, float, int]:
     """One figure job ``(function, args, kwargs, path)``: whether it drew its file, the
     CPU seconds it took and where it ran."""
@@ -964,50 +960,102 @@ def _draw(job) -> tuple[Path, bool, float, int]:
     return path, ok, time.process_time() - t0, os.getpid()
 
 
-def _figure_jobs(results: Results, out: Path):
-    """The figures of a results folder as jobs of :func:`_draw`, in a fixed order."""
+def _figure_jobs(results: Results, out: Path) -> list[tuple[FigureJob, bool]]:
+    """The figures of a results folder as jobs of :func:`_draw`, in a fixed order, each
+    with whether it is a per-case figure's: every registered figure's
+    (:mod:`fdi_bench.report.figure_registry`), the plant's own among them."""
+    return figure_jobs(results, out, plant_report(results).figure_jobs(results, out))
+
+
+def _suite_label(results: Results) -> str:
+    version = results.meta.get("suite_version")
+    return results.suite + (f" v{version}" if version is not None else "")
+
+
+def _case_inputs(results: Results, case: str):
+    """A case's time, fault events and spec, from its series."""
     s = results.series
     spec = plant_of(results).spec
-    plant = plant_report(results)
-    dets = [d for d in results.meta.get("detectors", [])]
-    seed = (results.meta.get("seeds") or [0])[0]
-    version = results.meta.get("suite_version")
-    suite = results.suite + (f" v{version}" if version is not None else "")
-    for case in results.cases_with_series():
-        t = s[SeriesKey("time", case)]
-        evs = _case_events(s[SeriesKey("events", case)], spec.motors)
-        panels = [
-            (d, s[SeriesKey("scores", case, d)], s[SeriesKey("thr", case, d)])
-            for d in dets
-            if SeriesKey("scores", case, d) in s
-        ]
-        if panels:
-            p = out / f"residuals_{_safe(case)}.png"
-            title = f"residuals: {case}, seed {seed} (suite {suite})"
-            kwargs = {"title": title, "reuse": True, "spec": spec}
-            yield plot_residual_panels, (t, panels, evs, p), kwargs, p
-        p = out / f"closed_loop_{_safe(case)}.png"
-        title = f"closed loop: {case}, seed {seed} (suite {suite})"
-        args = (t, s[SeriesKey("states", case)], s[SeriesKey("inputs", case)], evs, p)
-        yield plot_closed_loop, args, {"title": title, "reuse": True, "spec": spec}, p
-    rocs = {k: v for k, v in s.items() if k.kind == "roc"}
+    events = _case_events(s[SeriesKey("events", case)], spec.motors)
+    return s[SeriesKey("time", case)], events, spec
+
+
+def _seed(results: Results):
+    return (results.meta.get("seeds") or [0])[0]
+
+
+def _residuals_jobs(results: Results, out: Path, case: str):
+    s = results.series
+    dets = list(results.meta.get("detectors", []))
+    panels = [
+        (d, s[SeriesKey("scores", case, d)], s[SeriesKey("thr", case, d)])
+        for d in dets
+        if SeriesKey("scores", case, d) in s
+    ]
+    if panels:
+        t, evs, spec = _case_inputs(results, case)
+        p = out / f"residuals_{_safe(case)}.png"
+        title = f"residuals: {case}, seed {_seed(results)} (suite {_suite_label(results)})"
+        kwargs = {"title": title, "reuse": True, "spec": spec}
+        yield plot_residual_panels, (t, panels, evs, p), kwargs, p
+
+
+def _closed_loop_jobs(results: Results, out: Path, case: str):
+    s = results.series
+    t, evs, spec = _case_inputs(results, case)
+    p = out / f"closed_loop_{_safe(case)}.png"
+    title = f"closed loop: {case}, seed {_seed(results)} (suite {_suite_label(results)})"
+    args = (t, s[SeriesKey("states", case)], s[SeriesKey("inputs", case)], evs, p)
+    yield plot_closed_loop, args, {"title": title, "reuse": True, "spec": spec}, p
+
+
+def _roc_jobs(results: Results, out: Path):
+    rocs = {k: v for k, v in results.series.items() if k.kind == "roc"}
     if rocs:
         cases = list(dict.fromkeys(r["case"] for r in results.runs))
         refs = list(results.meta.get("references", []))
-        kwargs = {"motors": spec.motors}
+        kwargs = {"motors": plant_of(results).spec.motors}
         yield plot_roc, (rocs, out / "roc.png", cases, refs), kwargs, out / "roc.png"
-    yield from plant.figure_jobs(results, out)  # the plant's own (its report module's)
+
+
+def _tradeoff_jobs(results: Results, out: Path):
     trade = tradeoff_table(results)
     if not trade.empty:
         title = f"{results.suite}: delay against false-alarm rate, each row's level swept"
         budget = results.meta.get("false_alarm_budget")
         args = (trade, out / "tradeoff.png", title, budget)
         yield plot_tradeoff, args, {}, out / "tradeoff.png"
+
+
+def _sampling_jobs(results: Results, out: Path):
     runs = pd.DataFrame(results.runs)
-    ev = pd.DataFrame(results.events)
     if SAMPLE_PERIOD in runs:
+        ev = pd.DataFrame(results.events)
         yield plot_sampling, (runs, ev, out / "sampling.png"), {}, out / "sampling.png"
+
+
+def _delay_vs_size_jobs(results: Results, out: Path):
+    ev = pd.DataFrame(results.events)
     if not ev.empty and (ev["sweep"].astype(str) != "").any():
         p = out / "delay_vs_size.png"
+        plant = plant_report(results)
         labels = {"labels": dict(plant.sweep_labels)} if plant.sweep_labels else {}
         yield plot_delay_vs_size, (ev[ev["sweep"].astype(str) != ""], p), labels, p
+
+
+# The built-in figures: the per-case ones (a thumbnail each in the page's gallery), then
+# the summary ones in their order on the page (a plant's own at PLANT_ORDER, 35).
+register_figure("residuals", _residuals_jobs, "Residuals of every detector with their "
+                "thresholds, case {case} (faults shaded)", 0, per_case=True)  # fmt: skip
+register_figure("closed_loop", _closed_loop_jobs,
+                "Closed-loop angles and voltages, case {case} (faults shaded)", 1,
+                per_case=True)  # fmt: skip
+register_figure("roc", _roc_jobs, "ROC curves of |score|, one panel per case and motor", 10)
+register_figure("tradeoff", _tradeoff_jobs, "Mean detection delay against false alarms per "
+                "hour, each row's level swept", 20)  # fmt: skip
+register_figure(
+    "delay_vs_size", _delay_vs_size_jobs, "Median detection delay against the fault size", 30
+)
+register_figure(
+    "sampling", _sampling_jobs, "Estimate noise and detection delay against the sample period", 40
+)

@@ -8,6 +8,12 @@ events of one run share its noise and thresholds and are not independent draws. 
 paired differences and the rank stability come from one bootstrap that resamples the
 suite's runs with replacement, the same resample for every row, so that two rows are
 compared on the same runs.
+
+Every number of a row comes from the metric registry (:mod:`fdi_bench.score.metrics`):
+its cells from :meth:`Metric.summarize` over the row's records of the whole suite, the
+resampled statistics that rank it from :meth:`Metric.resampled`. The headline ranks on
+any registered metric that can be pooled over the suite (:func:`rankable`), in the
+direction the metric states.
 """
 
 from __future__ import annotations
@@ -21,16 +27,13 @@ import pandas as pd
 from fdi_bench.report.escape import md_code, md_text, plain
 from fdi_bench.score.metrics import (
     METRICS,
-    auc_pairs,
-    cluster_wilson_ci,
-    median_ci,
     number_or_none,
     over_budget,
-    rate_ci,
+    poolable_metrics,
     run_clusters,
-    weighted_medians,
 )
 from fdi_bench.score.results import Results
+from fdi_bench.validation import did_you_mean
 
 __all__ = [
     "headline",
@@ -38,18 +41,47 @@ __all__ = [
     "headline_title",
     "format_headline",
     "headline_rule",
-    "RANKABLE",
+    "rankable",
+    "check_sort",
     "COLUMN_NOTES",
+    "SHOWN",
 ]
 
-# Metrics the headline can rank by, with their direction (True: higher is better).
-RANKABLE = {
-    "detection_rate": True,
-    "median_delay_s": False,
-    "isolation_accuracy": True,
-    "false_alarms_per_hour": False,
-    "auc": True,
+# The metrics whose cells every headline shows (each through the registry), in its
+# columns' order, with their columns; a ``--sort`` metric not among them gets a column of
+# its own (headed by its label).
+SHOWN = {
+    "detection_rate": "detection",
+    "median_delay_s": "median delay [s]",
+    "isolation_accuracy": "isolation",
+    "carried_rate": "carried",
+    "false_alarms_per_hour": "FA/h",
+    "false_alarm_time": "FA time",
+    "auc": "AUC",
+    "us_per_sample": "us/sample",
+    "evaluator_us_per_sample": "eval us/sample",
 }
+
+
+def rankable() -> list[str]:
+    """The metrics the headline can rank by: every registered metric that can be pooled
+    over the suite (:attr:`fdi_bench.score.metrics.Metric.poolable`), in registration
+    order."""
+    return poolable_metrics()
+
+
+def check_sort(sort: str) -> None:
+    """ValueError, in one line naming ``--sort`` and the allowed values, unless the
+    headline can rank by ``sort``."""
+    allowed = rankable()
+    if sort in allowed:
+        return
+    why = "cannot be pooled over the suite" if sort in METRICS else "is no registered metric"
+    raise ValueError(
+        f"--sort {sort!r} {why}: it must be one of {', '.join(allowed)}"
+        + did_you_mean(sort, allowed)
+    )
+
 
 # One line per column of the headline, printed under it and written in leaderboard.md.
 COLUMN_NOTES = {
@@ -91,9 +123,8 @@ def headline_rule(sort: str, budget: float | None = None, level: str = "budget")
     """The ranking rule in words, for a ``--sort`` metric."""
     primary, secondary = _keys(sort)
     p, s = METRICS[primary].label, METRICS[secondary].label
-    hp = "higher" if RANKABLE[primary] else "lower"
-    hs = "higher" if RANKABLE[secondary] else "lower"
-    note = "" if sort == primary else f" (--sort {sort} is not pooled over the suite)"
+    hp = "higher" if METRICS[primary].higher_is_better else "lower"
+    hs = "higher" if METRICS[secondary].higher_is_better else "lower"
     at = (
         "every row's level set for the suite's false-alarm budget; "
         if level == "budget"
@@ -109,15 +140,16 @@ def headline_rule(sort: str, budget: float | None = None, level: str = "budget")
         at = ""  # records from before suites had a budget: one view, no common level
     return (
         f"{at}{over}ranked by {p} over every fault event of the suite, {hp} first; equal "
-        f"values by {s}, {hs} first, then by the row's name{note}; references and failed "
+        f"values by {s}, {hs} first, then by the row's name; references and failed "
         "detectors are not ranked"
     )
 
 
 def _keys(sort: str) -> tuple[str, str]:
-    primary = sort if sort in RANKABLE else "detection_rate"
-    secondary = "median_delay_s" if primary != "median_delay_s" else "detection_rate"
-    return primary, secondary
+    """The ranking metric and the one that breaks its ties."""
+    check_sort(sort)
+    secondary = "median_delay_s" if sort != "median_delay_s" else "detection_rate"
+    return sort, secondary
 
 
 def headline(
@@ -134,12 +166,15 @@ def headline(
 
     ``attrs`` holds ``rule`` (the ranking rule in words), ``failed`` (entrants with no
     usable run, each with its status and reason), ``runs`` (the number of runs
-    resampled), ``budget`` and ``level``.
+    resampled), ``budget`` and ``level``. ValueError for a ``sort`` the headline cannot
+    rank by (:func:`check_sort`).
     """
     from fdi_bench.report.tables import resolve_level
 
+    check_sort(sort)
     level = resolve_level(results, level)
-    key = ("headline", sort, calibration, n_boot, seed, level)
+    # the registered metrics themselves: one registered again (another direction, say)
+    key = ("headline", sort, calibration, n_boot, seed, level, tuple(METRICS.values()))
     df = results.memoized(key, lambda: _headline(results, sort, calibration, n_boot, seed, level))
     out = df.copy()
     out.attrs = dict(df.attrs)
@@ -147,7 +182,7 @@ def headline(
 
 
 def _headline(results, sort, calibration, n_boot, seed, level) -> pd.DataFrame:
-    from fdi_bench.report.tables import of_level, suite_budget
+    from fdi_bench.report.tables import of_level, suite_budget, with_status
 
     budget = suite_budget(results)
     attrs = {"rule": headline_rule(sort, budget, level), "budget": budget, "level": level}
@@ -156,15 +191,14 @@ def _headline(results, sort, calibration, n_boot, seed, level) -> pd.DataFrame:
         out = pd.DataFrame()
         out.attrs.update(attrs, failed=[], runs=0)
         return out
-    if "status" not in runs:
-        runs["status"] = "ok"
-    runs["status"] = runs["status"].fillna("ok")
-    if "reason" not in runs:  # records from before statuses had reasons
-        runs["reason"] = ""
+    runs = with_status(runs)  # every column a metric reads, None where a record lacks it
     runs = runs[runs["calibration"] == calibration]
     events = of_level(pd.DataFrame(results.events), level)
     if not events.empty:
         events = events[events["calibration"] == calibration]
+    curves = pd.DataFrame(results.curves)
+    if not curves.empty:
+        curves = curves[curves["calibration"] == calibration]
     clusters = run_clusters(runs)
     runs = runs.assign(_cluster=clusters)
     lookup = dict(zip(zip(runs["case"], runs["seed"], strict=True), clusters, strict=True))
@@ -190,11 +224,9 @@ def _headline(results, sort, calibration, n_boot, seed, level) -> pd.DataFrame:
             )
         if ok.empty:
             continue
-        ev = events[(events["detector"] == det)] if not events.empty else events
         ok_keys = set(zip(ok["case"], ok["seed"], strict=True))
-        if not ev.empty:
-            ev = ev[[k in ok_keys for k in zip(ev["case"], ev["seed"], strict=True)]]
-        row, stat = _entrant(det, ok, ev, lookup, n_cl, weights)
+        ev, cu = (_of_runs(t, det, ok_keys, lookup) for t in (events, curves))
+        row, stat = _entrant(det, ok, {"runs": ok, "events": ev, "curves": cu}, sort, weights)
         row["over_budget"] = over_budget(row["false_alarms_per_hour_lo"], budget)
         rows.append(row)
         stats.append(stat)
@@ -207,85 +239,60 @@ def _headline(results, sort, calibration, n_boot, seed, level) -> pd.DataFrame:
     return df
 
 
-def _entrant(det, ok: pd.DataFrame, ev: pd.DataFrame, lookup, n_cl, weights):
-    """The row's cells and its per-resample statistics (rows of ``weights``)."""
-    cl_runs = ok["_cluster"].to_numpy()
+def _of_runs(rows: pd.DataFrame, det, ok_keys: set, lookup: dict) -> pd.DataFrame:
+    """The records of ``rows`` (events or curves) of the entrant ``det`` on its ok runs,
+    each with its run's index in the resampling (``_run``)."""
+    if rows.empty:
+        return rows.assign(_run=np.zeros(0, dtype=int))
+    rows = rows[rows["detector"] == det]
+    keys = list(zip(rows["case"], rows["seed"], strict=True))
+    rows = rows[np.array([k in ok_keys for k in keys], dtype=bool)]
+    runs = [lookup[k] for k in keys if k in ok_keys]
+    return rows.assign(_run=np.asarray(runs, dtype=int))
 
-    def per_cluster(values, cl):
-        return np.bincount(cl, weights=np.asarray(values, dtype=float), minlength=n_cl)
 
-    fa = np.array([number_or_none(v) or 0.0 for v in ok["false_alarms"]], dtype=float)
-    hours = np.array([(number_or_none(v) or 0.0) / 60.0 for v in ok["healthy_minutes"]])
-    # AUC: the mean over every (run, motor) pair where it is defined, as the group tables
-    # pool it; per run, the sum of its pairs' AUCs and their count.
-    pairs = auc_pairs(ok)
-    defined = np.isfinite(pairs)
-    auc_sum, auc_n = np.where(defined, pairs, 0.0).sum(1), defined.sum(1).astype(float)
-    if ev.empty:
-        ev_cl = np.zeros(0, dtype=int)
-        detected = isolated = carried = np.zeros(0, dtype=bool)
-        delay = np.zeros(0)
-    else:
-        ev_cl = np.array([lookup[k] for k in zip(ev["case"], ev["seed"], strict=True)])
-        detected = ev["detected"].astype(bool).to_numpy()
-        isolated = ev["isolated"].astype(bool).to_numpy()
-        carried = (
-            ev["carried"].fillna(False).astype(bool).to_numpy()
-            if "carried" in ev
-            else np.zeros(len(ev), dtype=bool)
-        )
-        delay = np.array([number_or_none(v) for v in ev["delay"]], dtype=float)
-    hit = detected & np.isfinite(delay)
+def _interval(cell, name: str) -> dict:
+    return {name: cell[0], f"{name}_lo": cell[1], f"{name}_hi": cell[2]}
 
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n_ev = weights @ per_cluster(np.ones(len(ev_cl)), ev_cl)
-        stat = {
-            "detection_rate": (weights @ per_cluster(detected, ev_cl)) / n_ev,
-            "isolation_accuracy": (weights @ per_cluster(isolated, ev_cl)) / n_ev,
-            "false_alarms_per_hour": (weights @ per_cluster(fa, cl_runs))
-            / (weights @ per_cluster(hours, cl_runs)),
-            "auc": (weights @ per_cluster(auc_sum, cl_runs))
-            / (weights @ per_cluster(auc_n, cl_runs)),
-            "median_delay_s": weighted_medians(delay[hit], weights[:, ev_cl[hit]])
-            if hit.any()
-            else np.full(len(weights), np.nan),
-        }
-    det_rate = cluster_wilson_ci(detected, ev_cl) if len(ev_cl) else (None,) * 3 + (0,)
-    iso_rate = cluster_wilson_ci(isolated, ev_cl) if len(ev_cl) else (None,) * 3 + (0,)
-    delays = [float(d) if h else None for d, h in zip(delay, hit, strict=True)]
-    med = median_ci(delays, clusters=ev_cl) if len(ev_cl) else (None,) * 3 + (0,)
-    far = rate_ci(fa, hours)
-    fa_s = np.array([number_or_none(v) or 0.0 for v in ok.get("false_alarm_seconds", [])])
-    fa_time = float(fa_s.sum() / (3600.0 * hours.sum())) if hours.sum() > 0 else None
-    if fa_s.size != len(ok):
-        fa_time = None  # records from before false-alarm time was measured
-    us = [number_or_none(v) for v in ok.get("us_per_sample", [])]
-    us = [v for v in us if v is not None]
-    ev_us = [number_or_none(v) for v in ok.get("evaluator_us_per_sample", [])]
-    ev_us = [v for v in ev_us if v is not None]
+
+def _entrant(det, ok: pd.DataFrame, rows: dict[str, pd.DataFrame], sort: str, weights):
+    """The row's cells, each the registered metric's over the row's records of the
+    suite, and the resampled statistics (rows of ``weights``) of the metrics it is
+    ranked by."""
+
+    def cell(name: str):
+        m = METRICS[name]
+        return m.summarize(rows["runs"], rows["events"], rows["curves"])
+
+    def resampled(name: str):
+        m = METRICS[name]
+        records = rows[m.source]
+        return m.resampled(records, records["_cluster" if m.source == "runs" else "_run"],
+                           weights)  # fmt: skip
+
+    carried = cell("carried_rate")
+    events = len(rows["events"])
     row = {
         "detector": det,
         "reference": bool(ok["reference"].iloc[0]) if "reference" in ok else False,
-        "detection_rate": det_rate[0],
-        "detection_rate_lo": det_rate[1],
-        "detection_rate_hi": det_rate[2],
-        "median_delay_s": med[0],
-        "median_delay_s_lo": med[1],
-        "median_delay_s_hi": med[2],
-        "isolation_accuracy": iso_rate[0],
-        "isolation_accuracy_lo": iso_rate[1],
-        "isolation_accuracy_hi": iso_rate[2],
-        "false_alarms_per_hour": far[0],
-        "false_alarms_per_hour_lo": far[1],
-        "false_alarms_per_hour_hi": far[2],
-        "false_alarm_time": fa_time,
-        "carried": int(carried.sum()),
-        "auc": float(auc_sum.sum() / auc_n.sum()) if auc_n.sum() else None,
-        "us_per_sample": float(np.median(us)) if us else None,
-        "evaluator_us_per_sample": float(np.median(ev_us)) if ev_us else None,
-        "events": int(len(ev_cl)),
-        "runs": int(len(ok)),
+        **_interval(cell("detection_rate"), "detection_rate"),
+        **_interval(cell("median_delay_s"), "median_delay_s"),
+        **_interval(cell("isolation_accuracy"), "isolation_accuracy"),
+        **_interval(cell("false_alarms_per_hour"), "false_alarms_per_hour"),
+        "false_alarm_time": cell("false_alarm_time")[0],
+        # the carried events' count: their rate of the events, times the events
+        "carried": int(round(carried[0] * carried[3])) if carried[0] is not None else 0,
+        "auc": cell("auc")[0],
+        "us_per_sample": cell("us_per_sample")[0],
+        "evaluator_us_per_sample": cell("evaluator_us_per_sample")[0],
     }
+    if sort not in SHOWN:  # the ranking metric's own column
+        value = cell(sort)
+        row.update(_interval(value, sort) if METRICS[sort].interval else {sort: value[0]})
+    row.update(events=int(events), runs=int(len(ok)))
+    primary, secondary = _keys(sort)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        stat = {name: resampled(name) for name in (primary, secondary)}
     return row, stat
 
 
@@ -307,7 +314,8 @@ def _rank(df: pd.DataFrame, stats: list[dict], sort: str) -> pd.DataFrame:
     if idx.size:
         p = np.column_stack([stats[i][primary] for i in idx])  # (1 + resamples, rows)
         s = np.column_stack([stats[i][secondary] for i in idx])
-        k1, k2 = _order_keys(p, RANKABLE[primary]), _order_keys(s, RANKABLE[secondary])
+        k1 = _order_keys(p, METRICS[primary].higher_is_better)
+        k2 = _order_keys(s, METRICS[secondary].higher_is_better)
         # Over budget first in the key (after the others), the name last: no tie is left
         # to the order the rows came in.
         over = df["over_budget"].to_numpy(dtype=bool)[idx] if "over_budget" in df else (
@@ -356,8 +364,6 @@ def _versus(row, primary: str, secondary: str) -> str:
     metric's, or the tie-break's where the ranking metric cannot tell the rows apart."""
     if number_or_none(row.get("rank")) == 1:
         return "(first)"
-    fmts = {"detection_rate": ".2f", "isolation_accuracy": ".2f", "auc": ".3f",
-            "median_delay_s": ".3f", "false_alarms_per_hour": ".3g"}  # fmt: skip
     for name, metric in (("diff", primary), ("diff2", secondary)):
         v = number_or_none(row.get(name))
         lo, hi = number_or_none(row.get(f"{name}_lo")), number_or_none(row.get(f"{name}_hi"))
@@ -365,14 +371,15 @@ def _versus(row, primary: str, secondary: str) -> str:
             continue
         if name == "diff" and v == 0 and lo == 0 and hi == 0:
             continue  # the ranking metric is the same on every resample: the tie-break decides
-        f = fmts[metric]
-        short = SHORT[metric]
+        signed = METRICS[metric].fmt.replace("{:", "{:+", 1)  # the metric's format, signed
+        short = SHORT.get(metric, METRICS[metric].label)
         if lo is None or hi is None:
-            return f"{short} {v:+{f}}"
-        return f"{short} {v:+{f}} [{lo:+{f}},{hi:+{f}}]"
+            return f"{short} {signed.format(v)}"
+        return f"{short} {signed.format(v)} [{signed.format(lo)},{signed.format(hi)}]"
     return "-"
 
 
+# How the "vs #1" cell names a metric (else by its label).
 SHORT = {
     "detection_rate": "detection",
     "median_delay_s": "delay",
@@ -402,12 +409,32 @@ def headline_frame(df: pd.DataFrame, sort: str = "detection_rate") -> pd.DataFra
                 "AUC": _num(row["auc"], "{:.3f}"),
                 "us/sample": _num(row["us_per_sample"], "{:.3f}"),
                 "eval us/sample": _num(row.get("evaluator_us_per_sample"), "{:.3f}"),
+                **_sort_cell(row, sort),
                 "vs #1": _versus(row, primary, secondary) if ranked else "-",
                 "rank 95 %": f"{int(row['rank_lo'])}-{int(row['rank_hi'])}" if ranked else "-",
                 "P(rank)": f"{row['rank_p']:.2f}" if ranked else "-",
             }
         )
     return pd.DataFrame(table)
+
+
+def _sort_cell(row, sort: str) -> dict[str, str]:
+    """The cell of a ranking metric that has no column of its own in :data:`SHOWN`."""
+    if sort in SHOWN:
+        return {}
+    m = METRICS[sort]
+    return {m.label: _cell(row, sort, m.fmt) if m.interval else _num(row.get(sort), m.fmt)}
+
+
+def column_notes(sort: str = "detection_rate") -> dict[str, str]:
+    """One line per column of the headline ranked by ``sort``: :data:`COLUMN_NOTES`, and
+    the ranking metric's description where it has a column of its own."""
+    if sort in SHOWN:
+        return dict(COLUMN_NOTES)
+    m = METRICS[sort]
+    notes = {k: v for k, v in COLUMN_NOTES.items() if k not in ("vs #1", "rank 95 %", "P(rank)")}
+    notes[m.label] = m.description or f"the registered metric {sort}, over the whole suite"
+    return notes | {k: COLUMN_NOTES[k] for k in ("vs #1", "rank 95 %", "P(rank)")}
 
 
 def headline_title(df: pd.DataFrame) -> str:
@@ -442,13 +469,15 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
     frame = headline_frame(df, sort)
     if terminal and len(frame):
         over = frame["budget"].eq("over").map({True: " over", False: ""})
-        frame = frame[list(TERMINAL_COLUMNS)].assign(**{"FA/h": frame["FA/h"] + over})
+        own = SHOWN.get(sort, METRICS[sort].label)  # the ranking metric's column
+        shown = [*TERMINAL_COLUMNS, *([own] if own not in TERMINAL_COLUMNS else [])]
+        frame = frame[shown].assign(**{"FA/h": frame["FA/h"] + over})
     title = headline_title(df)
     lines = []
     if markdown:
         lines += [f"## {title}", ""]
         if len(frame):
-            head = "| " + " | ".join(frame.columns) + " |"
+            head = "| " + " | ".join(map(md_text, frame.columns)) + " |"  # a label's |
             lines += [head, "|" + "---|" * len(frame.columns)]
             lines += ["| " + " | ".join(map(md_text, r)) + " |"
                       for r in frame.itertuples(index=False)]  # fmt: skip
@@ -458,7 +487,7 @@ def format_headline(df: pd.DataFrame, sort: str = "detection_rate", markdown: bo
         lines += [title, frame.to_string(index=False) if len(frame) else "(no ranked rows)"]
     rule = df.attrs.get("rule", headline_rule(sort))
     lines.append(f"Rule: {rule}.")
-    notes = COLUMN_NOTES
+    notes = column_notes(sort)
     if terminal:
         shown = {*frame.columns, "budget"} if len(frame) else set()
         notes = {k: v for k, v in notes.items() if k in shown}

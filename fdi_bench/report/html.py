@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from fdi_bench.report.figures import _safe
+from fdi_bench.report.figure_registry import figure_caption, page_order, per_case_prefix
+from fdi_bench.report.figures import _safe  # and, at import, the built-in figures registered
 from fdi_bench.report.headline import (
-    COLUMN_NOTES,
+    column_notes,
     headline,
     headline_frame,
     headline_rule,
@@ -62,51 +63,8 @@ RECORD_FILES = {
 }
 
 
-def figure_caption(
-    name: str, cases: dict[str, str], plant: Mapping[str, str] | None = None
-) -> str:
-    """A caption for a figure file of a results folder.
-
-    Parameters
-    ----------
-    name : str
-        The file's name, ``STEM.png``.
-    cases : dict of str to str
-        The folder's cases by the file-name part of their label.
-    plant : mapping of str to str, optional
-        The captions of the plant's own figures, by stem (``plant_report(...).captions``).
-    """
-    stem = name.removesuffix(".png")
-    for prefix, what in (
-        ("residuals_", "Residuals of every detector with their thresholds"),
-        ("closed_loop_", "Closed-loop angles and voltages"),
-    ):
-        if stem.startswith(prefix):
-            case = cases.get(stem.removeprefix(prefix), stem.removeprefix(prefix))
-            return f"{what}, case {case} (faults shaded)"
-    return {
-        "roc": "ROC curves of |score|, one panel per case and motor",
-        "tradeoff": "Mean detection delay against false alarms per hour, each row's level swept",
-        "delay_vs_size": "Median detection delay against the fault size",
-        "sampling": "Estimate noise and detection delay against the sample period",
-        **(plant or {}),
-    }.get(stem, stem)
-
-
-_PER_CASE = ("residuals_", "closed_loop_")  # the gallery's figures: one of each per case
 # A table of more rows than this is folded (<details>) until the reader opens it.
 OPEN_ROWS = 25
-
-
-def _order(name: str, plant: tuple[str, ...] = ()) -> tuple:
-    """Where a figure goes on the page: the summary figures (the plant's own after the
-    delays, before the sampling study), then the per-case ones by case."""
-    head = ("roc", "tradeoff", "delay_vs_size", *plant, "sampling")
-    stem = name.removesuffix(".png")
-    if stem in head:
-        return (0, head.index(stem), "")
-    prefix = next((x for x in _PER_CASE if stem.startswith(x)), "")
-    return (1, 0, stem.removeprefix(prefix), _PER_CASE.index(prefix) if prefix else 2)
 
 
 def _table(df: pd.DataFrame) -> str:
@@ -179,14 +137,14 @@ def _figures(
         store = cache_dir() / "figures" / "thumbs"
     summary, per_case = [], {}
     own = tuple(plant or {})
-    for p in sorted(out.glob("*.png"), key=lambda p: _order(p.name, own)):
+    for p in sorted(out.glob("*.png"), key=lambda p: page_order(p.name, own)):
         caption = figure_caption(p.name, cases, plant)
         stem = p.name.removesuffix(".png")
-        prefix = next((x for x in _PER_CASE if stem.startswith(x)), None)
-        if prefix is None:
+        figure = per_case_prefix(stem) if stem not in own else None
+        if figure is None:
             summary.append({"file": p.name, "caption": caption, "anchor": f"figure-{stem}"})
             continue
-        key = stem.removeprefix(prefix)
+        key = stem.removeprefix(f"{figure.name}_")
         thumb = thumbnail(out, p.name, store)
         entry = per_case.setdefault(key, {"case": cases.get(key, key), "files": []})
         entry["files"].append({"file": p.name, "caption": caption, "thumb": thumb})
@@ -248,7 +206,7 @@ def write_html(
         headline_title=headline_title(head),
         headline_table=_table(headline_frame(head, sort) if len(head) else head),
         headline_rule=head.attrs.get("rule", headline_rule(sort)),
-        headline_notes=list(COLUMN_NOTES.items()),
+        headline_notes=list(column_notes(sort).items()),
         not_ranked=head.attrs.get("failed", []),
         notes=notes,
         board_table=_table(display_frame(board)),

@@ -22,6 +22,11 @@ Pooled metrics (``aggregate="pooled"``) compute their cell from all of a group's
 once, e.g. false alarms per hour over the group's healthy time, or the delay at 1 false
 alarm per hour from the runs' trade-off curves (``source="curves"``, see
 :func:`fdi_bench.score.scoring.tradeoff_curve`).
+
+The suite-wide headline ranks on any metric that can be pooled over the suite
+(:attr:`Metric.poolable`): its paired differences and rank stability take the metric on
+resampled runs (:meth:`Metric.resampled`), which a rate or a median gives from its values
+and a pooled metric from its ``resample`` function.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ __all__ = [
     "register_metric",
     "unregister_metric",
     "sort_keys",
+    "poolable_metrics",
     "number_or_none",
     "median_ci",
     "weighted_medians",
@@ -49,6 +55,7 @@ __all__ = [
     "TRADEOFF_FACTORS",
     "pooled_curve",
     "delay_at_rate",
+    "at_rate_resampled",
     "over_budget",
     "auc_pairs",
     "channels_of",
@@ -103,6 +110,12 @@ class Metric:
         (``auc_{m}``): :meth:`fields_for` names them for a plant's channels.
     description : str
         What the column means, in one line: printed under the leaderboard.
+    resample : callable, optional
+        For a ``pooled`` metric, its value on resampled runs:
+        ``resample(rows, clusters, weights)`` -> an array (B,), ``rows`` the records of
+        its ``source``, ``clusters`` each record's run (integers 0..k-1) and ``weights``
+        (B, k) how many times each run is drawn; NaN where undefined. Without it a pooled
+        metric cannot be pooled over the suite: the headline does not rank by it.
     """
 
     name: str
@@ -119,6 +132,7 @@ class Metric:
     scores_only: bool = False
     fields: tuple[str, ...] = ()
     description: str = ""
+    resample: Callable[[pd.DataFrame, np.ndarray, np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self):
         if self.aggregate not in AGGREGATES:
@@ -131,6 +145,38 @@ class Metric:
             raise ValueError(f"metric {self.name!r} needs values or compute")
         if self.values is None:  # a computed metric aggregates its own run-record column
             object.__setattr__(self, "values", _column(self.name))
+
+    @property
+    def poolable(self) -> bool:
+        """Whether the metric can be pooled over the suite (and the headline rank by it):
+        a rate or a median of values, or a pooled metric with a ``resample`` function."""
+        return self.aggregate != "pooled" or self.resample is not None
+
+    def resampled(self, rows: pd.DataFrame | None, clusters: np.ndarray, weights: np.ndarray):
+        """The metric over ``rows`` (records of its ``source``) with the runs drawn as
+        ``weights`` says: per row of ``weights`` (B, k), the value, NaN where undefined;
+        ``clusters``: each record's run (0..k-1). The first row of ones is the value of the
+        records as they are. ValueError for a metric that cannot be pooled."""
+        if not self.poolable:
+            raise ValueError(f"metric {self.name!r} cannot be pooled over the suite")
+        weights = np.asarray(weights, dtype=float)
+        nothing = np.full(len(weights), np.nan)
+        if rows is None or not len(rows):
+            return nothing
+        clusters = np.asarray(clusters, dtype=int)
+        if self.aggregate == "pooled":
+            return np.asarray(self.resample(rows, clusters, weights), dtype=float)
+        vals = list(self.values(rows))
+        if len(vals) != len(rows):
+            return nothing  # a plug-in metric's values that are not one per record
+        if self.aggregate == "rate":
+            hits = np.array([bool(v) for v in vals], dtype=float)
+            return _ratio(hits, np.ones(len(hits)), clusters, weights)
+        v = np.array([np.nan if number_or_none(x) is None else float(x) for x in vals])
+        keep = np.isfinite(v)
+        if not keep.any():
+            return nothing
+        return weighted_medians(v[keep], weights[:, clusters[keep]])
 
     def fields_for(self, motors: Sequence[str]) -> tuple[str, ...]:
         """:attr:`fields` for a plant's fault channels ``motors`` (``spec.motors``): a
@@ -181,6 +227,22 @@ def unregister_metric(name: str) -> None:
 def sort_keys() -> dict[str, bool]:
     """Metric name -> True if larger is better, in registration order."""
     return {m.name: m.higher_is_better for m in METRICS.values()}
+
+
+def poolable_metrics() -> list[str]:
+    """The metrics that can be pooled over the suite (:attr:`Metric.poolable`), in
+    registration order: what the headline can rank by."""
+    return [m.name for m in METRICS.values() if m.poolable]
+
+
+def _ratio(num, den, clusters: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Per row of ``weights`` (B, k), the sum of ``num`` over the drawn runs divided by
+    that of ``den`` (each record's run in ``clusters``)."""
+    k = weights.shape[1]
+    top = np.bincount(clusters, weights=np.asarray(num, dtype=float), minlength=k)
+    bottom = np.bincount(clusters, weights=np.asarray(den, dtype=float), minlength=k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (weights @ top) / (weights @ bottom)
 
 
 def number_or_none(v):
@@ -260,6 +322,12 @@ def _false_alarms_per_hour(runs: pd.DataFrame):
     return rate_ci([c for c, _ in pairs], [h for _, h in pairs])
 
 
+def _false_alarms_per_hour_resampled(runs: pd.DataFrame, clusters, weights) -> np.ndarray:
+    fa = [number_or_none(v) or 0.0 for v in runs["false_alarms"]]
+    hours = [(number_or_none(v) or 0.0) / 60.0 for v in runs["healthy_minutes"]]
+    return _ratio(fa, hours, clusters, weights)
+
+
 def auc_pairs(runs: pd.DataFrame) -> np.ndarray:
     """The runs' AUCs, (runs, motors), NaN where a motor's is not defined (its run has no
     faulty or no healthy sample of it)."""
@@ -292,6 +360,22 @@ def _auc_pooled(runs: pd.DataFrame, n_boot: int = 1000, seed: int = 0):
         boots = (w @ s_cl) / (w @ n_cl)
     boots = boots[np.isfinite(boots)]
     return mean, float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975)), int(ok.sum())
+
+
+def _auc_resampled(runs: pd.DataFrame, clusters, weights) -> np.ndarray:
+    pairs = auc_pairs(runs)
+    ok = np.isfinite(pairs)
+    return _ratio(np.where(ok, pairs, 0.0).sum(1), ok.sum(1), clusters, weights)
+
+
+def _false_alarm_time_resampled(runs: pd.DataFrame, clusters, weights) -> np.ndarray:
+    if "false_alarm_seconds" not in runs:
+        return np.full(len(weights), np.nan)
+    pairs = [(number_or_none(s), number_or_none(m)) for s, m in
+             zip(runs["false_alarm_seconds"], runs["healthy_minutes"], strict=True)]  # fmt: skip
+    seconds = [s if s is not None and m else 0.0 for s, m in pairs]
+    healthy = [m * 60.0 if s is not None and m else 0.0 for s, m in pairs]
+    return _ratio(seconds, healthy, clusters, weights)
 
 
 def _false_alarm_time(runs: pd.DataFrame):
@@ -343,16 +427,18 @@ for _m in (
     Metric("false_alarms_per_hour", "false alarms/h", "1/h", False,
            values=_false_alarms_per_hour, aggregate="pooled", fmt="{:.3g}", tiebreak=False,
            fields=("false_alarms", "healthy_minutes"),
+           resample=_false_alarms_per_hour_resampled,
            description="the same onsets pooled over the group's healthy time, per hour "
            "(negative binomial profile interval, runs as the unit; Garwood's for none)"),
     Metric("false_alarm_time", "FA time", values=_false_alarm_time, aggregate="pooled",
            higher_is_better=False, interval=False, fmt="{:.3f}", tiebreak=False,
            fields=("false_alarm_seconds", "healthy_minutes"),
+           resample=_false_alarm_time_resampled,
            description="fraction of the group's settled healthy time with the monitor in "
            "false alarm: false-alarm episodes, and alarms carried out of a fault for longer "
            "than the suite's clearing allowance"),
     Metric("auc", "AUC", values=_auc_pooled, aggregate="pooled", fmt="{:.3f}",
-           fields=("auc_{m}",),
+           fields=("auc_{m}",), resample=_auc_resampled,
            description="area under the ROC curve of |score| against the motor's fault "
            "indicator, per motor and run, averaged over every run and motor where it is "
            "defined (0.5 is chance, 1 perfect; bootstrap over runs)"),
@@ -376,11 +462,13 @@ for _m in (
     Metric("detection_at_1_per_hour", "detected @1 FA/h", source="curves",
            values=lambda c: delay_at_rate(c, 1.0, "detection"), aggregate="pooled",
            fmt="{:.2f}", tiebreak=False,
+           resample=lambda c, cl, w: at_rate_resampled(c, cl, w, 1.0, "detection"),
            description="detection rate with the row's level moved to where the group has at "
            "most 1 false alarm per hour"),
     Metric("delay_at_1_per_hour_s", "mean delay @1 FA/h [s]", "s", False, source="curves",
            values=lambda c: delay_at_rate(c, 1.0, "delay"), aggregate="pooled",
            fmt="{:.3f}", tiebreak=False,
+           resample=lambda c, cl, w: at_rate_resampled(c, cl, w, 1.0, "delay"),
            description="mean delay of the detected events at that level"),
 ):  # fmt: skip
     register_metric(_m)
@@ -628,6 +716,20 @@ def _at_rate(fa, hours, det, dsum, n_ev, per_hour):
         rate = np.where(valid & (n_ev > 0), d / n_ev, np.nan)
         delay = np.where(valid & (d > 0), s / d, np.nan)
     return rate, delay
+
+
+def at_rate_resampled(
+    curves: pd.DataFrame, clusters, weights, per_hour: float = 1.0, what: str = "delay"
+) -> np.ndarray:
+    """:func:`delay_at_rate`'s value with the runs drawn as ``weights`` (B, k) says
+    (``clusters``: each curve's run): per row, the detection rate or mean delay at
+    ``per_hour`` false alarms per hour of the drawn runs, NaN where there is none."""
+    a = _curve_arrays(curves)
+    w = np.asarray(weights, dtype=float)[:, np.asarray(clusters, dtype=int)]
+    fa, hours, det, dsum, ev = (
+        w @ a[k] for k in ("false_alarms", "hours", "detected", "delay_sum", "events")
+    )
+    return _at_rate(fa, hours, det, dsum, ev, per_hour)[0 if what == "detection" else 1]
 
 
 def delay_at_rate(
