@@ -221,3 +221,38 @@ def test_the_builtin_figures_are_registered_in_their_page_order():
     assert figure_caption("closed_loop_x.png", {"x": "case x"}) == (
         "Closed-loop angles and voltages, case case x (faults shaded)"
     )
+
+
+def test_every_builtin_metric_resampled_with_each_run_drawn_once_is_its_cell():
+    """What ranks a row (the metric on resampled runs) and what the row shows (its cell)
+    are one metric: with every run drawn once, the one is the other, for every metric the
+    headline can rank by (on the committed paper results: every kind of record)."""
+    from pathlib import Path
+
+    from fdi_bench.report.records import load_results
+    from fdi_bench.report.tables import of_level, with_status
+    from fdi_bench.score.metrics import run_clusters
+
+    res = load_results(Path(__file__).resolve().parents[2] / "results" / "paper")
+    runs = of_level(with_status(pd.DataFrame(res.runs)), "budget")
+    events = of_level(pd.DataFrame(res.events), "budget")
+    curves = pd.DataFrame(res.curves)
+    checked = 0
+    for det in ("kalman", "sm-uio + cusum"):
+        r = runs[(runs["detector"] == det) & (runs["calibration"] == "recalibrated")]
+        e = events[(events["detector"] == det) & (events["calibration"] == "recalibrated")]
+        c = curves[(curves["detector"] == det) & (curves["calibration"] == "recalibrated")]
+        index = {k: i for i, k in enumerate(zip(r["case"], r["seed"], strict=True))}
+        ones = np.ones((1, len(index)))
+        for name in rankable():
+            m = METRICS[name]
+            rows = {"runs": r, "events": e, "curves": c}[m.source]
+            cl = np.array([index[k] for k in zip(rows["case"], rows["seed"], strict=True)])
+            cell = m.summarize(r, e.assign(_run=run_clusters(e)), c)[0]
+            drawn = m.resampled(rows, cl, ones)[0]
+            if cell is None:
+                assert np.isnan(drawn), name
+            else:
+                assert drawn == pytest.approx(cell, rel=1e-12), name
+                checked += 1
+    assert checked == 2 * len(rankable())  # every metric had a value for both rows
