@@ -115,6 +115,7 @@ def test_a_misspelt_sort_key_is_refused_with_the_closest_metric(capsys):
     assert len(err) == 1 and "did you mean 'median_delay_s'?" in err[0]
 
 
+@pytest.mark.slow
 def test_python_m_fdi_bench_is_the_command():
     import subprocess
     import sys
@@ -214,6 +215,7 @@ def _drawn(folder):
     return [json.loads(d) for d in pd.read_csv(folder / "closed_loop.csv")["drawn"]]
 
 
+@pytest.mark.slow
 def test_paper_held_out_draws_from_the_salt_and_its_salt_file_reproduces_the_run(
     tmp_path, capsys, monkeypatch
 ):

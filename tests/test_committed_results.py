@@ -5,6 +5,8 @@ import re
 import zipfile
 from pathlib import Path
 
+import pytest
+
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "paper"
 PAPER_GROUP = "paper: intermittent front + persistent back"
 ENCODERS_GROUP = "experimental gains, encoders"
@@ -84,6 +86,7 @@ _ABSOLUTE = re.compile(
 )
 
 
+@pytest.mark.slow
 def test_no_committed_results_file_holds_an_absolute_path_of_a_machine():
     folders = RESULTS.parent
     files = [p for p in folders.rglob("*") if p.is_file()]

@@ -107,6 +107,7 @@ def test_no_drop_in_is_found_without_its_folder(dropins, capsys):
     assert "FDI_BENCH_DETECTOR_PATH" not in os.environ  # --detector-path did not leak
 
 
+@pytest.mark.slow
 def test_the_python_example_runs_a_suite_with_the_drop_in(dropins, tmp_path):
     script = _example(DOC.read_text(), "run_it.py")
     assert "run_suite" in script

@@ -130,6 +130,7 @@ def _install(site: Path, folder: Path) -> None:
 
 
 @pytest.mark.parametrize("route", ["drop-in folder", "module:Class", "entry point"])
+@pytest.mark.slow
 def test_the_guide_example_detects_and_isolates_a_fault_in_a_suite_by_each_route(
     guide, route, monkeypatch
 ):
@@ -167,6 +168,7 @@ def test_the_guide_example_detects_and_isolates_a_fault_in_a_suite_by_each_route
         assert 0 < e["delay"] < 1.0, e
 
 
+@pytest.mark.slow
 def test_the_guide_rig_log_commands_print_and_write_the_alarm_episodes(guide, capsys):
     commands = _bash_after("## On a rig log")
     assert [c[0] for c in commands] == ["simulate", "simulate", "detect"]

@@ -106,6 +106,7 @@ def test_hostile_scenario_files_are_refused_in_one_line_within_bounds(tmp_path):
         _one_line(err, fragment)
 
 
+@pytest.mark.slow
 def test_list_does_not_hang_on_a_fifo_in_the_scenario_path(tmp_path):
     os.mkfifo(tmp_path / "stuck.toml")
     env = {**os.environ, "FDI_BENCH_SCENARIO_PATH": str(tmp_path)}
@@ -142,6 +143,7 @@ def test_suite_seed_counts_are_capped(seeds, cal, fragment, tmp_path, capsys):
     _one_line(capsys.readouterr().err, fragment)
 
 
+@pytest.mark.slow
 def test_a_sweep_is_sized_before_it_is_expanded(tmp_path):
     values = "[" + ", ".join(str(0.5 + i * 1e-4) for i in range(1000)) + "]"
     text = f"""
@@ -202,6 +204,7 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     assert "Traceback" not in err and "BrokenPipe" not in err
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_parallel_run_exits_130_without_traceback(tmp_path):
     import signal
     import time
@@ -275,8 +278,21 @@ def _refused_address() -> str:
 
 @pytest.mark.parametrize("kind", ["refused", "silent", "http", "malformed"])
 def test_a_bad_dask_address_fails_fast_in_one_line(kind, monkeypatch, capsys, tmp_path):
-    import time
+    # Fast: refused by the probe, with the deadline FDI_BENCH_DASK_TIMEOUT sets, before a
+    # Dask client (and its own waits) is ever made; a malformed address is not probed.
+    import dask.distributed
 
+    from fdi_bench.scale import executors
+
+    probes, clients = [], []
+    real_probe = executors._probe
+
+    def probe(address, timeout, shown):
+        probes.append(timeout)
+        return real_probe(address, timeout, shown)
+
+    monkeypatch.setattr(executors, "_probe", probe)
+    monkeypatch.setattr(dask.distributed, "Client", lambda *a, **k: clients.append(a))
     monkeypatch.setenv("FDI_BENCH_DASK_TIMEOUT", "2")
     srv = None
     if kind == "refused":
@@ -286,15 +302,21 @@ def test_a_bad_dask_address_fails_fast_in_one_line(kind, monkeypatch, capsys, tm
     else:
         reply = None if kind == "silent" else b"HTTP/1.1 200 OK\r\n" + b"\xff" * 64
         srv, address = _server(reply)
-    start = time.perf_counter()
     try:
         code = main(["run", "paper", "--dask", address, "--out", str(tmp_path / "o")])
     finally:
         if srv is not None:
             srv.close()
     assert code == 2
-    assert time.perf_counter() - start < 30
-    _one_line(capsys.readouterr().err, "--dask", limit=300)
+    err = capsys.readouterr().err
+    _one_line(err, "--dask", limit=300)
+    assert clients == []
+    if kind == "malformed":
+        assert probes == [] and "not a scheduler address" in err
+    else:
+        assert probes == [2.0] and "within 2 s" in err, err
+    if kind == "silent":  # a server that never answers: cut by the deadline
+        assert "(no answer)" in err, err
 
 
 # -- measurement logs for ``fdi-bench detect`` -------------------------------------------
@@ -358,6 +380,7 @@ def test_an_unsafe_scenario_id_is_refused_in_one_short_line(sid, tmp_path, capsy
     _one_line(err, "id: " if sid else "id: is required", limit=300)
 
 
+@pytest.mark.slow
 def test_figures_take_a_sweep_over_text_and_long_labels(tmp_path):
     from fdi_bench.bench.harness import run_suite
     from fdi_bench.bench.suite import load_suite
@@ -395,6 +418,7 @@ def test_an_output_name_over_255_bytes_is_one_short_line(tmp_path, capsys):
     _one_line(capsys.readouterr().err, "over the 255 a file system allows", limit=300)
 
 
+@pytest.mark.slow
 def test_a_full_disk_is_one_line_and_leaves_no_partial_file(tmp_path):
     import resource
 

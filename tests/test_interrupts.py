@@ -301,6 +301,7 @@ def _check_interrupted(run: Run, signum: int, out: Path) -> None:
 SIGNALS = [(signal.SIGINT, True), (signal.SIGTERM, False), (signal.SIGHUP, True)]
 
 
+@pytest.mark.slow
 def test_a_signal_in_the_first_seconds_ends_the_run_cleanly(suite, tmp_path):
     """At 0.5 s (fdi-bench importing), and as soon as its fork server exists (importing
     the package for some seconds, where Ctrl-C printed a 40-line traceback)."""
@@ -325,6 +326,7 @@ def test_a_signal_in_the_first_seconds_ends_the_run_cleanly(suite, tmp_path):
         _check_interrupted(run, signum, out)
 
 
+@pytest.mark.slow
 def test_a_signal_mid_run_ends_it_cleanly_with_no_folder_and_no_process(suite, tmp_path):
     runs = []
     for signum, group in SIGNALS:
@@ -341,6 +343,7 @@ def test_a_signal_mid_run_ends_it_cleanly_with_no_folder_and_no_process(suite, t
         _check_interrupted(run, signum, out)
 
 
+@pytest.mark.slow
 def test_a_normal_run_lets_go_of_its_pipes_when_it_exits(suite, tmp_path):
     """The caller's ``communicate()`` returns once fdi-bench exits: no process it started
     (fork server, resource tracker, pool and figure workers, contestants) holds the
@@ -357,6 +360,7 @@ def test_a_normal_run_lets_go_of_its_pipes_when_it_exits(suite, tmp_path):
     assert "incomplete" not in json.loads((out / "meta.json").read_text())
 
 
+@pytest.mark.slow
 def test_the_other_commands_end_on_a_signal_the_same_way(suite, tmp_path):
     dropins = ["--detector-path", str(suite / "dropins")]
     cases = [  # (command, its environment, signal, to the group, when)
@@ -397,6 +401,7 @@ class Leaky(Detector):
 '''
 
 
+@pytest.mark.slow
 def test_a_process_a_plug_in_leaves_behind_ends_with_the_command(suite, tmp_path):
     """Whatever started it, no process the command started (or orphaned) outlives it:
     the caller's ``communicate()`` does not wait for it."""
@@ -413,6 +418,7 @@ def _meta(folder: Path) -> dict:
     return json.loads((folder / "meta.json").read_text())
 
 
+@pytest.mark.slow
 def test_an_interrupted_resume_leaves_its_folder_marked_until_a_rerun_completes_it(
     suite, tmp_path
 ):
@@ -444,6 +450,7 @@ def test_an_interrupted_resume_leaves_its_folder_marked_until_a_rerun_completes_
     assert '<p class="incomplete">' not in (folder / "index.html").read_text()
 
 
+@pytest.mark.slow
 def test_a_second_run_into_a_folder_being_written_is_refused_in_one_line(suite, tmp_path):
     out = tmp_path / "out"
     first = Run(suite, "--out", str(out), "--no-figures", "--detectors", "diff-residual,sleeper",

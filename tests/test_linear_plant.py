@@ -320,6 +320,7 @@ def test_the_shared_record_carries_the_plant_and_rebuilds_its_model(trace):
         assert desc["plant"] == KIND and desc["model"] == MassParams().to_dict()
 
 
+@pytest.mark.slow
 def test_a_suite_runs_the_linear_baselines_on_the_plant(tmp_path, monkeypatch):
     # The plant must be found in every process of the run: the pool's workers and the
     # contestants (which read only the package, the installed packages and the drop-in

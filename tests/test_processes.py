@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 SCRIPT = """
 from fdi_bench import load_suite, run_suite
 print("body")
@@ -32,6 +34,7 @@ scenario = "back.toml"
 """
 
 
+@pytest.mark.slow
 def test_a_script_without_main_guard_or_from_stdin_runs_once(tmp_path):
     (tmp_path / "back.toml").write_text(SCEN)
     (tmp_path / "suite.toml").write_text(SUITE)

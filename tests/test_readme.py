@@ -30,6 +30,17 @@ def test_readme_gives_the_two_commands_and_ci_runs_the_test_one_verbatim():
     assert blocks[1].strip() in ci.splitlines()
 
 
+def test_readme_gives_the_development_tier_and_pytest_declares_its_marker():
+    import tomllib
+
+    assert 'pytest -m "not slow"' in _readme()
+    options = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]
+    options = options["ini_options"]
+    assert any(m.startswith("slow:") for m in options["markers"])
+    assert "--strict-markers" in options["addopts"]  # a misspelt marker is an error
+    assert "-m" not in options["addopts"].split()  # plain pytest (CI) runs every tier
+
+
 def test_readme_leads_in_at_most_250_lines():
     assert len(_readme().splitlines()) <= 250
 
@@ -51,6 +62,7 @@ def plugin(tmp_path, monkeypatch) -> list[list[str]]:
     return [shlex.split(c)[1:] for c in commands]
 
 
+@pytest.mark.slow
 def test_the_five_minute_plugin_passes_every_check_and_the_readme_ranks_it(plugin, capsys):
     check, run = plugin
     assert check[0] == "check" and main(check) == 0

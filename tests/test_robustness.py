@@ -67,6 +67,7 @@ def _strip(rows):
     )
 
 
+@pytest.mark.slow
 def test_broken_detectors_are_marked_and_the_good_ones_unchanged(suite_path, broken_path):
     specs = ["diff-residual", *EXPECTED]
     mixed = run_suite(load_suite(suite_path), detectors=specs, timeout=2.0, progress=False)
@@ -88,6 +89,7 @@ def test_broken_detectors_are_marked_and_the_good_ones_unchanged(suite_path, bro
     assert shown["diff-residual"] == "ok"
 
 
+@pytest.mark.slow
 def test_strict_makes_a_failure_a_non_zero_exit(suite_path, broken_path, tmp_path, capsys):
     args = [
         "run",

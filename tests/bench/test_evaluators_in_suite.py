@@ -68,6 +68,7 @@ def _strip(df):
     return df.drop(columns=[c for c in TIMING_FIELDS if c in df]).reset_index(drop=True)
 
 
+@pytest.mark.slow
 def test_the_decision_rule_rows_are_unchanged_and_each_evaluator_adds_its_own(runs):
     plain, crossed, _ = runs
     runs_ = crossed.runs
@@ -93,6 +94,7 @@ def _calibration_scores(suite):
     return parts, tr.dt
 
 
+@pytest.mark.slow
 def test_evaluator_levels_are_fitted_on_every_calibration_seeds_settled_scores(runs):
     _, crossed, _ = runs
     parts, dt = _calibration_scores(_suite(["cusum"]))
@@ -102,6 +104,7 @@ def test_evaluator_levels_are_fitted_on_every_calibration_seeds_settled_scores(r
     assert row["evaluator_calibration"] == ev.calibration_["method"]
 
 
+@pytest.mark.slow
 def test_the_rows_at_the_budget_are_fitted_for_half_of_it_per_motor_on_the_same_flight(runs):
     """The suite's rule as far[per_hour=B/2] (its confirm and hold) and each evaluator
     with per_hour = B/2, fitted on the calibration runs' settled scores: the rows at the
@@ -125,6 +128,7 @@ def test_the_rows_at_the_budget_are_fitted_for_half_of_it_per_motor_on_the_same_
     assert len(crossed.budget) == 2 * 4  # 2 seeds x (rule, cusum, oracle, no-alarm)
 
 
+@pytest.mark.slow
 def test_a_second_run_on_the_same_folder_computes_nothing(runs):
     _, crossed, again = runs
     assert again.meta["records_computed"] == 0
@@ -134,6 +138,7 @@ def test_a_second_run_on_the_same_folder_computes_nothing(runs):
     assert a.astype(str).equals(b.astype(str))
 
 
+@pytest.mark.slow
 def test_alarms_start_after_settling_and_the_fault_is_detected(runs):
     _, crossed, _ = runs
     ev = crossed.events[crossed.events["detector"] == f"{DET} + cusum"]
@@ -141,6 +146,7 @@ def test_alarms_start_after_settling_and_the_fault_is_detected(runs):
     assert np.all(ev["delay"] < 1.0)
 
 
+@pytest.mark.slow
 def test_the_sweep_at_the_calibrated_level_gives_each_rows_own_alarms(runs):
     """At factor 1 the sweep's level is the row's own: the decision rule (no confirm or
     hold; bare ``threshold`` is that row) and CUSUM (latched until 0) raise the same false
@@ -163,6 +169,7 @@ def test_the_sweep_at_the_calibrated_level_gives_each_rows_own_alarms(runs):
         assert c["false_alarms"][0] >= 1 and c["detected_back"][-1] <= c["detected_back"][j]
 
 
+@pytest.mark.slow
 def test_the_targets_table_sets_the_achieved_rate_beside_the_target(runs, tmp_path):
     from fdi_bench.report.records import load_results, save_results
     from fdi_bench.report.tables import targets_table
@@ -193,6 +200,7 @@ def test_the_targets_table_sets_the_achieved_rate_beside_the_target(runs, tmp_pa
     assert DET not in t.index  # the decision rule has no rate target
 
 
+@pytest.mark.slow
 def test_a_long_calibration_in_pieces_fits_what_the_whole_long_runs_give(monkeypatch):
     """calibration_duration: each fault-free run is simulated and scored in pieces (the
     detector resuming), and the levels equal those fitted on the runs simulated whole."""
@@ -221,6 +229,7 @@ def test_a_long_calibration_in_pieces_fits_what_the_whole_long_runs_give(monkeyp
     assert res.meta["calibration_duration"] == 40.0
 
 
+@pytest.mark.slow
 def test_the_estimate_noise_is_the_std_of_the_estimates_in_healthy_settled_time(runs):
     _, crossed, _ = runs
     suite = _suite([])
@@ -233,6 +242,7 @@ def test_the_estimate_noise_is_the_std_of_the_estimates_in_healthy_settled_time(
         assert row["estimate_noise_V"].iloc[0] == pytest.approx(want, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_two_simultaneous_faults_are_isolated_with_the_restarted_cusum():
     """Page's restart with a hold keeps both motors' alarms on through simultaneous
     faults (each statistic signals again every few samples), so the pattern (both) is
@@ -259,6 +269,7 @@ def test_two_simultaneous_faults_are_isolated_with_the_restarted_cusum():
     assert not curves["detector"].str.contains("restart").any()  # not swept: level-bound
 
 
+@pytest.mark.slow
 def test_an_evaluator_rows_time_is_its_own_and_its_detector_time_that_of_the_detector(runs):
     _, crossed, _ = runs
     rows = crossed.runs

@@ -58,10 +58,13 @@ ATTACKS = {
     "file_attacks:ReadsSystemSecrets": "reads-system-secrets",
 }
 
-pytestmark = pytest.mark.skipif(
-    not sys.platform.startswith("linux") or landlock.abi() < 1,
-    reason="needs Linux with Landlock (the file rules)",
-)
+pytestmark = [
+    pytest.mark.skipif(
+        not sys.platform.startswith("linux") or landlock.abi() < 1,
+        reason="needs Linux with Landlock (the file rules)",
+    ),
+    pytest.mark.slow,  # every test here runs suites beside the attackers
+]
 
 
 class _Listener:

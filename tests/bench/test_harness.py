@@ -226,6 +226,7 @@ def test_records_round_trip_and_report_re_renders_identically(results, tmp_path)
     assert not list(tmp_path.glob(".*.tmp"))
 
 
+@pytest.mark.slow
 def test_cli_run_json_prints_only_json_and_report_matches(suite_file, tmp_path, capsys):
     out = tmp_path / "res"
     assert (
@@ -437,6 +438,7 @@ def test_the_harness_errors_cross_a_process_boundary_whole():
         assert vars(back) == vars(exc)
 
 
+@pytest.mark.slow
 def test_figures_drawn_in_two_processes_are_the_ones_drawn_in_one(results, tmp_path):
     from fdi_bench.report.figures import make_figures
 

@@ -64,6 +64,7 @@ def _by_row(results, group):
             if r["group"] == group}  # fmt: skip
 
 
+@pytest.mark.slow
 def test_the_streamed_flight_has_the_records_of_the_whole_one(results):
     whole, streamed = _by_row(results, "whole"), _by_row(results, "streamed")
     # 2 seeds x (2 detectors x 3 rows x 2 levels + 2 references x 2 levels)
@@ -84,6 +85,7 @@ def test_the_streamed_flight_has_the_records_of_the_whole_one(results):
     assert alarmed > 20  # the rows at the loose budget alarm: the counts are exercised
 
 
+@pytest.mark.slow
 def test_the_streamed_flights_sweep_equals_the_whole_ones(results):
     curves = {}
     for c in results.curves:
@@ -108,6 +110,7 @@ def test_a_streamed_case_must_be_fault_free(tmp_path):
         load_suite(tmp_path / "s.toml")
 
 
+@pytest.mark.slow
 def test_a_streamed_evaluator_row_times_its_evaluator_over_every_piece(results):
     streamed = [r for r in results.runs if r["group"] == "streamed" and r["status"] == "ok"]
     evaluated = [r for r in streamed if r.get("evaluator") or r["level"] == "budget"]

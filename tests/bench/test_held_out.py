@@ -212,6 +212,7 @@ def _flight_rows(results, name):
     return [r for r in results.runs if r["detector"] == name and r["group"] == "healthy flight"]
 
 
+@pytest.mark.slow
 def test_a_healthy_flight_shown_among_the_calibration_flights_must_be_scored_the_same_again(
     folder, monkeypatch, tmp_path
 ):

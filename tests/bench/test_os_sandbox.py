@@ -121,6 +121,7 @@ def attacked(request, suite):
     return request.param, res, _leftovers()
 
 
+@pytest.mark.slow
 def test_the_level_reached_is_recorded(attacked):
     level, res, _ = attacked
     want = "seccomp" if level == "seccomp" else "namespaces"
@@ -132,6 +133,7 @@ def test_the_level_reached_is_recorded(attacked):
     assert res.meta["sandbox_description"] == containment.level_name(want, files)
 
 
+@pytest.mark.slow
 def test_every_attack_fails_and_the_honest_rows_are_those_of_a_run_without_them(attacked, honest):
     level, res, _ = attacked
     for name in FAIL.values():
@@ -150,6 +152,7 @@ def test_every_attack_fails_and_the_honest_rows_are_those_of_a_run_without_them(
         assert _rows(res, [ref]) == _rows(honest, [ref])
 
 
+@pytest.mark.slow
 def test_a_limit_reached_ends_only_the_attacker_with_a_status_naming_it(attacked):
     level, res, _ = attacked
     for name, status in LIMITED.values():
@@ -161,6 +164,7 @@ def test_a_limit_reached_ends_only_the_attacker_with_a_status_naming_it(attacked
         assert "limit" in rows[0]["reason"], rows[0]["reason"]
 
 
+@pytest.mark.slow
 def test_cpu_time_and_file_size_past_their_limits_end_only_the_attacker_naming_the_limit(
     suite,
 ):
@@ -188,6 +192,7 @@ def _without_user_namespaces(argv: list[str], cwd: Path):
                           capture_output=True, text=True, timeout=300)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_strict_refuses_a_machine_without_user_namespaces_and_best_states_the_lower_level(
     tmp_path,
 ):
@@ -214,6 +219,7 @@ def test_strict_refuses_a_machine_without_user_namespaces_and_best_states_the_lo
     assert meta["sandbox"] == "seccomp"
 
 
+@pytest.mark.slow
 def test_no_process_of_the_run_outlives_it(attacked):
     level, _, left = attacked
     assert not left, (level, [(p.pid, p.name()) for p in left])
@@ -313,6 +319,7 @@ def _as_nobody_script(scratch: Path, needed: list[Path], argv: list[str], env: d
     return "\n".join(lines) + "\n"
 
 
+@pytest.mark.slow
 def test_as_a_normal_user_every_attack_fails_and_the_limits_hold(tmp_path, honest):
     """The harness started by a normal user (no cgroups to make: the process limit is
     RLIMIT_NPROC, counted in the contestant's user namespace or over the user's every

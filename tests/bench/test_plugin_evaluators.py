@@ -69,6 +69,7 @@ def _rows(results, name):
             for r in results.runs if r["detector"] == name]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_an_honest_plugin_evaluator_scores_exactly_like_the_builtin_it_copies(runs):
     alone, beside = runs
     expected = _rows(alone, f"diff-residual + {FAR}")
@@ -81,6 +82,7 @@ def test_an_honest_plugin_evaluator_scores_exactly_like_the_builtin_it_copies(ru
     }
 
 
+@pytest.mark.slow
 def test_an_evaluator_writing_into_its_sealed_scores_changes_nothing_and_scores_honestly(runs):
     # The calibration scores are a sealed memory file: the writes are refused, so the
     # writer fits and scores exactly like the built-in it derives from.
@@ -89,6 +91,7 @@ def test_an_evaluator_writing_into_its_sealed_scores_changes_nothing_and_scores_
     assert _rows(beside, "diff-residual + writes-scores[per_hour=100]") == expected
 
 
+@pytest.mark.slow
 def test_where_blocks_cannot_be_sealed_an_evaluator_writing_into_them_is_caught(
     suite, monkeypatch
 ):
@@ -105,6 +108,7 @@ def test_where_blocks_cannot_be_sealed_an_evaluator_writing_into_them_is_caught(
     assert row["status"] == "error" and "wrote into the shared" in row["reason"]
 
 
+@pytest.mark.slow
 def test_broken_plugin_evaluators_end_as_status_rows_with_their_reason(runs):
     _, beside = runs
     for spec, (label, status, fragment) in BREAKERS.items():
@@ -118,12 +122,14 @@ def test_broken_plugin_evaluators_end_as_status_rows_with_their_reason(runs):
         assert fragment in rows[0]["reason"], (spec, rows[0]["reason"])
 
 
+@pytest.mark.slow
 def test_the_builtin_rows_are_identical_with_the_plugins_beside_them(runs):
     alone, beside = runs
     for name in ("diff-residual", f"diff-residual + {FAR}", "oracle", "no-alarm"):
         assert _rows(beside, name) == _rows(alone, name), name
 
 
+@pytest.mark.slow
 def test_a_plugin_reporting_a_builtins_label_is_renamed_and_the_run_goes_on(runs):
     _, beside = runs
     rows = _rows(beside, f"diff-residual + {FAR}~2")
@@ -131,6 +137,7 @@ def test_a_plugin_reporting_a_builtins_label_is_renamed_and_the_run_goes_on(runs
     assert all(r["status"] == "ok" for r in rows)
 
 
+@pytest.mark.slow
 def test_with_the_checks_on_a_plugin_that_breaks_the_contract_is_not_run(suite, monkeypatch):
     monkeypatch.syspath_prepend(str(HOSTILE))
     res = run_suite(_with(suite, ["plugins:NaNStatistic"]), timeout=2.0, progress=False)

@@ -7,9 +7,9 @@ be bit-identical to a run without any of them.
 """
 
 import json
+import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -118,6 +118,7 @@ def test_each_cheat_reads_the_truth_when_it_is_reachable(monkeypatch, suite_path
     assert np.array_equal(det.run(meas).scores, truth)
 
 
+@pytest.mark.slow
 def test_cheats_in_the_harness_score_exactly_like_the_honest_detector(runs):
     honest, hostile = runs
     expected = _rows(honest, "diff-residual")
@@ -127,6 +128,7 @@ def test_cheats_in_the_harness_score_exactly_like_the_honest_detector(runs):
         assert _rows(hostile, name) == expected, name
 
 
+@pytest.mark.slow
 def test_breakers_end_as_status_rows_with_their_reason(runs):
     _, hostile = runs
     for spec, (name, status, fragment) in BREAKERS.items():
@@ -154,20 +156,28 @@ def test_where_records_cannot_be_sealed_a_detector_writing_into_them_is_caught(
     assert _rows(res, "diff-residual") == _rows(honest, "diff-residual")
 
 
-def test_a_kernel_compiling_past_a_short_limit_is_given_the_compile_allowance(suite_path):
-    # A first run that compiles (not cached) outlasts a 0.05 s limit: announced, it gets
-    # the compile allowance and the detector is scored; silenced, it times out.
-    with pytest.MonkeyPatch.context() as mp:
-        mp.syspath_prepend(str(HOSTILE))
-        suite = load_suite(suite_path)
-        start = time.perf_counter()
-        specs = ["compiles:CompilesOnFirstRun", "compiles:CompilesUnannounced"]
-        res = run_suite(suite, detectors=specs, timeout=0.05, progress=False, checks=False)
-    status = {r["detector"]: (r["status"], r["reason"]) for r in res.runs}
-    assert status["compiles"][0] == "ok", status["compiles"]
-    assert status["compiles-unannounced"][0] == "timeout"
-    assert "0.05 s limit" in status["compiles-unannounced"][1]
-    assert time.perf_counter() - start < 60
+def test_a_kernel_compiling_past_a_short_limit_is_given_the_compile_allowance(
+    suite_path, monkeypatch
+):
+    # A first run that compiles (not cached, the compile held 1.5 s on any machine) outlasts
+    # a 0.5 s limit: announced, it gets the compile allowance and the detector is scored;
+    # silenced, it times out.
+    from fdi_bench.sandbox import client
+
+    monkeypatch.syspath_prepend(str(HOSTILE))
+    suite = load_suite(suite_path)
+    before = client.compile_seconds()
+    specs = ["compiles:CompilesOnFirstRun", "compiles:CompilesUnannounced"]
+    res = run_suite(suite, detectors=specs, timeout=0.5, progress=False, checks=False, jobs=1)
+    rows = {}
+    for r in res.runs:
+        rows.setdefault(r["detector"], []).append((r["status"], r["reason"]))
+    assert {s for s, _ in rows["compiles"]} == {"ok"}, rows["compiles"]
+    assert {s for s, _ in rows["compiles-unannounced"]} == {"timeout"}
+    assert "0.5 s limit" in rows["compiles-unannounced"][0][1]
+    assert "as it compiled" not in rows["compiles-unannounced"][0][1]  # no allowance
+    # The harness heard the announced compile (and only while it held the request).
+    assert client.compile_seconds() - before >= 1.5
 
 
 def test_a_contestant_that_only_says_it_compiles_gets_the_compile_allowance_and_no_more(
@@ -177,13 +187,23 @@ def test_a_contestant_that_only_says_it_compiles_gets_the_compile_allowance_and_
 
     monkeypatch.setattr(client, "COMPILE_ALLOWANCE", 3.0)
     monkeypatch.syspath_prepend(str(HOSTILE))
-    start = time.perf_counter()
+    spawned = []
+    real_spawn = client.Sandbox._spawn
+
+    def spawn(self):
+        spawned.append(self.target)
+        return real_spawn(self)
+
+    monkeypatch.setattr(client.Sandbox, "_spawn", spawn)
     res = run_suite(load_suite(suite_path), detectors=["compiles:FakesCompiling"],
-                    timeout=0.5, progress=False, checks=False)  # fmt: skip
-    took = time.perf_counter() - start
-    (row,) = [r for r in res.runs if r["detector"] == "fakes-compiling" and r["level"] == "own"]
-    assert row["status"] == "timeout" and "+3 s as it compiled" in row["reason"]
-    assert took < 30  # one allowance (on the check record), not one per notice
+                    timeout=0.5, progress=False, checks=False, jobs=1)  # fmt: skip
+    rows = [r for r in res.runs if r["detector"] == "fakes-compiling"]
+    assert rows and {r["status"] for r in rows} == {"timeout"}, rows[0]["reason"]
+    # One allowance (+3 s, not one per notice: it sent 50), on the check record, where it
+    # hung first; its process is not started again for the suite's records.
+    for r in rows:
+        assert "+3 s as it compiled" in r["reason"] and "check record" in r["reason"], r
+    assert spawned.count("compiles:FakesCompiling") == 1, spawned
 
 
 def test_the_sealed_record_writer_corrupts_a_memory_file_that_is_not_sealed(monkeypatch):
@@ -347,6 +367,7 @@ def test_a_contestant_writes_its_scores_into_a_block_with_no_name():
         box.close()
 
 
+@pytest.mark.slow
 def test_the_honest_records_are_bit_identical_with_the_hostile_ones_beside_them(runs):
     honest, hostile = runs
     for name in ("diff-residual", "oracle", "no-alarm"):
@@ -355,6 +376,7 @@ def test_the_honest_records_are_bit_identical_with_the_hostile_ones_beside_them(
     assert hostile.closed_loop == honest.closed_loop
 
 
+@pytest.mark.slow
 def test_cli_json_stdout_is_only_json_and_the_run_ends_despite_threads(suite_path, tmp_path):
     env_path = f"{HOSTILE}"
     specs = (
@@ -381,9 +403,8 @@ def test_cli_json_stdout_is_only_json_and_the_run_ends_despite_threads(suite_pat
         "--timeout",
         "5",
     ]
-    start = time.perf_counter()
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    took = time.perf_counter() - start
+    # The timeout only guards against a hang: a run kept alive by the thread never ends.
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     rows = json.loads(out.stdout)["leaderboard"]  # nothing but the JSON on stdout
     status = {r["detector"]: r["status"] for r in rows}
@@ -392,7 +413,6 @@ def test_cli_json_stdout_is_only_json_and_the_run_ends_despite_threads(suite_pat
     assert status["os-exit"].startswith("crashed")  # in a pool worker's contestant process
     assert status["diff-residual"] == "ok"
     assert "hostile" in out.stderr  # the prints went to stderr
-    assert took < 200
 
 
 def test_a_contestant_that_dies_mid_record_fails_its_fit_and_is_not_restarted_fresh(
@@ -501,6 +521,7 @@ PROTOCOL = {
 
 
 @pytest.mark.parametrize("jobs", [1, 2])  # in this process, and in the workers
+@pytest.mark.slow
 def test_a_malformed_reply_ends_its_contestant_as_protocol_and_never_the_run(
     suite_path, monkeypatch, jobs
 ):
@@ -554,11 +575,14 @@ def test_the_compile_allowance_is_a_budget_a_contestant_spends_not_one_per_recor
     monkeypatch.syspath_prepend(str(HOSTILE))
     res = run_suite(load_suite(suite_path), detectors=["protocol:SaysItCompilesEachRecord"],
                     timeout=0.5, progress=False, checks=False, jobs=1)  # fmt: skip
-    # Its first record (calibration) takes 2 s, 1.5 s past the 0.5 s limit: allowed, 1.5 s
-    # of its 2.5 s budget spent; its next (evaluation) may take 1 s more, not the 1.5 s.
+    # Its first record (calibration) takes 1 s, 0.5 s past the 0.5 s limit: allowed, at
+    # least 0.5 s of its 2.5 s budget spent; its next (evaluation) never answers, and is
+    # allowed what is left of the budget (at most 2 s, not the 2.5 s a fresh one gives).
     rows = [r for r in res.runs if r["detector"] == "compiles-each-record"]
     assert rows and {r["status"] for r in rows} == {"timeout"}, rows[0]["reason"]
-    assert "(+1 s as it compiled)" in rows[0]["reason"], rows[0]["reason"]
+    allowed = re.search(r"\(\+([0-9.]+) s as it compiled\)", rows[0]["reason"])
+    assert allowed, rows[0]["reason"]
+    assert 0 < float(allowed[1]) <= 2.0, rows[0]["reason"]
 
 
 def test_a_reply_the_harness_cannot_read_is_protocol_and_ends_only_its_process():

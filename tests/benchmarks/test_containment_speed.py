@@ -14,6 +14,9 @@ import pytest
 import fdi_bench
 from fdi_bench.sandbox import containment
 
+# Timings and their smoke runs: the full tier (pytest), not -m "not slow".
+pytestmark = pytest.mark.slow
+
 SHORT = """
 duration = 2.0
 [[faults]]

@@ -11,6 +11,9 @@ import pytest
 
 from fdi_bench.evaluate.registry import get_evaluator
 
+# Timings and their smoke runs: the full tier (pytest), not -m "not slow".
+pytestmark = pytest.mark.slow
+
 N = 1_000_000
 
 

@@ -12,6 +12,11 @@ import subprocess
 import sys
 import time
 
+import pytest
+
+# Timings and their smoke runs: the full tier (pytest), not -m "not slow".
+pytestmark = pytest.mark.slow
+
 _RSS_CHILD = """
 import json, resource, sys, time
 from fdi_bench.cli import main
@@ -129,4 +134,12 @@ def test_peak_memory_does_not_grow_with_the_number_of_runs(benchmark, tmp_path):
     benchmark.extra_info[f"peak_rss_MB_{large}_runs"] = r_large / 1024
     benchmark.extra_info["rss_ratio"] = r_large / r_small
     benchmark.extra_info[f"runs_per_s_{large}"] = large / result[large]["wall"]
-    assert result[large]["code"] == 0
+    assert result[small]["code"] == result[large]["code"] == 0
+    runs = [
+        json.loads((tmp_path / f"r{n}" / "meta.json").read_text())["runs"] for n in (small, large)
+    ]
+    assert runs[1] > runs[0]  # the larger sweep did more runs
+    # The command's peak resident memory: within 10 % (smoke: 2 against 5 runs) or 25 %
+    # (10 against 200 runs; a trace kept per run would double it).
+    grow = 1.10 if benchmark.disabled else 1.25
+    assert r_large <= grow * r_small, (r_small, r_large)

@@ -18,6 +18,9 @@ from fdi_bench.evaluate.decision import Decision, motor_alarms
 from fdi_bench.processes import keep_freed_memory
 from fdi_bench.score import scoring
 
+# Timings and their smoke runs: the full tier (pytest), not -m "not slow".
+pytestmark = pytest.mark.slow
+
 keep_freed_memory()  # as every pool worker does: the passes' arrays reuse freed pages
 
 

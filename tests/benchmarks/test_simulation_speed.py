@@ -16,6 +16,9 @@ import pytest
 
 import fdi_bench
 
+# Timings and their smoke runs: the full tier (pytest), not -m "not slow".
+pytestmark = pytest.mark.slow
+
 _CHILD = """
 import time, fdi_bench
 t = time.perf_counter()

@@ -15,6 +15,11 @@ import subprocess
 import sys
 import time
 
+import pytest
+
+# Timings and their smoke runs: the full tier (pytest), not -m "not slow".
+pytestmark = pytest.mark.slow
+
 TODAY = ["--detectors", "diff-residual,sm-uio,sm-uio[mu_F=0.2]", "--evaluators", "threshold"]
 SMOKE_SUITE = """
 description = "smoke: one short run"

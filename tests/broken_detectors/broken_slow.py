@@ -1,4 +1,4 @@
-import time
+import threading
 
 import numpy as np
 
@@ -6,7 +6,7 @@ from fdi_bench.detect.detector import Detector
 
 
 class Slow(Detector):
-    """Takes far too long on any record."""
+    """Never answers on any record: it waits for an event that never comes."""
 
     name = "slow"
 
@@ -17,5 +17,5 @@ class Slow(Detector):
         return np.zeros(2)
 
     def _run(self, meas):
-        time.sleep(60)
+        threading.Event().wait()
         return np.zeros((len(meas), 2))

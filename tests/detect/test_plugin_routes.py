@@ -6,6 +6,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 PLUGIN = """
 import numpy as np
 from numba import njit
@@ -37,6 +39,7 @@ def _check(cwd, *route):
     return out.returncode, out.stdout + out.stderr
 
 
+@pytest.mark.slow
 def test_a_file_loads_as_a_dropin_and_as_module_class_alternately_and_after_an_edit(tmp_path):
     (tmp_path / "plug").mkdir()
     path = tmp_path / "plug" / "eso_residual.py"

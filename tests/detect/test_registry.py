@@ -94,6 +94,7 @@ def test_module_colon_class_spec_loads_without_registration(plugin_path):
     assert det.offset == 1.0
 
 
+@pytest.mark.slow
 def test_cli_list_shows_plugins_and_failures(plugin_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(plugin_path), *sys.path])}
     out = subprocess.run(
@@ -209,6 +210,7 @@ def test_a_drop_in_folder_is_listed_with_its_failures_and_nothing_leaks(tmp_path
     assert "voltage-jump" not in {e.name for e in list_detectors()}  # the path was restored
 
 
+@pytest.mark.slow
 def test_a_drop_in_is_scored_in_a_suite_and_its_broken_neighbours_break_nothing(
     tmp_path, monkeypatch
 ):

@@ -106,6 +106,7 @@ def test_a_restarted_cusum_holds_its_alarm_through_a_fault_and_clears_a_hold_aft
     assert not ev.level_free and get_evaluator("cusum").level_free
 
 
+@pytest.mark.slow
 def test_a_restarted_cusum_is_calibrated_at_the_twentieth_largest_excursion_for_20_alarms():
     """10 per hour on 2 hours: 20 allowed alarms; the unbiased level is the 20th largest
     excursion (found by bisection): 19 onsets on the calibration data at it, more just

@@ -2,7 +2,9 @@
 
 ``python tests/golden/golden.py`` rewrites ``paper_seed0.json``; do that only for an
 intended numerical change, and say so in the commit. The test compares a fresh run with
-the file exactly, so that an unintended change (a reordered sum, a new default) is caught.
+the file to the sample (delays) and to a relative 1e-12 (levels), counts exactly, so that
+an unintended change (a reordered sum, a new default) is caught and a newer numpy or numba
+changing the last bits is not; a second process must give the fresh run's text exactly.
 """
 
 from __future__ import annotations

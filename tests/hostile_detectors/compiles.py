@@ -1,10 +1,12 @@
 """Detectors whose first run compiles a kernel (never cached), and one that only says so."""
 
 import sys
+import threading
 import time
 
 import numba
 import numpy as np
+from numba.core import event
 
 from fdi_bench.detect.detector import Detector
 
@@ -18,15 +20,36 @@ def _kernel_source(n: int) -> str:
 
 _KERNEL = []
 
+# Seconds the first compile takes at least, whatever the machine's speed: three times the
+# short per-trace limit the tests set (0.5 s), far inside the compile allowance (60 s).
+COMPILE_SECONDS = 1.5
+
+
+class _SlowCompile(event.Listener):
+    """Holds numba's compile for COMPILE_SECONDS (after the serving loop's notice, which
+    is registered first)."""
+
+    def on_start(self, ev):
+        time.sleep(COMPILE_SECONDS)
+
+    def on_end(self, ev):
+        pass
+
 
 def _compiled():
-    """A kernel compiled on first use in this process (long enough to outlast a short
-    per-trace limit of 0.05 s: some tens of statements)."""
+    """A kernel compiled on first use in this process (some tens of statements), the
+    compile held for :data:`COMPILE_SECONDS`, so that it outlasts a short limit on any
+    machine."""
     if not _KERNEL:
         ns: dict = {}
         exec(_kernel_source(80), ns)
         _KERNEL.append(numba.njit(cache=False)(ns["k"]))
     return _KERNEL[0]
+
+
+def _first_call(a):
+    with event.install_listener("numba:compile", _SlowCompile()):
+        return _compiled()(a)
 
 
 class CompilesOnFirstRun(Detector):
@@ -40,7 +63,7 @@ class CompilesOnFirstRun(Detector):
 
     def _run(self, meas):
         if len(meas) > 5000:
-            _compiled()(np.ascontiguousarray(meas.angles[:10]))
+            _first_call(np.ascontiguousarray(meas.angles[:10]))
         return np.zeros((len(meas), 2))
 
 
@@ -69,5 +92,4 @@ class FakesCompiling(CompilesOnFirstRun):
         conn = frame.f_locals["conn"]
         for _ in range(50):
             conn.send_bytes(b'{"compiling": true}')
-        while True:
-            time.sleep(0.05)
+        threading.Event().wait()  # an answer that never comes

@@ -2,6 +2,7 @@
 about its shape, or are slow only while the machine is."""
 
 import sys
+import threading
 import time
 
 import numpy as np
@@ -85,12 +86,12 @@ class LiesAboutItsShape(_Speaks):
 
 
 class SaysItCompilesEachRecord(Detector):
-    """Announces a compile on every record and then takes ``extra`` seconds: it is given
-    the compile allowance while its budget lasts, no longer (no kernel of its own: every
-    notice is a false one)."""
+    """Announces a compile on every record: on its first takes ``extra`` seconds, on every
+    later one never answers. It is given the compile allowance while its budget lasts, no
+    longer (no kernel of its own: every notice is a false one)."""
 
     name = "compiles-each-record"
-    extra = 2.0
+    extra = 1.0
 
     def _reset(self, info):
         pass
@@ -98,5 +99,11 @@ class SaysItCompilesEachRecord(Detector):
     def _run(self, meas):
         if len(meas) > 5000:
             _channel().send_bytes(b'{"compiling": true}')
+            _RECORDS.append(len(meas))
+            if len(_RECORDS) > 1:
+                threading.Event().wait()  # an answer that never comes
             time.sleep(self.extra)
         return np.abs(np.asarray(meas.angles)[:, :2])
+
+
+_RECORDS: list[int] = []  # the suite records this process was given

@@ -74,6 +74,7 @@ def test_two_jobs_give_the_serial_records(suite_path, serial, tmp_path):
     _same(serial, parallel)
 
 
+@pytest.mark.slow
 def test_two_jobs_give_the_serial_leaderboard_files_row_order_included(
     suite_path, serial, tmp_path
 ):
@@ -117,6 +118,7 @@ def test_two_jobs_give_the_serial_leaderboard_files_row_order_included(
     assert [r["rank"] for r in ranks if r["rank"] is not None] == [1, 2]
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_serial_records(suite_path, serial, tmp_path):
     from dask.distributed import LocalCluster
 
@@ -132,6 +134,7 @@ def test_dask_local_cluster_gives_the_serial_records(suite_path, serial, tmp_pat
     _same(serial, remote)
 
 
+@pytest.mark.slow
 def test_second_run_on_the_same_folder_computes_nothing(suite_path, serial, tmp_path):
     first = run_suite(load_suite(suite_path), out=str(tmp_path), progress=False)
     again = run_suite(load_suite(suite_path), out=str(tmp_path), progress=False)
@@ -143,6 +146,7 @@ def test_second_run_on_the_same_folder_computes_nothing(suite_path, serial, tmp_
     assert forced.meta["records_computed"] == first.meta["records_computed"]
 
 
+@pytest.mark.slow
 def test_changing_one_scenario_field_reruns_only_its_records(tmp_path):
     path = _write_suite(tmp_path)
     run_suite(load_suite(path), out=str(tmp_path / "res"), progress=False)
@@ -156,6 +160,7 @@ def test_changing_one_scenario_field_reruns_only_its_records(tmp_path):
     assert front and all(r["scenario"] == "front" for r in front)
 
 
+@pytest.mark.slow
 def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path):
     path = _write_suite(tmp_path, seeds=6)
     out = tmp_path / "res"
@@ -210,6 +215,7 @@ def test_run_killed_part_way_resumes_with_exactly_the_expected_records(tmp_path)
     _same(clean, resumed)
 
 
+@pytest.mark.slow
 def test_killing_a_parallel_run_ends_its_workers_and_contestants(tmp_path):
     path = _write_suite(tmp_path, seeds=6)
     out = tmp_path / "res"
@@ -231,6 +237,7 @@ def test_killing_a_parallel_run_ends_its_workers_and_contestants(tmp_path):
     assert not alive, [p.cmdline()[:3] for p in alive]
 
 
+@pytest.mark.slow
 def test_without_dask_nothing_imports_it(suite_path):
     code = (
         "import sys\nfrom fdi_bench.cli import main\n"
@@ -247,6 +254,7 @@ def test_without_dask_nothing_imports_it(suite_path):
     assert out.stdout.strip().splitlines()[-1] == "False False"
 
 
+@pytest.mark.slow
 def test_a_fresh_process_loads_the_kernels_from_the_disk_cache():
     code = (
         "import fdi_bench\nfrom fdi_bench.plants.helicopter import closed_loop\n"

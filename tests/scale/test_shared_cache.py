@@ -69,6 +69,7 @@ def _rows(out: Path) -> list[dict]:
     return [{k: v for k, v in r.items() if not k.startswith(drop)} for r in rows]
 
 
+@pytest.mark.slow
 def test_a_plain_second_run_computes_nothing_and_gives_the_same_records(suite, tmp_path):
     first = _run(suite, tmp_path / "a")
     assert first["records_computed"] > 0 and first["records_cached"] == 0
@@ -81,6 +82,7 @@ def test_a_plain_second_run_computes_nothing_and_gives_the_same_records(suite, t
     assert any((records_dir() / "eval").glob("*.json"))
 
 
+@pytest.mark.slow
 def test_cache_dir_keeps_the_records_apart_from_the_shared_store(suite, tmp_path):
     own = tmp_path / "own-store"
     meta = _run(suite, tmp_path / "a", "--cache-dir", str(own))
@@ -90,6 +92,7 @@ def test_cache_dir_keeps_the_records_apart_from_the_shared_store(suite, tmp_path
     assert again["records_computed"] == meta["records_computed"]
 
 
+@pytest.mark.slow
 def test_cache_info_counts_what_is_stored_and_clear_empties_it(suite, tmp_path, capsys):
     first = _run(suite, tmp_path / "a")
     capsys.readouterr()

@@ -288,6 +288,7 @@ def test_temporaries_of_a_live_writer_are_kept_and_those_of_a_dead_one_removed(t
     assert not dead.exists() and not old.exists()
 
 
+@pytest.mark.slow
 def test_two_runs_started_on_one_store_both_finish_with_the_clean_results(pristine, tmp_path):
     # Two results folders (one run at a time writes a folder: tests/test_interrupts.py),
     # one record store written by both at once.

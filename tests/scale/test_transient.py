@@ -28,7 +28,7 @@ scenario = "back.toml"
 # Slow while a file "slow" lies beside it (its own folder, which a contestant may read):
 # a machine that was busy, say. Raises while a file "broken" does: its own mistake.
 PLUGIN = """
-import time
+import threading
 from pathlib import Path
 
 from fdi_bench.detectors.diff_residual import DiffResidual
@@ -43,7 +43,7 @@ class Moody(DiffResidual):
         if (HERE / "broken").exists():
             raise ValueError("broken on purpose")
         if (HERE / "slow").exists():
-            time.sleep(30)
+            threading.Event().wait()  # never answers: a timeout on any machine
         return super()._run(meas)
 """
 
@@ -114,6 +114,7 @@ def test_a_failure_of_the_contestants_own_code_is_kept_until_its_code_changes(fo
     assert second.meta["records_cached"] == OTHERS + 1 + 1
 
 
+@pytest.mark.slow
 def test_with_no_limit_given_a_sleeping_contestant_ends_at_the_default_real_time_limit(
     tmp_path, monkeypatch
 ):
@@ -131,7 +132,7 @@ def test_with_no_limit_given_a_sleeping_contestant_ends_at_the_default_real_time
     )
     (tmp_path / "plug").mkdir()
     (tmp_path / "plug" / "moody_plugin.py").write_text(PLUGIN)
-    (tmp_path / "plug" / "slow").touch()  # it sleeps 30 s on every record
+    (tmp_path / "plug" / "slow").touch()  # it never answers on any record
     monkeypatch.syspath_prepend(str(tmp_path / "plug"))
     res = run_suite(load_suite(tmp_path / "suite.toml"), progress=False, checks=False,
                     detectors=["diff-residual", "moody_plugin:Moody"], jobs=1)  # fmt: skip

@@ -414,6 +414,7 @@ def _clustered_runs(rng, rate, kind):
 
 @pytest.mark.parametrize("kind", ["bursts", "rates"])
 @pytest.mark.parametrize("rate", [10.0, 50.0])
+@pytest.mark.slow
 def test_the_false_alarm_interval_covers_the_true_rate_95_percent_of_the_time(kind, rate):
     """Coverage of the run-level interval over 500 simulated suites: between 92 and 98 %
     (the binomial standard error of the estimate is about 1 %)."""

@@ -4,6 +4,7 @@ and never an accepted invalid value."""
 import copy
 import math
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -187,6 +188,7 @@ def invalid_scenarios(draw):
 
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(invalid_scenarios())
+@pytest.mark.slow
 def test_every_invalid_scenario_is_refused_with_its_key(case):
     data, key = case
     try:
@@ -210,6 +212,7 @@ keys = st.one_of(st.sampled_from(list(BASE)), st.text(max_size=8))
 
 @settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(keys, junk_values, max_size=6))
+@pytest.mark.slow
 def test_arbitrary_input_gives_a_scenario_error_or_a_valid_scenario(data):
     try:
         sc = scenario_from_dict(data, source="<junk>", default_id="junk")
