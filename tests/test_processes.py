@@ -136,15 +136,15 @@ def test_a_started_pool_begins_the_given_contestants_in_every_worker_before_any_
 def test_the_harness_begins_only_the_packages_own_detectors_in_the_workers(monkeypatch):
     from pathlib import Path
 
-    from fdi_bench.bench import harness
+    from fdi_bench.bench import contestants
     from fdi_bench.bench.suite import load_suite
 
     hostile = Path(__file__).parent / "hostile_detectors"
     monkeypatch.syspath_prepend(str(hostile))
     begun = []
     suite = load_suite("paper")
-    dets = harness._resolve(suite, ["diff-residual", "writers:WritesTheSealedRecord"], None,
-                            begin=begun.extend)  # fmt: skip
+    specs = ["diff-residual", "writers:WritesTheSealedRecord"]
+    dets = contestants.resolve_detectors(suite, specs, None, begin=begun.extend)
     try:
         assert [d.display_name for d in dets] == ["diff-residual", "writes-sealed"]
         assert [c.target for c in begun] == [DIFF_RESIDUAL]  # a plug-in waits for its checks

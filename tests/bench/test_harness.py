@@ -405,21 +405,24 @@ def test_the_no_alarm_reference_survives_the_csv_files(results, tmp_path):
 
 
 def test_builtin_modules_are_listed_once_per_process_until_their_file_changes(monkeypatch):
-    from fdi_bench.bench import harness
+    from fdi_bench.bench import contestants
 
     calls = []
-    real = harness._list_module
-    monkeypatch.setattr(harness, "_LISTED", {})
-    monkeypatch.setattr(
-        harness, "_list_module", lambda m, lim, box=None: calls.append(m) or real(m, lim, box=box)
-    )
-    first = harness._registry(None)
-    n_builtin = len(harness.builtin_modules())
+    real = contestants.list_module
+    monkeypatch.setattr(contestants, "_LISTED", {})
+
+    def counted(module, limit, box=None):
+        calls.append(module)
+        return real(module, limit, box=box)
+
+    monkeypatch.setattr(contestants, "list_module", counted)
+    first = contestants.detector_registry(None)
+    n_builtin = len(contestants.builtin_modules())
     assert len(calls) == n_builtin + 1  # each built-in module, then the entry points
-    assert harness._registry(None) == first
+    assert contestants.detector_registry(None) == first
     assert calls[n_builtin + 1 :] == [None]  # again: only the entry points
-    monkeypatch.setattr(harness, "_file_key", lambda m: (m, "edited"))
-    harness._registry(None)
+    monkeypatch.setattr(contestants, "_file_key", lambda m: (m, "edited"))
+    contestants.detector_registry(None)
     assert len(calls) == 2 * n_builtin + 3  # an edited file is listed again
 
 
@@ -488,7 +491,9 @@ def test_a_bad_timeout_is_one_line_naming_it(capsys, tmp_path):
 def test_without_a_terminal_progress_is_a_line_every_few_seconds_on_stderr(
     suite_file, monkeypatch, capsys
 ):
-    monkeypatch.setattr(harness, "PROGRESS_EVERY", 0.0)  # a line at every unit
+    from fdi_bench.bench import progress
+
+    monkeypatch.setattr(progress, "PROGRESS_EVERY", 0.0)  # a line at every unit
     harness.run_suite(load_suite(suite_file), progress=None, checks=False, jobs=1)
     lines = [ln for ln in capsys.readouterr().err.splitlines() if "units done" in ln]
     assert lines and "\r" not in "".join(lines)

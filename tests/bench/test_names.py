@@ -281,13 +281,13 @@ def test_ordinary_names_are_accepted():
 
 def test_a_dropin_listed_under_a_name_on_two_lines_is_a_failed_entry(tmp_path, monkeypatch):
     # The listing process is contestant code too: what it calls an entry is its word.
-    from fdi_bench.bench.harness import _list_module
+    from fdi_bench.bench.contestants import list_module
     from fdi_bench.detect.registry import dropin_modules
 
     (tmp_path / "badnames.py").write_text((HOSTILE / "names.py").read_text())
     monkeypatch.setenv("FDI_BENCH_DETECTOR_PATH", str(tmp_path))
     (module,) = dropin_modules()
-    entries = _list_module(module, None)
+    entries = list_module(module, None)
     ok = sorted(e.name for e in entries if not e.error)
     assert ok == sorted(["diff-residual", "oracle", MARKUP])  # the harness renames two
     failed = [e for e in entries if e.error]

@@ -212,16 +212,16 @@ def test_a_drop_in_folder_is_listed_with_its_failures_and_nothing_leaks(tmp_path
 def test_a_drop_in_is_scored_in_a_suite_and_its_broken_neighbours_break_nothing(
     tmp_path, monkeypatch
 ):
-    from fdi_bench.bench import harness
+    from fdi_bench.bench import contestants
     from fdi_bench.bench.suite import load_suite
 
-    harness._registry(None)  # the fork server is up before the folder is named
+    contestants.detector_registry(None)  # the fork server is up before the folder is named
     folder = _dropins(tmp_path / "mine")
     monkeypatch.setenv("FDI_BENCH_DETECTOR_PATH", str(folder))
     (tmp_path / "short.toml").write_text("duration = 3.0\nsample_period = 1e-3\n")
     (tmp_path / "suite.toml").write_text(DROPIN_SUITE)
     # Two jobs: the pool's workers and their contestant processes must see it too.
-    res = harness.run_suite(load_suite(tmp_path / "suite.toml"), jobs=2, progress=False)
+    res = fdi_bench.run_suite(load_suite(tmp_path / "suite.toml"), jobs=2, progress=False)
     status = {r["detector"]: r["status"] for r in res.runs}
     assert status["voltage-jump"] == "ok" and status["diff-residual"] == "ok"
 
