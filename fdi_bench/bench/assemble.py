@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fdi_bench.bench.plan import EvaluationPlan
+from fdi_bench.bench.evaluation_plan import EvaluationPlan
 from fdi_bench.sandbox.entrants import NOT_APPLICABLE
 from fdi_bench.scale.store import RecordStore
 from fdi_bench.score.results import Results, SeriesKey

@@ -29,6 +29,7 @@ from fdi_bench.bench.contestants import (
     resolve_detectors,
     resolve_evaluators,
 )
+from fdi_bench.bench.evaluation_plan import plan_evaluation
 from fdi_bench.bench.held_out import check_salt, new_salt
 from fdi_bench.bench.plan import (
     VERSION,
@@ -37,7 +38,6 @@ from fdi_bench.bench.plan import (
     fits_from,
     joint_calibration_tasks,
     plan_calibration,
-    plan_evaluation,
     plan_fits,
     plan_showings,
     scenario_key,

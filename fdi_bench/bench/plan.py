@@ -1,8 +1,8 @@
 """Planning a suite run: which calibration and evaluation tasks, keyed by content.
 
-The plan is typed: :class:`CalibrationPlan` and :class:`EvaluationPlan` hold the tasks
-still to compute and, for assembling, one :class:`RowRef` per record and one
-:class:`CaseRef` per case. Records already in the store are not planned again.
+The plan is typed: :class:`CalibrationPlan` and :class:`FitPlan` hold the tasks still to
+compute (the evaluation's plan is :mod:`fdi_bench.bench.evaluation_plan`). Records
+already in the store are not planned again.
 """
 
 from __future__ import annotations
@@ -14,12 +14,7 @@ from fdi_bench.bench.tasks import (
     QUANTILE_STRIDE,
     CalibrationRunsTask,
     CalibrationTask,
-    CaseInfo,
-    EvaluationTask,
-    EvaluatorJob,
     FitTask,
-    ModeJob,
-    ScoreJob,
     ShowingTask,
     threshold_fields,
 )
@@ -41,16 +36,12 @@ from fdi_bench.version import __version__
 
 __all__ = [
     "CalibrationPlan",
-    "EvaluationPlan",
-    "RowRef",
-    "CaseRef",
     "plan_calibration",
     "thresholds_from",
     "FitPlan",
     "plan_fits",
     "joint_calibration_tasks",
     "fits_from",
-    "plan_evaluation",
     "plan_showings",
     "showing_key",
     "calibration_scenario",
@@ -88,37 +79,6 @@ class CalibrationPlan:
     keys: dict[tuple[str, int, str], str]  # (scenario key, seed, entrant) -> record key
     tasks: list[CalibrationTask] = field(default_factory=list)
     cached: int = 0
-
-
-@dataclass(frozen=True)
-class RowRef:
-    """One record of the results, with the case fields stamped on when assembling."""
-
-    key: str
-    cl_key: str
-    series: str | None  # entrant whose series to keep (seed 0, first mode), or None
-    stamp: dict
-
-
-@dataclass(frozen=True)
-class CaseRef:
-    """A case's own signals (seed 0)."""
-
-    key: str
-    label: str
-
-
-@dataclass
-class EvaluationPlan:
-    rows: list[RowRef] = field(default_factory=list)
-    cases: list[CaseRef] = field(default_factory=list)
-    tasks: list[EvaluationTask] = field(default_factory=list)
-    # (cl key, the case keys whose signals the task's trace gives)
-    task_keys: list[tuple[str, tuple[str, ...]]] = field(default_factory=list)
-    loaded: dict[str, dict] = field(default_factory=dict)  # records read while planning
-    cached: int = 0
-    shared: int = 0  # rows whose record an earlier case of the same content has
-    cached_units: list[str] = field(default_factory=list)
 
 
 def draw_token(salt: int | None) -> str:
@@ -349,157 +309,9 @@ def fits_from(plan: FitPlan, store: RecordStore) -> dict[tuple[str, str, str], d
             for k, key in plan.keys.items()}  # fmt: skip
 
 
-def _evaluator_jobs(fits, ck: str, d):
-    """``(evaluator, fit key, fitted state)`` of each evaluator row of entrant ``d``
-    (references get the rule's row at the budget only: they bound the rule's rows)."""
-    if fits is None:
-        return []
-    plan, states = fits
-    out = []
-    for ev in plan.rows:
-        if not ev.applies_to(d):
-            continue
-        k = (ck, d.display_name, ev.key_label)
-        out.append((ev, plan.keys.get(k, "unfitted"), states.get(k)))
-    return out
-
-
 def served(store: RecordStore, kind: str, key: str) -> bool:
     """Whether a stored calibration or fit record may stand for this run's: it is there
     and did not end in a failure that may not be the contestant's own (:data:`TRANSIENT`:
     tried again)."""
     rec = store.load(kind, key)
     return rec is not None and not ("failure" in rec and transient(rec["failure"]))
-
-
-def _stored_ok(store: RecordStore, key: str, with_series: bool) -> dict | None:
-    """A stored evaluation record that succeeded (with its series, if it keeps one), or
-    None; failures are always tried again."""
-    rec = store.load("eval", key)
-    if rec is None or rec["run"]["status"] != "ok":
-        return None
-    if with_series and not store.has("series", key):
-        return None
-    return rec
-
-
-def _stamp(case, seed: int) -> dict:
-    # Records are keyed by content, so two cases with the same content share them; which
-    # case a row belongs to is stamped on when the results are assembled.
-    stamp = {
-        "case": case.label,
-        "scenario": case.scenario.id,
-        "group": case.group,
-        "sweep": case.sweep,
-        "seed": seed,
-    }
-    stamp.update({f"sweep:{k}": v for k, v in case.sweep_values})
-    return stamp
-
-
-def plan_evaluation(
-    suite: Suite,
-    entrants: list,
-    thresholds,
-    cal: CalibrationPlan,
-    store: RecordStore,
-    timeout,
-    salt: int | None = None,
-    fits: tuple[FitPlan, dict] | None = None,
-    shown: dict | None = None,
-) -> EvaluationPlan:
-    """One task per case x seed with the records it still has to compute.
-
-    Records are keyed by content, so two cases of the same content (a sweep's point that
-    is another case, say) have the same keys: the first case's task computes them once,
-    and the other case's rows share them (``shared``), as they would share them from the
-    store in a later run. Its own signals come from that task's trace too. ``shown``
-    (:func:`showing_key` -> per contestant, its digest) what the contestants scored on
-    the healthy flights they were shown among the calibration flights."""
-    dec, settle = suite.decision, suite.settling
-    settings = [dec.__dict__, settle, suite.transition, suite.calibration_seed_list,
-                suite.clearing_allowance]  # fmt: skip
-    code = {k: [record_fingerprint(k), draw_token(salt)] for k in ("eval", "cl", "series")}
-    plan = EvaluationPlan()
-    first_seed = suite.evaluation_seeds[0]
-    seen: set[str] = set()  # the record keys of this plan so far
-    unit_of: dict[str, tuple[int | None, str]] = {}  # cl key -> (its task, first case)
-    for case in suite.cases:
-        content = scenario_content(case.scenario)
-        streamed = case.duration is not None  # a long healthy flight, in pieces
-        if streamed:  # its records are not those of a whole run of the same length
-            content.update(duration=case.duration, streamed=True)
-        case_key = content_key("case", VERSION, code["series"], case.label, content)
-        info = CaseInfo(case.label, case.group, case.sweep, tuple(case.sweep_values))
-        for seed in suite.evaluation_seeds:
-            cl_key = content_key("cl", VERSION, code["cl"], content, seed, settle)
-            want_series = seed == first_seed and not streamed
-            stamp = _stamp(case, seed)
-            jobs = []
-            for d in entrants:
-                modes = []
-                for mode in case.calibrations:
-                    ck = cal.case_scenario[(case.label, mode)]
-                    thr = thresholds[(d.display_name, ck)]
-                    key = content_key(
-                        "eval", VERSION, code["eval"], content, seed, identity(d), mode,
-                        [repr(x) for x in thr], settings, want_series,
-                    )  # fmt: skip
-                    keep = want_series and mode == case.calibrations[0]
-                    plan.rows.append(RowRef(key, cl_key, d.display_name if keep else None, stamp))
-                    own = key
-                    if key in seen:
-                        plan.shared += 1
-                        own = None
-                    elif (rec := _stored_ok(store, key, keep and usable(d))) is not None:
-                        plan.loaded[key] = rec
-                        plan.cached += 1
-                        own = None
-                    seen.add(key)
-                    extra = []
-                    for ev, state_key, state in _evaluator_jobs(fits, ck, d):
-                        ekey = content_key(
-                            "eval", VERSION, code["eval"], record_fingerprint("fit"),
-                            content, seed, identity(d), mode, *ev.identity[:1], state_key,
-                            settings, *ev.identity[2:],
-                        )  # fmt: skip
-                        plan.rows.append(RowRef(ekey, cl_key, None, stamp))
-                        if ekey in seen:
-                            plan.shared += 1
-                        elif (erec := _stored_ok(store, ekey, False)) is not None:
-                            plan.loaded[ekey] = erec
-                            plan.cached += 1
-                        else:
-                            extra.append(EvaluatorJob(ev, state, ekey))
-                        seen.add(ekey)
-                    if own is not None or extra:
-                        modes.append(ModeJob(mode, thr, own, tuple(extra)))
-                if modes:
-                    jobs.append(ScoreJob(d, tuple(modes)))
-            task, first = unit_of.get(cl_key, (None, ""))
-            want_cl = not first and not store.has("cl", cl_key)
-            want_case_series = want_series and not store.has("series", case_key)
-            if want_case_series and task is not None:  # that task's trace has these signals
-                cl, case_keys = plan.task_keys[task]
-                plan.task_keys[task] = (cl, (*case_keys, case_key))
-                want_case_series = False
-            if jobs or want_cl or want_case_series:
-                plan.tasks.append(
-                    EvaluationTask(
-                        info, case.scenario, seed, jobs, settle, suite.transition, dec,
-                        suite.id, want_closed_loop=want_cl, want_series=want_series,
-                        timeout=timeout, salt=salt,
-                        clearing_allowance=suite.clearing_allowance, duration=case.duration,
-                        shown=(shown or {}).get(showing_key(case.scenario, case.duration, seed))
-                        if streamed else None,
-                    )
-                )  # fmt: skip
-                plan.task_keys.append((cl_key, (case_key,) if want_case_series else ()))
-                task = len(plan.tasks) - 1 if task is None else task
-            else:
-                why = f"the run of {first}" if first else "cached"
-                plan.cached_units.append(f"{case.label} seed {seed} ({why})")
-            unit_of.setdefault(cl_key, (task, case.label))
-            if seed == first_seed and not streamed:  # a streamed flight has no figures
-                plan.cases.append(CaseRef(case_key, case.label))
-    return plan
