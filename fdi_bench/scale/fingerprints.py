@@ -24,8 +24,9 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "simulation": ("sim/*.py", "plants/*.py", "plants/*/*.py", "numerics.py"),
     # What a contestant sees and how it is run.
     "detection": ("detect/*.py", "parameters.py", "sandbox/*.py", "numerics.py"),
-    # Statistics and records made from a trace and the scores.
-    "tasks": ("bench/tasks.py",),
+    # Statistics and records made from a trace and the scores: the work a worker runs
+    # (bench/worker.py hands each task to one of these modules).
+    "tasks": ("bench/tasks.py", "bench/healthy.py"),
     # Alarms and metrics from scores and truth.
     "scoring": (
         "score/scoring.py",

@@ -140,3 +140,27 @@ def test_every_group_names_existing_files():
     for group, patterns in fingerprints.GROUPS.items():
         for pattern in patterns:
             assert list(fingerprints._PKG.glob(pattern)), (group, pattern)
+
+
+def test_every_module_a_worker_hands_a_task_to_is_in_the_records_fingerprint():
+    # A record made by code outside its fingerprint would be served after that code
+    # changed (bench/healthy.py, which scores the long healthy flights, was left out).
+    import ast
+    from pathlib import Path
+
+    worker = Path(fingerprints._PKG, "bench", "worker.py")
+    work = {
+        f"bench/{alias.name}.py"
+        for node in ast.walk(ast.parse(worker.read_text()))
+        if isinstance(node, ast.ImportFrom) and node.module == "fdi_bench.bench"
+        for alias in node.names
+    }
+    assert work >= {"bench/tasks.py", "bench/healthy.py"}
+    hashed = {
+        p.relative_to(fingerprints._PKG).as_posix()
+        for pattern in fingerprints.GROUPS["tasks"]
+        for p in fingerprints._PKG.glob(pattern)
+    }
+    assert work <= hashed, sorted(work - hashed)
+    for kind in ("cal", "fit", "eval", "cl", "series"):
+        assert "tasks" in fingerprints.RECORD_GROUPS[kind], kind
