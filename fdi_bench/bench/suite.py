@@ -320,6 +320,62 @@ def _load_in_suite(sid: str, source: str, key: str) -> Scenario:
         raise ScenarioError(source, key, exc.detail if exc.source == sid else str(exc)) from None
 
 
+# The keys of a suite file's top level.
+SUITE_KEYS = ("id", "version", "description", "seeds", "first_seed", "calibration_seeds",
+              "calibration_duration", "settling", "transition", "false_alarm_budget",
+              "clearing_allowance", "detectors", "evaluators", "decision", "cases", "sweeps",
+              "notes")  # fmt: skip
+
+
+def _entrant_specs(r: TableReader) -> tuple[list[str] | None, tuple]:
+    """The suite's ``detectors`` (None: not given) and its checked ``evaluators``."""
+    dets = r.raw("detectors")
+    if dets is not None and (
+        not isinstance(dets, list) or not all(isinstance(d, str) for d in dets)
+    ):
+        r.fail("detectors", "must be a list of detector names or specs")
+    evs = r.raw("evaluators", [])
+    if not isinstance(evs, list) or not all(isinstance(e, str) for e in evs):
+        r.fail("evaluators", "must be a list of evaluator names or specs")
+    try:
+        return dets, check_evaluators(evs)
+    except ValueError as exc:
+        r.fail("evaluators", str(exc))
+
+
+def _decision(rd: TableReader) -> Decision:
+    """The suite's ``[decision]`` table: the rule of its own thresholds."""
+    try:
+        decision = Decision(
+            rule=rd.string("rule", "max", allowed=("max", "quantile")),
+            margin=rd.number("margin", 1.2, low=0.0, low_open=True),
+            quantile=rd.number("quantile", 0.999, low=0.0, low_open=True, high=1.0),
+            confirm=rd.number("confirm", 0.0, low=0.0, high=MAX_WINDOW),
+            hold=rd.number("hold", 0.0, low=0.0, high=MAX_WINDOW),
+        )
+    except ScenarioError:
+        raise  # already names the file and key
+    except ValueError as exc:
+        rd.fail("", str(exc))
+    rd.finish(("rule", "margin", "quantile", "confirm", "hold"))
+    return decision
+
+
+def _check_settling(r: TableReader, cases, settling: float, cal_duration) -> None:
+    """The settling time ends before every case (and its flight), and before a long
+    calibration's end."""
+    for c in cases:
+        if settling >= c.scenario.duration:
+            r.fail(
+                "settling",
+                f"{settling} s is not before the end of {c.label} ({c.scenario.duration} s)",
+            )
+        if c.duration is not None and settling >= c.duration:
+            r.fail("settling", f"{settling} s is not before the end of {c.label}")
+    if cal_duration is not None and cal_duration <= settling:
+        r.fail("calibration_duration", f"{cal_duration} s is not after the settling time")
+
+
 def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "suite") -> Suite:
     r = TableReader(data, source, "")
     sid = r.string("id", default_id)
@@ -339,64 +395,11 @@ def suite_from_dict(data: dict, source: str = "<memory>", default_id: str = "sui
     budget = r.number("false_alarm_budget", DEFAULT_BUDGET, low=0.0, low_open=True,
                       high=MAX_BUDGET)  # fmt: skip
     allowance = r.number("clearing_allowance", DEFAULT_ALLOWANCE, low=0.0, high=MAX_WINDOW)
-    dets = r.raw("detectors")
-    if dets is not None and (
-        not isinstance(dets, list) or not all(isinstance(d, str) for d in dets)
-    ):
-        r.fail("detectors", "must be a list of detector names or specs")
-    evs = r.raw("evaluators", [])
-    if not isinstance(evs, list) or not all(isinstance(e, str) for e in evs):
-        r.fail("evaluators", "must be a list of evaluator names or specs")
-    try:
-        evaluators = check_evaluators(evs)
-    except ValueError as exc:
-        r.fail("evaluators", str(exc))
-    rd = TableReader(r.raw("decision", {}), source, "decision")
-    try:
-        decision = Decision(
-            rule=rd.string("rule", "max", allowed=("max", "quantile")),
-            margin=rd.number("margin", 1.2, low=0.0, low_open=True),
-            quantile=rd.number("quantile", 0.999, low=0.0, low_open=True, high=1.0),
-            confirm=rd.number("confirm", 0.0, low=0.0, high=MAX_WINDOW),
-            hold=rd.number("hold", 0.0, low=0.0, high=MAX_WINDOW),
-        )
-    except ScenarioError:
-        raise  # already names the file and key
-    except ValueError as exc:
-        rd.fail("", str(exc))
-    rd.finish(("rule", "margin", "quantile", "confirm", "hold"))
+    dets, evaluators = _entrant_specs(r)
+    decision = _decision(TableReader(r.raw("decision", {}), source, "decision"))
     cases = _cases(r, source)
-    for c in cases:
-        if settling >= c.scenario.duration:
-            r.fail(
-                "settling",
-                f"{settling} s is not before the end of {c.label} ({c.scenario.duration} s)",
-            )
-        if c.duration is not None and settling >= c.duration:
-            r.fail("settling", f"{settling} s is not before the end of {c.label}")
-    if cal_duration is not None and cal_duration <= settling:
-        r.fail("calibration_duration", f"{cal_duration} s is not after the settling time")
-    r.finish(
-        (
-            "id",
-            "version",
-            "description",
-            "seeds",
-            "first_seed",
-            "calibration_seeds",
-            "calibration_duration",
-            "settling",
-            "transition",
-            "false_alarm_budget",
-            "clearing_allowance",
-            "detectors",
-            "evaluators",
-            "decision",
-            "cases",
-            "sweeps",
-            "notes",
-        )
-    )
+    _check_settling(r, cases, settling, cal_duration)
+    r.finish(SUITE_KEYS)
     return Suite(
         sid,
         description,
