@@ -67,21 +67,13 @@ MAX_LOG_BYTES = 4 << 30  # a measurement CSV for ``detect``
 
 
 def cmd_detect(args) -> int:
-    import io
-
-    import numpy as np
-    import pandas as pd
-
-    from fdi_bench.detect.detector import as_measurements
-    from fdi_bench.detect.registry import get_detector
-    from fdi_bench.evaluate.episodes import alarm_episodes, episodes_path
+    from fdi_bench.evaluate.episodes import episodes_path
     from fdi_bench.sim.plant import get_plant
-    from fdi_bench.tomlfile import read_text_safely
 
     check_out(args.out, "--out")
     check_out(args.plot, "--plot")
     try:
-        get_plant(args.plant)
+        plant = get_plant(args.plant)
     except ValueError as exc:
         raise UsageError(f"--plant: {exc}") from None
     healthy = args.calibrate_on or []
@@ -93,54 +85,16 @@ def cmd_detect(args) -> int:
         )
     alarms_out = episodes_path(args.out) if spec and args.out else None
     check_out(alarms_out, "--out")
-    det = get_detector(args.detector)
+    logs = _Logs(args, plant.spec)
     ev = None
     if spec:
         from fdi_bench.evaluate.registry import get_evaluator
 
         ev = get_evaluator(spec)
-
-    def read(path: str):
-        try:  # a regular, readable file of bounded size: never a FIFO, folder or device
-            data = read_text_safely(path, MAX_LOG_BYTES)
-        except ValueError as exc:
-            raise UsageError(f"{path}: {exc}") from None
-        try:
-            frame = pd.read_csv(io.BytesIO(data))
-        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-            raise UsageError(f"{path}: cannot read it as CSV ({str(exc)[:120]})") from None
-        frame.attrs["source"] = path
-        return as_measurements(frame, plant=args.plant)
-
-    def scored(meas, path: str):
-        try:
-            res = det.run(meas)
-        except ValueError as exc:  # the detector's own parameter checks
-            raise UsageError(f"{args.detector}: {exc}") from None
-        out = res.to_frame()
-        bad = ~np.isfinite(out.to_numpy(dtype=np.float64))
-        if bad.any():  # never statistics of NaN with exit 0
-            k = int(np.flatnonzero(bad.any(axis=1))[0])
-            raise UsageError(
-                f"{res.detector} on {path}: NaN or inf in its output from t = "
-                f"{out['t'].iloc[k]:g} s; check the log's units and values"
-            )
-        return res, out
-
-    def settled(meas, path: str) -> int:
-        """The first sample ``--settling`` seconds after the log's start."""
-        k = int(np.searchsorted(meas.t, meas.t[0] + args.settling - 0.5 * meas.dt))
-        if k >= len(meas):
-            raise UsageError(
-                f"{path}: nothing left after --settling {args.settling:g} s (it lasts "
-                f"{len(meas) * meas.dt:g} s); give a shorter --settling"
-            )
-        return k
-
-    meas = read(args.log)
-    k = settled(meas, args.log) if ev is not None else 0
+    meas = logs.read(args.log)
+    k = logs.settled(meas, args.log) if ev is not None else 0
     start = time.perf_counter()
-    res, out = scored(meas, args.log)
+    res, out = logs.scored(meas, args.log)
     wall = time.perf_counter() - start
     print(
         f"{res.detector} on {args.log}: {len(meas)} samples, dt = {meas.dt:g} s, "
@@ -151,40 +105,8 @@ def cmd_detect(args) -> int:
         print(f"  {col:10s} mean {v.mean():+9.4f}  min {v.min():+9.4f}  max {v.max():+9.4f}")
     episodes = None
     if ev is not None:
-        records = []
-        for path in healthy:
-            cal = read(path)
-            if not math.isclose(cal.dt, meas.dt, rel_tol=1e-6):
-                raise UsageError(
-                    f"--calibrate-on {path}: its sample period ({cal.dt:g} s) is not the "
-                    f"log's ({meas.dt:g} s)"
-                )
-            records.append(scored(cal, path)[0].scores[settled(cal, path) :])
-        try:
-            ev.calibrate(records, meas.dt)
-            evaluation = ev.run(res.scores[k:])
-        except ValueError as exc:  # the evaluator's own checks (they name it)
-            named = str(exc).startswith(ev.display_name)
-            raise UsageError(str(exc) if named else f"{ev.display_name}: {exc}") from None
-        episodes = alarm_episodes(meas.t[k:], evaluation.alarms, meas.plant)
-        levels = ", ".join(f"{x:.4g}" for x in ev.thresholds_)
-        method = ev.calibration_.get("method")
-        print(
-            f"{ev.display_name}: calibrated on {len(records)} fault-free "
-            f"log{'s' if len(records) != 1 else ''} ({ev.calibration_['hours'] * 3600:.4g} s "
-            f"after --settling {args.settling:g} s), levels {levels}"
-            + (f" ({method})" if method else "")
-        )
-        print(f"alarm episodes from t = {meas.t[k]:g} s on: {len(episodes)}")
-        if len(episodes):
-            print(f"  {'onset [s]':>12s}  {'end [s]':>12s}  motor")
-        shown = 20
-        for e in episodes.head(shown).itertuples():
-            end = "(still on)" if math.isnan(e.end) else f"{e.end:.4f}"
-            print(f"  {e.onset:12.4f}  {end:>12s}  {e.motor}")
-        if len(episodes) > shown:
-            where = f"in {alarms_out}" if alarms_out else "with --out"
-            print(f"  ... and {len(episodes) - shown} more (all of them {where})")
+        episodes = _alarm_episodes(logs, ev, healthy, meas, res.scores, k)
+        _print_episodes(episodes, alarms_out)
     if args.out:
         from fdi_bench.storage import write_frame_csv
 
@@ -196,11 +118,115 @@ def cmd_detect(args) -> int:
     if args.plot:
         from fdi_bench.report.figures import plot_residuals
 
-        plot_residuals(
-            out, args.plot, title=f"{res.detector}: {args.log}", spec=get_plant(args.plant).spec
-        )
+        plot_residuals(out, args.plot, title=f"{res.detector}: {args.log}", spec=logs.spec)
         print(f"wrote {args.plot}")
     return 0
+
+
+class _Logs:
+    """``detect``'s logs: each read as the plant's measurements, scored by the detector,
+    and where its settled part begins; every mistake a one-line UsageError."""
+
+    def __init__(self, args, spec):
+        from fdi_bench.detect.registry import get_detector
+
+        self.args, self.spec = args, spec
+        self.det = get_detector(args.detector)
+
+    def read(self, path: str):
+        import io
+
+        import pandas as pd
+
+        from fdi_bench.detect.detector import as_measurements
+        from fdi_bench.tomlfile import read_text_safely
+
+        try:  # a regular, readable file of bounded size: never a FIFO, folder or device
+            data = read_text_safely(path, MAX_LOG_BYTES)
+        except ValueError as exc:
+            raise UsageError(f"{path}: {exc}") from None
+        try:
+            frame = pd.read_csv(io.BytesIO(data))
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+            raise UsageError(f"{path}: cannot read it as CSV ({str(exc)[:120]})") from None
+        frame.attrs["source"] = path
+        return as_measurements(frame, plant=self.args.plant)
+
+    def scored(self, meas, path: str):
+        """The detector's result on ``meas`` and its table; NaN or inf is refused."""
+        import numpy as np
+
+        try:
+            res = self.det.run(meas)
+        except ValueError as exc:  # the detector's own parameter checks
+            raise UsageError(f"{self.args.detector}: {exc}") from None
+        out = res.to_frame()
+        bad = ~np.isfinite(out.to_numpy(dtype=np.float64))
+        if bad.any():  # never statistics of NaN with exit 0
+            k = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise UsageError(
+                f"{res.detector} on {path}: NaN or inf in its output from t = "
+                f"{out['t'].iloc[k]:g} s; check the log's units and values"
+            )
+        return res, out
+
+    def settled(self, meas, path: str) -> int:
+        """The first sample ``--settling`` seconds after the log's start."""
+        import numpy as np
+
+        settling = self.args.settling
+        k = int(np.searchsorted(meas.t, meas.t[0] + settling - 0.5 * meas.dt))
+        if k >= len(meas):
+            raise UsageError(
+                f"{path}: nothing left after --settling {settling:g} s (it lasts "
+                f"{len(meas) * meas.dt:g} s); give a shorter --settling"
+            )
+        return k
+
+
+def _alarm_episodes(logs: _Logs, ev, healthy: list[str], meas, scores, k: int):
+    """The evaluator calibrated on the settled scores of the ``healthy`` logs, run on the
+    log's from sample ``k``: its alarm episodes (and its levels, printed)."""
+    from fdi_bench.evaluate.episodes import alarm_episodes
+
+    records = []
+    for path in healthy:
+        cal = logs.read(path)
+        if not math.isclose(cal.dt, meas.dt, rel_tol=1e-6):
+            raise UsageError(
+                f"--calibrate-on {path}: its sample period ({cal.dt:g} s) is not the "
+                f"log's ({meas.dt:g} s)"
+            )
+        records.append(logs.scored(cal, path)[0].scores[logs.settled(cal, path) :])
+    try:
+        ev.calibrate(records, meas.dt)
+        evaluation = ev.run(scores[k:])
+    except ValueError as exc:  # the evaluator's own checks (they name it)
+        named = str(exc).startswith(ev.display_name)
+        raise UsageError(str(exc) if named else f"{ev.display_name}: {exc}") from None
+    episodes = alarm_episodes(meas.t[k:], evaluation.alarms, meas.plant)
+    levels = ", ".join(f"{x:.4g}" for x in ev.thresholds_)
+    method = ev.calibration_.get("method")
+    settling = logs.args.settling
+    print(
+        f"{ev.display_name}: calibrated on {len(records)} fault-free "
+        f"log{'s' if len(records) != 1 else ''} ({ev.calibration_['hours'] * 3600:.4g} s "
+        f"after --settling {settling:g} s), levels {levels}" + (f" ({method})" if method else "")
+    )
+    print(f"alarm episodes from t = {meas.t[k]:g} s on: {len(episodes)}")
+    return episodes
+
+
+def _print_episodes(episodes, alarms_out: str | None, shown: int = 20) -> None:
+    """The first ``shown`` alarm episodes, and how many more (and where they all are)."""
+    if len(episodes):
+        print(f"  {'onset [s]':>12s}  {'end [s]':>12s}  motor")
+    for e in episodes.head(shown).itertuples():
+        end = "(still on)" if math.isnan(e.end) else f"{e.end:.4f}"
+        print(f"  {e.onset:12.4f}  {end:>12s}  {e.motor}")
+    if len(episodes) > shown:
+        where = f"in {alarms_out}" if alarms_out else "with --out"
+        print(f"  ... and {len(episodes) - shown} more (all of them {where})")
 
 
 def cmd_check(args) -> int:
