@@ -469,6 +469,29 @@ def sweep_label(key: str, labels: dict[str, str] | None = None) -> str:
     return known.get(key, key)
 
 
+def _delay_panels(rows: list[str], bases: list[str]):
+    """The delay figure's panels (title, rows), each row's look (colour, line style) and
+    the names its legend lists: one panel where the rows fit (a colour per detector, a
+    style per evaluator), else a panel per evaluator, split to hold at most
+    :data:`MAX_LINES`, and a look per detector."""
+    evaluators = list(dict.fromkeys(d.partition(" + ")[2] for d in rows))
+    if len(rows) <= MAX_LINES:
+        look = {d: (_look(bases.index(d.split(" + ")[0]))[0],
+                    LINE_STYLES[evaluators.index(d.partition(" + ")[2]) % len(LINE_STYLES)])
+                for d in rows}  # fmt: skip
+        return [("", rows)], look, rows
+    panels = []
+    for e in evaluators:
+        mine = [d for d in rows if d.partition(" + ")[2] == e]
+        parts = _parts(mine, MAX_LINES)
+        for j, part in enumerate(parts):
+            title = f"detector + {e}" if e else "detector + decision rule"
+            which = f" ({j + 1} of {len(parts)})" if len(parts) > 1 else ""
+            panels.append((title + which, part))
+    base_look = {b: _look(i) for i, b in enumerate(bases)}
+    return panels, {d: base_look[d.split(" + ")[0]] for d in rows}, bases
+
+
 def plot_delay_vs_size(events, path: str | Path, labels: dict[str, str] | None = None) -> bool:
     """Median detection delay against the swept fault parameter, one line per row: a
     panel per evaluator (the rows ``detector + evaluator``; the detectors' own decision
@@ -493,26 +516,7 @@ def plot_delay_vs_size(events, path: str | Path, labels: dict[str, str] | None =
         categorical = True
     rows = list(dict.fromkeys(ev["detector"]))
     bases = list(dict.fromkeys(d.split(" + ")[0] for d in rows))
-    evaluators = list(dict.fromkeys(d.partition(" + ")[2] for d in rows))
-    if len(rows) <= MAX_LINES:  # one panel: a colour per detector, a style per evaluator
-        panels = [("", rows)]
-        look = {d: (_look(bases.index(d.split(" + ")[0]))[0],
-                    LINE_STYLES[evaluators.index(d.partition(" + ")[2]) % len(LINE_STYLES)])
-                for d in rows}  # fmt: skip
-        named = rows
-    else:  # a panel per evaluator, split to hold at most MAX_LINES; a look per detector
-        panels = []
-        for e in evaluators:
-            mine = [d for d in rows if d.partition(" + ")[2] == e]
-            parts = _parts(mine, MAX_LINES)
-            for j, part in enumerate(parts):
-                title = f"detector + {e}" if e else "detector + decision rule"
-                which = f" ({j + 1} of {len(parts)})" if len(parts) > 1 else ""
-                panels.append((title + which, part))
-        base_look = {b: _look(i) for i, b in enumerate(bases)}
-        look = {d: base_look[d.split(" + ")[0]] for d in rows}
-        named = bases
-    legend_labels = [*named, "no event detected (top edge)"]
+    panels, look, named = _delay_panels(rows, bases)
     ncols = min(2, len(panels))
     nrows = -(-len(panels) // ncols)
     legend_labels = [*bases, "no event detected (top edge)"]
