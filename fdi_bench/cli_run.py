@@ -128,7 +128,7 @@ def _results_folder(args, suite_id: str):
 def _write_run(args, results, folder, work, jobs: int, start: float, label: str) -> int:
     """Write the results of ``run`` into ``work`` and publish them (``folder``): the
     records, tables and page first, then the figures, drawn meanwhile, join them."""
-    from fdi_bench.bench.harness import own_cpu
+    from fdi_bench.bench.progress import own_cpu
     from fdi_bench.report import format_table, render, save_results
     from fdi_bench.report.folder import INCOMPLETE
     from fdi_bench.report.html import record_counts

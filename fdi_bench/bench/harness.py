@@ -69,7 +69,6 @@ __all__ = [
     "default_timeout",
     "calibration_scenario",
     "scenario_key",
-    "own_cpu",
 ]
 
 
