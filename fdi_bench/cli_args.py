@@ -1,11 +1,18 @@
-"""Argument types of the ``fdi-bench`` command line: each refuses a bad value in one line."""
+"""Argument types of the ``fdi-bench`` command line: each refuses a bad value in one line;
+the user's mistakes (:class:`UsageError`) and the checks of the paths it names."""
 
 from __future__ import annotations
 
 import argparse
 import math
 
+from fdi_bench.validation import cut
+
 __all__ = [
+    "UsageError",
+    "check_named",
+    "check_out",
+    "check_out_dir",
     "Parser",
     "seed",
     "csv_list",
@@ -175,3 +182,34 @@ class Parser(argparse.ArgumentParser):
         ):
             from fdi_bench.bench.held_out import SALT_ON_COMMAND_LINE as message
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+class UsageError(Exception):
+    """A mistake in what the user asked for: reported in one line, exit status 2."""
+
+
+def check_named(path: str, flag: str) -> None:
+    """An empty (or blank) path names no file: never the current folder by accident."""
+    if not path.strip():
+        raise UsageError(f"{flag} {path!r}: an empty path names no file or folder")
+
+
+def check_out(path: str | None, flag: str) -> None:
+    from fdi_bench.storage import check_writable
+
+    if path is None:
+        return
+    check_named(path, flag)
+    why = check_writable(path)
+    if why:
+        raise UsageError(f"{flag} {cut(str(path))}: cannot write there ({why})")
+
+
+def check_out_dir(path: str, flag: str = "--out") -> None:
+    """Create the folder now, so that a bad one fails before any work."""
+    from fdi_bench.storage import check_writable
+
+    check_named(path, flag)
+    why = check_writable(path, directory=True)
+    if why:
+        raise UsageError(f"{flag} {cut(path)}: cannot write there ({why})")

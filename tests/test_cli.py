@@ -345,7 +345,8 @@ def test_version_prints_the_package_version(capsys):
 
 def test_plus_names_add_to_the_suites_detectors_and_without_leaves_some_out():
     from fdi_bench.bench.suite import load_suite
-    from fdi_bench.cli import UsageError, _detector_list
+    from fdi_bench.cli_args import UsageError
+    from fdi_bench.cli_run import _detector_list
 
     listed = list(load_suite("paper").detectors)
     assert _detector_list(["+my-det"], None, listed) == [*listed, "my-det"]

@@ -557,7 +557,8 @@ def test_a_default_results_folder_taken_by_another_run_gets_a_name_of_its_own(
 ):
     import argparse
 
-    from fdi_bench.cli import UsageError, _results_folder
+    from fdi_bench.cli_args import UsageError
+    from fdi_bench.cli_run import _results_folder
     from fdi_bench.report.folder import ResultsFolder
 
     monkeypatch.chdir(tmp_path)

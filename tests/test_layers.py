@@ -26,7 +26,9 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("report", ("fdi_bench/report/", "fdi_bench/plants/helicopter/report.py")),
     # The package's face: its public API names every layer (loaded on first use).
     ("cli and the public API", ("fdi_bench/cli.py", "fdi_bench/cli_args.py",
-                                "fdi_bench/__main__.py", "fdi_bench/__init__.py")),
+                                "fdi_bench/cli_detect.py", "fdi_bench/cli_run.py",
+                                "fdi_bench/__main__.py",
+                                "fdi_bench/__init__.py")),
 ]  # fmt: skip
 
 
