@@ -168,8 +168,9 @@ class Reference:
 
     def scores(self, trace) -> np.ndarray:
         """Scores (n, channels) on a trace: the fault indicator, or zeros."""
-        truth = trace.fault_active.astype(np.float64)
-        return truth if self.perfect else np.zeros_like(truth)
+        if self.perfect:
+            return trace.fault_active.astype(np.float64)
+        return np.zeros(trace.fault_active.shape)
 
 
 ORACLE = Reference("oracle", perfect=True)
